@@ -1,0 +1,271 @@
+#include "config/config.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <fstream>
+#include <numbers>
+#include <set>
+#include <sstream>
+#include <nlohmann/json.hpp>
+
+namespace rinknav::config {
+
+namespace {
+
+using nlohmann::json;
+
+/// Thrown only inside this file and turned into the one-line message by parse().
+struct config_error {
+  std::string path;
+  std::string reason;
+};
+
+[[noreturn]] void fail(const std::string& path, std::string reason) { throw config_error{path, std::move(reason)}; }
+
+std::string join(const std::string& path, std::string_view key) {
+  return path.empty() ? std::string(key) : path + "." + std::string(key);
+}
+
+/// Walks one JSON object, handing out its keys and refusing any it was not asked for.
+class object_reader {
+ public:
+  object_reader(const json& j, std::string path) : j_(j), path_(std::move(path)) {
+    if (!j_.is_object()) fail(path_.empty() ? "(root)" : path_, "expected an object");
+  }
+  ~object_reader() noexcept(false) {
+    if (std::uncaught_exceptions()) return;
+    for (auto it = j_.begin(); it != j_.end(); ++it)
+      if (!seen_.count(it.key())) fail(join(path_, it.key()), "unknown key");
+  }
+  const json* get(const std::string& key) {
+    seen_.insert(key);
+    auto it = j_.find(key);
+    return it == j_.end() ? nullptr : &*it;
+  }
+  std::string path(const std::string& key) const { return join(path_, key); }
+
+  std::string str(const std::string& key, std::optional<std::string> def = std::nullopt) {
+    const json* v = get(key);
+    if (!v) {
+      if (def) return *def;
+      fail(path(key), "required");
+    }
+    if (!v->is_string()) fail(path(key), "expected a string");
+    auto s = v->get<std::string>();
+    if (s.empty()) fail(path(key), "must not be empty");
+    return s;
+  }
+  std::optional<std::string> opt_str(const std::string& key) {
+    if (!j_.contains(key)) { seen_.insert(key); return std::nullopt; }
+    return str(key);
+  }
+  double number(const std::string& key, std::optional<double> def, double min, double max) {
+    const json* v = get(key);
+    if (!v) {
+      if (def) return *def;
+      fail(path(key), "required");
+    }
+    if (!v->is_number()) fail(path(key), "expected a number");
+    const double d = v->get<double>();
+    if (!(d >= min && d <= max)) {
+      std::ostringstream o;
+      o << "must be between " << min << " and " << max << " (got " << d << ")";
+      fail(path(key), o.str());
+    }
+    return d;
+  }
+  std::optional<double> opt_number(const std::string& key, double min, double max) {
+    if (!j_.contains(key)) { seen_.insert(key); return std::nullopt; }
+    return number(key, std::nullopt, min, max);
+  }
+  std::optional<std::uint64_t> opt_integer(const std::string& key, std::uint64_t max) {
+    const json* v = get(key);
+    if (!v) return std::nullopt;
+    if (!v->is_number_integer() || v->is_number_float()) fail(path(key), "expected an integer");
+    if (v->is_number_integer() && !v->is_number_unsigned() && v->get<std::int64_t>() < 0)
+      fail(path(key), "must not be negative");
+    const auto u = v->get<std::uint64_t>();
+    if (u > max) fail(path(key), "must be at most " + std::to_string(max));
+    return u;
+  }
+  const json& array(const std::string& key, bool required) {
+    static const json empty = json::array();
+    const json* v = get(key);
+    if (!v) {
+      if (required) fail(path(key), "required");
+      return empty;
+    }
+    if (!v->is_array()) fail(path(key), "expected an array");
+    return *v;
+  }
+  std::array<double, 3> vec3(const std::string& key, std::array<double, 3> def) {
+    const json* v = get(key);
+    if (!v) return def;
+    if (!v->is_array() || v->size() != 3) fail(path(key), "expected an array of 3 numbers");
+    std::array<double, 3> out{};
+    for (std::size_t i = 0; i < 3; ++i) {
+      if (!(*v)[i].is_number()) fail(path(key) + "[" + std::to_string(i) + "]", "expected a number");
+      out[i] = (*v)[i].get<double>();
+    }
+    return out;
+  }
+
+ private:
+  const json& j_;
+  std::string path_;
+  std::set<std::string> seen_;
+};
+
+endpoint read_endpoint(object_reader& r, const std::string& key, const endpoint& def) {
+  if (!r.get(key)) return def;
+  const auto text = r.str(key);
+  auto ep = parse_endpoint(text);
+  if (!ep) fail(r.path(key), "expected \"HOST:PORT\" (got \"" + text + "\")");
+  return *ep;
+}
+
+config read_config(const json& root) {
+  config c;
+  object_reader top(root, "");
+  if (const json* l = top.get("listen")) {
+    object_reader r(*l, "listen");
+    c.listen.http = read_endpoint(r, "http", c.listen.http);
+    c.listen.imu_udp = read_endpoint(r, "imu_udp", c.listen.imu_udp);
+    c.listen.bridge_tcp = read_endpoint(r, "bridge_tcp", c.listen.bridge_tcp);
+  }
+  if (const json* rk = top.get("rink")) {
+    object_reader r(*rk, "rink");
+    c.rink.name = r.str("name", c.rink.name);
+    c.rink.straight_m = r.number("straight_m", c.rink.straight_m, 10, 500);
+    c.rink.inner_radius_m = r.number("inner_radius_m", c.rink.inner_radius_m, 5, 100);
+    c.rink.lane_width_m = r.number("lane_width_m", c.rink.lane_width_m, 1, 10);
+  }
+  const double lap = lap_length_m(c.rink);
+
+  std::set<std::string> decoder_ids;
+  std::set<std::uint32_t> decoder_p3_ids;
+  const json& decoders = top.array("decoders", false);
+  for (std::size_t i = 0; i < decoders.size(); ++i) {
+    const std::string path = "decoders[" + std::to_string(i) + "]";
+    object_reader r(decoders[i], path);
+    decoder_config d;
+    d.id = r.str("id");
+    if (!decoder_ids.insert(d.id).second) fail(r.path("id"), "duplicate decoder id \"" + d.id + "\"");
+    d.host = r.opt_str("host");
+    if (auto p = r.opt_integer("port", 65535)) d.port = static_cast<std::uint16_t>(*p);
+    if (auto id = r.opt_integer("decoder_id", 0xFFFFFFFFu)) {
+      d.decoder_id = static_cast<std::uint32_t>(*id);
+      if (!decoder_p3_ids.insert(*d.decoder_id).second) fail(r.path("decoder_id"), "duplicate decoder_id");
+    }
+    d.clock_offset_s = r.opt_number("clock_offset_s", -1e10, 1e10);
+    if (!d.host && !d.decoder_id) fail(path, "needs \"host\" (server dials it) or \"decoder_id\" (bridged records)");
+    c.decoders.push_back(std::move(d));
+  }
+
+  std::set<std::string> loop_names;
+  const json& loops = top.array("loops", false);
+  for (std::size_t i = 0; i < loops.size(); ++i) {
+    object_reader r(loops[i], "loops[" + std::to_string(i) + "]");
+    loop_config l;
+    l.name = r.str("name");
+    if (!loop_names.insert(l.name).second) fail(r.path("name"), "duplicate loop name \"" + l.name + "\"");
+    l.s_m = r.number("s_m", std::nullopt, 0, lap - 1e-9);
+    l.decoder = r.str("decoder");
+    if (!decoder_ids.count(l.decoder)) fail(r.path("decoder"), "no decoder with id \"" + l.decoder + "\"");
+    for (const auto& other : c.loops)
+      if (other.decoder == l.decoder) fail(r.path("decoder"), "decoder \"" + l.decoder + "\" already reads loop \"" + other.name + "\"");
+    c.loops.push_back(std::move(l));
+  }
+
+  std::set<std::string> skater_ids, devices;
+  std::set<std::uint32_t> transponders;
+  const json& skaters = top.array("skaters", false);
+  for (std::size_t i = 0; i < skaters.size(); ++i) {
+    object_reader r(skaters[i], "skaters[" + std::to_string(i) + "]");
+    skater_config s;
+    s.id = r.str("id");
+    if (!skater_ids.insert(s.id).second) fail(r.path("id"), "duplicate skater id \"" + s.id + "\"");
+    s.name = r.str("name", s.id);
+    if (auto t = r.opt_integer("transponder", 0xFFFFFFFFu)) {
+      s.transponder = static_cast<std::uint32_t>(*t);
+      if (!transponders.insert(*s.transponder).second) fail(r.path("transponder"), "transponder already assigned");
+    }
+    s.imu_device = r.opt_str("imu_device");
+    if (s.imu_device && !devices.insert(*s.imu_device).second) fail(r.path("imu_device"), "device already assigned");
+    if (const json* cal = r.get("imu_calibration")) {
+      object_reader cr(*cal, r.path("imu_calibration"));
+      imu_calibration k;
+      k.acc_offset_mps2 = cr.vec3("acc_offset_mps2", k.acc_offset_mps2);
+      k.acc_scale = cr.vec3("acc_scale", k.acc_scale);
+      k.gyro_offset_rad_s = cr.vec3("gyro_offset_rad_s", k.gyro_offset_rad_s);
+      for (int a = 0; a < 3; ++a)
+        if (!(k.acc_scale[a] > 0.5 && k.acc_scale[a] < 1.5)) fail(cr.path("acc_scale"), "scale must be between 0.5 and 1.5");
+      s.calibration = k;
+    }
+    if (!s.transponder && !s.imu_device) fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
+    c.skaters.push_back(std::move(s));
+  }
+  c.record_dir = top.str("record_dir", c.record_dir);
+  return c;
+}
+
+}  // namespace
+
+std::optional<endpoint> parse_endpoint(std::string_view text) {
+  std::string_view host, port;
+  if (text.starts_with("[")) {
+    auto close = text.find(']');
+    if (close == std::string_view::npos || close + 1 >= text.size() || text[close + 1] != ':') return std::nullopt;
+    host = text.substr(1, close - 1);
+    port = text.substr(close + 2);
+  } else {
+    auto colon = text.rfind(':');
+    if (colon == std::string_view::npos) return std::nullopt;
+    host = text.substr(0, colon);
+    port = text.substr(colon + 1);
+  }
+  unsigned p = 0;
+  auto [ptr, ec] = std::from_chars(port.data(), port.data() + port.size(), p);
+  if (host.empty() || port.empty() || ec != std::errc{} || ptr != port.data() + port.size() || p > 65535) return std::nullopt;
+  return endpoint{std::string(host), static_cast<std::uint16_t>(p)};
+}
+
+double lap_length_m(const rink_config& r) noexcept {
+  return 2 * r.straight_m + 2 * std::numbers::pi * (r.inner_radius_m + 0.5);
+}
+
+std::optional<config> parse(std::string_view text, std::string& error) {
+  const json root = json::parse(text.begin(), text.end(), nullptr, false);
+  if (root.is_discarded()) {
+    // Re-parse with exceptions only to get the byte position of the syntax error.
+    try {
+      [[maybe_unused]] auto again = json::parse(text.begin(), text.end());
+    } catch (const json::parse_error& e) {
+      error = "config: (syntax): invalid JSON at byte " + std::to_string(e.byte);
+      return std::nullopt;
+    }
+    error = "config: (syntax): invalid JSON";
+    return std::nullopt;
+  }
+  try {
+    return read_config(root);
+  } catch (const config_error& e) {
+    error = "config: " + e.path + ": " + e.reason;
+  } catch (const std::exception& e) {
+    error = std::string("config: (root): ") + e.what();
+  }
+  return std::nullopt;
+}
+
+std::optional<config> load(const std::string& path, std::string& error) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    error = "config: " + path + ": cannot be read";
+    return std::nullopt;
+  }
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return parse(ss.str(), error);
+}
+
+}  // namespace rinknav::config

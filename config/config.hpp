@@ -1,0 +1,86 @@
+#pragma once
+/// rinknav's one configuration file: loaded once, validated, defaults applied. Every error
+/// names the JSON path and the reason (`config: skaters[1].transponder: expected an integer`);
+/// unknown keys are errors so that typos do not pass silently.
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace rinknav::config {
+
+struct endpoint {
+  std::string host;
+  std::uint16_t port = 0;  ///< 0 = any free port (tests)
+  std::string to_string() const { return host + ":" + std::to_string(port); }
+};
+
+/// "HOST:PORT" (also "[::1]:PORT"); nullopt if malformed.
+std::optional<endpoint> parse_endpoint(std::string_view text);
+
+struct listen_config {
+  endpoint http{"0.0.0.0", 8080};
+  endpoint imu_udp{"0.0.0.0", 56204};
+  endpoint bridge_tcp{"0.0.0.0", 5404};
+};
+
+/// A standard oval: two straights, two semicircles, two lanes (see README, "Rink frame").
+struct rink_config {
+  std::string name = "rink";
+  double straight_m = 111.945;   ///< length of each straight (ISU standard track)
+  double inner_radius_m = 26.0;  ///< radius of the inner edge of the inner lane
+  double lane_width_m = 4.0;
+};
+
+/// A timing loop: a line across the whole track at station s_m, read by one decoder.
+struct loop_config {
+  std::string name;
+  double s_m = 0;
+  std::string decoder;  ///< decoders[].id
+};
+
+struct decoder_config {
+  std::string id;
+  std::optional<std::string> host;      ///< set when the server dials the decoder itself
+  std::uint16_t port = 5403;
+  std::optional<std::uint32_t> decoder_id;  ///< P3 0x81 value, identifies bridged records
+  std::optional<double> clock_offset_s;     ///< decoder RTC − UTC when the operator knows it
+};
+
+/// Per-device accelerometer/gyro correction (study eq. 2.1–2.8), written by rinknav-calibrate.
+/// Corrected = (raw − offset) · scale per axis, in the device frame after unit normalisation.
+struct imu_calibration {
+  std::array<double, 3> acc_offset_mps2{0, 0, 0};
+  std::array<double, 3> acc_scale{1, 1, 1};
+  std::array<double, 3> gyro_offset_rad_s{0, 0, 0};
+};
+
+struct skater_config {
+  std::string id;
+  std::string name;
+  std::optional<std::uint32_t> transponder;  ///< P3 0x03
+  std::optional<std::string> imu_device;     ///< SensorLog deviceID, or "udp:IP:PORT"
+  std::optional<imu_calibration> calibration;
+};
+
+struct config {
+  listen_config listen;
+  rink_config rink;
+  std::vector<loop_config> loops;
+  std::vector<decoder_config> decoders;
+  std::vector<skater_config> skaters;
+  std::string record_dir = "sessions";
+};
+
+/// Parses and validates; on failure returns nullopt and sets `error` to one line
+/// "config: PATH: reason".
+std::optional<config> parse(std::string_view json_text, std::string& error);
+/// Reads the file, then parse(); a file that cannot be read is reported the same way.
+std::optional<config> load(const std::string& path, std::string& error);
+
+/// Lap length along the measurement line 0.5 m outside the inner edge.
+double lap_length_m(const rink_config& r) noexcept;
+
+}  // namespace rinknav::config

@@ -1,0 +1,180 @@
+#include "protocol/messages.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+namespace rinknav::protocol::msg {
+
+std::string_view source_name(source s) noexcept {
+  switch (s) {
+    case source::fused: return "fused";
+    case source::loops: return "loops";
+    case source::imu: return "imu";
+  }
+  return "loops";
+}
+
+void append_json_string(std::string& out, std::string_view s) {
+  out.push_back('"');
+  for (char c : s) {
+    switch (c) {
+      case '"': out += "\\\""; break;
+      case '\\': out += "\\\\"; break;
+      case '\n': out += "\\n"; break;
+      case '\r': out += "\\r"; break;
+      case '\t': out += "\\t"; break;
+      default:
+        if (static_cast<unsigned char>(c) < 0x20) {
+          char buf[8];
+          std::snprintf(buf, sizeof buf, "\\u%04x", c);
+          out += buf;
+        } else {
+          out.push_back(c);
+        }
+    }
+  }
+  out.push_back('"');
+}
+
+void append_json_number(std::string& out, double v) {
+  if (!std::isfinite(v)) v = 0;
+  char buf[32];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  out.append(buf, ec == std::errc{} ? p : buf);
+}
+
+namespace {
+
+/// Minimal object writer: keeps the commas right, nothing else.
+class object_writer {
+ public:
+  explicit object_writer(std::string& out) : out_(out) { out_.push_back('{'); }
+  ~object_writer() { out_.push_back('}'); }
+  object_writer& key(std::string_view k) {
+    if (!first_) out_.push_back(',');
+    first_ = false;
+    append_json_string(out_, k);
+    out_.push_back(':');
+    return *this;
+  }
+  object_writer& str(std::string_view k, std::string_view v) { key(k); append_json_string(out_, v); return *this; }
+  object_writer& num(std::string_view k, double v) { key(k); append_json_number(out_, v); return *this; }
+  object_writer& integer(std::string_view k, std::int64_t v) { key(k); out_ += std::to_string(v); return *this; }
+  object_writer& boolean(std::string_view k, bool v) { key(k); out_ += v ? "true" : "false"; return *this; }
+  object_writer& opt_num(std::string_view k, const std::optional<double>& v) { if (v) num(k, *v); return *this; }
+  std::string& raw() { return out_; }
+
+ private:
+  std::string& out_;
+  bool first_ = true;
+};
+
+template <typename T, typename F>
+void array(std::string& out, const std::vector<T>& items, F&& each) {
+  out.push_back('[');
+  for (std::size_t i = 0; i < items.size(); ++i) {
+    if (i) out.push_back(',');
+    each(items[i]);
+  }
+  out.push_back(']');
+}
+
+}  // namespace
+
+void write(std::string& out, const hello& m) {
+  object_writer w(out);
+  w.str("type", "hello").integer("version", protocol_version).str("server", m.server);
+  w.key("rink");
+  {
+    object_writer r(out);
+    r.str("name", m.rink.name).num("straight_m", m.rink.straight_m).num("inner_radius_m", m.rink.inner_radius_m)
+        .num("lane_width_m", m.rink.lane_width_m).num("lap_m", m.rink.lap_m);
+  }
+  w.key("loops");
+  array(out, m.loops, [&](const loop_info& l) { object_writer(out).str("name", l.name).num("s_m", l.s_m); });
+  w.key("skaters");
+  array(out, m.skaters, [&](const skater_info& s) { object_writer(out).str("id", s.id).str("name", s.name); });
+}
+
+void write(std::string& out, const estimate& m) {
+  object_writer w(out);
+  w.str("type", "estimate").str("skater", m.skater).num("t", m.t).num("x", m.x).num("y", m.y).num("s", m.s)
+      .integer("lap", m.lap).num("distance_m", m.distance_m).num("speed", m.speed).num("vx", m.vx)
+      .num("vy", m.vy).num("heading", m.heading).num("sigma_pos", m.sigma_pos).num("sigma_speed", m.sigma_speed)
+      .str("source", source_name(m.src)).opt_num("stroke_rate_hz", m.stroke_rate_hz);
+}
+
+void write(std::string& out, const passing& m) {
+  object_writer w(out);
+  w.str("type", "passing");
+  w.key("skater");
+  if (m.skater) append_json_string(out, *m.skater);
+  else out += "null";
+  w.integer("transponder", m.transponder).str("loop", m.loop).str("decoder", m.decoder).num("t", m.t)
+      .integer("rtc_time_us", static_cast<std::int64_t>(m.rtc_time_us));
+  if (m.passing_number) w.integer("passing_number", *m.passing_number);
+}
+
+void write(std::string& out, const lap& m) {
+  object_writer(out).str("type", "lap").str("skater", m.skater).integer("lap", m.lap).num("lap_time", m.lap_time).num("t", m.t);
+}
+
+void write(std::string& out, const split& m) {
+  object_writer(out).str("type", "split").str("skater", m.skater).str("loop", m.loop).str("from_loop", m.from_loop)
+      .num("split_time", m.split_time).num("t", m.t);
+}
+
+void write(std::string& out, const status& m) {
+  object_writer w(out);
+  w.str("type", "status").num("t", m.t);
+  w.key("decoders");
+  array(out, m.decoders, [&](const decoder_status& d) {
+    object_writer(out).str("id", d.id).boolean("connected", d.connected).opt_num("clock_offset_s", d.clock_offset_s)
+        .opt_num("last_status", d.last_status).str("clock_source", d.clock_source);
+  });
+  w.key("devices");
+  array(out, m.devices, [&](const device_status& d) {
+    object_writer(out).str("device", d.device).str("skater", d.skater).num("rate_hz", d.rate_hz)
+        .num("last_seen", d.last_seen).opt_num("clock_offset_s", d.clock_offset_s);
+  });
+  w.key("unknown_devices");
+  array(out, m.unknown_devices, [&](const unknown_device& d) {
+    object_writer(out).str("device", d.device).num("last_seen", d.last_seen).integer("datagrams", static_cast<std::int64_t>(d.datagrams));
+  });
+}
+
+errc parse_subscribe(std::string_view text, subscribe& out) noexcept {
+  try {
+    const auto doc = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
+    if (doc.is_discarded() || !doc.is_object()) return errc::bad_json;
+    auto type = doc.find("type");
+    if (type == doc.end() || !type->is_string() || *type != "subscribe") return errc::bad_value;
+    subscribe s;
+    if (auto it = doc.find("skaters"); it != doc.end()) {
+      if (it->is_string() && *it == "*") {
+        s.all_skaters = true;
+      } else if (it->is_array()) {
+        s.all_skaters = false;
+        for (const auto& id : *it) {
+          if (!id.is_string()) return errc::bad_value;
+          s.skaters.push_back(id.get<std::string>());
+        }
+      } else {
+        return errc::bad_value;
+      }
+    }
+    if (auto it = doc.find("rate_hz"); it != doc.end()) {
+      if (!it->is_number()) return errc::bad_value;
+      const double r = it->get<double>();
+      if (!(r == 0 || (r >= 1 && r <= 100))) return errc::bad_value;
+      s.rate_hz = r;
+    }
+    out = std::move(s);
+    return errc::ok;
+  } catch (...) {
+    return errc::bad_value;
+  }
+}
+
+}  // namespace rinknav::protocol::msg

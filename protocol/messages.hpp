@@ -1,0 +1,133 @@
+#pragma once
+/// The rinknav JSON messages a server sends to dashboards (one WebSocket text frame each) and
+/// the one a client sends (subscribe). Documented in README.md, one JSON Schema per message
+/// in schemas/. Numbers are always finite: a non-finite value is a bug upstream, and the
+/// writer emits 0 for it rather than invalid JSON.
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "protocol/errc.hpp"
+
+namespace rinknav::protocol::msg {
+
+inline constexpr int protocol_version = 1;
+
+struct rink_info {
+  std::string name;
+  double straight_m = 0;
+  double inner_radius_m = 0;
+  double lane_width_m = 0;
+  double lap_m = 0;
+};
+struct loop_info {
+  std::string name;
+  double s_m = 0;
+};
+struct skater_info {
+  std::string id;
+  std::string name;
+};
+
+struct hello {
+  std::string server;
+  rink_info rink;
+  std::vector<loop_info> loops;
+  std::vector<skater_info> skaters;
+};
+
+/// Where an estimate's information comes from.
+enum class source : std::uint8_t { fused, loops, imu };
+std::string_view source_name(source s) noexcept;
+
+struct estimate {
+  std::string_view skater;
+  double t = 0;            ///< UTC epoch s of the state
+  double x = 0, y = 0;     ///< m, rink frame
+  double s = 0;            ///< station, m in [0, lap)
+  std::int64_t lap = 0;    ///< completed laps
+  double distance_m = 0;   ///< along the skater's own path since session start
+  double speed = 0;        ///< m/s
+  double vx = 0, vy = 0;   ///< m/s, rink frame
+  double heading = 0;      ///< rad, rink frame, 0 = +x
+  double sigma_pos = 0;    ///< m, 1σ
+  double sigma_speed = 0;  ///< m/s, 1σ
+  source src = source::loops;
+  std::optional<double> stroke_rate_hz;
+};
+
+struct passing {
+  std::optional<std::string> skater;  ///< null when no skater has the transponder
+  std::uint32_t transponder = 0;
+  std::string loop;
+  std::string decoder;
+  double t = 0;                  ///< UTC epoch s of the crossing (decoder clock aligned)
+  std::uint64_t rtc_time_us = 0; ///< decoder clock as sent
+  std::optional<std::uint32_t> passing_number;
+};
+
+struct lap {
+  std::string skater;
+  std::int64_t lap = 0;
+  double lap_time = 0;  ///< s, from decoder-time differences
+  double t = 0;
+};
+
+struct split {
+  std::string skater;
+  std::string loop;       ///< loop reached
+  std::string from_loop;  ///< previous loop
+  double split_time = 0;  ///< s since the previous loop, decoder-time difference
+  double t = 0;
+};
+
+struct decoder_status {
+  std::string id;
+  bool connected = false;
+  std::optional<double> clock_offset_s;  ///< decoder RTC − UTC
+  std::optional<double> last_status;     ///< UTC epoch s of the last STATUS record
+  std::string clock_source;              ///< "get_time" | "config" | "arrival" | "none"
+};
+struct device_status {
+  std::string device;
+  std::string skater;
+  double rate_hz = 0;
+  double last_seen = 0;
+  std::optional<double> clock_offset_s;  ///< server UTC − phone sensor clock
+};
+struct unknown_device {
+  std::string device;
+  double last_seen = 0;
+  std::uint64_t datagrams = 0;
+};
+struct status {
+  double t = 0;
+  std::vector<decoder_status> decoders;
+  std::vector<device_status> devices;
+  std::vector<unknown_device> unknown_devices;
+};
+
+void write(std::string& out, const hello& m);
+void write(std::string& out, const estimate& m);
+void write(std::string& out, const passing& m);
+void write(std::string& out, const lap& m);
+void write(std::string& out, const split& m);
+void write(std::string& out, const status& m);
+
+/// `{"type":"subscribe","skaters":"*"|["id",...],"rate_hz":N}`; rate 0 = every filter step.
+struct subscribe {
+  bool all_skaters = true;
+  std::vector<std::string> skaters;
+  double rate_hz = 10;
+};
+/// Parses a client message; bad_json, or bad_value naming nothing more (it is logged).
+errc parse_subscribe(std::string_view text, subscribe& out) noexcept;
+
+/// Appends `s` as a JSON string literal (quotes and escapes).
+void append_json_string(std::string& out, std::string_view s);
+/// Appends a finite double in shortest round-trip form (0 if not finite).
+void append_json_number(std::string& out, double v);
+
+}  // namespace rinknav::protocol::msg

@@ -1,0 +1,1 @@
+# server/ is filled by the daemon issue.

@@ -1,0 +1,30 @@
+find_package(Catch2 2 REQUIRED)
+include(Catch)
+
+# One Catch2 executable per area (STYLE.md §15); data and schema folders passed as defines so
+# the tests run from any working directory and never need ../shared.
+function(rinknav_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE
+    RINKNAV_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
+    RINKNAV_SCHEMA_DIR="${PROJECT_SOURCE_DIR}/protocol/schemas"
+    RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    RINKNAV_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  target_link_libraries(${name} PRIVATE ${T_LIBS} nlohmann_json::nlohmann_json Catch2::Catch2WithMain)
+  catch_discover_tests(${name} TEST_PREFIX "${name}: ")
+endfunction()
+
+rinknav_test(test_protocol
+  SOURCES protocol/test_p3.cpp protocol/test_imu.cpp protocol/test_ammc.cpp protocol/test_messages.cpp
+  LIBS rinknav_protocol)
+rinknav_test(test_config SOURCES config/test_config.cpp LIBS rinknav_config)
+
+# Golden files: rinknav-decode over each capture must print exactly the reviewed .chk output.
+foreach(golden ambp3client/amb-short.out AMB_RC_Lap_Timer/session-2026-05-05.bin DISPEL/example.json)
+  add_test(NAME "golden: ${golden}"
+    COMMAND ${CMAKE_COMMAND} -DDECODE=$<TARGET_FILE:rinknav-decode>
+      -DINPUT=${CMAKE_CURRENT_SOURCE_DIR}/data/${golden} -DEXPECTED=${CMAKE_CURRENT_SOURCE_DIR}/data/${golden}.chk
+      -P ${CMAKE_CURRENT_SOURCE_DIR}/support/golden.cmake)
+endforeach()

@@ -1,0 +1,87 @@
+#include "config/config.hpp"
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include "support/schema_check.hpp"
+
+using namespace rinknav;
+
+namespace {
+/// Parses a config and returns the error line ("" if it was accepted).
+std::string error_of(const nlohmann::json& j) {
+  std::string err;
+  auto c = config::parse(j.dump(), err);
+  return c ? "" : err;
+}
+nlohmann::json base() {
+  return nlohmann::json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 3.0, "decoder": "d1"}],
+    "decoders": [{"id": "d1", "host": "127.0.0.1", "port": 5403, "decoder_id": 786640}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 102758186, "imu_device": "ada-iphone"},
+                {"id": "s2", "name": "Bo", "transponder": 5}],
+    "record_dir": "sessions"})");
+}
+}  // namespace
+
+TEST_CASE("The shipped Sørmarka config loads", "[config]") {
+  std::string err;
+  auto c = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  INFO(err);
+  REQUIRE(c);
+  CHECK(c->rink.name == "Sørmarka Arena");
+  CHECK(c->loops.size() == 5);
+  CHECK(c->loops[3].name == "mid north curve");
+  // The mid-curve loop sits at the apex of the first curve: straight + quarter lap of the curve.
+  CHECK_THAT(c->loops[3].s_m, Catch::Matchers::WithinAbs(110.43 + 3.14159265 * 26.5 / 2, 0.01));
+  CHECK_THAT(config::lap_length_m(c->rink), Catch::Matchers::WithinAbs(387.36, 0.01));
+}
+
+TEST_CASE("Config defaults and values", "[config]") {
+  std::string err;
+  auto c = config::parse(base().dump(), err);
+  REQUIRE(c);
+  CHECK(c->listen.http.port == 0);
+  CHECK(c->decoders[0].port == 5403);
+  CHECK(c->decoders[0].decoder_id == 786640u);
+  CHECK(c->skaters[1].name == "Bo");
+  CHECK_FALSE(c->skaters[1].imu_device);
+  auto minimal = config::parse(R"({})", err);
+  REQUIRE(minimal);
+  CHECK(minimal->listen.imu_udp.port == 56204);
+  CHECK(minimal->record_dir == "sessions");
+}
+
+TEST_CASE("Config errors name the JSON path and why", "[config]") {
+  struct row { const char* change; std::function<void(nlohmann::json&)> edit; std::string error; };
+  std::vector<row> table = {
+      {"string transponder", [](auto& j) { j["skaters"][1]["transponder"] = "5"; }, "config: skaters[1].transponder: expected an integer"},
+      {"negative transponder", [](auto& j) { j["skaters"][1]["transponder"] = -5; }, "config: skaters[1].transponder: must not be negative"},
+      {"typo", [](auto& j) { j["skaters"][0]["transpondr"] = 1; }, "config: skaters[0].transpondr: unknown key"},
+      {"top-level typo", [](auto& j) { j["record_directory"] = "x"; }, "config: record_directory: unknown key"},
+      {"bad endpoint", [](auto& j) { j["listen"]["http"] = "8080"; }, "config: listen.http: expected \"HOST:PORT\" (got \"8080\")"},
+      {"loop off the lap", [](auto& j) { j["loops"][0]["s_m"] = 500; }, "config: loops[0].s_m: must be between 0 and 387.364 (got 500)"},
+      {"unknown decoder", [](auto& j) { j["loops"][0]["decoder"] = "d9"; }, "config: loops[0].decoder: no decoder with id \"d9\""},
+      {"radius type", [](auto& j) { j["rink"]["inner_radius_m"] = "26"; }, "config: rink.inner_radius_m: expected a number"},
+      {"duplicate skater", [](auto& j) { j["skaters"][1]["id"] = "s1"; }, "config: skaters[1].id: duplicate skater id \"s1\""},
+      {"duplicate transponder", [](auto& j) { j["skaters"][1]["transponder"] = 102758186; }, "config: skaters[1].transponder: transponder already assigned"},
+      {"skater with nothing", [](auto& j) { j["skaters"][1].erase("transponder"); }, "config: skaters[1]: needs \"transponder\" and/or \"imu_device\""},
+      {"decoder with nothing", [](auto& j) { j["decoders"][0].erase("host"); j["decoders"][0].erase("decoder_id"); }, "config: decoders[0]: needs \"host\" (server dials it) or \"decoder_id\" (bridged records)"},
+      {"port range", [](auto& j) { j["decoders"][0]["port"] = 70000; }, "config: decoders[0].port: must be at most 65535"},
+      {"calibration scale", [](auto& j) { j["skaters"][0]["imu_calibration"] = {{"acc_scale", {1, 1, 3}}}; }, "config: skaters[0].imu_calibration.acc_scale: scale must be between 0.5 and 1.5"},
+      {"skaters not an array", [](auto& j) { j["skaters"] = 1; }, "config: skaters: expected an array"},
+  };
+  for (const auto& t : table) {
+    INFO(t.change);
+    auto j = base();
+    t.edit(j);
+    CHECK(error_of(j) == t.error);
+  }
+  std::string err;
+  CHECK_FALSE(config::parse("{\"listen\": ", err));
+  CHECK(err.rfind("config: (syntax): invalid JSON at byte", 0) == 0);
+  CHECK_FALSE(config::load("/nonexistent/rinknav.json", err));
+  CHECK(err == "config: /nonexistent/rinknav.json: cannot be read");
+}

@@ -1,0 +1,26 @@
+// libFuzzer target: the P3 stream splitter and record decoder must never crash, hang or read
+// out of bounds, whatever the bytes.
+#include <cstddef>
+#include <cstdint>
+
+#include "protocol/p3.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  namespace p3 = rinknav::protocol::p3;
+  p3::stream_splitter sp;
+  std::span<const std::uint8_t> in(data, size);
+  // Feed in two uneven halves so partial-record state is exercised too.
+  for (auto part : {in.first(size / 3), in.subspan(size / 3)}) {
+    while (!part.empty()) {
+      rinknav::protocol::errc st;
+      part = part.subspan(sp.put(part, st));
+      if (st == rinknav::protocol::errc::need_more) break;
+      if (st != rinknav::protocol::errc::ok) continue;
+      p3::record rec;
+      (void)p3::decode(sp.record(), rec);
+    }
+  }
+  p3::record rec;
+  (void)p3::decode(in, rec);  // direct decode of arbitrary "unescaped" bytes
+  return 0;
+}

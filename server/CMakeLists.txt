@@ -1,1 +1,15 @@
-# server/ is filled by the daemon issue.
+add_subdirectory(fusion)
+
+# Daemon logic without network I/O: routing, alignment, laps, recording (testable, replayable).
+add_library(rinknav_core STATIC core/hub.cpp core/skater_pipeline.cpp core/recorder.cpp)
+target_include_directories(rinknav_core PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(rinknav_core PUBLIC rinknav_fusion rinknav_protocol rinknav_config spdlog::spdlog)
+
+# Network shell (Asio; Beast only in net/http_server.cpp) and the daemon.
+add_library(rinknav_net STATIC net/daemon.cpp net/http_server.cpp)
+target_include_directories(rinknav_net PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(rinknav_net PUBLIC rinknav_core Boost::headers Threads::Threads)
+
+add_executable(rinknavd main.cpp)
+target_compile_definitions(rinknavd PRIVATE RINKNAV_DASHBOARD_DIR="${PROJECT_SOURCE_DIR}/clients/dashboard")
+target_link_libraries(rinknavd PRIVATE rinknav_net)

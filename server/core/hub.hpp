@@ -1,0 +1,157 @@
+#pragma once
+/// The daemon's state and logic without any I/O library: every raw input enters here with its
+/// receive time and source; it is recorded, parsed, aligned, routed to the skater pipelines,
+/// and the resulting messages leave through `outputs`. Live mode and replay drive the same
+/// hub, so the same input gives the same output. Time comes only from the arguments.
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <optional>
+#include <set>
+#include <span>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "config/config.hpp"
+#include "protocol/imu.hpp"
+#include "protocol/p3.hpp"
+#include "server/core/recorder.hpp"
+#include "server/core/skater_pipeline.hpp"
+#include "server/fusion/clock_sync.hpp"
+#include "server/fusion/track.hpp"
+
+namespace rinknav::core {
+
+enum class message_kind { estimate, passing, lap, split, status };
+
+/// Where the hub's results go (the network layer, or stdout in replay).
+struct outputs {
+  virtual ~outputs() = default;
+  /// A serialised message; `skater` is the skater id for estimates (empty otherwise).
+  virtual void publish(message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) = 0;
+  /// Bytes to send back on a TCP source (GET_TIME, RESEND). May be dropped if it is gone.
+  virtual void send_to(const std::string& source, std::vector<std::uint8_t> bytes) = 0;
+};
+
+class hub {
+ public:
+  /// `rec` may be null (replay). `live` makes the hub schedule GET_TIME requests itself; in
+  /// replay the recorded "tx" events stand for them.
+  hub(const config::config& cfg, outputs& out, recorder* rec, bool live);
+
+  void on_udp(std::int64_t now_us, const std::string& source, std::span<const std::uint8_t> datagram);
+  /// A TCP link opened: `source` is "decoder:ID" (dialed) or "bridge:IP:PORT" (accepted).
+  void on_tcp_open(std::int64_t now_us, const std::string& source);
+  void on_tcp_data(std::int64_t now_us, const std::string& source, std::span<const std::uint8_t> bytes);
+  void on_tcp_close(std::int64_t now_us, const std::string& source);
+  /// Brings time forward: loops-only estimates on 100 ms ticks, status every 2 s, GET_TIME
+  /// every 10 s (live), expiry of unknown devices, recording flush.
+  void advance_to(std::int64_t now_us);
+
+  std::string hello_json() const;
+  std::string metrics_text() const;
+  void set_ws_clients(std::size_t n) noexcept { ws_clients_ = n; }
+  void add_queue_drops(std::uint64_t n) noexcept { queue_drops_ += n; }
+  /// Replays a session file through this hub; returns false if it cannot be read.
+  bool replay(const std::string& path, double speed, std::size_t& bad_lines);
+
+ private:
+  struct skater {
+    const config::skater_config* cfg;
+    std::unique_ptr<skater_pipeline> pipeline;
+    protocol::imu_dedup dedup;
+    std::optional<fusion::phone_clock> clock;
+    std::array<double, 3> last_rate_rad_s{0, 0, 0};
+    bool has_rate = false;
+    std::int64_t laps = 0;
+    std::optional<std::uint64_t> finish_rtc_us;  ///< last passing at the finish loop (decoder time)
+    std::optional<std::size_t> last_loop;
+    std::optional<std::int64_t> last_loop_utc_us;
+    std::optional<std::int64_t> last_published_us;
+    std::int64_t origin_distance_m_set = 0;
+    double origin_distance_m = 0;
+    // device stats
+    std::int64_t last_seen_us = 0;
+    double rate_hz = 0;
+    std::int64_t rate_window_start_us = 0;
+    std::uint32_t rate_window_count = 0;
+    bool arrival_clock_only = false;
+  };
+  struct decoder {
+    const config::decoder_config* cfg;
+    std::optional<std::size_t> loop;  ///< index in cfg.loops
+    fusion::decoder_clock clock;
+    bool connected = false;
+    std::optional<std::int64_t> last_status_us;
+    std::optional<std::uint32_t> last_passing_number;
+    std::deque<std::uint32_t> recent_numbers;  ///< for "once" across RESEND
+    std::set<std::uint32_t> recent_set;
+    std::string link;  ///< source that last carried its records
+  };
+  struct tcp_source {
+    enum class mode { unknown, p3, ammc } kind = mode::unknown;
+    protocol::p3::stream_splitter splitter;
+    std::string line;  ///< AMMC text line buffer
+    std::optional<std::int64_t> get_time_sent_us;
+    std::int64_t next_get_time_us = 0;
+    decoder* dialed = nullptr;  ///< set for "decoder:ID" sources
+    bool is_bridge = false;
+  };
+  struct udp_source {
+    protocol::sensorlog_csv_parser csv;
+    bool warned_header = false;
+  };
+  struct unknown_device {
+    std::int64_t last_seen_us = 0;
+    std::uint64_t datagrams = 0;
+  };
+
+  void record(std::int64_t t, std::string_view ev, const std::string& src, std::span<const std::uint8_t> b);
+  void handle_imu(std::int64_t now_us, const std::string& source, protocol::imu_sample& s);
+  void handle_p3(std::int64_t now_us, const std::string& source, tcp_source& ts, const protocol::p3::record& r);
+  void handle_ammc_line(std::int64_t now_us, const std::string& source, std::string_view line);
+  void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
+                      std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
+  void publish_estimate(skater& sk, std::int64_t t_us);
+  void publish_status(std::int64_t now_us);
+  void count_rejected(const std::string& port, std::string_view reason);
+  void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);
+  decoder* decoder_by_p3_id(std::uint32_t id);
+
+  const config::config& cfg_;
+  outputs& out_;
+  recorder* rec_;
+  bool live_;
+  fusion::track track_;
+  std::vector<skater> skaters_;
+  std::vector<decoder> decoders_;
+  std::unordered_map<std::string, std::size_t> skater_by_device_;
+  std::unordered_map<std::uint32_t, std::size_t> skater_by_transponder_;
+  std::map<std::string, tcp_source> tcp_;
+  std::unordered_map<std::string, udp_source> udp_;
+  std::map<std::string, unknown_device> unknown_devices_;
+  std::int64_t now_us_ = 0;
+  std::int64_t next_tick_us_ = 0, next_status_us_ = 0, next_flush_us_ = 0;
+  std::string scratch_;
+
+  // metrics
+  std::map<std::string, std::uint64_t> imu_samples_;        ///< by device
+  std::map<std::string, std::uint64_t> imu_dropped_;        ///< by reason
+  std::map<std::string, std::uint64_t> passings_;           ///< by decoder id
+  std::map<std::pair<std::string, std::string>, std::uint64_t> rejected_;  ///< (port, reason)
+  std::map<std::string, std::uint64_t> passing_outcomes_;   ///< accepted/gated/too_old/...
+  std::size_t ws_clients_ = 0;
+  std::uint64_t queue_drops_ = 0;
+  double filter_step_seconds_sum_ = 0;
+  std::uint64_t filter_steps_ = 0;
+
+ public:
+  /// Monotonic processing-time source for the filter-step metric (set by the daemon; the hub
+  /// never reads a clock itself). Null in replay.
+  std::function<double()> cpu_seconds;
+};
+
+}  // namespace rinknav::core

@@ -1,0 +1,33 @@
+#pragma once
+/// Rink geometry in the rink frame (README "Rink frame"): station along the measurement line
+/// (0.5 m outside the inner edge) to position, heading and curvature.
+#include "config/config.hpp"
+
+namespace rinknav::fusion {
+
+struct track_point {
+  double x_m = 0, y_m = 0;
+  double heading_rad = 0;  ///< direction of skating, rink frame, 0 = +x
+  bool in_curve = false;
+};
+
+class track {
+ public:
+  explicit track(const config::rink_config& rink);
+  double lap_m() const noexcept { return lap_m_; }
+  double line_radius_m() const noexcept { return line_radius_m_; }
+  double straight_m() const noexcept { return straight_m_; }
+  /// Wraps any station (unwrapped distance) into [0, lap).
+  double wrap(double s_m) const noexcept;
+  /// Point on the measurement line, moved `lateral_m` outward (toward the outer lane).
+  track_point at(double s_m, double lateral_m = 0) const noexcept;
+  /// True if station s lies in a curve at least `margin_m` from either end of it.
+  bool in_curve(double s_m, double margin_m = 0) const noexcept;
+  /// Signed shortest difference a − b on the lap circle, in (−lap/2, lap/2].
+  double circular_diff(double a_m, double b_m) const noexcept;
+
+ private:
+  double straight_m_, line_radius_m_, lap_m_, curve_m_;
+};
+
+}  // namespace rinknav::fusion

@@ -1,0 +1,50 @@
+#pragma once
+/// A first honest filter on the track: state = [distance along the measurement line d (m,
+/// unwrapped), station rate v (m/s)], constant-velocity model with white acceleration noise.
+/// Loops are lines across the track at a station (passings fuse d modulo the lap); the curve
+/// yaw rate gives v = |ω|·R_line. Driven only by the times it is given; copyable for rewind.
+#include <cstdint>
+#include <Eigen/Dense>
+
+#include "server/fusion/track.hpp"
+
+namespace rinknav::fusion {
+
+struct track_filter_params {
+  double accel_noise_mps2 = 1.2;       ///< process noise: how fast speed may change (skating strokes, starts)
+  double passing_sigma_m = 0.35;       ///< ankle ±0.3 m from the body along the track
+  double gate_sigma = 4.0;             ///< innovation gate in σ
+  double gate_min_m = 10.0;            ///< never reject a passing closer than this
+  double initial_speed_sigma_mps = 8;  ///< speed unknown at the first passing
+};
+
+class track_filter {
+ public:
+  track_filter(const track& t, track_filter_params p = {}) : track_(&t), params_(p) {}
+  bool initialized() const noexcept { return initialized_; }
+  /// Starts the state at a passing of a loop at station s.
+  void init(std::int64_t t_us, double s_m) noexcept;
+  /// Moves the state to time t (no-op for t before the state time).
+  void predict_to(std::int64_t t_us) noexcept;
+  /// Fuses "crossed the line at station s at time t". Returns false if gated out.
+  bool fuse_passing(std::int64_t t_us, double s_m, double sigma_m) noexcept;
+  /// Fuses a measured station rate (from the curve yaw rate).
+  void fuse_speed(std::int64_t t_us, double v_mps, double sigma_mps) noexcept;
+
+  std::int64_t time_us() const noexcept { return t_us_; }
+  double distance_m() const noexcept { return x_(0); }
+  double speed_mps() const noexcept { return x_(1); }
+  double sigma_pos_m() const noexcept { return std::sqrt(std::max(0.0, P_(0, 0))); }
+  double sigma_speed_mps() const noexcept { return std::sqrt(std::max(0.0, P_(1, 1))); }
+
+ private:
+  void update(double innovation, const Eigen::RowVector2d& H, double r) noexcept;
+  const track* track_;
+  track_filter_params params_;
+  bool initialized_ = false;
+  std::int64_t t_us_ = 0;
+  Eigen::Vector2d x_ = Eigen::Vector2d::Zero();
+  Eigen::Matrix2d P_ = Eigen::Matrix2d::Identity();
+};
+
+}  // namespace rinknav::fusion

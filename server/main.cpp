@@ -1,0 +1,74 @@
+/// rinknavd: the live fusion daemon, or (--replay) the same pipeline over a recording.
+#include <spdlog/spdlog.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+
+#include <cstdio>
+#include <iostream>
+#include <string>
+
+#include "config/config.hpp"
+#include "server/core/hub.hpp"
+#include "server/net/daemon.hpp"
+
+namespace {
+
+int usage(int code) {
+  std::cerr << "usage: rinknavd --config FILE [--log-level trace|debug|info|warn|error] [--www DIR] [--port-file FILE]\n"
+               "       rinknavd --config FILE --replay SESSION [--speed X]   (X = 0: as fast as possible)\n";
+  return code;
+}
+
+/// Replay output: the same messages as JSON lines on stdout.
+struct stdout_outputs final : rinknav::core::outputs {
+  void publish(rinknav::core::message_kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    std::fwrite(json->data(), 1, json->size(), stdout);
+    std::fputc('\n', stdout);
+  }
+  void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string config_path, replay, level = "info", port_file, www = RINKNAV_DASHBOARD_DIR;
+  double speed = 0;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) { std::exit(usage(2)); }
+      return argv[++i];
+    };
+    if (a == "--config") config_path = value();
+    else if (a == "--replay") replay = value();
+    else if (a == "--speed") speed = std::stod(value());
+    else if (a == "--log-level") level = value();
+    else if (a == "--www") www = value();
+    else if (a == "--port-file") port_file = value();
+    else if (a == "-h" || a == "--help") return usage(0);
+    else return usage(2);
+  }
+  if (config_path.empty()) return usage(2);
+  // Logs go to stderr: in replay, stdout carries the messages.
+  auto logger = spdlog::stderr_color_mt("rinknavd");
+  spdlog::set_default_logger(logger);
+  spdlog::set_level(spdlog::level::from_str(level));
+  std::string error;
+  auto cfg = rinknav::config::load(config_path, error);
+  if (!cfg) {
+    std::cerr << error << "\n";
+    return 2;
+  }
+  if (!replay.empty()) {
+    stdout_outputs out;
+    rinknav::core::hub h(*cfg, out, nullptr, false);
+    std::size_t bad = 0;
+    if (!h.replay(replay, speed, bad)) {
+      std::cerr << "rinknavd: cannot read " << replay << "\n";
+      return 1;
+    }
+    if (bad) spdlog::warn("{} malformed lines in {} skipped", bad, replay);
+    std::fflush(stdout);
+    return 0;
+  }
+  return rinknav::net::run_daemon(*cfg, {www, port_file});
+}

@@ -1,0 +1,250 @@
+#include "server/net/daemon.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <array>
+#include <deque>
+#include <fstream>
+#include <map>
+
+#include "server/core/hub.hpp"
+#include "server/core/recorder.hpp"
+#include "server/net/http_server.hpp"
+#include "server/net/net.hpp"
+
+namespace rinknav::net {
+
+namespace {
+
+std::string source_name(std::string_view kind, const asio::ip::address& a, std::uint16_t port) {
+  return std::string(kind) + ":" + a.to_string() + ":" + std::to_string(port);
+}
+
+tcp::endpoint resolve(asio::io_context& ioc, const config::endpoint& ep) {
+  tcp::resolver r(ioc);
+  return *r.resolve(ep.host, std::to_string(ep.port)).begin();
+}
+
+/// A TCP link the hub may send requests on (GET_TIME, RESEND): serialised writes.
+struct tcp_link : std::enable_shared_from_this<tcp_link> {
+  explicit tcp_link(tcp::socket s) : socket(std::move(s)) {}
+  tcp::socket socket;
+  std::deque<std::vector<std::uint8_t>> out;
+  bool writing = false;
+  void send(std::vector<std::uint8_t> bytes) {
+    if (out.size() > 64) return;  // a link that does not drain gets no more requests
+    out.push_back(std::move(bytes));
+    if (!writing) write_next();
+  }
+  void write_next() {
+    if (out.empty()) { writing = false; return; }
+    writing = true;
+    asio::async_write(socket, asio::buffer(out.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
+      self->out.pop_front();
+      if (ec) { self->out.clear(); self->writing = false; return; }
+      self->write_next();
+    });
+  }
+};
+
+class daemon final : public core::outputs {
+ public:
+  daemon(const config::config& cfg, const daemon_options& opt)
+      : cfg_(cfg), opt_(opt), signals_(ioc_, SIGINT, SIGTERM), tick_(ioc_) {}
+
+  int run() {
+    recorder_ = std::make_unique<core::recorder>(cfg_.record_dir, utc_now_us());
+    if (!recorder_->ok()) {
+      spdlog::error("cannot write recordings to {} (record_dir)", recorder_->path());
+      return 1;
+    }
+    hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
+    hub_->cpu_seconds = [] {
+      return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    };
+    try {
+      udp_.emplace(ioc_, udp::endpoint(asio::ip::make_address(cfg_.listen.imu_udp.host), cfg_.listen.imu_udp.port));
+      // Phones burst after Wi-Fi stalls: a large receive buffer keeps those datagrams.
+      udp_->set_option(asio::socket_base::receive_buffer_size(4 * 1024 * 1024));
+      bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
+      http_ = std::make_unique<http_server>(ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
+                                            http_server::handlers{[this] { return hub_->hello_json(); },
+                                                                  [this] { return hub_->metrics_text(); },
+                                                                  [this](std::size_t n) { hub_->set_ws_clients(n); },
+                                                                  [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
+    } catch (const std::exception& e) {
+      spdlog::error("cannot listen: {}", e.what());
+      return 1;
+    }
+    spdlog::info("rinknavd {}: rink \"{}\", {} loops, {} decoders, {} skaters; recording to {}", RINKNAV_VERSION,
+                 cfg_.rink.name, cfg_.loops.size(), cfg_.decoders.size(), cfg_.skaters.size(), recorder_->path());
+    spdlog::info("listening: http/ws {}:{}, imu udp {}:{}, bridge tcp {}:{}", cfg_.listen.http.host, http_->port(),
+                 cfg_.listen.imu_udp.host, udp_->local_endpoint().port(), cfg_.listen.bridge_tcp.host, bridge_->local_endpoint().port());
+    if (!opt_.port_file.empty()) {
+      std::ofstream pf(opt_.port_file + ".tmp");
+      pf << "{\"http\":" << http_->port() << ",\"imu_udp\":" << udp_->local_endpoint().port()
+         << ",\"bridge_tcp\":" << bridge_->local_endpoint().port() << ",\"recording\":\"" << recorder_->path() << "\"}\n";
+      pf.close();
+      std::rename((opt_.port_file + ".tmp").c_str(), opt_.port_file.c_str());  // readers never see half a file
+    }
+    spawn(udp_loop());
+    spawn(bridge_accept_loop());
+    for (const auto& d : cfg_.decoders)
+      if (d.host) spawn(decoder_loop(d));
+    spawn(tick_loop());
+    signals_.async_wait([this](boost::system::error_code ec, int sig) {
+      if (ec) return;
+      spdlog::info("signal {}: stopping", sig);
+      stop();
+    });
+    ioc_.run();
+    recorder_->flush();
+    spdlog::info("stopped; recording {}", recorder_->path());
+    return 0;
+  }
+
+  void publish(core::message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) override {
+    http_->broadcast(kind, skater, json);
+  }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
+    auto it = links_.find(source);
+    if (it != links_.end()) it->second->send(std::move(bytes));
+  }
+
+ private:
+  void stop() {
+    stopping_ = true;
+    boost::system::error_code ec;
+    if (udp_) udp_->close(ec);
+    if (bridge_) bridge_->close(ec);
+    tick_.cancel();
+    for (auto& [_, l] : links_) l->socket.close(ec);
+    for (auto* t : backoff_timers_) t->cancel();
+    if (http_) http_->close();
+    recorder_->flush();
+    ioc_.stop();  // sessions still in flight are dropped; all inputs are already recorded
+  }
+
+  template <typename Awaitable>
+  void spawn(Awaitable&& a) {
+    asio::co_spawn(ioc_, std::forward<Awaitable>(a), [](std::exception_ptr e) {
+      if (!e) return;
+      try {
+        std::rethrow_exception(e);
+      } catch (const std::exception& ex) {
+        spdlog::error("task ended: {}", ex.what());
+      }
+    });
+  }
+
+  awaitable<void> udp_loop() {
+    // 64 KiB: the largest UDP payload; SensorLog records are ~2 KiB.
+    std::array<std::uint8_t, 65536> buf;
+    udp::endpoint from;
+    std::string source;
+    while (!stopping_) {
+      boost::system::error_code ec;
+      const auto n = co_await udp_->async_receive_from(asio::buffer(buf), from, asio::redirect_error(use_awaitable, ec));
+      if (ec) {
+        if (stopping_) co_return;
+        continue;
+      }
+      source.assign("udp:");
+      source += from.address().to_string();
+      source += ':';
+      source += std::to_string(from.port());
+      hub_->on_udp(utc_now_us(), source, {buf.data(), n});
+    }
+  }
+
+  awaitable<void> read_link(std::shared_ptr<tcp_link> link, std::string source) {
+    std::array<std::uint8_t, 4096> buf;
+    links_[source] = link;
+    hub_->on_tcp_open(utc_now_us(), source);
+    for (;;) {
+      boost::system::error_code ec;
+      const auto n = co_await link->socket.async_read_some(asio::buffer(buf), asio::redirect_error(use_awaitable, ec));
+      if (ec) break;
+      hub_->on_tcp_data(utc_now_us(), source, {buf.data(), n});
+    }
+    links_.erase(source);
+    if (!stopping_) hub_->on_tcp_close(utc_now_us(), source);
+  }
+
+  awaitable<void> bridge_accept_loop() {
+    while (!stopping_) {
+      boost::system::error_code ec;
+      tcp::socket s = co_await bridge_->async_accept(asio::redirect_error(use_awaitable, ec));
+      if (ec) {
+        if (stopping_) co_return;
+        continue;
+      }
+      const auto remote = s.remote_endpoint(ec);
+      if (ec) continue;
+      auto link = std::make_shared<tcp_link>(std::move(s));
+      spawn(read_link(link, source_name("bridge", remote.address(), remote.port())));
+    }
+  }
+
+  /// Dials a decoder (a TCP server on 5403 with at most 4 clients), reads until the link
+  /// drops, and redials with exponential backoff 0.5 s → 10 s (reset after a good link).
+  awaitable<void> decoder_loop(const config::decoder_config& d) {
+    asio::steady_timer backoff(ioc_);
+    backoff_timers_.push_back(&backoff);
+    auto delay = std::chrono::milliseconds(500);
+    const std::string source = "decoder:" + d.id;
+    while (!stopping_) {
+      boost::system::error_code ec;
+      tcp::resolver resolver(ioc_);
+      auto endpoints = co_await resolver.async_resolve(*d.host, std::to_string(d.port), asio::redirect_error(use_awaitable, ec));
+      if (!ec) {
+        tcp::socket s(ioc_);
+        co_await asio::async_connect(s, endpoints, asio::redirect_error(use_awaitable, ec));
+        if (!ec) {
+          s.set_option(tcp::no_delay(true), ec);
+          delay = std::chrono::milliseconds(500);
+          co_await read_link(std::make_shared<tcp_link>(std::move(s)), source);
+          if (stopping_) break;
+        }
+      }
+      if (ec && !stopping_) spdlog::debug("decoder {} ({}:{}): {}; retry in {} ms", d.id, *d.host, d.port, ec.message(), delay.count());
+      backoff.expires_after(delay);
+      co_await backoff.async_wait(asio::redirect_error(use_awaitable, ec));
+      delay = std::min(delay * 2, std::chrono::milliseconds(10000));
+    }
+    std::erase(backoff_timers_, &backoff);
+  }
+
+  awaitable<void> tick_loop() {
+    while (!stopping_) {
+      tick_.expires_after(std::chrono::milliseconds(50));
+      boost::system::error_code ec;
+      co_await tick_.async_wait(asio::redirect_error(use_awaitable, ec));
+      if (stopping_) co_return;
+      hub_->advance_to(utc_now_us());
+    }
+  }
+
+  const config::config& cfg_;
+  daemon_options opt_;
+  asio::io_context ioc_{1};
+  asio::signal_set signals_;
+  asio::steady_timer tick_;
+  std::optional<udp::socket> udp_;
+  std::optional<tcp::acceptor> bridge_;
+  std::unique_ptr<http_server> http_;
+  std::unique_ptr<core::recorder> recorder_;
+  std::unique_ptr<core::hub> hub_;
+  std::map<std::string, std::shared_ptr<tcp_link>> links_;
+  std::vector<asio::steady_timer*> backoff_timers_;
+  bool stopping_ = false;
+};
+
+}  // namespace
+
+int run_daemon(const config::config& cfg, const daemon_options& opt) {
+  daemon d(cfg, opt);
+  return d.run();
+}
+
+}  // namespace rinknav::net

@@ -1,0 +1,383 @@
+// The only translation unit with Beast (STYLE.md §9). One io_context thread runs everything,
+// so sessions need no strands; shared_ptr + weak_ptr keep lifetimes right (Beast chat-multi).
+#include "server/net/http_server.hpp"
+
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <spdlog/spdlog.h>
+
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "protocol/messages.hpp"
+
+namespace rinknav::net {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+
+namespace {
+
+constexpr std::size_t queue_soft_cap = 256;      ///< estimates beyond this replace older ones
+constexpr std::size_t queue_hard_cap = 4096;     ///< events beyond this: the client is gone
+constexpr auto stall_limit = std::chrono::seconds(10);
+
+std::string_view mime_type(std::string_view path) {
+  auto ext = path.substr(std::min(path.size(), path.rfind('.') == std::string_view::npos ? path.size() : path.rfind('.')));
+  if (ext == ".html" || ext == ".htm") return "text/html; charset=utf-8";
+  if (ext == ".css") return "text/css; charset=utf-8";
+  if (ext == ".js" || ext == ".mjs") return "application/javascript; charset=utf-8";
+  if (ext == ".json") return "application/json";
+  if (ext == ".svg") return "image/svg+xml";
+  if (ext == ".png") return "image/png";
+  if (ext == ".ico") return "image/x-icon";
+  if (ext == ".txt" || ext == ".md") return "text/plain; charset=utf-8";
+  return "application/octet-stream";
+}
+
+/// Percent-decodes a URL path; nullopt if malformed or if it decodes to a NUL.
+std::optional<std::string> url_decode(std::string_view in) {
+  std::string out;
+  for (std::size_t i = 0; i < in.size(); ++i) {
+    if (in[i] == '%') {
+      auto hex = [](char c) { return std::isxdigit(static_cast<unsigned char>(c)) ? (std::isdigit(static_cast<unsigned char>(c)) ? c - '0' : (c | 0x20) - 'a' + 10) : -1; };
+      if (i + 2 >= in.size()) return std::nullopt;
+      const int a = hex(in[i + 1]), b = hex(in[i + 2]);
+      if (a < 0 || b < 0) return std::nullopt;
+      const char c = static_cast<char>(a << 4 | b);
+      if (c == '\0') return std::nullopt;
+      out.push_back(c);
+      i += 2;
+    } else {
+      out.push_back(in[i]);
+    }
+  }
+  return out;
+}
+
+/// Maps a request target to a file under root, or nullopt if it would leave it.
+std::optional<std::filesystem::path> resolve_static(const std::string& root, std::string_view target) {
+  if (auto q = target.find('?'); q != std::string_view::npos) target = target.substr(0, q);
+  auto path = url_decode(target);
+  if (!path || path->empty() || path->front() != '/') return std::nullopt;
+  if (path->find('\\') != std::string::npos) return std::nullopt;
+  // No segment may be ".." (also after decoding: "%2e%2e"); "//x" would be absolute.
+  std::stringstream segments(*path);
+  std::string seg;
+  while (std::getline(segments, seg, '/'))
+    if (seg == ".." || seg == ".") return std::nullopt;
+  if (path->find("//") != std::string::npos) return std::nullopt;
+  if (path->back() == '/') *path += "index.html";
+  return std::filesystem::path(root) / path->substr(1);
+}
+
+}  // namespace
+
+class ws_session;
+
+struct http_server::impl : std::enable_shared_from_this<impl> {
+  asio::io_context& ioc;
+  tcp::acceptor acceptor;
+  std::string www;
+  handlers h;
+  std::set<ws_session*> sessions;
+  std::map<ws_session*, std::weak_ptr<ws_session>> weak;
+  bool closed = false;
+
+  impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh)
+      : ioc(io), acceptor(io, at), www(std::move(dir)), h(std::move(hh)) {}
+  awaitable<void> accept_loop();
+  void joined(const std::shared_ptr<ws_session>& s);
+  void left(ws_session* s);
+};
+
+/// One dashboard connection: a reader (subscribe requests), a writer draining a bounded
+/// queue (one pending write per stream, beast#147), and a stall watchdog.
+class ws_session : public std::enable_shared_from_this<ws_session> {
+ public:
+  ws_session(tcp::socket socket, std::shared_ptr<http_server::impl> server)
+      : ws_(std::move(socket)), server_(std::move(server)), wake_(ws_.get_executor()), watchdog_(ws_.get_executor()) {
+    wake_.expires_at(std::chrono::steady_clock::time_point::max());
+  }
+
+  awaitable<void> run(http::request<http::string_body> req) {
+    auto self = shared_from_this();
+    ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    beast::error_code ec;
+    co_await ws_.async_accept(req, asio::redirect_error(use_awaitable, ec));
+    if (ec) co_return;
+    server_->joined(self);
+    enqueue_event(std::make_shared<const std::string>(server_->h.hello()));
+    asio::co_spawn(ws_.get_executor(), [self] { return self->writer(); }, asio::detached);
+    asio::co_spawn(ws_.get_executor(), [self] { return self->watchdog(); }, asio::detached);
+    co_await reader();
+    close();
+  }
+
+  /// Subscription filter and rate limit, then the bounded queue.
+  void offer(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json) {
+    if (closed_) return;
+    if (kind != core::message_kind::estimate) {
+      enqueue_event(json);
+      return;
+    }
+    if (!sub_.all_skaters && std::find(sub_.skaters.begin(), sub_.skaters.end(), skater) == sub_.skaters.end()) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (sub_.rate_hz > 0) {
+      auto& last = last_sent_[skater];
+      if (now - last < std::chrono::duration<double>(1.0 / sub_.rate_hz) * 0.95) return;
+      last = now;
+    }
+    // Full: a newer estimate replaces the oldest queued one of the same skater.
+    if (queue_.size() >= queue_soft_cap) {
+      for (auto& e : queue_) {
+        if (e.is_estimate && e.skater == skater) {
+          e.json = json;
+          ++dropped_;
+          server_->h.on_drops(1);
+          return;
+        }
+      }
+      for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+        if (it->is_estimate) {
+          queue_.erase(it);
+          ++dropped_;
+          server_->h.on_drops(1);
+          break;
+        }
+      }
+    }
+    queue_.push_back({true, skater, json});
+    wake_.cancel_one();
+  }
+
+  void close() {
+    if (closed_) return;
+    closed_ = true;
+    wake_.cancel();
+    watchdog_.cancel();
+    beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().close(ec);
+    server_->left(this);
+  }
+
+ private:
+  struct entry {
+    bool is_estimate;
+    std::string skater;
+    std::shared_ptr<const std::string> json;
+  };
+
+  void enqueue_event(const std::shared_ptr<const std::string>& json) {
+    if (queue_.size() >= queue_hard_cap) {
+      spdlog::warn("websocket client: {} messages queued, closing it", queue_.size());
+      close();
+      return;
+    }
+    queue_.push_back({false, {}, json});
+    wake_.cancel_one();
+  }
+
+  awaitable<void> reader() {
+    beast::flat_buffer buffer;
+    for (;;) {
+      beast::error_code ec;
+      buffer.clear();
+      co_await ws_.async_read(buffer, asio::redirect_error(use_awaitable, ec));
+      if (ec) co_return;
+      const auto text = beast::buffers_to_string(buffer.data());
+      protocol::msg::subscribe s;
+      if (protocol::msg::parse_subscribe(text, s) == protocol::errc::ok) {
+        sub_ = std::move(s);
+        last_sent_.clear();
+      } else {
+        spdlog::info("websocket client sent an unusable message ({} bytes), ignored", text.size());
+      }
+    }
+  }
+
+  awaitable<void> writer() {
+    auto self = shared_from_this();
+    while (!closed_) {
+      if (queue_.empty()) {
+        beast::error_code ec;
+        co_await wake_.async_wait(asio::redirect_error(use_awaitable, ec));
+        continue;
+      }
+      auto msg = queue_.front().json;
+      queue_.pop_front();
+      beast::error_code ec;
+      ws_.text(true);
+      co_await ws_.async_write(asio::buffer(*msg), asio::redirect_error(use_awaitable, ec));
+      if (ec) {
+        close();
+        co_return;
+      }
+      last_write_done_ = std::chrono::steady_clock::now();
+    }
+  }
+
+  /// A client that has had data waiting for 10 s without a write completing is closed, so a
+  /// stalled tablet cannot hold memory or a socket.
+  awaitable<void> watchdog() {
+    auto self = shared_from_this();
+    while (!closed_) {
+      watchdog_.expires_after(std::chrono::seconds(1));
+      beast::error_code ec;
+      co_await watchdog_.async_wait(asio::redirect_error(use_awaitable, ec));
+      if (closed_) co_return;
+      if (!queue_.empty() && std::chrono::steady_clock::now() - last_write_done_ > stall_limit) {
+        spdlog::warn("websocket client stalled for {} s, closing it", stall_limit.count());
+        close();
+      }
+      if (queue_.empty()) last_write_done_ = std::chrono::steady_clock::now();
+    }
+  }
+
+  websocket::stream<beast::tcp_stream> ws_;
+  std::shared_ptr<http_server::impl> server_;
+  asio::steady_timer wake_;
+  asio::steady_timer watchdog_;
+  std::deque<entry> queue_;
+  protocol::msg::subscribe sub_;
+  std::map<std::string, std::chrono::steady_clock::time_point> last_sent_;
+  std::chrono::steady_clock::time_point last_write_done_ = std::chrono::steady_clock::now();
+  std::uint64_t dropped_ = 0;
+  bool closed_ = false;
+};
+
+void http_server::impl::joined(const std::shared_ptr<ws_session>& s) {
+  sessions.insert(s.get());
+  weak[s.get()] = s;
+  h.on_clients(sessions.size());
+}
+
+void http_server::impl::left(ws_session* s) {
+  sessions.erase(s);
+  weak.erase(s);
+  h.on_clients(sessions.size());
+}
+
+namespace {
+
+template <typename Body>
+void common_headers(http::response<Body>& res, unsigned version, bool keep_alive) {
+  res.version(version);
+  res.set(http::field::server, "rinknavd");
+  res.keep_alive(keep_alive);
+}
+
+http::response<http::string_body> text_response(http::status st, std::string body, std::string_view type, unsigned version, bool keep_alive) {
+  http::response<http::string_body> res{st, version};
+  common_headers(res, version, keep_alive);
+  res.set(http::field::content_type, beast::string_view(type.data(), type.size()));
+  res.body() = std::move(body);
+  res.prepare_payload();
+  return res;
+}
+
+awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::impl> server) {
+  beast::tcp_stream stream(std::move(socket));
+  beast::flat_buffer buffer;
+  for (;;) {
+    http::request_parser<http::string_body> parser;
+    parser.body_limit(64 * 1024);
+    stream.expires_after(std::chrono::seconds(30));
+    beast::error_code ec;
+    co_await http::async_read(stream, buffer, parser, asio::redirect_error(use_awaitable, ec));
+    if (ec) co_return;
+    auto req = parser.release();
+    const std::string target(req.target());
+    if (websocket::is_upgrade(req)) {
+      if (target != "/ws") {
+        auto res = text_response(http::status::not_found, "no WebSocket here; use /ws\n", "text/plain", req.version(), false);
+        co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
+        co_return;
+      }
+      stream.expires_never();
+      auto session = std::make_shared<ws_session>(stream.release_socket(), server);
+      co_await session->run(std::move(req));
+      co_return;
+    }
+    const bool keep = req.keep_alive();
+    http::response<http::string_body> res;
+    if (req.method() != http::verb::get && req.method() != http::verb::head) {
+      res = text_response(http::status::method_not_allowed, "GET only\n", "text/plain", req.version(), keep);
+    } else if (target == "/healthz") {
+      res = text_response(http::status::ok, "ok\n", "text/plain", req.version(), keep);
+    } else if (target == "/metrics") {
+      res = text_response(http::status::ok, server->h.metrics(), "text/plain; version=0.0.4", req.version(), keep);
+    } else if (auto file = resolve_static(server->www, target); file && std::filesystem::is_regular_file(*file)) {
+      std::ifstream in(*file, std::ios::binary);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      res = text_response(http::status::ok, ss.str(), mime_type(file->string()), req.version(), keep);
+      res.set(http::field::cache_control, "no-cache");
+    } else {
+      res = text_response(http::status::not_found, "not found\n", "text/plain", req.version(), keep);
+    }
+    if (req.method() == http::verb::head) res.body().clear();
+    co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
+    if (ec || !keep) co_return;
+  }
+}
+
+}  // namespace
+
+awaitable<void> http_server::impl::accept_loop() {
+  auto self = shared_from_this();
+  while (!closed) {
+    beast::error_code ec;
+    tcp::socket socket = co_await acceptor.async_accept(asio::redirect_error(use_awaitable, ec));
+    if (ec) {
+      if (closed) co_return;
+      continue;
+    }
+    asio::co_spawn(ioc, http_session(std::move(socket), self), [](std::exception_ptr e) {
+      if (!e) return;
+      try {
+        std::rethrow_exception(e);
+      } catch (const std::exception& ex) {
+        spdlog::warn("http session ended: {}", ex.what());
+      }
+    });
+  }
+}
+
+http_server::http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h)
+    : impl_(std::make_shared<impl>(ioc, at, std::move(www_dir), std::move(h))) {
+  auto self = impl_;
+  asio::co_spawn(ioc, [self] { return self->accept_loop(); }, asio::detached);
+}
+
+http_server::~http_server() { close(); }
+
+std::uint16_t http_server::port() const { return impl_->acceptor.local_endpoint().port(); }
+
+void http_server::broadcast(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json) {
+  // Snapshot first: offer() may close a session, which edits the set.
+  std::vector<std::shared_ptr<ws_session>> live;
+  live.reserve(impl_->weak.size());
+  for (auto& [p, w] : impl_->weak)
+    if (auto s = w.lock()) live.push_back(std::move(s));
+  for (auto& s : live) s->offer(kind, skater, json);
+}
+
+void http_server::close() {
+  if (impl_->closed) return;
+  impl_->closed = true;
+  beast::error_code ec;
+  impl_->acceptor.close(ec);
+  std::vector<std::shared_ptr<ws_session>> live;
+  for (auto& [p, w] : impl_->weak)
+    if (auto s = w.lock()) live.push_back(std::move(s));
+  for (auto& s : live) s->close();
+}
+
+}  // namespace rinknav::net

@@ -1,0 +1,35 @@
+#pragma once
+/// HTTP and WebSocket for dashboards: static files, /healthz, /metrics, /ws. Beast stays in
+/// http_server.cpp (it compiles slowly); this header exposes only Asio types.
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "server/core/hub.hpp"
+#include "server/net/net.hpp"
+
+namespace rinknav::net {
+
+class http_server {
+ public:
+  struct handlers {
+    std::function<std::string()> hello;    ///< first message on every WebSocket
+    std::function<std::string()> metrics;  ///< Prometheus text
+    std::function<void(std::size_t clients)> on_clients;
+    std::function<void(std::uint64_t dropped)> on_drops;
+  };
+  http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h);
+  ~http_server();
+  std::uint16_t port() const;
+  /// Queues a message for every client whose subscription wants it (serialised once).
+  void broadcast(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json);
+  /// Stops accepting and closes every session.
+  void close();
+
+  struct impl;
+
+ private:
+  std::shared_ptr<impl> impl_;
+};
+
+}  // namespace rinknav::net

@@ -28,3 +28,7 @@ foreach(golden ambp3client/amb-short.out AMB_RC_Lap_Timer/session-2026-05-05.bin
       -DINPUT=${CMAKE_CURRENT_SOURCE_DIR}/data/${golden} -DEXPECTED=${CMAKE_CURRENT_SOURCE_DIR}/data/${golden}.chk
       -P ${CMAKE_CURRENT_SOURCE_DIR}/support/golden.cmake)
 endforeach()
+
+# Integration tests: the real daemon on loopback. RUN_SERIAL: each starts processes and sockets.
+rinknav_test(test_daemon SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
+add_dependencies(test_daemon rinknavd)

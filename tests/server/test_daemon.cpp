@@ -1,0 +1,304 @@
+// Integration tests: the real rinknavd on loopback, a simulated decoder, phones over UDP and
+// dashboards over WebSocket. GIVEN/WHEN/THEN in the comments; every wait is bounded.
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+#include "server/daemon_harness.hpp"
+#include "protocol/p3.hpp"
+#include "support/schema_check.hpp"
+
+using namespace rinknav::test;
+using namespace std::chrono_literals;
+
+namespace {
+
+constexpr std::int64_t two_hours_us = 2LL * 3600 * 1000000;
+constexpr std::uint32_t ada_transponder = 102758186;
+
+json base_config(int decoder_port) {
+  json c = json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}, {"name": "curve", "s_m": 152.06, "decoder": "d2"}],
+    "decoders": [{"id": "d1", "host": "127.0.0.1", "port": 1, "decoder_id": 786640},
+                 {"id": "d2", "decoder_id": 786641}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 102758186, "imu_device": "ada-iphone"},
+                {"id": "s2", "name": "Bo", "transponder": 5}]
+  })");
+  c["decoders"][0]["port"] = decoder_port;
+  return c;
+}
+
+std::string sensorlog_record(const std::string& device, double t_sensor, double wz) {
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                R"({"deviceID":"%s","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
+                R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
+                R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"%.5f"})",
+                device.c_str(), t_sensor, t_sensor, wz);
+  return buf;
+}
+
+auto is_type(const char* t) {
+  return [t](const json& m) { return m.is_object() && m.value("type", "") == t; };
+}
+
+}  // namespace
+
+TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps, splits", "[server][daemon]") {
+  // GIVEN a decoder whose RTC is 2 hours ahead of UTC and a running daemon dialling it
+  fake_decoder dec(two_hours_us, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  // THEN the first message is a hello that matches its schema and the config
+  auto hello = ws.wait_for(is_type("hello"), 5s);
+  REQUIRE(hello.is_object());
+  CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/hello.schema.json"), hello) == "");
+  CHECK(hello["rink"]["name"] == "Test Arena");
+  CHECK_THAT(hello["rink"]["lap_m"].get<double>(), Catch::Matchers::WithinAbs(387.3635, 0.001));
+  CHECK(hello["loops"].size() == 2);
+  CHECK(hello["skaters"][0]["name"] == "Ada");
+  // WHEN the daemon has asked the decoder for its time
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  auto status = ws.wait_for([](const json& m) {
+    return m.value("type", "") == "status" && m["decoders"][0].value("clock_source", "") == "get_time";
+  }, 5s);
+  REQUIRE(status.is_object());
+  CHECK_THAT(status["decoders"][0]["clock_offset_s"].get<double>(), Catch::Matchers::WithinAbs(7200.0, 0.05));
+  // AND a crossing 0.8 s ago is reported now (decoders report late), then a lap 31.234 s later
+  const auto crossing_us = utc_now_us() - 800000;
+  const auto rtc1 = static_cast<std::uint64_t>(crossing_us + two_hours_us);
+  dec.send_passing(100, ada_transponder, rtc1);
+  dec.send_passing(101, 999, rtc1 + 1000);  // a transponder nobody has
+  dec.send_passing(102, ada_transponder, rtc1 + 31234000);
+  // THEN the passing carries the crossing's UTC time, not the arrival time nor the RTC
+  auto p = ws.wait_for([](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 100; }, 5s);
+  REQUIRE(p.is_object());
+  CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/passing.schema.json"), p) == "");
+  CHECK(p["skater"] == "s1");
+  CHECK(p["loop"] == "finish");
+  CHECK(p["rtc_time_us"].get<std::uint64_t>() == rtc1);
+  CHECK_THAT(p["t"].get<double>(), Catch::Matchers::WithinAbs(crossing_us / 1e6, 0.05));
+  auto nobody = ws.wait_for([](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 101; }, 5s);
+  REQUIRE(nobody.is_object());
+  CHECK(nobody["skater"].is_null());
+  CHECK(nobody["transponder"] == 999);
+  // AND the lap time is the exact decoder-time difference
+  auto lap = ws.wait_for(is_type("lap"), 5s);
+  REQUIRE(lap.is_object());
+  CHECK(lap["skater"] == "s1");
+  CHECK(lap["lap"] == 1);
+  CHECK(lap["lap_time"].get<double>() == 31.234);
+  // AND a skater with a passing gets estimates even without a phone (loops only)
+  auto est = ws.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; }, 5s);
+  REQUIRE(est.is_object());
+  CHECK(est["source"] == "loops");
+  CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/estimate.schema.json"), est) == "");
+}
+
+TEST_CASE("rinknavd: a decoder that drops and comes back loses no passing (RESEND)", "[server][daemon]") {
+  // GIVEN a connected decoder that has delivered passing 10
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  const auto now_rtc = dec.rtc_now_us();
+  dec.send_passing(10, ada_transponder, now_rtc);
+  REQUIRE(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 10; }, 5s).is_object());
+  // WHEN the link drops, passings 11 and 12 happen while it is down, and it comes back
+  dec.drop_connection();
+  dec.store_passing(11, 5, now_rtc + 1000000);
+  dec.store_passing(12, ada_transponder, now_rtc + 2000000);
+  REQUIRE(wait_until([&] { return dec.connections >= 2; }, 5s));  // redialled within the backoff
+  REQUIRE(wait_until([&] { return dec.get_time_requests >= 2; }, 5s));
+  dec.send_passing(13, 5, now_rtc + 3000000);
+  // THEN the daemon asks RESEND for exactly the gap, and every passing arrives once
+  REQUIRE(wait_until([&] { return dec.resend_requests > 0; }, 5s));
+  CHECK(dec.last_resend_from == 11u);
+  CHECK(dec.last_resend_until == 12u);
+  for (int n : {10, 11, 12, 13}) {
+    INFO("passing " << n);
+    CHECK(ws.wait_for([n](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == n; }, 5s).is_object());
+  }
+  CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 4);
+}
+
+TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "[server][daemon]") {
+  fake_decoder dec(two_hours_us, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  // GIVEN the skater was seen at the finish loop
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us() - 300000);
+  REQUIRE(ws.wait_for(is_type("passing"), 5s).is_object());
+  // WHEN her phone streams 100 Hz SensorLog whose clock reads 1000 s (booted recently) and an
+  // unassigned phone streams too
+  const double sensor0 = 1000.0;
+  const auto start_us = utc_now_us();
+  for (int k = 0; k < 150; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", sensor0 + k * 0.01, 0.0));
+    if (k % 10 == 0) send_udp(d.udp_port(), sensorlog_record("stranger-phone", 5.0 + k * 0.01, 0.0));
+    wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 10000; }, 50ms);  // pace at 100 Hz
+  }
+  // THEN status shows the phone with its clock offset (server UTC − sensor clock) and rate,
+  // and the stranger among unknown devices
+  auto st = ws.wait_for([](const json& m) {
+    return m.value("type", "") == "status" && !m["devices"].empty() && !m["unknown_devices"].empty();
+  }, 6s);
+  REQUIRE(st.is_object());
+  CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/status.schema.json"), st) == "");
+  CHECK(st["devices"][0]["device"] == "ada-iphone");
+  CHECK(st["devices"][0]["skater"] == "s1");
+  CHECK_THAT(st["devices"][0]["clock_offset_s"].get<double>(), Catch::Matchers::WithinAbs(start_us / 1e6 - sensor0, 0.05));
+  CHECK(st["unknown_devices"][0]["device"] == "stranger-phone");
+  // AND estimates of s1 carry server UTC times (not the phone's 1000 s)
+  auto est = ws.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; }, 5s);
+  REQUIRE(est.is_object());
+  CHECK_THAT(est["t"].get<double>(), Catch::Matchers::WithinAbs(utc_now_us() / 1e6, 3.0));
+  // WHEN a passing arrives 1.2 s after its crossing, and one 30 s late (beyond the history)
+  dec.send_passing(2, ada_transponder, dec.rtc_now_us() - 1200000);
+  dec.send_passing(3, ada_transponder, dec.rtc_now_us() - 30000000);
+  // THEN the first is fused at its own time and the second is counted as too old, not lost
+  REQUIRE(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("outcome=\"too_old\"} 1") != std::string::npos; }, 5s));
+  const auto metrics = http_get(d.http_port(), "/metrics").second;
+  CHECK(metrics.find("rinknav_passing_outcomes_total{outcome=\"accepted\"}") != std::string::npos);
+  CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 150") != std::string::npos);
+  CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"unknown_device\"} 15") != std::string::npos);
+  CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 3);
+}
+
+TEST_CASE("rinknavd: junk is counted, a slow subscriber does not slow others", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  // GIVEN a client that connects and never reads, and a normal client at 50 Hz
+  asio::io_context ioc;
+  boost::beast::websocket::stream<tcp::socket> slow(ioc);
+  slow.next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
+  slow.handshake("127.0.0.1", "/ws");
+  slow.write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
+  ws_client fast(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":50})");
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us());
+  // WHEN phones stream (with junk datagrams mixed in) for 2 s
+  const auto start_us = utc_now_us();
+  for (int k = 0; k < 400; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + k * 0.005, 0.3));
+    if (k % 50 == 0) send_udp(d.udp_port(), "\x01\x02 not a record");
+    if (k % 50 == 0) send_udp(d.udp_port(), R"({"accelerometerTimestamp_sinceReboot":"1",)");
+    wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 5000; }, 50ms);
+  }
+  // THEN the fast client received estimates close to its rate, the junk was counted
+  const auto estimates = fast.count([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; });
+  // 50 Hz over ~2 s is ~100; unthrottled would be 400. Wide bounds: CI machines are busy.
+  CHECK(estimates >= 30);
+  CHECK(estimates <= 160);
+  const auto metrics = http_get(d.http_port(), "/metrics").second;
+  CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"unknown_format\"} 8") != std::string::npos);
+  CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"json\"} 8") != std::string::npos);
+  CHECK(metrics.find("rinknav_websocket_clients 2") != std::string::npos);
+}
+
+TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  CHECK(http_get(d.http_port(), "/healthz") == std::pair<int, std::string>{200, "ok\n"});
+  CHECK(http_get(d.http_port(), "/").first == 200);
+  for (const char* evil : {"/../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc/passwd", "//etc/passwd",
+                           "/%2Fetc%2Fpasswd", "/./index.html/../../x", "/index.html%00.js", "/..\\..\\etc\\passwd", "/nope.html"}) {
+    INFO(evil);
+    CHECK(http_get(d.http_port(), evil).first == 404);
+  }
+  CHECK(http_get(d.http_port(), "/metrics").second.find("# TYPE rinknav_passings_total counter") != std::string::npos);
+}
+
+TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", "[server][daemon]") {
+  fake_decoder dec(two_hours_us, 786640);
+  std::string recording, config_path;
+  {
+    daemon_process d(base_config(dec.port()));
+    ws_client ws(d.http_port(), R"({"type":"subscribe","skaters":"*","rate_hz":0})");
+    REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+    dec.send_passing(7, ada_transponder, dec.rtc_now_us() - 500000);
+    REQUIRE(ws.wait_for(is_type("passing"), 5s).is_object());  // the skater's state starts here
+    for (int k = 0; k < 100; ++k) send_udp(d.udp_port(), sensorlog_record("ada-iphone", 200.0 + k * 0.01, 0.4));
+    REQUIRE(wait_until([&] { return ws.count(is_type("estimate")) >= 60; }, 5s));
+    std::chrono::milliseconds took{};
+    CHECK(d.terminate(3s, &took) == 0);
+    CHECK(took < 2s);
+    // Keep the files past the daemon's directory cleanup.
+    recording = (std::filesystem::temp_directory_path() / "rinknav-replay-test.jsonl").string();
+    config_path = (std::filesystem::temp_directory_path() / "rinknav-replay-test.json").string();
+    std::filesystem::copy_file(d.recording(), recording, std::filesystem::copy_options::overwrite_existing);
+    std::filesystem::copy_file(d.dir() / "config.json", config_path, std::filesystem::copy_options::overwrite_existing);
+  }
+  std::string out1, out2, err;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording, "--speed", "0"}, out1, err) == 0);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording}, out2, err) == 0);
+  CHECK(out1 == out2);
+  // The replay re-derives what the live run published: the passing (with its aligned time) and estimates.
+  CHECK(out1.find("\"passing_number\":7") != std::string::npos);
+  CHECK(out1.find("\"type\":\"estimate\"") != std::string::npos);
+  std::size_t lines = std::count(out1.begin(), out1.end(), '\n');
+  CHECK(lines > 50);
+  std::filesystem::remove(recording);
+  std::filesystem::remove(config_path);
+}
+
+TEST_CASE("rinknavd: a bad config stops it with exit 2 and names the field", "[server][daemon]") {
+  auto dir = std::filesystem::temp_directory_path() / "rinknav-badcfg";
+  std::filesystem::create_directories(dir);
+  json c = base_config(5403);
+  c["skaters"][0]["transponder"] = "102758186";
+  std::ofstream(dir / "bad.json") << c.dump();
+  std::string out, err;
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", (dir / "bad.json").string()}, out, err) == 2);
+  CHECK(err == "config: skaters[0].transponder: expected an integer\n");
+  std::filesystem::remove_all(dir);
+}
+
+TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by decoder_id", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  REQUIRE(ws.wait_for(is_type("hello"), 5s).is_object());
+  asio::io_context ioc;
+  // GIVEN a raw P3 relay carrying decoder 786641 (loop "curve"), split across writes
+  tcp::socket raw(ioc);
+  raw.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
+  const auto rtc = static_cast<std::uint64_t>(utc_now_us());
+  auto frame = rinknav::protocol::p3::encode_passing({.passing_number = 500, .transponder = 5, .rtc_time_us = rtc}, 786641);
+  asio::write(raw, asio::buffer(frame.data(), 7));
+  asio::write(raw, asio::buffer(frame.data() + 7, frame.size() - 7));
+  // THEN the passing is published at that loop; and the relay is asked for the decoder's time
+  auto p = ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 500; }, 5s);
+  REQUIRE(p.is_object());
+  CHECK(p["loop"] == "curve");
+  CHECK(p["decoder"] == "d2");
+  CHECK(p["skater"] == "s2");
+  std::array<std::uint8_t, 64> back{};
+  raw.non_blocking(false);
+  const auto n = raw.read_some(asio::buffer(back));
+  rinknav::protocol::p3::record r;
+  rinknav::protocol::p3::stream_splitter sp;
+  rinknav::protocol::errc st;
+  sp.put(std::span<const std::uint8_t>(back.data(), n), st);
+  REQUIRE(st == rinknav::protocol::errc::ok);
+  REQUIRE(rinknav::protocol::p3::decode(sp.record(), r) == rinknav::protocol::errc::ok);
+  CHECK(r.tor == 0x0024);
+  // WHEN an AMM Converter bridge sends JSON lines (one object, then an array)
+  tcp::socket ammc(ioc);
+  ammc.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
+  const std::string lines =
+      R"({"msg":"PASSING","decoder_id":"C00D1","passing_number":600,"transponder":102758186,"rtc_time":"2026-12-13 10:00:00.250000 +00:00"})" "\n"
+      R"([{"msg":"STATUS","decoder_id":"C00D1"},{"msg":"PASSING","decoder_id":"C00D1","passing_number":601,"transponder":5,"rtc_time":"2026-12-13 10:00:01.0 UTC"}])" "\n"
+      "not json\n";
+  asio::write(ammc, asio::buffer(lines));
+  // THEN both passings arrive with their RTC, and the junk line is counted
+  auto a = ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 600; }, 5s);
+  REQUIRE(a.is_object());
+  CHECK(a["skater"] == "s1");
+  CHECK(a["rtc_time_us"] == 1797156000250000);  // 2026-12-13 10:00:00.25 UTC
+  CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 601; }, 5s).is_object());
+  CHECK(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("port=\"bridge\",reason=\"json\"} 1") != std::string::npos; }, 5s));
+}

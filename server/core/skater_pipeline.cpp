@@ -81,7 +81,10 @@ bool skater_pipeline::insert(const input& in) {
   auto pos = std::upper_bound(inputs_.begin(), inputs_.end(), in.t_us, [](std::int64_t t, const input& x) { return t < x.t_us; });
   const auto index = static_cast<std::size_t>(pos - inputs_.begin());
   const std::int64_t resume_us = filter_.time_us();
-  if (index < inputs_.size()) filter_ = index == 0 ? fusion::track_filter(*track_) : after_[index - 1];
+  // Rewind whenever the filter is already past the input: it may sit between stored inputs
+  // (predicted forward by IMU samples) even when the input goes at the end of the list.
+  if (index < inputs_.size() || resume_us > in.t_us)
+    filter_ = index == 0 ? fusion::track_filter(*track_) : after_[index - 1];
   inputs_.insert(pos, in);
   after_.erase(after_.begin() + static_cast<std::ptrdiff_t>(index), after_.end());
   bool used = false;

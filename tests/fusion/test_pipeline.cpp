@@ -1,0 +1,58 @@
+#include "server/core/skater_pipeline.hpp"
+
+#include <catch2/catch.hpp>
+#include <cmath>
+
+using namespace rinknav;
+using Catch::Matchers::WithinAbs;
+
+namespace {
+const config::rink_config rink{"T", 110.43, 26.0, 4.0};
+
+/// A phone lying still on a skater moving along a straight (no curve rate): only the
+/// passings carry information, so in-order and late delivery must give the same state.
+void imu_until(core::skater_pipeline& p, std::int64_t& t_us, std::int64_t until_us) {
+  for (; t_us <= until_us; t_us += 10'000) p.add_imu(t_us, {0, 0, 9.80665}, {0, 0, 0});
+}
+}  // namespace
+
+TEST_CASE("Pipeline: a late passing is applied at its own time (rewind and replay)", "[fusion][pipeline]") {
+  const fusion::track t(rink);
+  // GIVEN a skater seen at 0.79 m at t = 1 s, then at 56.0 m at t = 5.6 s (12 m/s)
+  // WHEN one pipeline gets the second passing on time and another gets it after 0.05 s and
+  // after 1.2 s of further IMU samples (the delays real decoders have)
+  for (std::int64_t late_us : {50'000, 1'200'000}) {
+    INFO("late by " << late_us << " us");
+    core::skater_pipeline on_time(t, std::nullopt), late(t, std::nullopt);
+    std::int64_t t1 = 0, t2 = 0;
+    imu_until(on_time, t1, 1'000'000);
+    imu_until(late, t2, 1'000'000);
+    CHECK(on_time.add_passing(1'000'000, 0.79, 0.35) == core::skater_pipeline::passing_result::initialised);
+    CHECK(late.add_passing(1'000'000, 0.79, 0.35) == core::skater_pipeline::passing_result::initialised);
+    imu_until(on_time, t1, 5'600'000);
+    CHECK(on_time.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+    imu_until(on_time, t1, 5'600'000 + late_us);
+    imu_until(late, t2, 5'600'000 + late_us);
+    CHECK(late.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+    // THEN both describe the same skater afterwards
+    const auto a = on_time.state_at(7'000'000), b = late.state_at(7'000'000);
+    CHECK_THAT(b.distance_m, WithinAbs(a.distance_m, 1e-6));
+    CHECK_THAT(b.speed_mps, WithinAbs(a.speed_mps, 1e-6));
+    CHECK_THAT(b.sigma_pos_m, WithinAbs(a.sigma_pos_m, 1e-6));
+    CHECK_THAT(a.speed_mps, WithinAbs(12.0, 0.5));
+  }
+}
+
+TEST_CASE("Pipeline: a passing older than the history is refused, not fused", "[fusion][pipeline]") {
+  const fusion::track t(rink);
+  core::skater_pipeline p(t, std::nullopt);
+  std::int64_t tu = 0;
+  imu_until(p, tu, 1'000'000);
+  p.add_passing(1'000'000, 0.79, 0.35);
+  imu_until(p, tu, 12'000'000);
+  const auto before = p.state_at(12'000'000);
+  CHECK(p.add_passing(2'000'000, 20.0, 0.35) == core::skater_pipeline::passing_result::too_old);
+  const auto after = p.state_at(12'000'000);
+  CHECK(after.distance_m == before.distance_m);
+  CHECK(after.sigma_pos_m == before.sigma_pos_m);
+}

@@ -21,6 +21,8 @@ constexpr std::int64_t status_every_us = 2'000'000;
 constexpr std::int64_t get_time_every_us = 10'000'000;
 constexpr std::int64_t unknown_device_ttl_us = 60'000'000;
 constexpr std::size_t max_unknown_devices = 256;   ///< a scan of junk senders cannot grow memory
+constexpr std::size_t max_csv_sources = 1024;      ///< same bound for per-sender CSV header state
+constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete"};
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
 constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
@@ -40,7 +42,7 @@ hub::hub(const config::config& cfg, outputs& out, recorder* rec, bool live)
   }
   decoders_.reserve(cfg_.decoders.size());
   for (const auto& d : cfg_.decoders) {
-    decoder dec{&d, std::nullopt, fusion::decoder_clock(d.clock_offset_s)};
+    decoder dec(d);
     for (std::size_t i = 0; i < cfg_.loops.size(); ++i)
       if (cfg_.loops[i].decoder == d.id) dec.loop = i;
     decoders_.push_back(std::move(dec));
@@ -81,7 +83,18 @@ void hub::on_udp(std::int64_t now_us, const std::string& source, std::span<const
     if (kind == protocol::datagram_kind::json) {
       n = protocol::parse_imu_json(rest, s, st);
     } else {
-      if (!us) us = &udp_[source];
+      if (!us) {
+        auto it = udp_.find(source);
+        if (it == udp_.end()) {
+          if (udp_.size() >= max_csv_sources) {
+            count_rejected("imu_udp", "csv_source_cap");
+            return;
+          }
+          it = udp_.emplace(source, udp_source{}).first;
+        }
+        us = &it->second;
+        us->last_seen_us = now_us;
+      }
       n = us->csv.parse(rest, s, st);
       if (st == errc::no_header && !us->warned_header) {
         us->warned_header = true;
@@ -100,19 +113,19 @@ void hub::on_udp(std::int64_t now_us, const std::string& source, std::span<const
 
 void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::imu_sample& s) {
   // Route by deviceID, or by the sender's address for sources without one.
-  std::string key = s.device.empty() ? source : std::string(s.device.view());
+  const std::string_view key = s.device.empty() ? std::string_view(source) : s.device.view();
   auto it = skater_by_device_.find(key);
   if (it == skater_by_device_.end() && !s.device.empty()) it = skater_by_device_.find(source);
   if (it == skater_by_device_.end()) {
-    ++imu_dropped_["unknown_device"];
+    ++imu_dropped_[drop_unknown_device];
     auto u = unknown_devices_.find(key);
     if (u == unknown_devices_.end()) {
       if (unknown_devices_.size() >= max_unknown_devices) {
-        ++imu_dropped_["unknown_device_cap"];
+        ++imu_dropped_[drop_unknown_device_cap];
         return;
       }
       spdlog::info("unknown IMU device \"{}\" from {} (assign it to a skater's imu_device)", key, source);
-      u = unknown_devices_.emplace(key, unknown_device{}).first;
+      u = unknown_devices_.emplace(std::string(key), unknown_device{}).first;
     }
     u->second.last_seen_us = now_us;
     ++u->second.datagrams;
@@ -120,7 +133,7 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
   }
   skater& sk = skaters_[it->second];
   if (!sk.dedup.accept(s)) {
-    ++imu_dropped_["duplicate"];
+    ++imu_dropped_[drop_duplicate];
     return;
   }
   if (sk.last_seen_us == 0) spdlog::info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
@@ -132,7 +145,7 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
     sk.has_rate = true;
   }
   if (!s.has_acc || !sk.has_rate) {
-    ++imu_dropped_["incomplete"];
+    ++imu_dropped_[drop_incomplete];
     return;
   }
   // Device rate, from accelerometer samples per second of receive time.
@@ -143,7 +156,7 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
   }
   ++sk.rate_window_count;
   const auto t_us = *sk.clock->to_utc_us(s.acc_time_s);
-  ++imu_samples_[key];
+  ++sk.imu_samples;
   const double t0 = cpu_seconds ? cpu_seconds() : 0;
   sk.pipeline->add_imu(t_us, s.specific_force_mps2, sk.last_rate_rad_s);
   if (sk.pipeline->has_state()) publish_estimate(sk, t_us);
@@ -412,7 +425,6 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   if (sk.arrival_clock_only) e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
   scratch_.clear();
   protocol::msg::write(scratch_, e);
-  sk.last_published_us = t_us;
   out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
 }
 
@@ -464,8 +476,8 @@ void hub::advance_to(std::int64_t now_us) {
     next_tick_us_ += tick_us;
   }
   if (next_status_us_ <= now_us) {
-    for (auto it = unknown_devices_.begin(); it != unknown_devices_.end();)
-      it = now_us - it->second.last_seen_us > unknown_device_ttl_us ? unknown_devices_.erase(it) : std::next(it);
+    std::erase_if(unknown_devices_, [&](const auto& kv) { return now_us - kv.second.last_seen_us > unknown_device_ttl_us; });
+    std::erase_if(udp_, [&](const auto& kv) { return now_us - kv.second.last_seen_us > unknown_device_ttl_us; });
     publish_status(next_status_us_);
     while (next_status_us_ <= now_us) next_status_us_ += status_every_us;
   }
@@ -508,9 +520,12 @@ std::string hub::metrics_text() const {
     o.push_back('\n');
   };
   o += "# HELP rinknav_imu_samples_total IMU samples accepted into a pipeline.\n# TYPE rinknav_imu_samples_total counter\n";
-  for (const auto& [dev, n] : imu_samples_) line("rinknav_imu_samples_total{device=\"" + label(dev) + "\"}", static_cast<double>(n));
+  for (const auto& sk : skaters_)
+    if (sk.cfg->imu_device) line("rinknav_imu_samples_total{device=\"" + label(*sk.cfg->imu_device) + "\"}", static_cast<double>(sk.imu_samples));
   o += "# HELP rinknav_imu_samples_dropped_total IMU samples not fused, by reason.\n# TYPE rinknav_imu_samples_dropped_total counter\n";
-  for (const auto& [r, n] : imu_dropped_) line("rinknav_imu_samples_dropped_total{reason=\"" + label(r) + "\"}", static_cast<double>(n));
+  static_assert(std::size(drop_reason_names) == drop_reason_count, "one name per drop_reason");
+  for (std::size_t r = 0; r < drop_reason_count; ++r)
+    line(std::string("rinknav_imu_samples_dropped_total{reason=\"") + drop_reason_names[r] + "\"}", static_cast<double>(imu_dropped_[r]));
   o += "# HELP rinknav_passings_total Passings received, by decoder.\n# TYPE rinknav_passings_total counter\n";
   for (const auto& d : decoders_) {
     auto it = passings_.find(d.cfg->id);

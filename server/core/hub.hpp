@@ -70,9 +70,8 @@ class hub {
     std::optional<std::uint64_t> finish_rtc_us;  ///< last passing at the finish loop (decoder time)
     std::optional<std::size_t> last_loop;
     std::optional<std::int64_t> last_loop_utc_us;
-    std::optional<std::int64_t> last_published_us;
-    std::int64_t origin_distance_m_set = 0;
-    double origin_distance_m = 0;
+    double origin_distance_m = 0;  ///< station of the first passing: distance_m counts from it
+    std::uint64_t imu_samples = 0;  ///< accepted into the pipeline (metric)
     // device stats
     std::int64_t last_seen_us = 0;
     double rate_hz = 0;
@@ -81,6 +80,7 @@ class hub {
     bool arrival_clock_only = false;
   };
   struct decoder {
+    explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}
     const config::decoder_config* cfg;
     std::optional<std::size_t> loop;  ///< index in cfg.loops
     fusion::decoder_clock clock;
@@ -103,7 +103,10 @@ class hub {
   struct udp_source {
     protocol::sensorlog_csv_parser csv;
     bool warned_header = false;
+    std::int64_t last_seen_us = 0;
   };
+  /// Why an IMU sample was not fused (metric label, fixed set: no allocation per datagram).
+  enum drop_reason : std::uint8_t { drop_unknown_device, drop_unknown_device_cap, drop_duplicate, drop_incomplete, drop_reason_count };
   struct unknown_device {
     std::int64_t last_seen_us = 0;
     std::uint64_t datagrams = 0;
@@ -128,18 +131,17 @@ class hub {
   fusion::track track_;
   std::vector<skater> skaters_;
   std::vector<decoder> decoders_;
-  std::unordered_map<std::string, std::size_t> skater_by_device_;
+  std::map<std::string, std::size_t, std::less<>> skater_by_device_;  ///< transparent: string_view lookups
   std::unordered_map<std::uint32_t, std::size_t> skater_by_transponder_;
   std::map<std::string, tcp_source> tcp_;
-  std::unordered_map<std::string, udp_source> udp_;
-  std::map<std::string, unknown_device> unknown_devices_;
+  std::map<std::string, udp_source, std::less<>> udp_;  ///< CSV column maps per sender, expired like unknown devices
+  std::map<std::string, unknown_device, std::less<>> unknown_devices_;
   std::int64_t now_us_ = 0;
   std::int64_t next_tick_us_ = 0, next_status_us_ = 0, next_flush_us_ = 0;
   std::string scratch_;
 
   // metrics
-  std::map<std::string, std::uint64_t> imu_samples_;        ///< by device
-  std::map<std::string, std::uint64_t> imu_dropped_;        ///< by reason
+  std::array<std::uint64_t, drop_reason_count> imu_dropped_{};
   std::map<std::string, std::uint64_t> passings_;           ///< by decoder id
   std::map<std::pair<std::string, std::string>, std::uint64_t> rejected_;  ///< (port, reason)
   std::map<std::string, std::uint64_t> passing_outcomes_;   ///< accepted/gated/too_old/...

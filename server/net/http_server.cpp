@@ -86,8 +86,7 @@ struct http_server::impl : std::enable_shared_from_this<impl> {
   tcp::acceptor acceptor;
   std::string www;
   handlers h;
-  std::set<ws_session*> sessions;
-  std::map<ws_session*, std::weak_ptr<ws_session>> weak;
+  std::map<ws_session*, std::weak_ptr<ws_session>> weak;  ///< the live sessions
   bool closed = false;
 
   impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh)
@@ -139,7 +138,6 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       for (auto& e : queue_) {
         if (e.is_estimate && e.skater == skater) {
           e.json = json;
-          ++dropped_;
           server_->h.on_drops(1);
           return;
         }
@@ -147,7 +145,6 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       for (auto it = queue_.begin(); it != queue_.end(); ++it) {
         if (it->is_estimate) {
           queue_.erase(it);
-          ++dropped_;
           server_->h.on_drops(1);
           break;
         }
@@ -248,20 +245,17 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   protocol::msg::subscribe sub_;
   std::map<std::string, std::chrono::steady_clock::time_point> last_sent_;
   std::chrono::steady_clock::time_point last_write_done_ = std::chrono::steady_clock::now();
-  std::uint64_t dropped_ = 0;
   bool closed_ = false;
 };
 
 void http_server::impl::joined(const std::shared_ptr<ws_session>& s) {
-  sessions.insert(s.get());
   weak[s.get()] = s;
-  h.on_clients(sessions.size());
+  h.on_clients(weak.size());
 }
 
 void http_server::impl::left(ws_session* s) {
-  sessions.erase(s);
   weak.erase(s);
-  h.on_clients(sessions.size());
+  h.on_clients(weak.size());
 }
 
 namespace {

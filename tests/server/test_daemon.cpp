@@ -3,6 +3,9 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <fstream>
+#include <set>
+#include <sstream>
 
 #include "server/daemon_harness.hpp"
 #include "protocol/p3.hpp"
@@ -215,6 +218,7 @@ TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][
 TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", "[server][daemon]") {
   fake_decoder dec(two_hours_us, 786640);
   std::string recording, config_path;
+  std::vector<json> live;
   {
     daemon_process d(base_config(dec.port()));
     ws_client ws(d.http_port(), R"({"type":"subscribe","skaters":"*","rate_hz":0})");
@@ -225,6 +229,7 @@ TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", 
     REQUIRE(wait_until([&] { return ws.count(is_type("estimate")) >= 60; }, 5s));
     std::chrono::milliseconds took{};
     CHECK(d.terminate(3s, &took) == 0);
+    live = ws.messages();
     CHECK(took < 2s);
     // Keep the files past the daemon's directory cleanup.
     recording = (std::filesystem::temp_directory_path() / "rinknav-replay-test.jsonl").string();
@@ -236,6 +241,27 @@ TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", 
   REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording, "--speed", "0"}, out1, err) == 0);
   REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording}, out2, err) == 0);
   CHECK(out1 == out2);
+  // Same input, same output: every estimate the live run published up to its last recorded
+  // input is in the replay, byte for byte. Only 100 ms ticks after the last input (t > it,
+  // published by the live timer) exist live alone.
+  std::int64_t last_input_us = 0;
+  {
+    std::ifstream rec(recording);
+    for (std::string line; std::getline(rec, line);) last_input_us = json::parse(line)["t_us"].get<std::int64_t>();
+  }
+  std::set<std::string> replayed;
+  {
+    std::istringstream lines(out1);
+    for (std::string line; std::getline(lines, line);) replayed.insert(json::parse(line).dump());
+  }
+  std::size_t compared = 0;
+  for (const auto& m : live) {
+    if (m.value("type", "") != "estimate" || m["t"].get<double>() > last_input_us / 1e6) continue;
+    ++compared;
+    INFO(m.dump());
+    CHECK(replayed.count(m.dump()) == 1);
+  }
+  CHECK(compared >= 60);
   // The replay re-derives what the live run published: the passing (with its aligned time) and estimates.
   CHECK(out1.find("\"passing_number\":7") != std::string::npos);
   CHECK(out1.find("\"type\":\"estimate\"") != std::string::npos);

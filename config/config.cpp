@@ -32,8 +32,8 @@ class object_reader {
   object_reader(const json& j, std::string path) : j_(j), path_(std::move(path)) {
     if (!j_.is_object()) fail(path_.empty() ? "(root)" : path_, "expected an object");
   }
-  ~object_reader() noexcept(false) {
-    if (std::uncaught_exceptions()) return;
+  /// Call after reading every key: any key not asked for is a typo and an error.
+  void finish() const {
     for (auto it = j_.begin(); it != j_.end(); ++it)
       if (!seen_.count(it.key())) fail(join(path_, it.key()), "unknown key");
   }
@@ -132,6 +132,7 @@ config read_config(const json& root) {
     c.listen.http = read_endpoint(r, "http", c.listen.http);
     c.listen.imu_udp = read_endpoint(r, "imu_udp", c.listen.imu_udp);
     c.listen.bridge_tcp = read_endpoint(r, "bridge_tcp", c.listen.bridge_tcp);
+    r.finish();
   }
   if (const json* rk = top.get("rink")) {
     object_reader r(*rk, "rink");
@@ -139,6 +140,7 @@ config read_config(const json& root) {
     c.rink.straight_m = r.number("straight_m", c.rink.straight_m, 10, 500);
     c.rink.inner_radius_m = r.number("inner_radius_m", c.rink.inner_radius_m, 5, 100);
     c.rink.lane_width_m = r.number("lane_width_m", c.rink.lane_width_m, 1, 10);
+    r.finish();
   }
   const double lap = lap_length_m(c.rink);
 
@@ -158,6 +160,7 @@ config read_config(const json& root) {
       if (!decoder_p3_ids.insert(*d.decoder_id).second) fail(r.path("decoder_id"), "duplicate decoder_id");
     }
     d.clock_offset_s = r.opt_number("clock_offset_s", -1e10, 1e10);
+    r.finish();
     if (!d.host && !d.decoder_id) fail(path, "needs \"host\" (server dials it) or \"decoder_id\" (bridged records)");
     c.decoders.push_back(std::move(d));
   }
@@ -174,6 +177,7 @@ config read_config(const json& root) {
     if (!decoder_ids.count(l.decoder)) fail(r.path("decoder"), "no decoder with id \"" + l.decoder + "\"");
     for (const auto& other : c.loops)
       if (other.decoder == l.decoder) fail(r.path("decoder"), "decoder \"" + l.decoder + "\" already reads loop \"" + other.name + "\"");
+    r.finish();
     c.loops.push_back(std::move(l));
   }
 
@@ -200,12 +204,15 @@ config read_config(const json& root) {
       k.gyro_offset_rad_s = cr.vec3("gyro_offset_rad_s", k.gyro_offset_rad_s);
       for (int a = 0; a < 3; ++a)
         if (!(k.acc_scale[a] > 0.5 && k.acc_scale[a] < 1.5)) fail(cr.path("acc_scale"), "scale must be between 0.5 and 1.5");
+      cr.finish();
       s.calibration = k;
     }
+    r.finish();
     if (!s.transponder && !s.imu_device) fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
     c.skaters.push_back(std::move(s));
   }
   c.record_dir = top.str("record_dir", c.record_dir);
+  top.finish();
   return c;
 }
 

@@ -1,2 +1,10 @@
 add_executable(rinknav-decode decode/main.cpp)
 target_link_libraries(rinknav-decode PRIVATE rinknav_protocol nlohmann_json::nlohmann_json)
+
+# The simulated arena (physics, phones, decoders): no I/O, shared by rinknav-sim and the bench.
+add_library(rinknav_sim STATIC sim/arena.cpp)
+target_include_directories(rinknav_sim PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(rinknav_sim PUBLIC rinknav_fusion rinknav_protocol rinknav_config)
+
+add_executable(rinknav-bench bench/main.cpp)
+target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim nlohmann_json::nlohmann_json)

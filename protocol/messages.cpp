@@ -122,7 +122,7 @@ void write(std::string& out, const lap& m) {
 
 void write(std::string& out, const split& m) {
   object_writer(out).str("type", "split").str("skater", m.skater).str("loop", m.loop).str("from_loop", m.from_loop)
-      .num("split_time", m.split_time).num("t", m.t);
+      .num("split_time", m.split_time).num("t", m.t).str("source", m.fused ? "fused" : "loops");
 }
 
 void write(std::string& out, const status& m) {

@@ -81,6 +81,7 @@ struct split {
   std::string from_loop;  ///< previous loop
   double split_time = 0;  ///< s since the previous loop, decoder-time difference
   double t = 0;
+  bool fused = false;     ///< between 100 m marks of the fused track, not loops
 };
 
 struct decoder_status {

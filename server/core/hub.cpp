@@ -25,7 +25,8 @@ constexpr std::size_t max_csv_sources = 1024;      ///< same bound for per-sende
 constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete"};
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
-constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
+constexpr std::int64_t phone_silent_us = 500'000;
+constexpr double split_step_m = 100.0;  ///< fused splits every 100 m of the lap  ///< after this, ticks predict the skater
 constexpr double min_lap_s = 5.0;                   ///< below: a double read, not a lap
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 }  // namespace
@@ -357,7 +358,7 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
   const std::size_t loop = *d.loop;
   sk.arrival_clock_only = d.clock.current_source() == fusion::decoder_clock::source::arrival;
   // Position: the loop is a line across the track; alignment uncertainty adds along-track error.
-  const double speed_guess = sk.pipeline->has_state() ? sk.pipeline->state_at(sk.pipeline->filter_time_us()).speed_mps : 10.0;
+  const double speed_guess = sk.pipeline->has_state() ? sk.pipeline->state_at(now_us).speed_mps : 10.0;
   const double sigma_m = std::hypot(0.35, d.clock.sigma_s() * speed_guess);
   const auto result = sk.pipeline->add_passing(utc_us, cfg_.loops[loop].s_m, sigma_m);
   switch (result) {
@@ -404,28 +405,60 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
 
 void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   const auto st = sk.pipeline->state_at(t_us);
-  const auto pt = track_.at(st.distance_m);
+  const auto pt = track_.at(st.station_m, st.lateral_m);
   protocol::msg::estimate e;
   e.skater = sk.cfg->id;
   e.t = seconds(st.t_us);
   e.x = pt.x_m;
   e.y = pt.y_m;
-  e.s = track_.wrap(st.distance_m);
+  e.s = track_.wrap(st.station_m);
   e.lap = sk.laps;
-  e.distance_m = std::max(0.0, st.distance_m - sk.origin_distance_m);
+  e.distance_m = std::max(0.0, st.path_m - sk.origin_distance_m);
   e.speed = st.speed_mps;
   e.heading = pt.heading_rad;
   e.vx = st.speed_mps * std::cos(pt.heading_rad);
   e.vy = st.speed_mps * std::sin(pt.heading_rad);
   e.sigma_pos = st.sigma_pos_m;
   e.sigma_speed = st.sigma_speed_mps;
-  const bool recent_imu = sk.pipeline->last_speed_fix_us() && st.t_us - *sk.pipeline->last_speed_fix_us() < 30'000'000;
   const bool recent_loop = sk.pipeline->last_passing_us() && st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
-  e.src = recent_imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
+  e.src = st.imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
+  if (st.imu) e.stroke_rate_hz = sk.pipeline->stroke_rate_hz();
   if (sk.arrival_clock_only) e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
   scratch_.clear();
   protocol::msg::write(scratch_, e);
   out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
+  publish_fused_splits(sk, st);
+}
+
+void hub::publish_fused_splits(skater& sk, const skater_state& st) {
+  // 100 m marks of the lap crossed by the fused track (stations 0, 100, 200, 300 …), the
+  // crossing time interpolated between two estimates.
+  if (!st.imu) {
+    sk.last_mark_station_m.reset();
+    return;
+  }
+  if (sk.last_mark_station_m && st.station_m > *sk.last_mark_station_m && st.t_us > sk.last_mark_t_us) {
+    const double prev = *sk.last_mark_station_m, lap = track_.lap_m();
+    for (double k = std::floor(prev / lap); k <= std::floor(st.station_m / lap); k += 1) {
+      for (double mark = 0; mark < lap; mark += split_step_m) {
+        const double at = k * lap + mark;
+        if (at <= prev || at > st.station_m) continue;
+        const double frac = (at - prev) / (st.station_m - prev);
+        const auto t_cross = sk.last_mark_t_us + static_cast<std::int64_t>(frac * static_cast<double>(st.t_us - sk.last_mark_t_us));
+        const std::string name = std::to_string(static_cast<int>(mark)) + " m";
+        if (sk.last_mark_name && sk.last_mark_cross_us) {
+          scratch_.clear();
+          protocol::msg::write(scratch_, protocol::msg::split{sk.cfg->id, name, *sk.last_mark_name,
+                                                               seconds(t_cross - *sk.last_mark_cross_us), seconds(t_cross), true});
+          out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
+        }
+        sk.last_mark_name = name;
+        sk.last_mark_cross_us = t_cross;
+      }
+    }
+  }
+  sk.last_mark_station_m = st.station_m;
+  sk.last_mark_t_us = st.t_us;
 }
 
 void hub::publish_status(std::int64_t now_us) {

@@ -78,6 +78,11 @@ class hub {
     std::int64_t rate_window_start_us = 0;
     std::uint32_t rate_window_count = 0;
     bool arrival_clock_only = false;
+    // fused 100 m splits
+    std::optional<double> last_mark_station_m;
+    std::int64_t last_mark_t_us = 0;
+    std::optional<std::string> last_mark_name;
+    std::optional<std::int64_t> last_mark_cross_us;
   };
   struct decoder {
     explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}
@@ -119,6 +124,7 @@ class hub {
   void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
   void publish_estimate(skater& sk, std::int64_t t_us);
+  void publish_fused_splits(skater& sk, const skater_state& st);
   void publish_status(std::int64_t now_us);
   void count_rejected(const std::string& port, std::string_view reason);
   void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);

@@ -2,120 +2,385 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
 
 namespace rinknav::core {
 
 namespace {
-double norm(const std::array<double, 3>& v) { return std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]); }
 constexpr double gravity_mps2 = 9.80665;
+constexpr int still_samples = 100;       ///< 1 s at 100 Hz
+constexpr int fix_every = 10;            ///< stroke-cycle fixes and snapshots at 10 Hz
+constexpr int push_samples = 100;        ///< the first second of a start gives the forward direction
+constexpr double default_cycle_s = 1.5;  ///< before a stroke rate is known
+
+double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
+Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
 }  // namespace
 
-skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal)
-    : track_(&t), calibration_(cal), filter_(t) {}
+skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p)
+    : track_(&t), calibration_(cal), loops_(t), ekf_(t, p), trace_(std::getenv("RINKNAV_EKF_TRACE") != nullptr) {}
+
+// ---- IMU ------------------------------------------------------------------------------------
 
 void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_raw, const std::array<double, 3>& w_raw) {
-  std::array<double, 3> f = f_raw, w = w_raw;
+  if (last_imu_us_ && t_us <= *last_imu_us_) return;  // reordered or repeated after alignment
+  Eigen::Vector3d f(f_raw[0], f_raw[1], f_raw[2]), w(w_raw[0], w_raw[1], w_raw[2]);
   if (calibration_) {
     for (int i = 0; i < 3; ++i) {
-      f[i] = (f[i] - calibration_->acc_offset_mps2[i]) * calibration_->acc_scale[i];
-      w[i] -= calibration_->gyro_offset_rad_s[i];
+      f(i) = (f(i) - calibration_->acc_offset_mps2[i]) * calibration_->acc_scale[i];
+      w(i) -= calibration_->gyro_offset_rad_s[i];
     }
   }
-  if (last_imu_us_ && t_us <= *last_imu_us_) return;  // reordered or repeated after alignment
-  const bool first = !last_imu_us_;
+  const std::int64_t prev_t = last_imu_us_.value_or(t_us - 10'000);
   last_imu_us_ = t_us;
-  // Gravity direction: 1 s low-pass of specific force (100 Hz ⇒ α = 0.01).
-  for (int i = 0; i < 3; ++i) gravity_lp_[i] = first ? f[i] : gravity_lp_[i] + 0.01 * (f[i] - gravity_lp_[i]);
-  // Gyro bias from still periods (|f| ≈ g and small rate for ≥ 1 s): the study's eq. 2.7 online.
-  const bool still = std::abs(norm(f) - gravity_mps2) < 0.3 && norm(w) < 0.1;
+  const std::uint64_t seq = seq_++;
+  if (imu_.empty()) first_seq_ = seq;
+  imu_.push_back({t_us, f, w});
+  while (imu_.size() > 1 && imu_.front().t_us < t_us - imu_history_us) {
+    imu_.pop_front();
+    ++first_seq_;
+  }
+  while (!snapshots_.empty() && snapshots_.front().seq < first_seq_) snapshots_.pop_front();
+  while (!passings_.empty() && passings_.front().t_us < t_us - imu_history_us) passings_.pop_front();
+
+  // Still: |f| ≈ g and hardly any rotation for a second (the study's eq. 2.7, online).
+  const bool still = std::abs(f.norm() - gravity_mps2) < 0.5 && (w - gyro_bias_).norm() < 0.12;
   if (still) {
-    for (int i = 0; i < 3; ++i) still_sum_[i] += w[i];
-    if (++still_count_ >= 100) {
-      for (int i = 0; i < 3; ++i) gyro_bias_[i] = still_sum_[i] / still_count_;
-      still_sum_ = {0, 0, 0};
-      still_count_ = 0;
-    }
+    ++still_run_;
   } else {
-    still_sum_ = {0, 0, 0};
-    still_count_ = 0;
-  }
-  // Mean rotation rate over the window: in a curve it is the yaw rate about the vertical,
-  // whatever the mounting and lean, so |ω̄| · R_line is the station rate.
-  std::array<double, 3> wc{w[0] - gyro_bias_[0], w[1] - gyro_bias_[1], w[2] - gyro_bias_[2]};
-  for (int i = 0; i < 3; ++i) {
-    rate_sum_[i] += wc[i] - (rate_count_ == rate_window ? rate_ring_[rate_pos_][i] : 0.0);
-  }
-  rate_ring_[rate_pos_] = wc;
-  rate_pos_ = (rate_pos_ + 1) % rate_window;
-  rate_count_ = std::min(rate_count_ + 1, rate_window);
-  if (++since_rate_fix_ >= 10 && rate_count_ == rate_window) {  // 10 Hz speed fixes
-    since_rate_fix_ = 0;
-    std::array<double, 3> mean{rate_sum_[0] / rate_window, rate_sum_[1] / rate_window, rate_sum_[2] / rate_window};
-    const double up_dot = mean[0] * gravity_lp_[0] + mean[1] * gravity_lp_[1] + mean[2] * gravity_lp_[2];
-    const double signed_rate = up_dot >= 0 ? norm(mean) : -norm(mean);
-    insert({t_us, false, signed_rate, 0.0});
-  }
-  filter_.predict_to(t_us);
-}
-
-bool skater_pipeline::apply(const input& in) {
-  if (in.is_passing) {
-    if (!filter_.initialized()) {
-      filter_.init(in.t_us, in.value);
-      return true;
+    if (still_run_ >= still_samples && !ekf_.initialized()) {  // a start: the pushes show forward
+      push_samples_ = 0;
+      push_dv_.setZero();
+      push_speed_mps_.reset();
+      push_distance_m_ = 0;
+      forward_yaw_rad_.reset();
     }
-    return filter_.fuse_passing(in.t_us, in.value, in.sigma);
+    still_run_ = 0;
   }
-  if (!filter_.initialized()) return false;
-  filter_.predict_to(in.t_us);
-  // Only in a curve (8 m clear of its ends, where the rate ramps) does yaw rate mean speed.
-  if (!track_->in_curve(filter_.distance_m(), 8.0) || in.value <= 0) return false;
-  const double v = in.value * track_->line_radius_m();
-  filter_.fuse_speed(in.t_us, v, 0.4 + 0.05 * v);
-  last_speed_fix_us_ = std::max(last_speed_fix_us_.value_or(in.t_us), in.t_us);
-  return true;
+
+  imu_entry& e = imu_.back();
+  e.still_fix = still_run_ >= still_samples && seq % fix_every == 0 && imu_.size() >= still_samples;
+  if (ekf_.initialized()) {
+    ekf_step(e, seq, prev_t);
+  } else {
+    pre_align(e, seconds(t_us - prev_t));
+    if (seq % fix_every == 0) try_init(t_us);
+  }
+  if (seq % 50 == 0) update_stroke_rate();
+  if (trace_ && ekf_.initialized() && seq % 100 == 0) {
+    const auto& b = ekf_.acc_bias();
+    const auto& g = ekf_.gyro_bias();
+    std::fprintf(stderr, "EKF t=%.1f s=%.1f v=%.2f l=%.2f ba=(%.3f %.3f %.3f) bg=(%.4f %.4f %.4f) sig_v=%.2f sig_th=(%.3f %.3f %.3f)\n",
+                 seconds(t_us) - 1765651000.0, ekf_.station_m(), ekf_.speed_mps(), ekf_.lateral_m(), b.x(), b.y(), b.z(), g.x(), g.y(), g.z(),
+                 ekf_.sigma(1), ekf_.sigma(3), ekf_.sigma(4), ekf_.sigma(5));
+  }
 }
 
-bool skater_pipeline::insert(const input& in) {
-  // Where the input belongs in time; the state before it is restored and the rest replayed.
-  auto pos = std::upper_bound(inputs_.begin(), inputs_.end(), in.t_us, [](std::int64_t t, const input& x) { return t < x.t_us; });
-  const auto index = static_cast<std::size_t>(pos - inputs_.begin());
-  const std::int64_t resume_us = filter_.time_us();
-  // Rewind whenever the filter is already past the input: it may sit between stored inputs
-  // (predicted forward by IMU samples) even when the input goes at the end of the list.
-  if (index < inputs_.size() || resume_us > in.t_us)
-    filter_ = index == 0 ? fusion::track_filter(*track_) : after_[index - 1];
-  inputs_.insert(pos, in);
-  after_.erase(after_.begin() + static_cast<std::ptrdiff_t>(index), after_.end());
-  bool used = false;
-  for (std::size_t i = index; i < inputs_.size(); ++i) {
-    const bool ok = apply(inputs_[i]);
-    if (i == index) used = ok;
-    after_.push_back(filter_);
+void skater_pipeline::ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us) {
+  ekf_.predict(e.t_us, e.f, e.w);
+  for (auto& p : passings_)
+    if (p.t_us > prev_t_us && p.t_us <= e.t_us) ekf_passing(p);
+  e.view = ekf_.view(e.f, e.w);
+  e.station_m = ekf_.station_m();
+  e.after_init = true;
+  if (seq % fix_every == 0) {
+    if (e.still_fix)
+      still_fix(seq);
+    else
+      stroke_cycle_fix(seq);
+    snapshots_.push_back({seq, ekf_, gated_in_row_});
   }
-  filter_.predict_to(resume_us);  // back to where the IMU had brought it
-  const std::int64_t newest = inputs_.back().t_us;
-  while (inputs_.size() > 1 && inputs_.front().t_us < newest - history_us) {
-    inputs_.pop_front();
-    after_.pop_front();
+}
+
+void skater_pipeline::still_fix(std::uint64_t seq) {
+  Eigen::Vector3d f = Eigen::Vector3d::Zero(), w = Eigen::Vector3d::Zero();
+  for (std::uint64_t i = seq + 1 - still_samples; i <= seq; ++i) {
+    f += entry(i).f;
+    w += entry(i).w;
+  }
+  ekf_.fuse_still(f / still_samples, w / still_samples);
+}
+
+void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
+  const double cycle_s = stroke_rate_hz_ ? std::clamp(2.0 / *stroke_rate_hz_, 0.8, 2.5) : default_cycle_s;
+  const imu_entry& last = entry(seq);
+  const std::int64_t from_us = last.t_us - static_cast<std::int64_t>(cycle_s * 1e6);
+  fusion::stroke_means m;
+  std::size_t n = 0;
+  double station_start = last.station_m;
+  for (std::uint64_t i = seq + 1; i-- > first_seq_;) {
+    const imu_entry& e = entry(i);
+    if (e.t_us <= from_us) break;
+    if (!e.after_init) return;  // the window must lie wholly in the EKF's frame
+    m.cross_mps2 += e.view.cross_mps2;
+    m.vertical_mps2 += e.view.vertical_mps2;
+    m.yaw_rate_rad_s += e.view.yaw_rate_rad_s;
+    m.cross_th += e.view.cross_th;
+    m.cross_ba += e.view.cross_ba;
+    m.vertical_th += e.view.vertical_th;
+    m.vertical_ba += e.view.vertical_ba;
+    station_start = e.station_m;
+    ++n;
+  }
+  if (n == 0) return;
+  const double covered_s = seconds(last.t_us - entry(seq + 1 - n).t_us) + 0.01;
+  if (covered_s < 0.9 * cycle_s || n < 0.5 * cycle_s * 100) return;  // gaps in the window
+  const double inv = 1.0 / static_cast<double>(n);
+  m.cross_mps2 *= inv;
+  m.vertical_mps2 *= inv;
+  m.yaw_rate_rad_s *= inv;
+  m.cross_th *= inv;
+  m.cross_ba *= inv;
+  m.vertical_th *= inv;
+  m.vertical_ba *= inv;
+  m.window_s = covered_s;
+  m.station_start_m = station_start;
+  ekf_.fuse_stroke_means(m);
+}
+
+void skater_pipeline::ekf_passing(passing_input& p) {
+  // Two gated passings in a row mean the filter, not the loops, is wrong: the next is obeyed.
+  p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, gated_in_row_ >= 2);
+  gated_in_row_ = p.used ? 0 : gated_in_row_ + 1;
+}
+
+// ---- before the EKF: learning the mounting from the data ---------------------------------------
+
+void skater_pipeline::pre_align(imu_entry& e, double dt) {
+  dt = std::clamp(dt, 0.0, 0.05);
+  if (!levelled_) {
+    q_level_ = Eigen::Quaterniond::FromTwoVectors(e.f, Eigen::Vector3d::UnitZ());
+    levelled_ = true;
+  }
+  const Eigen::Vector3d w = e.w - gyro_bias_;
+  const double angle = w.norm() * dt;
+  if (angle > 0) q_level_ = (q_level_ * Eigen::Quaterniond(Eigen::AngleAxisd(angle, w.normalized()))).normalized();
+  if (still_run_ >= still_samples && still_run_ % fix_every == 0) {
+    // At rest: the gyro shows its bias and the accelerometer shows up (level the frame).
+    Eigen::Vector3d f = Eigen::Vector3d::Zero(), wm = Eigen::Vector3d::Zero();
+    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) {
+      f += imu_[i].f;
+      wm += imu_[i].w;
+    }
+    gyro_bias_ = wm / still_samples;
+    q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
+  }
+  e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
+  // The body turns with the phone: forward follows the rotation about the vertical.
+  if (forward_yaw_rad_) *forward_yaw_rad_ += (q_level_ * w).z() * dt;
+  if (push_samples_ >= 0) {
+    const Eigen::Vector3d a = horizontal(e.level_accel);
+    if (push_samples_ < push_samples) {
+      push_dv_ += a * dt;
+      push_distance_m_ += push_dv_.norm() * dt;
+      if (++push_samples_ == push_samples && push_dv_.norm() > 0.5) {
+        forward_yaw_rad_ = std::atan2(push_dv_.y(), push_dv_.x());  // the first pushes go forward
+        push_speed_mps_ = push_dv_.norm();
+      }
+    } else if (push_speed_mps_ && forward_yaw_rad_) {
+      const Eigen::Vector3d fwd(std::cos(*forward_yaw_rad_), std::sin(*forward_yaw_rad_), 0);
+      push_speed_mps_ = std::max(0.0, *push_speed_mps_ + fwd.dot(a) * dt);
+      push_distance_m_ += *push_speed_mps_ * dt;
+    }
+  }
+  e.station_m = push_distance_m_;
+}
+
+void skater_pipeline::try_init(std::int64_t t_us) {
+  if (!loops_.initialized()) return;
+  fusion::track_filter lf = loops_;
+  lf.predict_to(t_us);
+  double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
+  // After a standing start the pushes were integrated: the station is the last passing's plus
+  // the distance since it (the loops filter knows no speed yet after one passing).
+  if (push_speed_mps_ && latest_passing_ && push_samples_ >= push_samples) {
+    for (std::size_t i = imu_.size(); i-- > 0;) {
+      if (imu_[i].t_us > latest_passing_->t_us) continue;
+      if (i + 1 == imu_.size()) break;
+      const double since_m = push_distance_m_ - imu_[i].station_m;
+      s = s - track_->circular_diff(track_->wrap(s), latest_passing_->s_m + since_m);
+      sigma_s = 0.5 + 0.05 * since_m;
+      break;
+    }
+  }
+  if (sigma_s > 4.0) return;
+  // A phone that joins a moving skater: in a curve the mean horizontal force points to the
+  // centre, which is 90° left of forward (skating is counter-clockwise).
+  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 1.5 && lf.speed_mps() > 5 && imu_.size() >= 150 &&
+      track_->in_curve(s, 25.0)) {
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (std::size_t i = imu_.size() - 150; i < imu_.size(); ++i) mean += horizontal(imu_[i].level_accel);
+    mean /= 150.0;
+    if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2;
+  }
+  if (!forward_yaw_rad_) return;
+  double v, sigma_v;
+  if (push_speed_mps_) {
+    v = *push_speed_mps_;
+    sigma_v = 0.3 + 0.05 * v;
+  } else if (lf.sigma_speed_mps() < 1.5) {
+    v = lf.speed_mps();
+    sigma_v = lf.sigma_speed_mps();
+  } else {
+    return;
+  }
+  fusion::skater_ekf::start st;
+  st.t_us = t_us;
+  st.s_m = s;
+  st.sigma_s_m = std::max(0.5, sigma_s);
+  st.v_mps = v;
+  st.sigma_v_mps = sigma_v;
+  const double yaw_offset = track_->at(s).heading_rad - *forward_yaw_rad_;
+  st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
+  st.sigma_yaw_rad = push_speed_mps_ ? 0.1 : 0.2;
+  st.gyro_bias = gyro_bias_;
+  ekf_.init(st);
+  path_offset_m_ = s;
+  gated_in_row_ = 0;
+  const std::uint64_t seq = seq_ - 1;
+  entry(seq).after_init = true;
+  entry(seq).station_m = s;
+  snapshots_.push_back({seq, ekf_, 0});
+}
+
+// ---- stroke rate ------------------------------------------------------------------------------
+
+void skater_pipeline::update_stroke_rate() {
+  // Strokes swing the speed once per push: the along-track (before the EKF: horizontal)
+  // force repeats with the stroke period. Autocorrelation over the last 4 s at 50 Hz.
+  constexpr std::size_t n = 150;  // 3 s at 50 Hz
+  if (imu_.size() < 2 * n) {
+    stroke_rate_hz_.reset();
+    return;
+  }
+  if (ekf_.initialized() && ekf_.speed_mps() < 3.0) {
+    stroke_rate_hz_.reset();
+    return;
+  }
+  std::array<double, n> x{};
+  double mean = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const imu_entry& e = imu_[imu_.size() - 2 * n + 2 * i];
+    x[i] = e.after_init ? e.view.along_mps2 : horizontal(e.level_accel).norm();
+    mean += x[i];
+  }
+  mean /= n;
+  double var = 0;
+  for (auto& v : x) {
+    v -= mean;
+    var += v * v;
+  }
+  if (var < n * 0.25) {  // < 0.5 m/s² rms: no strokes
+    stroke_rate_hz_.reset();
+    return;
+  }
+  // Lags 0.34–0.84 s at 50 Hz: 1.2–2.9 strokes/s.
+  std::array<double, 45> r{};
+  for (std::size_t lag = 17; lag < 43; ++lag) {
+    double acc = 0;
+    for (std::size_t i = lag; i < n; ++i) acc += x[i] * x[i - lag];
+    r[lag] = acc / var * static_cast<double>(n) / static_cast<double>(n - lag);
+  }
+  std::size_t best = 0;
+  for (std::size_t lag = 18; lag < 42; ++lag)
+    if (r[lag] > r[lag - 1] && r[lag] >= r[lag + 1] && (best == 0 || r[lag] > r[best])) best = lag;
+  if (best == 0 || r[best] < 0.3) {
+    stroke_rate_hz_.reset();
+    return;
+  }
+  const double denom = r[best - 1] - 2 * r[best] + r[best + 1];
+  const double shift = denom < 0 ? 0.5 * (r[best - 1] - r[best + 1]) / denom : 0.0;
+  stroke_rate_hz_ = 50.0 / (static_cast<double>(best) + std::clamp(shift, -0.5, 0.5));
+}
+
+// ---- passings ----------------------------------------------------------------------------------
+
+bool skater_pipeline::loops_insert(const passing_input& in) {
+  auto pos = std::upper_bound(loops_inputs_.begin(), loops_inputs_.end(), in.t_us,
+                              [](std::int64_t t, const passing_input& x) { return t < x.t_us; });
+  const auto index = static_cast<std::size_t>(pos - loops_inputs_.begin());
+  loops_ = index == 0 ? fusion::track_filter(*track_) : loops_after_[index - 1];
+  loops_inputs_.insert(pos, in);
+  loops_after_.erase(loops_after_.begin() + static_cast<std::ptrdiff_t>(index), loops_after_.end());
+  bool used = false;
+  for (std::size_t i = index; i < loops_inputs_.size(); ++i) {
+    const auto& p = loops_inputs_[i];
+    bool ok;
+    if (!loops_.initialized()) {
+      loops_.init(p.t_us, p.s_m);
+      ok = true;
+    } else {
+      ok = loops_.fuse_passing(p.t_us, p.s_m, p.sigma_m);
+    }
+    if (i == index) used = ok;
+    loops_after_.push_back(loops_);
+  }
+  const std::int64_t newest = loops_inputs_.back().t_us;
+  while (loops_inputs_.size() > 1 && loops_inputs_.front().t_us < newest - history_us) {
+    loops_inputs_.pop_front();
+    loops_after_.pop_front();
   }
   return used;
 }
 
 skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, double s_m, double sigma_m) {
+  const passing_input in{t_us, s_m, sigma_m};
   // Older than the history: the states it should have changed are gone (counted by the caller).
-  if (filter_.initialized() && !inputs_.empty() && t_us < inputs_.front().t_us) return passing_result::too_old;
-  const bool was_initialised = filter_.initialized();
-  const bool used = insert({t_us, true, s_m, sigma_m});
+  const std::int64_t newest_us = std::max(last_imu_us_.value_or(t_us), last_passing_us_.value_or(t_us));
+  const bool loops_too_old = loops_.initialized() && t_us < newest_us - history_us;
+  const bool loops_was_initialised = loops_.initialized();
+  const bool loops_used = loops_too_old ? false : loops_insert(in);
   last_passing_us_ = std::max(last_passing_us_.value_or(t_us), t_us);
-  if (!was_initialised) return passing_result::initialised;
-  return used ? passing_result::accepted : passing_result::gated;
+  if (!latest_passing_ || t_us > latest_passing_->t_us) latest_passing_ = in;
+
+  if (!ekf_.initialized()) {
+    if (loops_too_old) return passing_result::too_old;
+    if (!loops_was_initialised) return passing_result::initialised;
+    return loops_used ? passing_result::accepted : passing_result::gated;
+  }
+  if (snapshots_.empty() || t_us <= snapshots_.front().ekf.time_us()) return passing_result::too_old;
+  passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), t_us,
+                                    [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
+                   in);
+  if (t_us > ekf_.time_us()) return passing_result::accepted;  // fused when the samples reach it
+  // Rewind to the last snapshot before the passing and replay the samples after it.
+  auto snap = std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
+  ekf_ = snap->ekf;
+  gated_in_row_ = snap->gated_in_row;
+  const std::uint64_t from = snap->seq + 1;
+  snapshots_.erase(snap.base(), snapshots_.end());
+  for (std::uint64_t seq = from; seq < seq_; ++seq) ekf_step(entry(seq), seq, entry(seq - 1).t_us);
+  for (const auto& p : passings_)
+    if (p.t_us == t_us && p.s_m == s_m) return p.used ? passing_result::accepted : passing_result::gated;
+  return passing_result::gated;
 }
 
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {
-  fusion::track_filter f = filter_;
+  if (ekf_.initialized()) {
+    const double dt = std::max(0.0, seconds(t_us - ekf_.time_us()));
+    skater_state st;
+    st.t_us = std::max(t_us, ekf_.time_us());
+    st.station_m = ekf_.station_m() + ekf_.station_rate_mps() * dt;
+    st.lateral_m = ekf_.lateral_m();
+    st.path_m = path_offset_m_ + ekf_.path_m() + ekf_.speed_mps() * dt;
+    st.speed_mps = ekf_.speed_mps();
+    const double sigma_s = ekf_.sigma(fusion::skater_ekf::S), sigma_v = ekf_.sigma(fusion::skater_ekf::V);
+    st.sigma_pos_m = std::hypot(std::hypot(sigma_s, sigma_v * dt), ekf_.sigma(fusion::skater_ekf::L));
+    st.sigma_speed_mps = sigma_v;
+    st.imu = true;
+    return st;
+  }
+  fusion::track_filter f = loops_;
   f.predict_to(t_us);
-  return {std::max(t_us, f.time_us()), f.distance_m(), f.speed_mps(), f.sigma_pos_m(), f.sigma_speed_mps()};
+  skater_state st;
+  st.t_us = std::max(t_us, f.time_us());
+  st.station_m = st.path_m = f.distance_m();
+  st.speed_mps = f.speed_mps();
+  st.sigma_pos_m = f.sigma_pos_m();
+  st.sigma_speed_mps = f.sigma_speed_mps();
+  return st;
 }
 
 }  // namespace rinknav::core

@@ -1,32 +1,43 @@
 #pragma once
-/// One skater's filter pipeline: IMU preprocessing (gyro bias at rest, gravity direction,
-/// mean rotation rate), the track filter, and a bounded history so that late passings are
-/// applied at their own time (rewind to the last state before them, apply, replay the rest;
-/// the idea of robot_localization's smooth_lagged_data and PX4's delayed horizon).
+/// One skater's filter pipeline: the loops-only track filter (always, for skaters without a
+/// phone and as the fallback), and for a skater with a phone the error-state EKF with what
+/// feeds it: the pre-alignment that learns the mounting from the data (gravity at rest, the
+/// direction of the first pushes or of the centripetal force in a curve), still detection,
+/// stroke-cycle means, the stroke rate, and a bounded history so that late passings are
+/// applied at their own time (rewind to the last snapshot before them, replay the samples:
+/// PX4's delayed horizon, robot_localization's smooth_lagged_data).
 #include <array>
 #include <cstdint>
 #include <deque>
 #include <optional>
 
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+
 #include "config/config.hpp"
+#include "server/fusion/skater_ekf.hpp"
 #include "server/fusion/track_filter.hpp"
 
 namespace rinknav::core {
 
 struct skater_state {
   std::int64_t t_us = 0;
-  double distance_m = 0;  ///< unwrapped along the measurement line
-  double speed_mps = 0;
+  double station_m = 0;  ///< unwrapped along the measurement line
+  double lateral_m = 0;  ///< outward from the measurement line
+  double path_m = 0;     ///< along the skater's own path (plus the station at the start)
+  double speed_mps = 0;  ///< along the skater's path
   double sigma_pos_m = 0;
   double sigma_speed_mps = 0;
+  bool imu = false;      ///< from the EKF (else the loops-only filter)
 };
 
 class skater_pipeline {
  public:
-  /// History kept for late data: passings arrive up to 1.5 s late; 5 s leaves margin.
+  /// Passings arrive up to 1.5 s late: the loops filter keeps 5 s, the EKF 3 s of samples.
   static constexpr std::int64_t history_us = 5'000'000;
+  static constexpr std::int64_t imu_history_us = 3'000'000;
 
-  skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal);
+  skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p = {});
 
   /// One IMU sample at server time t (specific force m/s², rate rad/s, device frame).
   void add_imu(std::int64_t t_us, const std::array<double, 3>& f_mps2, const std::array<double, 3>& w_rad_s);
@@ -34,42 +45,78 @@ class skater_pipeline {
   enum class passing_result { accepted, initialised, gated, too_old };
   passing_result add_passing(std::int64_t t_us, double s_m, double sigma_m);
 
-  bool has_state() const noexcept { return filter_.initialized(); }
-  /// The state predicted to time t (t ≥ the filter time), without changing the filter.
+  bool has_state() const noexcept { return loops_.initialized() || ekf_.initialized(); }
+  bool imu_active() const noexcept { return ekf_.initialized(); }
+  /// The state predicted to time t (≥ the filter time), without changing the filters.
   skater_state state_at(std::int64_t t_us) const;
-  std::int64_t filter_time_us() const noexcept { return filter_.time_us(); }
   std::optional<std::int64_t> last_imu_us() const noexcept { return last_imu_us_; }
-  std::optional<std::int64_t> last_speed_fix_us() const noexcept { return last_speed_fix_us_; }
   std::optional<std::int64_t> last_passing_us() const noexcept { return last_passing_us_; }
+  std::optional<double> stroke_rate_hz() const noexcept { return stroke_rate_hz_; }
+  const fusion::skater_ekf& ekf() const noexcept { return ekf_; }
 
  private:
-  /// A filter input kept for replay: a passing (value = station) or a mean-rate sample
-  /// (value = |ω̄| rad/s, signed by the vertical).
-  struct input {
+  struct imu_entry {
     std::int64_t t_us;
-    bool is_passing;
-    double value;
-    double sigma;
+    Eigen::Vector3d f, w;                 ///< calibrated, device frame
+    Eigen::Vector3d level_accel{0, 0, 0}; ///< before the EKF: acceleration in the levelled frame
+    fusion::sample_view view{};           ///< after: the sample in the track frame of its time
+    double station_m = 0;                 ///< EKF station after the sample (before: push distance)
+    bool after_init = false;
+    bool still_fix = false;               ///< the second up to here was still (decided on raw data)
   };
-  bool apply(const input& in);   ///< false if the input was gated or not applicable
-  bool insert(const input& in);  ///< true if the inserted input itself was used
+  struct passing_input {
+    std::int64_t t_us;
+    double s_m, sigma_m;
+    bool used = false;  ///< outcome of its last application in the EKF
+  };
+  struct snapshot {
+    std::uint64_t seq;  ///< taken after the entry with this sequence number
+    fusion::skater_ekf ekf;
+    int gated_in_row;
+  };
+
+  // Loops-only filter (passings only), with its own rewind history.
+  bool loops_insert(const passing_input& in);
+  // EKF steps.
+  void ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us);
+  void ekf_passing(passing_input& p);
+  void stroke_cycle_fix(std::uint64_t seq);
+  void still_fix(std::uint64_t seq);
+  void pre_align(imu_entry& e, double dt);
+  void try_init(std::int64_t t_us);
+  void update_stroke_rate();
+  imu_entry& entry(std::uint64_t seq) { return imu_[static_cast<std::size_t>(seq - first_seq_)]; }
 
   const fusion::track* track_;
   std::optional<config::imu_calibration> calibration_;
-  fusion::track_filter filter_;
-  std::deque<input> inputs_;               ///< time-ordered, last history_us
-  std::deque<fusion::track_filter> after_; ///< filter state after each input
-  std::optional<std::int64_t> last_imu_us_, last_speed_fix_us_, last_passing_us_;
+  fusion::track_filter loops_;
+  std::deque<passing_input> loops_inputs_;
+  std::deque<fusion::track_filter> loops_after_;
 
-  // IMU preprocessing (sequential in IMU time, independent of passings: not rewound).
-  std::array<double, 3> gravity_lp_{0, 0, 0};  ///< low-passed specific force (≈ up when still)
-  std::array<double, 3> gyro_bias_{0, 0, 0};
-  std::array<double, 3> still_sum_{0, 0, 0};
-  int still_count_ = 0;
-  static constexpr int rate_window = 50;  ///< 0.5 s at 100 Hz: spans a stroke half-cycle
-  std::array<std::array<double, 3>, rate_window> rate_ring_{};
-  std::array<double, 3> rate_sum_{0, 0, 0};
-  int rate_count_ = 0, rate_pos_ = 0, since_rate_fix_ = 0;
+  fusion::skater_ekf ekf_;
+  std::deque<imu_entry> imu_;           ///< last imu_history_us of samples
+  std::uint64_t first_seq_ = 0;         ///< sequence number of imu_.front()
+  std::deque<snapshot> snapshots_;      ///< 10 Hz, within the sample history
+  std::deque<passing_input> passings_;  ///< within the sample history, time-ordered
+  int gated_in_row_ = 0;
+  std::optional<std::int64_t> last_imu_us_, last_passing_us_;
+  double path_offset_m_ = 0;            ///< loops-filter distance when the EKF started
+
+  // Still detection (sequential in sample time; not rewound).
+  int still_run_ = 0;
+  // Pre-alignment before the EKF starts: attitude in a levelled frame of arbitrary yaw.
+  Eigen::Quaterniond q_level_ = Eigen::Quaterniond::Identity();
+  bool levelled_ = false;
+  Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();
+  std::optional<double> forward_yaw_rad_;  ///< body forward in the levelled frame, now
+  std::optional<double> push_speed_mps_;   ///< speed integrated since a standing start
+  double push_distance_m_ = 0;             ///< distance integrated since a standing start
+  std::optional<passing_input> latest_passing_;
+  int push_samples_ = -1;                  ///< samples since the push began (−1: none)
+  Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
+  std::optional<double> stroke_rate_hz_;
+  std::uint64_t seq_ = 0;  ///< next sample's sequence number
+  bool trace_ = false;     ///< RINKNAV_EKF_TRACE: a line per second on stderr (development)
 };
 
 }  // namespace rinknav::core

@@ -29,6 +29,15 @@ bool track::in_curve(double s, double margin_m) const noexcept {
   return (w > c1 + margin_m && w < c1 + curve_m_ - margin_m) || (w > c2 + margin_m && w < c2 + curve_m_ - margin_m);
 }
 
+track::segment track::segment_at(double s) const noexcept {
+  const double w = wrap(s);
+  const double b1 = straight_m_, b2 = straight_m_ + curve_m_, b3 = 2 * straight_m_ + curve_m_;
+  if (w < b1) return {0, 0, b1, false};
+  if (w < b2) return {1, b1, b2, true};
+  if (w < b3) return {2, b2, b3, false};
+  return {3, b3, lap_m_, true};
+}
+
 track_point track::at(double s, double lateral_m) const noexcept {
   const double w = wrap(s);
   const double half = straight_m_ / 2;

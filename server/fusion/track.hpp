@@ -25,6 +25,15 @@ class track {
   bool in_curve(double s_m, double margin_m = 0) const noexcept;
   /// Signed shortest difference a − b on the lap circle, in (−lap/2, lap/2].
   double circular_diff(double a_m, double b_m) const noexcept;
+  /// The straight or curve that holds station s: [start_m, end_m) in wrapped stations.
+  struct segment {
+    int index;  ///< 0 bottom straight, 1 right curve, 2 top straight, 3 left curve
+    double start_m, end_m;
+    bool curve;
+  };
+  segment segment_at(double s_m) const noexcept;
+  /// Curvature of the measurement line at s: 1/line_radius in curves, 0 on straights.
+  double curvature(double s_m) const noexcept { return segment_at(s_m).curve ? 1.0 / line_radius_m_ : 0.0; }
 
  private:
   double straight_m_, line_radius_m_, lap_m_, curve_m_;

@@ -36,7 +36,7 @@ TEST_CASE("Pipeline: a late passing is applied at its own time (rewind and repla
     CHECK(late.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
     // THEN both describe the same skater afterwards
     const auto a = on_time.state_at(7'000'000), b = late.state_at(7'000'000);
-    CHECK_THAT(b.distance_m, WithinAbs(a.distance_m, 1e-6));
+    CHECK_THAT(b.station_m, WithinAbs(a.station_m, 1e-6));
     CHECK_THAT(b.speed_mps, WithinAbs(a.speed_mps, 1e-6));
     CHECK_THAT(b.sigma_pos_m, WithinAbs(a.sigma_pos_m, 1e-6));
     CHECK_THAT(a.speed_mps, WithinAbs(12.0, 0.5));
@@ -53,6 +53,6 @@ TEST_CASE("Pipeline: a passing older than the history is refused, not fused", "[
   const auto before = p.state_at(12'000'000);
   CHECK(p.add_passing(2'000'000, 20.0, 0.35) == core::skater_pipeline::passing_result::too_old);
   const auto after = p.state_at(12'000'000);
-  CHECK(after.distance_m == before.distance_m);
+  CHECK(after.station_m == before.station_m);
   CHECK(after.sigma_pos_m == before.sigma_pos_m);
 }

@@ -1,0 +1,373 @@
+// rinknav-bench: what the estimator and the daemon achieve, measured, not asserted.
+//   rinknav-bench accuracy [--config F] [--quick] [--seeds N] [--duration S] [--only NAME]
+//                          [--check POS_RMSE,POS_P95,SPEED_RMSE,DIST_PCT]
+//   rinknav-bench load [--phones N] [--seconds S]
+// accuracy: simulated sessions (rinknav_sim) through the daemon's hub in simulated time, the
+// estimates taken as published (what the WebSocket shows), against the truth and against the
+// loops-only live baseline (last passing extrapolated with the last segment's mean speed).
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "clients/sim/arena.hpp"
+#include "config/config.hpp"
+#include "protocol/p3.hpp"
+#include "server/core/hub.hpp"
+
+using namespace rinknav;
+
+namespace {
+
+const char* embedded_config = R"({
+  "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+  "rink": {"name": "Sørmarka Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+  "loops": [
+    {"name": "500m start", "s_m": 0.79, "decoder": "d1"}, {"name": "1000m finish", "s_m": 56.0, "decoder": "d2"},
+    {"name": "500m finish", "s_m": 100.79, "decoder": "d3"}, {"name": "mid north curve", "s_m": 152.06, "decoder": "d4"},
+    {"name": "1000m start", "s_m": 257.06, "decoder": "d5"}],
+  "decoders": [
+    {"id": "d1", "host": "127.0.0.1", "port": 15403, "decoder_id": 786641}, {"id": "d2", "host": "127.0.0.1", "port": 15404, "decoder_id": 786642},
+    {"id": "d3", "host": "127.0.0.1", "port": 15405, "decoder_id": 786643}, {"id": "d4", "host": "127.0.0.1", "port": 15406, "decoder_id": 786644},
+    {"id": "d5", "host": "127.0.0.1", "port": 15407, "decoder_id": 786645}],
+  "skaters": [
+    {"id": "s1", "name": "Ada", "transponder": 102758186, "imu_device": "ada-iphone"},
+    {"id": "s2", "name": "Bjørn", "transponder": 102758187, "imu_device": "bjorn-iphone"},
+    {"id": "s3", "name": "Cato", "transponder": 102758188, "imu_device": "cato-iphone"},
+    {"id": "s4", "name": "Dina", "transponder": 102758189}],
+  "record_dir": "/nonexistent"
+})";
+
+struct estimate_point {
+  double t, x, y, speed, distance;
+  std::string source;
+};
+struct passing_point {
+  double t, deliver, s;
+};
+
+/// Collects what the hub publishes, as a dashboard would receive it.
+struct capture final : core::outputs {
+  std::map<std::string, std::vector<estimate_point>> estimates;
+  std::map<std::string, std::vector<passing_point>> passings;
+  std::map<std::string, double> loop_station;
+  std::vector<std::pair<std::string, std::vector<std::uint8_t>>> requests;
+  double now_s = 0;
+  void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    if (kind != core::message_kind::estimate && kind != core::message_kind::passing) return;
+    const auto j = nlohmann::json::parse(*json);
+    if (kind == core::message_kind::estimate) {
+      estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["source"]});
+    } else if (!j["skater"].is_null()) {
+      passings[j["skater"]].push_back({j["t"], now_s, loop_station[j["loop"]]});
+    }
+  }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { requests.emplace_back(source, std::move(bytes)); }
+};
+
+struct errors {
+  std::vector<double> pos, speed;
+  double dist_pct = NAN;
+  void add(double p, double s) {
+    pos.push_back(p);
+    speed.push_back(s);
+  }
+  static double rmse(const std::vector<double>& v) {
+    double a = 0;
+    for (double x : v) a += x * x;
+    return v.empty() ? NAN : std::sqrt(a / static_cast<double>(v.size()));
+  }
+  static double p95(std::vector<double> v) {
+    if (v.empty()) return NAN;
+    for (auto& x : v) x = std::abs(x);
+    std::sort(v.begin(), v.end());
+    return v[static_cast<std::size_t>(0.95 * static_cast<double>(v.size() - 1))];
+  }
+};
+
+struct scenario_def {
+  std::string name;
+  std::vector<sim::skater_spec> skaters;
+  std::vector<std::string> dead;
+  double straight_m = 110.43, inner_radius_m = 26.0;
+};
+
+std::vector<scenario_def> scenarios() {
+  using sim::mounting;
+  using sim::pattern;
+  return {
+      {"training", {{"s1", pattern::training, mounting::back_pouch, 12.4, 1.45, 3, 0.2, true, 0},
+                    {"s2", pattern::training, mounting::armband, 11.6, 1.7, 4, 0.2, true, 0},
+                    {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}}, {}},
+      {"race", {{"s1", pattern::race, mounting::back_pouch, 14.0, 1.35, 3, 0.2, true, 0},
+                {"s2", pattern::race, mounting::armband, 13.4, 1.4, 3.5, 0.2, true, 0}}, {}},
+      {"box (the study)", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}},
+      {"phone joins moving", {{"s1", pattern::training, mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+                              {"s2", pattern::race, mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}}, {}},
+      {"dead loops d3 d4", {{"s1", pattern::training, mounting::armband, 12.2, 1.6, 3, 0.2, true, 0},
+                            {"s2", pattern::race, mounting::back_pouch, 13.6, 1.4, 4, 0.2, true, 0},
+                            {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}}, {"d3", "d4"}},
+      {"ISU rink r=25 m", {{"s1", pattern::race, mounting::back_pouch, 13.8, 1.4, 3, 0.2, true, 0},
+                           {"s2", pattern::training, mounting::armband, 12.0, 1.6, 3, 0.2, true, 0}}, {}, 111.945, 25.0},
+  };
+}
+
+struct row {
+  std::string scenario, skater;
+  bool phone;
+  errors fused, base;
+};
+
+double interp_truth(const std::vector<sim::truth_sample>& tr, double t_s, std::int64_t start_us, sim::truth_sample& out) {
+  const double idx = (t_s * 1e6 - static_cast<double>(start_us)) / 1e4 - 3;  // truth at 10 ms steps from start + 30 ms
+  if (idx < 0 || idx + 1 >= static_cast<double>(tr.size())) return -1;
+  const auto i = static_cast<std::size_t>(idx);
+  const double f = idx - static_cast<double>(i);
+  out = tr[i];
+  out.x_m += f * (tr[i + 1].x_m - tr[i].x_m);
+  out.y_m += f * (tr[i + 1].y_m - tr[i].y_m);
+  out.speed_mps += f * (tr[i + 1].speed_mps - tr[i].speed_mps);
+  out.path_m += f * (tr[i + 1].path_m - tr[i].path_m);
+  return f;
+}
+
+std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double duration_s) {
+  std::string err;
+  auto cfg = config::parse(embedded_config, err);
+  if (!cfg) {
+    std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
+    std::exit(2);
+  }
+  cfg->rink.straight_m = def.straight_m;
+  cfg->rink.inner_radius_m = def.inner_radius_m;
+  if (def.inner_radius_m != 26.0 || def.straight_m != 110.43) {  // loops at the same fractions of the lap
+    const double old_lap = config::lap_length_m(config::rink_config{"", 110.43, 26.0, 4.0});
+    for (auto& l : cfg->loops) l.s_m *= config::lap_length_m(cfg->rink) / old_lap;
+  }
+  sim::scenario sc;
+  sc.seed = seed;
+  sc.duration_s = duration_s;
+  sc.skaters = def.skaters;
+  sc.dead_decoders = def.dead;
+  sc.perfect_phones = std::getenv("RINKNAV_BENCH_PERFECT") != nullptr;
+  const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000;
+  sim::arena arena(*cfg, sc, start_us);
+  capture out;
+  for (const auto& l : cfg->loops) out.loop_station[l.name] = l.s_m;
+  core::hub hub(*cfg, out, nullptr, true);
+  const fusion::track track(cfg->rink);
+  for (const auto& d : cfg->decoders) hub.on_tcp_open(start_us, "decoder:" + d.id);
+
+  std::vector<sim::event> events;
+  std::vector<sim::truth_sample> truth;
+  struct delayed {
+    std::int64_t at;
+    std::size_t decoder;
+    std::vector<std::uint8_t> bytes;
+  };
+  std::vector<delayed> replies;
+  std::map<std::string, std::vector<passing_point>> delivered;  // for the baseline
+  const std::int64_t end_us = start_us + static_cast<std::int64_t>(duration_s * 1e6);
+  std::map<std::string, std::vector<std::pair<double, estimate_point>>> shown;  // (grid time, latest estimate)
+  std::map<std::string, std::size_t> seen;
+  for (std::int64_t t = start_us; t <= end_us; t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, &truth);
+    out.now_s = static_cast<double>(t) / 1e6;
+    for (auto& e : events) {
+      if (e.type == sim::event::kind::udp) {
+        hub.on_udp(e.deliver_us, "udp:127.0.0.1:" + std::to_string(40000 + e.index), e.bytes);
+      } else {
+        hub.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+      }
+    }
+    for (auto it = replies.begin(); it != replies.end();) {
+      if (it->at <= t) {
+        hub.on_tcp_data(it->at, "decoder:" + cfg->decoders[it->decoder].id, it->bytes);
+        it = replies.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    hub.advance_to(t);
+    for (auto& [source, bytes] : out.requests) {  // the decoders answer GET_TIME and RESEND
+      std::size_t di = 0;
+      while (di < cfg->decoders.size() && "decoder:" + cfg->decoders[di].id != source) ++di;
+      if (di == cfg->decoders.size()) continue;
+      protocol::p3::stream_splitter split;
+      protocol::errc st;
+      for (std::span<const std::uint8_t> rest(bytes); !rest.empty();) {
+        rest = rest.subspan(split.put(rest, st));
+        if (st != protocol::errc::ok) continue;
+        protocol::p3::record rec;
+        if (protocol::p3::decode(split.record(), rec) != protocol::errc::ok) continue;
+        if (std::holds_alternative<protocol::p3::get_time>(rec.body))
+          replies.push_back({t + 2000, di, arena.get_time_reply(di, t + 1000)});
+        else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body))
+          replies.push_back({t + 5000, di, arena.resend(di, r->from_passing.value_or(0), r->until_passing.value_or(0))});
+      }
+    }
+    out.requests.clear();
+    if ((t - start_us) % 100'000 == 0) {  // what a dashboard shows, sampled at 10 Hz
+      for (auto& [id, v] : out.estimates)
+        if (!v.empty()) shown[id].emplace_back(static_cast<double>(t) / 1e6, v.back());
+      for (auto& [id, v] : out.passings) delivered[id] = v;
+    }
+  }
+
+  if (std::getenv("RINKNAV_BENCH_DEBUG")) std::fprintf(stderr, "%s\n", hub.metrics_text().c_str());
+  std::vector<row> rows;
+  for (const auto& spec : def.skaters) {
+    const std::size_t si = arena.skater_index(spec.id);
+    std::vector<sim::truth_sample> tr;
+    for (const auto& ts : truth)
+      if (ts.skater == si) tr.push_back(ts);
+    row r{def.name, spec.id, spec.phone, {}, {}};
+    const auto& ps = out.passings[spec.id];
+    if (ps.empty()) continue;
+    const double first_passing_t = ps.front().t;
+    // Baseline: last delivered passing extrapolated with the previous segment's mean speed.
+    // Both are scored at the grid times where the baseline exists (after two passings).
+    std::map<long, std::pair<double, double>> base_at;  // grid index → (pos error, speed error)
+    for (double T = first_passing_t; T < static_cast<double>(end_us) / 1e6; T += 0.1) {
+      const passing_point* last = nullptr;
+      const passing_point* prev = nullptr;
+      for (const auto& p : ps) {
+        if (p.deliver > T) continue;
+        if (!last || p.t > last->t) {
+          prev = last;
+          last = &p;
+        }
+      }
+      if (!last || !prev) continue;
+      double ds = track.wrap(last->s - prev->s);
+      if (ds < 1) ds += track.lap_m();
+      const double v = ds / (last->t - prev->t);
+      sim::truth_sample at;
+      if (interp_truth(tr, T, start_us, at) < 0 || at.speed_mps < 1.0) continue;
+      const auto pt = track.at(last->s + v * (T - last->t));
+      base_at[std::lround(T * 10)] = {std::hypot(pt.x_m - at.x_m, pt.y_m - at.y_m), v - at.speed_mps};
+    }
+    // Fused (what rinknavd shows): each grid time's latest estimate against the truth at its time.
+    for (const auto& [grid_t, e] : shown[spec.id]) {
+      const auto b = base_at.find(std::lround(grid_t * 10));
+      if (b == base_at.end()) continue;
+      sim::truth_sample at;
+      if (interp_truth(tr, e.t, start_us, at) < 0 || at.speed_mps < 1.0) continue;
+      r.fused.add(std::hypot(e.x - at.x_m, e.y - at.y_m), e.speed - at.speed_mps);
+      r.base.add(b->second.first, b->second.second);
+      if (std::getenv("RINKNAV_BENCH_TRACE"))
+        std::fprintf(stderr, "%s %.1f s=%.1f l=%.2f est(%.1f,%.1f) truth(%.1f,%.1f) v=%.2f/%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
+                     at.station_m, at.lateral_m, e.x, e.y, at.x_m, at.y_m, e.speed, at.speed_mps, e.source.c_str());
+    }
+    // Distance: the last estimate within the truth against the path travelled since the first passing.
+    for (auto it = shown[spec.id].rbegin(); it != shown[spec.id].rend(); ++it) {
+      sim::truth_sample a0, a1;
+      if (interp_truth(tr, it->second.t, start_us, a1) < 0) continue;
+      if (interp_truth(tr, first_passing_t, start_us, a0) >= 0)
+        r.fused.dist_pct = 100.0 * (it->second.distance - (a1.path_m - a0.path_m)) / (a1.path_m - a0.path_m);
+      break;
+    }
+    rows.push_back(std::move(r));
+  }
+  return rows;
+}
+
+int accuracy(int argc, char** argv) {
+  bool quick = false;
+  int seeds = 3;
+  double duration_s = 240;
+  std::string only;
+  std::optional<std::array<double, 4>> check;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--quick") {
+      quick = true;
+      seeds = 1;
+      duration_s = 150;
+    } else if (a == "--seeds" && i + 1 < argc) {
+      seeds = std::atoi(argv[++i]);
+    } else if (a == "--duration" && i + 1 < argc) {
+      duration_s = std::atof(argv[++i]);
+    } else if (a == "--only" && i + 1 < argc) {
+      only = argv[++i];
+    } else if (a == "--check" && i + 1 < argc) {
+      std::array<double, 4> c{};
+      if (std::sscanf(argv[++i], "%lf,%lf,%lf,%lf", &c[0], &c[1], &c[2], &c[3]) != 4) {
+        std::fprintf(stderr, "rinknav-bench: --check wants POS_RMSE,POS_P95,SPEED_RMSE,DIST_PCT\n");
+        return 2;
+      }
+      check = c;
+    } else {
+      std::fprintf(stderr, "rinknav-bench accuracy: unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  spdlog::set_level(spdlog::level::err);
+  std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse", "pos_p95",
+              "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
+  errors all_fused, all_base, box_fused, nophone_fused, nophone_base;
+  double worst_dist = 0;
+  int failures = 0;
+  for (const auto& def : scenarios()) {
+    if (!only.empty() && def.name.find(only) == std::string::npos) continue;
+    for (int seed = 1; seed <= seeds; ++seed) {
+      for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s)) {
+        const double pr = errors::rmse(r.fused.pos), pp = errors::p95(r.fused.pos), sr = errors::rmse(r.fused.speed);
+        const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);
+        std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(), seed,
+                    (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr, bpr / pr, bsr / sr);
+        auto& dst_f = r.phone ? (r.scenario.rfind("box", 0) == 0 ? box_fused : all_fused) : nophone_fused;
+        dst_f.pos.insert(dst_f.pos.end(), r.fused.pos.begin(), r.fused.pos.end());
+        dst_f.speed.insert(dst_f.speed.end(), r.fused.speed.begin(), r.fused.speed.end());
+        auto& dst_b = r.phone ? all_base : nophone_base;
+        if (r.phone && r.scenario.rfind("box", 0) == 0) continue;
+        dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
+        dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
+        if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
+      }
+    }
+  }
+  const double pr = errors::rmse(all_fused.pos), pp = errors::p95(all_fused.pos), sr = errors::rmse(all_fused.speed);
+  const double bpr = errors::rmse(all_base.pos), bsr = errors::rmse(all_base.speed);
+  std::printf("\nskaters with a phone (box apart): pos RMSE %.2f m, p95 %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n",
+              pr, pp, sr, worst_dist);
+  std::printf("loops-only baseline, same skaters: pos RMSE %.2f m, speed RMSE %.3f m/s  =>  %.1fx (pos), %.1fx (speed)\n", bpr, bsr,
+              bpr / pr, bsr / sr);
+  if (!box_fused.pos.empty()) std::printf("pushed box: pos RMSE %.2f m, speed RMSE %.3f m/s\n", errors::rmse(box_fused.pos), errors::rmse(box_fused.speed));
+  if (!nophone_fused.pos.empty())
+    std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n", errors::rmse(nophone_fused.pos),
+                errors::rmse(nophone_base.pos), errors::rmse(nophone_fused.speed), errors::rmse(nophone_base.speed));
+  if (check) {
+    auto fail = [&](bool bad, const char* what, double v, double limit) {
+      if (bad) {
+        std::printf("CHECK FAILED: %s %.3f > %.3f\n", what, v, limit);
+        ++failures;
+      }
+    };
+    fail(!(pr <= (*check)[0]), "pos RMSE", pr, (*check)[0]);
+    fail(!(pp <= (*check)[1]), "pos p95", pp, (*check)[1]);
+    fail(!(sr <= (*check)[2]), "speed RMSE", sr, (*check)[2]);
+    fail(!(worst_dist <= (*check)[3]), "distance %", worst_dist, (*check)[3]);
+    fail(!(bpr / pr >= 1.5), "position gain over the baseline (x) below", bpr / pr, 1.5);
+    if (failures == 0) std::printf("checks passed\n");
+  }
+  return failures ? 1 : 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  const std::string mode = argc > 1 ? argv[1] : "";
+  if (mode == "accuracy") return accuracy(argc, argv);
+  std::fprintf(stderr, "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--check A,B,C,D]\n"
+                       "       rinknav-bench load [--phones N] [--seconds S]\n");
+  return 2;
+}

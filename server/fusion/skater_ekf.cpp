@@ -1,0 +1,234 @@
+#include "server/fusion/skater_ekf.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace rinknav::fusion {
+
+namespace {
+
+Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
+  Eigen::Matrix3d m;
+  m << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+  return m;
+}
+
+/// Exp map of a rotation vector to a unit quaternion.
+Eigen::Quaterniond exp_quat(const Eigen::Vector3d& theta) {
+  const double angle = theta.norm();
+  if (angle < 1e-12) return Eigen::Quaterniond(1, 0.5 * theta.x(), 0.5 * theta.y(), 0.5 * theta.z()).normalized();
+  return Eigen::Quaterniond(Eigen::AngleAxisd(angle, theta / angle));
+}
+
+constexpr double min_lateral_m = -0.5, max_lateral_m = 8.0;  // inner edge … outer lane edge
+
+}  // namespace
+
+void skater_ekf::init(const start& st) {
+  initialized_ = true;
+  t_us_ = st.t_us;
+  s_ = st.s_m;
+  v_ = std::max(0.0, st.v_mps);
+  l_ = st.l_m;
+  q_ = st.q_world_phone.normalized();
+  bg_ = st.gyro_bias;
+  ba_.setZero();
+  path_m_ = 0;
+  P_.setZero();
+  P_(S, S) = st.sigma_s_m * st.sigma_s_m;
+  P_(V, V) = st.sigma_v_mps * st.sigma_v_mps;
+  P_(L, L) = st.sigma_l_m * st.sigma_l_m;
+  P_(TH, TH) = P_(TH + 1, TH + 1) = st.sigma_tilt_rad * st.sigma_tilt_rad;
+  P_(TH + 2, TH + 2) = st.sigma_yaw_rad * st.sigma_yaw_rad;
+  for (int i = 0; i < 3; ++i) {
+    P_(BG + i, BG + i) = st.sigma_gyro_bias * st.sigma_gyro_bias;
+    P_(BA + i, BA + i) = st.sigma_acc_bias * st.sigma_acc_bias;
+  }
+}
+
+double skater_ekf::station_factor() const noexcept {
+  if (!track_->segment_at(s_).curve) return 1.0;
+  const double r = track_->line_radius_m();
+  return r / (r + l_);
+}
+
+void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s) {
+  if (!initialized_ || t_us <= t_us_) return;
+  const double dt_total = static_cast<double>(t_us - t_us_) / 1e6;
+  // After a gap (lost datagrams, a stall the clock could not place) this sample stands for
+  // at most 50 ms of motion; the rest is coasting at the current speed.
+  const double dt = std::min(dt_total, 0.05);
+  const double coast = dt_total - dt;
+  t_us_ = t_us;
+
+  const Eigen::Matrix3d R = q_.toRotationMatrix();
+  const Eigen::Vector3d w = R * (f_mps2 - ba_);  // specific force, world
+  const Eigen::Vector3d a = w + gravity();
+  const double psi = track_->at(s_).heading_rad;
+  const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0), n_hat(-std::sin(psi), std::cos(psi), 0);
+  const auto seg = track_->segment_at(s_);
+  const double kappa = seg.curve ? 1.0 / track_->line_radius_m() : 0.0;
+  const double k = station_factor();
+  const double a_t = t_hat.dot(a);
+
+  // Error dynamics, first order: F = I + A·dt.
+  mat F = mat::Identity();
+  F(S, V) = k * dt;
+  if (seg.curve) {
+    const double r = track_->line_radius_m();
+    F(S, L) = -v_ * r / ((r + l_) * (r + l_)) * dt;
+  }
+  F(V, S) = kappa * n_hat.dot(a) * dt;  // the tangent turns with the station in a curve
+  F.block<1, 3>(V, TH) = -(t_hat.transpose() * skew(w)) * dt;
+  F.block<1, 3>(V, BA) = -(t_hat.transpose() * R) * dt;
+  F.block<3, 3>(TH, BG) = -R * dt;
+
+  // Nominal state.
+  const double ds = (v_ + 0.5 * a_t * dt) * k * dt + v_ * k * coast;
+  s_ += ds;
+  path_m_ += ds / k;
+  v_ = std::max(0.0, v_ + a_t * dt);
+  q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
+
+  P_ = F * P_ * F.transpose();
+  const double T = dt_total;
+  P_(S, S) += params_.station_walk * params_.station_walk * T;
+  P_(V, V) += (params_.acc_noise_density * params_.acc_noise_density + params_.speed_model_noise * params_.speed_model_noise) * T;
+  if (coast > 0) P_(V, V) += 0.5 * coast * coast;  // no accelerometer over the gap
+  P_(L, L) += params_.lateral_walk * params_.lateral_walk * T;
+  for (int i = 0; i < 3; ++i) {
+    P_(TH + i, TH + i) += params_.gyro_noise_density * params_.gyro_noise_density * T;
+    P_(BG + i, BG + i) += params_.gyro_bias_walk * params_.gyro_bias_walk * T;
+    P_(BA + i, BA + i) += params_.acc_bias_walk * params_.acc_bias_walk * T;
+  }
+}
+
+void skater_ekf::inject(const vec& dx) {
+  const double k = station_factor();
+  s_ += dx(S);
+  path_m_ += dx(S) / k;  // the path length follows station corrections
+  v_ = std::max(0.0, v_ + dx(V));
+  l_ = std::clamp(l_ + dx(L), min_lateral_m, max_lateral_m);
+  q_ = (exp_quat(dx.segment<3>(TH)) * q_).normalized();
+  bg_ += dx.segment<3>(BG);
+  ba_ += dx.segment<3>(BA);
+}
+
+void skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r) {
+  const Eigen::Matrix<double, N, 1> PHt = P_ * h.transpose();
+  const double s = h.dot(PHt) + r;
+  if (!(s > 0)) return;
+  const vec K = PHt / s;
+  inject(K * y);
+  P_ -= K * PHt.transpose();
+  P_ = 0.5 * (P_ + P_.transpose());
+}
+
+bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force) {
+  if (!initialized_) return false;
+  // The state at the crossing, from the state now: s(t_pass) = s − v·k·Δt.
+  const double lag = std::max(0.0, static_cast<double>(t_us_ - t_pass_us) / 1e6);
+  const double k = station_factor();
+  const double s_then = s_ - v_ * k * lag;
+  const double y = track_->circular_diff(s_loop_m, track_->wrap(s_then));
+  Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  h(S) = 1;
+  h(V) = -k * lag;
+  const double r = sigma_m * sigma_m;
+  const double var = h * P_ * h.transpose() + r;
+  if (!force && std::abs(y) > params_.gate_min_m && std::abs(y) > params_.gate_sigma * std::sqrt(var)) return false;
+  update(y, h, r);
+  return true;
+}
+
+sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const {
+  const Eigen::Matrix3d R = q_.toRotationMatrix();
+  const Eigen::Vector3d sf = R * (f - ba_);  // specific force, world
+  const Eigen::Vector3d a = sf + gravity();
+  const double psi = track_->at(s_).heading_rad;
+  const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0), n_hat(-std::sin(psi), std::cos(psi), 0), z_hat(0, 0, 1);
+  sample_view v;
+  v.along_mps2 = t_hat.dot(a);
+  v.cross_mps2 = n_hat.dot(a);
+  v.vertical_mps2 = a.z();
+  v.yaw_rate_rad_s = z_hat.dot(R * (w - bg_));
+  // Rows of the measurement Jacobian: y = n̂·a + n̂ᵀ[sf]×δθ + n̂ᵀR δb_a, and n̂ᵀ[sf]× = (n̂ × sf)ᵀ.
+  v.cross_th = n_hat.cross(sf);
+  v.cross_ba = R.transpose() * n_hat;
+  v.vertical_th = z_hat.cross(sf);
+  v.vertical_ba = R.transpose() * z_hat;
+  return v;
+}
+
+void skater_ekf::fuse_stroke_means(const stroke_means& m) {
+  if (!initialized_ || v_ < 2.0) return;
+  const auto seg_now = track_->segment_at(s_);
+  const auto seg_start = track_->segment_at(m.station_start_m);
+  const double margin_m = 2.0;
+  const double w_now = track_->wrap(s_), w_start = track_->wrap(m.station_start_m);
+  // The whole window on one segment, clear of its ends (the curvature steps there).
+  if (seg_now.index != seg_start.index || w_start > w_now) return;
+  if (w_start < seg_now.start_m + margin_m || w_now > seg_now.end_m - margin_m) return;
+
+  const double radius = track_->line_radius_m() + l_;
+  const bool curve = seg_now.curve;
+  // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
+  // frame, which is the same as the vertical-force bias row.
+  {
+    Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+    double expected = 0;
+    if (curve) {
+      expected = v_ / radius;
+      h(V) = 1 / radius;
+      h(L) = -v_ / (radius * radius);
+    }
+    h.segment<3>(BG) = m.vertical_ba.transpose();
+    const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
+    update(m.yaw_rate_rad_s - expected, h, sigma * sigma);
+  }
+  // Cross-track force: the centripetal acceleration toward the centre in a curve.
+  {
+    Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+    double expected = 0;
+    if (curve) {
+      expected = v_ * v_ / radius;
+      h(V) = 2 * v_ / radius;
+      h(L) = -v_ * v_ / (radius * radius);
+    }
+    h.segment<3>(TH) = m.cross_th.transpose();
+    h.segment<3>(BA) = m.cross_ba.transpose();
+    const double sigma = curve ? params_.curve_force_sigma : params_.straight_force_sigma;
+    update(m.cross_mps2 - expected, h, sigma * sigma);
+  }
+  // Vertical force: the body does not rise or sink over a stroke cycle.
+  {
+    Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+    h.segment<3>(TH) = m.vertical_th.transpose();
+    h.segment<3>(BA) = m.vertical_ba.transpose();
+    update(m.vertical_mps2, h, params_.vertical_force_sigma * params_.vertical_force_sigma);
+  }
+}
+
+void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device) {
+  if (!initialized_) return;
+  Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  h(V) = 1;
+  update(-v_, h, 0.03 * 0.03);
+  for (int i = 0; i < 3; ++i) {
+    h.setZero();
+    h(BG + i) = 1;
+    update(mean_w_device(i) - bg_(i), h, 0.002 * 0.002);
+  }
+  const Eigen::Matrix3d R = q_.toRotationMatrix();
+  const Eigen::Vector3d w = R * (mean_f_device - ba_);
+  const Eigen::Vector3d a = w + gravity();
+  for (int i = 0; i < 3; ++i) {
+    h.setZero();
+    const Eigen::Vector3d e = Eigen::Vector3d::Unit(i);
+    h.segment<3>(TH) = e.transpose() * skew(w);
+    h.segment<3>(BA) = e.transpose() * R;
+    update(a(i), h, 0.05 * 0.05);
+  }
+}
+
+}  // namespace rinknav::fusion

@@ -1,0 +1,127 @@
+#pragma once
+/// The per-skater estimator: one error-state EKF over the motion along the track and the
+/// phone's attitude and sensor biases, so that every passing and every curve also corrects
+/// the tilt and the biases (a separate attitude filter feeding a speed integrator drifts:
+/// 1° of tilt is 0.17 m/s² of false acceleration).
+///
+/// Nominal state: station s along the measurement line (unwrapped), path speed v, lateral
+/// offset l outward from the measurement line, attitude q (world ← phone, a quaternion; no
+/// Euler angles anywhere), gyro bias b_g, accelerometer bias b_a. Error state (12):
+/// [δs δv δl δθ(3) δb_g(3) δb_a(3)], attitude error global: R_true = Exp(δθ)·R̂ (PX4 EKF2,
+/// Solà's "Quaternion kinematics for the error-state Kalman filter" §7).
+///
+/// Measurements: a passing (the loop is a line across the track at station s_loop), the
+/// means over one stroke cycle of the world-frame rate and specific force (curve: yaw rate
+/// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero), and still periods
+/// (zero speed, rate = bias, force = gravity). Driven only by the times it is given; a
+/// plain copyable value, so the pipeline snapshots it for rewind and replay.
+#include <cstdint>
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+
+#include "server/fusion/track.hpp"
+
+namespace rinknav::fusion {
+
+struct ekf_params {
+  double acc_noise_density = 0.08;     ///< m/s²/√Hz: accelerometer noise and skating vibration
+  double speed_model_noise = 0.06;     ///< m/s/√s: what the accelerometer does not see
+  double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
+  double gyro_bias_walk = 1e-4;        ///< rad/s/√s
+  double acc_bias_walk = 1e-3;         ///< m/s²/√s
+  double lateral_walk = 0.35;          ///< m/√s: lane changes on the crossing straight
+  double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model
+  double gate_sigma = 5.0;             ///< passing innovation gate, in σ …
+  double gate_min_m = 3.0;             ///< … but never closer than this
+  double curve_rate_sigma = 0.015;     ///< rad/s: stroke-cycle mean yaw rate vs v/(R+l)
+  double straight_rate_sigma = 0.05;   ///< rad/s: includes the crossing
+  double curve_force_sigma = 0.45;     ///< m/s²: stroke-cycle mean cross-track force
+  double straight_force_sigma = 0.8;
+  double vertical_force_sigma = 0.35;
+};
+
+/// Means over the last stroke cycle of what each sample showed in the track frame of its own
+/// time (the heading turns ~40° in a curve during one cycle, so world-frame means would lose
+/// the centripetal force), with the Jacobian rows averaged the same way.
+struct stroke_means {
+  double window_s = 0;
+  double cross_mps2 = 0;     ///< toward the curve centre (left of the skating direction)
+  double vertical_mps2 = 0;  ///< up, gravity removed
+  double yaw_rate_rad_s = 0; ///< about the vertical, gyro bias removed
+  Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
+  double station_start_m = 0;  ///< station at the window start
+};
+
+/// One sample as the filter saw it, in the track frame (for the stroke-cycle means).
+struct sample_view {
+  double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
+  Eigen::Vector3d cross_th, cross_ba, vertical_th, vertical_ba;
+};
+
+class skater_ekf {
+ public:
+  static constexpr int N = 12;
+  static constexpr int S = 0, V = 1, L = 2, TH = 3, BG = 6, BA = 9;
+  using vec = Eigen::Matrix<double, N, 1>;
+  using mat = Eigen::Matrix<double, N, N>;
+
+  struct start {
+    std::int64_t t_us = 0;
+    double s_m = 0, sigma_s_m = 1;
+    double v_mps = 0, sigma_v_mps = 1;
+    double l_m = 1.0, sigma_l_m = 1.5;
+    Eigen::Quaterniond q_world_phone = Eigen::Quaterniond::Identity();
+    double sigma_tilt_rad = 0.03, sigma_yaw_rad = 0.15;
+    Eigen::Vector3d gyro_bias = Eigen::Vector3d::Zero();
+    double sigma_gyro_bias = 0.01;
+    double sigma_acc_bias = 0.25;
+  };
+
+  explicit skater_ekf(const track& t, ekf_params p = {}) : track_(&t), params_(p) {}
+  void init(const start& st);
+  bool initialized() const noexcept { return initialized_; }
+
+  /// One IMU sample at t (device frame, calibrated): strapdown attitude, speed along the
+  /// track from the along-track acceleration, station from the speed, covariance.
+  void predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s);
+  /// "Crossed the line at station s_loop at time t_pass" (t_pass ≤ the filter time). False
+  /// if the gate rejected it.
+  bool fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force = false);
+  /// Stroke-cycle means: the track model predicts the mean of what strokes swing.
+  void fuse_stroke_means(const stroke_means& m);
+  /// A still period: zero speed; the device-frame means are the gyro bias and gravity.
+  void fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device);
+
+  std::int64_t time_us() const noexcept { return t_us_; }
+  double station_m() const noexcept { return s_; }
+  double speed_mps() const noexcept { return v_; }
+  double lateral_m() const noexcept { return l_; }
+  double path_m() const noexcept { return path_m_; }
+  /// Station rate: the path speed mapped onto the measurement line.
+  double station_rate_mps() const noexcept { return v_ * station_factor(); }
+  const Eigen::Quaterniond& attitude() const noexcept { return q_; }
+  const Eigen::Vector3d& gyro_bias() const noexcept { return bg_; }
+  const Eigen::Vector3d& acc_bias() const noexcept { return ba_; }
+  double sigma(int i) const noexcept { return std::sqrt(std::max(0.0, P_(i, i))); }
+  /// A sample in the track frame under the current estimate (for the pipeline's windows).
+  sample_view view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const;
+  static Eigen::Vector3d gravity() { return {0, 0, -9.80665}; }
+
+ private:
+  double station_factor() const noexcept;  ///< R/(R+l) in curves, 1 on straights
+  /// Scalar update with innovation y, Jacobian row h and variance r.
+  void update(double y, const Eigen::Matrix<double, 1, N>& h, double r);
+  void inject(const vec& dx);
+
+  const track* track_;
+  ekf_params params_;
+  bool initialized_ = false;
+  std::int64_t t_us_ = 0;
+  double s_ = 0, v_ = 0, l_ = 1.0, path_m_ = 0;
+  Eigen::Quaterniond q_ = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d bg_ = Eigen::Vector3d::Zero(), ba_ = Eigen::Vector3d::Zero();
+  mat P_ = mat::Identity();
+};
+
+}  // namespace rinknav::fusion

@@ -8,3 +8,7 @@ target_link_libraries(rinknav_sim PUBLIC rinknav_fusion rinknav_protocol rinknav
 
 add_executable(rinknav-bench bench/main.cpp)
 target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim nlohmann_json::nlohmann_json)
+
+add_executable(rinknav-sim sim/main.cpp)
+target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(rinknav-sim PRIVATE rinknav_sim rinknav_core Boost::headers Threads::Threads)

@@ -1,0 +1,328 @@
+// rinknav-sim: an arena without ice. Skaters, phones and decoders from the physics in
+// arena.cpp, spoken over the real protocols to a running rinknavd: SensorLog JSON over UDP to
+// listen.imu_udp, and one P3 TCP server per configured decoder (host:port from the config),
+// which answers GET_TIME and RESEND. Or, with --session, the same inputs written as a
+// rinknavd session file (simulated time, as fast as it computes) for replay and analysis.
+#include <utility>  // before Asio (STYLE.md, Boost 1.74 pitfall)
+
+#include <boost/asio.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "clients/sim/arena.hpp"
+#include "config/config.hpp"
+#include "protocol/p3.hpp"
+#include "server/core/recorder.hpp"
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using asio::ip::udp;
+using namespace rinknav;
+
+namespace {
+
+std::int64_t utc_now_us() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+void usage() {
+  std::fprintf(stderr,
+               "usage: rinknav-sim [--config FILE] [--server HOST] [--imu-port PORT] [--seed N] [--duration S]\n"
+               "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone]]... [--dead DECODER]...\n"
+               "                   [--truth FILE.csv] [--session FILE.jsonl]\n"
+               "  PATTERN training|race|box, MOUNT back|arm|flat. Without --skater: the config's first four\n"
+               "  skaters as race, training, the pushed box and a skater without phone.\n"
+               "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n");
+}
+
+/// One decoder's P3 server: accepts the daemon (or a bridge), sends what the arena produces,
+/// answers GET_TIME and RESEND.
+class decoder_server {
+ public:
+  decoder_server(asio::io_context& io, sim::arena& arena, std::size_t index, const tcp::endpoint& ep)
+      : arena_(arena), index_(index), acceptor_(io, ep) {
+    accept();
+  }
+  void send(const std::vector<std::uint8_t>& bytes) {
+    for (auto it = clients_.begin(); it != clients_.end();) {
+      if (!(*it)->open) {
+        it = clients_.erase(it);
+        continue;
+      }
+      (*it)->write(std::make_shared<std::vector<std::uint8_t>>(bytes));
+      ++it;
+    }
+  }
+  std::size_t clients() const { return clients_.size(); }
+
+ private:
+  struct client : std::enable_shared_from_this<client> {
+    client(tcp::socket s, decoder_server& d) : socket(std::move(s)), owner(d) {}
+    tcp::socket socket;
+    decoder_server& owner;
+    bool open = true, writing = false;
+    std::array<std::uint8_t, 512> buf{};
+    protocol::p3::stream_splitter splitter;
+    std::deque<std::shared_ptr<std::vector<std::uint8_t>>> out;
+    void read() {
+      socket.async_read_some(asio::buffer(buf), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+        if (ec) {
+          self->open = false;
+          return;
+        }
+        std::span<const std::uint8_t> rest(self->buf.data(), n);
+        while (!rest.empty()) {
+          protocol::errc st;
+          rest = rest.subspan(self->splitter.put(rest, st));
+          if (st != protocol::errc::ok) continue;
+          protocol::p3::record rec;
+          if (protocol::p3::decode(self->splitter.record(), rec) != protocol::errc::ok) continue;
+          if (std::holds_alternative<protocol::p3::get_time>(rec.body)) {
+            self->write(std::make_shared<std::vector<std::uint8_t>>(self->owner.arena_.get_time_reply(self->owner.index_, utc_now_us())));
+          } else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body)) {
+            auto bytes = self->owner.arena_.resend(self->owner.index_, r->from_passing.value_or(0), r->until_passing.value_or(0));
+            if (!bytes.empty()) self->write(std::make_shared<std::vector<std::uint8_t>>(std::move(bytes)));
+          }
+        }
+        self->read();
+      });
+    }
+    void write(std::shared_ptr<std::vector<std::uint8_t>> bytes) {
+      if (out.size() > 10000) return;  // a stuck reader: drop rather than grow
+      out.push_back(std::move(bytes));
+      if (!writing) flush();
+    }
+    void flush() {
+      if (out.empty() || !open) {
+        writing = false;
+        return;
+      }
+      writing = true;
+      asio::async_write(socket, asio::buffer(*out.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
+        if (ec) {
+          self->open = false;
+          return;
+        }
+        self->out.pop_front();
+        self->flush();
+      });
+    }
+  };
+  void accept() {
+    acceptor_.async_accept([this](boost::system::error_code ec, tcp::socket s) {
+      if (!ec) {
+        auto c = std::make_shared<client>(std::move(s), *this);
+        clients_.push_back(c);
+        c->read();
+      }
+      accept();
+    });
+  }
+  sim::arena& arena_;
+  std::size_t index_;
+  tcp::acceptor acceptor_;
+  std::vector<std::shared_ptr<client>> clients_;
+};
+
+std::string hex(const std::vector<std::uint8_t>& b) {
+  static const char* d = "0123456789abcdef";
+  std::string s;
+  s.reserve(b.size() * 2);
+  for (auto c : b) {
+    s += d[c >> 4];
+    s += d[c & 15];
+  }
+  return s;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string config_path = RINKNAV_SOURCE_DIR "/config/sormarka.json", server_host = "127.0.0.1", truth_path, session_path;
+  std::optional<std::uint16_t> imu_port;
+  std::uint64_t seed = 1;
+  double duration_s = 1e7;  // the demo runs until stopped
+  std::vector<std::string> skater_args, dead;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "rinknav-sim: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--config") config_path = value();
+    else if (a == "--server") server_host = value();
+    else if (a == "--imu-port") imu_port = static_cast<std::uint16_t>(std::stoi(value()));
+    else if (a == "--seed") seed = std::stoull(value());
+    else if (a == "--duration") duration_s = std::stod(value());
+    else if (a == "--skater") skater_args.push_back(value());
+    else if (a == "--dead") dead.push_back(value());
+    else if (a == "--truth") truth_path = value();
+    else if (a == "--session") session_path = value();
+    else if (a == "--help" || a == "-h") { usage(); return 0; }
+    else { usage(); return 2; }
+  }
+  std::string err;
+  auto cfg = config::load(config_path, err);
+  if (!cfg) {
+    std::fprintf(stderr, "rinknav-sim: %s\n", err.c_str());
+    return 2;
+  }
+  sim::scenario sc = sim::default_scenario(*cfg, seed, duration_s);
+  if (!skater_args.empty()) {
+    sc.skaters.clear();
+    for (const auto& s : skater_args) {
+      // ID=PATTERN[:MOUNT][:SPEED][:nophone]
+      const auto eq = s.find('=');
+      sim::skater_spec spec;
+      spec.id = s.substr(0, eq);
+      std::vector<std::string> parts;
+      for (std::size_t p = eq == std::string::npos ? s.size() : eq + 1, q; p <= s.size(); p = q + 1) {
+        q = s.find(':', p);
+        if (q == std::string::npos) q = s.size();
+        parts.push_back(s.substr(p, q - p));
+      }
+      bool ok = eq != std::string::npos && !parts.empty();
+      if (ok) {
+        auto pat = sim::parse_pattern(parts[0]);
+        ok = pat.has_value();
+        if (ok) spec.kind = *pat;
+        if (spec.kind == sim::pattern::box) spec.mount = sim::mounting::box_flat, spec.cruise_mps = 5.0, spec.stroke_hz = 1.0;
+      }
+      for (std::size_t p = 1; ok && p < parts.size(); ++p) {
+        if (auto m = sim::parse_mounting(parts[p])) spec.mount = *m;
+        else if (parts[p] == "nophone") spec.phone = false;
+        else {
+          char* end = nullptr;
+          spec.cruise_mps = std::strtod(parts[p].c_str(), &end);
+          ok = end && *end == 0 && spec.cruise_mps > 0 && spec.cruise_mps < 20;
+        }
+      }
+      bool known = false;
+      for (const auto& c : cfg->skaters) known |= c.id == spec.id;
+      if (!ok || !known) {
+        std::fprintf(stderr, "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone] with an ID from the config\n", s.c_str());
+        return 2;
+      }
+      spec.start_s = 3.0 + 2.0 * static_cast<double>(sc.skaters.size());
+      sc.skaters.push_back(spec);
+    }
+  }
+  sc.dead_decoders = dead;
+
+  std::ofstream truth;
+  if (!truth_path.empty()) {
+    truth.open(truth_path);
+    truth << "t_utc_s,skater,x_m,y_m,station_m,lateral_m,speed_mps,path_m\n";
+  }
+  auto write_truth = [&](const std::vector<sim::truth_sample>& ts) {
+    if (!truth.is_open()) return;
+    for (const auto& t : ts) {
+      if ((t.t_us / 10'000) % 10 != 0) continue;  // 10 Hz
+      char line[200];
+      std::snprintf(line, sizeof line, "%.3f,%s,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n", static_cast<double>(t.t_us) / 1e6,
+                    sc.skaters[t.skater].id.c_str(), t.x_m, t.y_m, t.station_m, t.lateral_m, t.speed_mps, t.path_m);
+      truth << line;
+    }
+  };
+
+  if (!session_path.empty()) {
+    // Offline: the inputs as rinknavd would have recorded them, in simulated time.
+    if (duration_s > 1e6) duration_s = 120;
+    sc.duration_s = duration_s;
+    const std::int64_t start = 1'765'650'000'000'000;
+    sim::arena arena(*cfg, sc, start);
+    std::ofstream out(session_path);
+    if (!out) {
+      std::fprintf(stderr, "rinknav-sim: cannot write %s\n", session_path.c_str());
+      return 1;
+    }
+    for (const auto& d : cfg->decoders) out << "{\"t_us\":" << start << ",\"ev\":\"open\",\"src\":\"decoder:" << d.id << "\",\"hex\":\"\"}\n";
+    std::vector<sim::event> events;
+    std::vector<sim::truth_sample> ts;
+    for (std::int64_t t = start; t <= start + static_cast<std::int64_t>(duration_s * 1e6); t += 10'000) {
+      events.clear();
+      ts.clear();
+      arena.run_until(t, events, &ts);
+      write_truth(ts);
+      if ((t - start) % 10'000'000 == 0) {  // the daemon's GET_TIME every 10 s, and the replies
+        const auto request = protocol::p3::encode_get_time_request();
+        for (std::size_t d = 0; d < cfg->decoders.size(); ++d) {
+          out << "{\"t_us\":" << t << ",\"ev\":\"tx\",\"src\":\"decoder:" << cfg->decoders[d].id << "\",\"hex\":\"" << hex(request) << "\"}\n";
+          out << "{\"t_us\":" << t + 2000 << ",\"ev\":\"data\",\"src\":\"decoder:" << cfg->decoders[d].id << "\",\"hex\":\""
+              << hex(arena.get_time_reply(d, t + 1000)) << "\"}\n";
+        }
+      }
+      for (const auto& e : events) {
+        if (e.type == sim::event::kind::udp)
+          out << "{\"t_us\":" << e.deliver_us << ",\"ev\":\"udp\",\"src\":\"udp:127.0.0.1:" << 40000 + e.index << "\",\"hex\":\"" << hex(e.bytes) << "\"}\n";
+        else
+          out << "{\"t_us\":" << e.deliver_us << ",\"ev\":\"data\",\"src\":\"decoder:" << cfg->decoders[e.index].id << "\",\"hex\":\"" << hex(e.bytes) << "\"}\n";
+      }
+    }
+    std::fprintf(stderr, "rinknav-sim: wrote %.0f s of %zu skaters to %s\n", duration_s, sc.skaters.size(), session_path.c_str());
+    return 0;
+  }
+
+  asio::io_context io;
+  sim::arena arena(*cfg, sc, utc_now_us());
+  std::vector<std::unique_ptr<decoder_server>> servers;
+  for (std::size_t i = 0; i < cfg->decoders.size(); ++i) {
+    const auto& d = cfg->decoders[i];
+    if (!d.host) continue;
+    try {
+      servers.push_back(std::make_unique<decoder_server>(io, arena, i, tcp::endpoint(asio::ip::make_address(*d.host), d.port)));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "rinknav-sim: decoder %s: cannot listen on %s:%u: %s\n", d.id.c_str(), d.host->c_str(), d.port, e.what());
+      return 1;
+    }
+  }
+  std::vector<decoder_server*> server_of(cfg->decoders.size(), nullptr);
+  for (std::size_t i = 0, k = 0; i < cfg->decoders.size(); ++i)
+    if (cfg->decoders[i].host) server_of[i] = servers[k++].get();
+  udp::socket udp_socket(io, udp::v4());
+  const udp::endpoint imu_ep(asio::ip::make_address(server_host), imu_port.value_or(cfg->listen.imu_udp.port));
+  std::fprintf(stderr, "rinknav-sim: %zu skaters, phones -> udp %s:%u, %zu decoders listening (seed %llu)\n", sc.skaters.size(),
+               server_host.c_str(), imu_ep.port(), servers.size(), static_cast<unsigned long long>(seed));
+
+  asio::steady_timer timer(io);
+  std::vector<sim::event> events;
+  std::vector<sim::truth_sample> ts;
+  std::uint64_t sent = 0;
+  std::function<void()> tick = [&]() {
+    events.clear();
+    ts.clear();
+    arena.run_until(utc_now_us(), events, truth.is_open() ? &ts : nullptr);
+    write_truth(ts);
+    for (const auto& e : events) {
+      if (e.type == sim::event::kind::udp) {
+        boost::system::error_code ec;
+        udp_socket.send_to(asio::buffer(e.bytes), imu_ep, 0, ec);  // loopback; a refused send is not fatal
+        ++sent;
+      } else if (server_of[e.index]) {
+        server_of[e.index]->send(e.bytes);
+      }
+    }
+    timer.expires_after(std::chrono::milliseconds(10));
+    timer.async_wait([&](boost::system::error_code ec) {
+      if (!ec) tick();
+    });
+  };
+  tick();
+  asio::signal_set signals(io, SIGINT, SIGTERM);
+  signals.async_wait([&](boost::system::error_code, int) {
+    std::fprintf(stderr, "rinknav-sim: stopping (%llu datagrams sent)\n", static_cast<unsigned long long>(sent));
+    io.stop();
+  });
+  io.run();
+  return 0;
+}

@@ -64,6 +64,7 @@ struct capture final : core::outputs {
     if (kind != core::message_kind::estimate && kind != core::message_kind::passing) return;
     const auto j = nlohmann::json::parse(*json);
     if (kind == core::message_kind::estimate) {
+      if (std::getenv("RINKNAV_BENCH_RAW") && j["skater"] == std::getenv("RINKNAV_BENCH_RAW")) std::fprintf(stderr, "RAW now=%.3f %s\n", now_s, json->c_str());
       estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["source"]});
     } else if (!j["skater"].is_null()) {
       passings[j["skater"]].push_back({j["t"], now_s, loop_station[j["loop"]]});
@@ -155,6 +156,8 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
   sc.seed = seed;
   sc.duration_s = duration_s;
   sc.skaters = def.skaters;
+  if (const char* keep = std::getenv("RINKNAV_BENCH_SKATERS"))  // development: one skater's trace
+    std::erase_if(sc.skaters, [&](const sim::skater_spec& k) { return std::string(keep).find(k.id) == std::string::npos; });
   sc.dead_decoders = def.dead;
   sc.perfect_phones = std::getenv("RINKNAV_BENCH_PERFECT") != nullptr;
   const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000;
@@ -222,9 +225,12 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     }
   }
 
-  if (std::getenv("RINKNAV_BENCH_DEBUG")) std::fprintf(stderr, "%s\n", hub.metrics_text().c_str());
+  if (std::getenv("RINKNAV_BENCH_DEBUG")) {
+    std::fprintf(stderr, "%s\n", hub.metrics_text().c_str());
+    for (std::size_t i = 0; i < def.skaters.size(); ++i) std::fprintf(stderr, "%s: %s\n", def.skaters[i].id.c_str(), arena.describe_phone(i).c_str());
+  }
   std::vector<row> rows;
-  for (const auto& spec : def.skaters) {
+  for (const auto& spec : sc.skaters) {
     const std::size_t si = arena.skater_index(spec.id);
     std::vector<sim::truth_sample> tr;
     for (const auto& ts : truth)

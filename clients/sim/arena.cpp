@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <ctime>
 #include <numbers>
 
@@ -124,6 +125,7 @@ arena::arena(const config::config& cfg, scenario sc, std::int64_t start_utc_us)
     if (sk.cfg && sk.cfg->imu_device && spec.phone) sk.device = *sk.cfg->imu_device;
     sk.s = spec.start_station_m;
     sk.lane = 0;
+    sk.prev_segment = track_.segment_at(sk.s).index;
     sk.l = spec.kind == pattern::race ? 0.4 : spec.kind == pattern::box ? 1.5 : 0.8;
     sk.trunk_pitch_max = (55 + 10 * std::abs(u(rng_))) * pi / 180;
     const Eigen::Matrix3d extra = rot_z(3 * pi / 180 * n(rng_)) * rot_y(3 * pi / 180 * n(rng_)) * rot_x(3 * pi / 180 * n(rng_));
@@ -136,10 +138,14 @@ arena::arena(const config::config& cfg, scenario sc, std::int64_t start_utc_us)
       sk.gyro_scale(i) = 1 + 0.005 * u(rng_);
     }
     if (sc_.perfect_phones) {
-      sk.acc_bias.setZero();
-      sk.gyro_bias.setZero();
-      sk.acc_scale.setOnes();
-      sk.gyro_scale.setOnes();
+      // Development: RINKNAV_SIM_KEEP names the errors to keep (accbias, gyrobias, scale).
+      const std::string keep = std::getenv("RINKNAV_SIM_KEEP") ? std::getenv("RINKNAV_SIM_KEEP") : "";
+      if (keep.find("accbias") == std::string::npos) sk.acc_bias.setZero();
+      if (keep.find("gyrobias") == std::string::npos) sk.gyro_bias.setZero();
+      if (keep.find("scale") == std::string::npos) {
+        sk.acc_scale.setOnes();
+        sk.gyro_scale.setOnes();
+      }
     }
     sk.boot_s = 2000 + 50000 * std::abs(u(rng_));
     sk.clock_ppm = 30 * u(rng_);
@@ -154,6 +160,15 @@ std::size_t arena::skater_index(std::string_view id) const {
   for (std::size_t i = 0; i < skaters_.size(); ++i)
     if (skaters_[i].spec.id == id) return i;
   return skaters_.size();
+}
+
+std::string arena::describe_phone(std::size_t i) const {
+  const auto& k = skaters_.at(i);
+  char buf[300];
+  std::snprintf(buf, sizeof buf, "acc bias (%.3f %.3f %.3f) m/s², scale (%.3f %.3f %.3f), gyro bias (%.4f %.4f %.4f) rad/s",
+                k.acc_bias.x(), k.acc_bias.y(), k.acc_bias.z(), k.acc_scale.x(), k.acc_scale.y(), k.acc_scale.z(), k.gyro_bias.x(),
+                k.gyro_bias.y(), k.gyro_bias.z());
+  return buf;
 }
 
 std::uint64_t arena::rtc_us(const decoder_sim& d, std::int64_t utc_us) const {
@@ -222,21 +237,21 @@ void arena::step(std::int64_t t_us, std::vector<truth_sample>* truth) {
     const auto seg = track_.segment_at(sk.s);
     double l_base = box ? 1.5 : 0.8;
     if (sp.kind == pattern::race) {
-      const double inner = 0.4, outer = 4.4;
-      if (seg.index == 2) {  // the crossing straight
-        const std::int64_t lap_index = static_cast<std::int64_t>(std::floor(sk.s / track_.lap_m()));
-        if (lap_index != sk.lap_of_lane) {
-          sk.lap_of_lane = lap_index;
-          sk.lane = 1 - sk.lane;
-        }
+      // Lanes swap on the crossing straight, once per lap: inner 0.4 m, outer 4.4 m off the line.
+      const double lane_l[2] = {0.4, 4.4};
+      if (seg.index == 2 && sk.prev_segment != 2) {
+        sk.cross_from_m = lane_l[sk.lane];
+        sk.lane = 1 - sk.lane;
+      }
+      if (seg.index == 2) {
         const double w = track_.wrap(sk.s);
         const double frac = smoothstep((w - seg.start_m - 25) / (seg.end_m - seg.start_m - 50));
-        const double from = sk.lane == 1 ? inner : outer, to = sk.lane == 1 ? outer : inner;
-        l_base = from + (to - from) * frac;
+        l_base = sk.cross_from_m + (lane_l[sk.lane] - sk.cross_from_m) * frac;
       } else {
-        l_base = sk.lane == 1 ? outer : inner;
+        l_base = lane_l[sk.lane];
       }
     }
+    sk.prev_segment = seg.index;
     const double zigzag = box || base == 0 ? 0.0 : 0.15 * std::min(1.0, base / 5) * std::sin(sk.stroke_phase / 2);
     sk.l = l_base + zigzag;
     const double k = seg.curve ? track_.line_radius_m() / (track_.line_radius_m() + l_base) : 1.0;
@@ -312,18 +327,21 @@ void arena::emit_imu(skater_sim& sk, std::size_t index, std::int64_t t_us, const
                      const Eigen::Matrix3d& R_wp, const Eigen::Vector3d& w_phone) {
   std::normal_distribution<double> n01(0, 1);
   std::uniform_real_distribution<double> u01(0, 1);
-  if (!sc_.perfect_phones)
-    for (int i = 0; i < 3; ++i) sk.gyro_walk(i) += 2e-4 * std::sqrt(dt) * n01(rng_);  // gyro bias random walk
+  const char* keep = std::getenv("RINKNAV_SIM_KEEP");
+  const bool keep_walk = keep && std::string(keep).find("walk") != std::string::npos;
+  const bool keep_noise = !sc_.perfect_phones || (keep && std::string(keep).find("noise") != std::string::npos);
+  if (!sc_.perfect_phones || keep_walk)
+    for (int i = 0; i < 3; ++i) sk.gyro_walk(i) += 5e-5 * std::sqrt(dt) * n01(rng_);  // gyro bias random walk, rad/s/√s
   const double tt = static_cast<double>(t_us - start_us_) / 1e6;
   if (sk.device.empty() || tt < sk.spec.phone_join_s) return;
 
   const Eigen::Vector3d f_true = R_wp.transpose() * (a_world + Eigen::Vector3d(0, 0, g_mps2));
-  const double moving = std::min(1.0, sk.v / 8);
-  const double vib_acc = sc_.perfect_phones ? 0.0 : sk.spec.kind == pattern::box ? 0.15 : 0.35 * moving;
+  const double moving = std::min(1.0, sk.v / (sk.spec.kind == pattern::box ? 3.0 : 8.0));
+  const double vib_acc = !keep_noise ? 0.0 : (sk.spec.kind == pattern::box ? 0.15 : 0.35) * moving;
   Eigen::Vector3d f, w;
   for (int i = 0; i < 3; ++i) {
-    f(i) = sk.acc_scale(i) * f_true(i) + sk.acc_bias(i) + (sc_.perfect_phones ? 0.0 : 0.02 + vib_acc) * n01(rng_);
-    w(i) = sk.gyro_scale(i) * w_phone(i) + sk.gyro_bias(i) + sk.gyro_walk(i) + (sc_.perfect_phones ? 0.0 : 0.003 + 0.01 * moving) * n01(rng_);
+    f(i) = sk.acc_scale(i) * f_true(i) + sk.acc_bias(i) + (keep_noise ? 0.02 + vib_acc : 0.0) * n01(rng_);
+    w(i) = sk.gyro_scale(i) * w_phone(i) + sk.gyro_bias(i) + sk.gyro_walk(i) + (keep_noise ? 0.003 + 0.01 * moving : 0.0) * n01(rng_);
   }
   // Wi-Fi: a few ms of delay, stalls of 0.1–0.3 s with a burst after them, lost datagrams.
   if (t_us >= sk.stall_until_us && u01(rng_) < 0.1 * dt) sk.stall_until_us = t_us + static_cast<std::int64_t>(1e5 + 2e5 * u01(rng_));

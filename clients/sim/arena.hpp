@@ -88,6 +88,8 @@ class arena {
   /// Device id (SensorLog deviceID) of a skater, or empty without phone.
   const std::string& device(std::size_t skater) const { return skaters_[skater].device; }
   std::size_t skater_index(std::string_view id) const;
+  /// The phone's hidden errors, for reports: biases and scales.
+  std::string describe_phone(std::size_t skater) const;
 
  private:
   struct decoder_sim {
@@ -105,9 +107,9 @@ class arena {
     std::string device;
     // kinematics
     double s = 0, l = 0, v = 0, path = 0, stroke_phase = 0, lean = 0, trunk_pitch_max = 1.0;
-    double l_target = 0;
     int lane = 0;  ///< race: 0 inner, 1 outer
-    std::int64_t lap_of_lane = 0;
+    int prev_segment = 0;
+    double cross_from_m = 0.4;
     std::deque<Eigen::Vector2d> pos;  ///< last positions (100 Hz) for differences
     std::deque<Eigen::Matrix3d> att;  ///< last phone attitudes
     std::deque<std::int64_t> times;

@@ -26,6 +26,9 @@ skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::i
 
 void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_raw, const std::array<double, 3>& w_raw) {
   if (last_imu_us_ && t_us <= *last_imu_us_) return;  // reordered or repeated after alignment
+  // Beyond a phone's range (±16 g, ±2000 °/s) a value is corrupt: the sample counts as lost.
+  for (int i = 0; i < 3; ++i)
+    if (!(std::abs(f_raw[i]) < 160.0) || !(std::abs(w_raw[i]) < 35.0)) return;
   Eigen::Vector3d f(f_raw[0], f_raw[1], f_raw[2]), w(w_raw[0], w_raw[1], w_raw[2]);
   if (calibration_) {
     for (int i = 0; i < 3; ++i) {
@@ -45,8 +48,10 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
   while (!snapshots_.empty() && snapshots_.front().seq < first_seq_) snapshots_.pop_front();
   while (!passings_.empty() && passings_.front().t_us < t_us - imu_history_us) passings_.pop_front();
 
-  // Still: |f| ≈ g and hardly any rotation for a second (the study's eq. 2.7, online).
-  const bool still = std::abs(f.norm() - gravity_mps2) < 0.5 && (w - gyro_bias_).norm() < 0.12;
+  // Still: |f| ≈ g, hardly any rotation, and no vibration. A box gliding on the ice shows
+  // gravity and no rotation too; its blades' vibration (sample-to-sample change) tells it apart.
+  if (!imu_.empty() && imu_.size() >= 2) vibration_mps2_ += 0.05 * ((f - imu_[imu_.size() - 2].f).norm() - vibration_mps2_);
+  const bool still = std::abs(f.norm() - gravity_mps2) < 0.5 && (w - gyro_bias_).norm() < 0.12 && vibration_mps2_ < 0.08;
   if (still) {
     ++still_run_;
   } else {
@@ -68,6 +73,7 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
     pre_align(e, seconds(t_us - prev_t));
     if (seq % fix_every == 0) try_init(t_us);
   }
+  if (ekf_.initialized() && seq % fix_every == 0) guard_against_divergence(t_us);
   if (seq % 50 == 0) update_stroke_rate();
   if (trace_ && ekf_.initialized() && seq % 100 == 0) {
     const auto& b = ekf_.acc_bias();
@@ -165,9 +171,29 @@ void skater_pipeline::pre_align(imu_entry& e, double dt) {
       wm += imu_[i].w;
     }
     gyro_bias_ = wm / still_samples;
+    gyro_bias_from_rest_ = true;
     q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
+    levelled_at_rest_ = true;
   }
   e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
+  if (still_run_ == 0 && imu_.size() >= still_samples && imu_.size() % fix_every == 0) {
+    // Moving (a phone that joined a skater already under way): over a second the mean force
+    // is gravity unless the skater is in a curve; level slowly toward it when it looks vertical.
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) mean += imu_[i].level_accel;
+    mean = mean / still_samples - fusion::skater_ekf::gravity();
+    // On a straight (by the loops filter) the mean is gravity; elsewhere a slow pull only.
+    double gain = 0.05;
+    if (loops_.initialized()) {
+      fusion::track_filter lf = loops_;
+      lf.predict_to(e.t_us);
+      gain = !track_->segment_at(lf.distance_m()).curve && lf.sigma_pos_m() < 10 ? 0.3 : 0.0;
+    }
+    if (gain > 0 && !levelled_at_rest_) {
+      const Eigen::Quaterniond full = Eigen::Quaterniond::FromTwoVectors(mean, Eigen::Vector3d::UnitZ());
+      q_level_ = (Eigen::Quaterniond::Identity().slerp(gain, full) * q_level_).normalized();
+    }
+  }
   // The body turns with the phone: forward follows the rotation about the vertical.
   if (forward_yaw_rad_) *forward_yaw_rad_ += (q_level_ * w).z() * dt;
   if (push_samples_ >= 0) {
@@ -205,17 +231,16 @@ void skater_pipeline::try_init(std::int64_t t_us) {
       break;
     }
   }
-  if (sigma_s > 4.0) return;
   // A phone that joins a moving skater: in a curve the mean horizontal force points to the
   // centre, which is 90° left of forward (skating is counter-clockwise).
-  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 1.5 && lf.speed_mps() > 5 && imu_.size() >= 150 &&
-      track_->in_curve(s, 25.0)) {
+  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.0 && lf.speed_mps() > 3 && imu_.size() >= 150 &&
+      track_->in_curve(s, 20.0 + 2 * sigma_s)) {
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
     for (std::size_t i = imu_.size() - 150; i < imu_.size(); ++i) mean += horizontal(imu_[i].level_accel);
     mean /= 150.0;
     if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2;
   }
-  if (!forward_yaw_rad_) return;
+  if (!forward_yaw_rad_ || sigma_s > 4.0) return;
   double v, sigma_v;
   if (push_speed_mps_) {
     v = *push_speed_mps_;
@@ -236,6 +261,7 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
   st.sigma_yaw_rad = push_speed_mps_ ? 0.1 : 0.2;
   st.gyro_bias = gyro_bias_;
+  st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
   ekf_.init(st);
   path_offset_m_ = s;
   gated_in_row_ = 0;
@@ -245,12 +271,40 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   snapshots_.push_back({seq, ekf_, 0});
 }
 
+void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
+  // The loops alone are never far wrong just after a passing: an EKF that disagrees with them
+  // by more than a lane's worth of station or 3 m/s has lost the skater (a phone knocked in
+  // its pouch, a bias it could not separate). It restarts from the loops, keeping its attitude.
+  if (!loops_.initialized()) return;
+  fusion::track_filter lf = loops_;
+  lf.predict_to(t_us);
+  if (lf.sigma_pos_m() > 3.0 || lf.sigma_speed_mps() > 2.0) return;
+  const double ds = track_->circular_diff(track_->wrap(ekf_.station_m()), track_->wrap(lf.distance_m()));
+  const double dv = ekf_.speed_mps() - lf.speed_mps();
+  if (std::abs(ds) < 12.0 && std::abs(dv) < 4.0) return;
+  fusion::skater_ekf::start st;
+  st.t_us = ekf_.time_us();
+  st.s_m = ekf_.station_m() - ds;
+  st.sigma_s_m = std::max(0.5, lf.sigma_pos_m());
+  st.v_mps = lf.speed_mps();
+  st.sigma_v_mps = lf.sigma_speed_mps();
+  st.l_m = ekf_.lateral_m();
+  st.q_world_phone = ekf_.attitude();
+  st.sigma_yaw_rad = 0.2;
+  st.gyro_bias = ekf_.gyro_bias();
+  st.sigma_gyro_bias = 0.005;
+  path_offset_m_ += ekf_.path_m() - ds;
+  ekf_.init(st);
+  ++ekf_restarts_;
+  snapshots_.push_back({seq_ - 1, ekf_, 0});
+}
+
 // ---- stroke rate ------------------------------------------------------------------------------
 
 void skater_pipeline::update_stroke_rate() {
   // Strokes swing the speed once per push: the along-track (before the EKF: horizontal)
   // force repeats with the stroke period. Autocorrelation over the last 4 s at 50 Hz.
-  constexpr std::size_t n = 150;  // 3 s at 50 Hz
+  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 3 s of samples kept)
   if (imu_.size() < 2 * n) {
     stroke_rate_hz_.reset();
     return;

@@ -53,6 +53,8 @@ class skater_pipeline {
   std::optional<std::int64_t> last_passing_us() const noexcept { return last_passing_us_; }
   std::optional<double> stroke_rate_hz() const noexcept { return stroke_rate_hz_; }
   const fusion::skater_ekf& ekf() const noexcept { return ekf_; }
+  /// Times the EKF disagreed with the loops and restarted from them (a metric).
+  std::uint64_t ekf_restarts() const noexcept { return ekf_restarts_; }
 
  private:
   struct imu_entry {
@@ -85,6 +87,7 @@ class skater_pipeline {
   void pre_align(imu_entry& e, double dt);
   void try_init(std::int64_t t_us);
   void update_stroke_rate();
+  void guard_against_divergence(std::int64_t t_us);
   imu_entry& entry(std::uint64_t seq) { return imu_[static_cast<std::size_t>(seq - first_seq_)]; }
 
   const fusion::track* track_;
@@ -104,10 +107,13 @@ class skater_pipeline {
 
   // Still detection (sequential in sample time; not rewound).
   int still_run_ = 0;
+  double vibration_mps2_ = 1.0;  ///< running mean of the sample-to-sample change of f
   // Pre-alignment before the EKF starts: attitude in a levelled frame of arbitrary yaw.
   Eigen::Quaterniond q_level_ = Eigen::Quaterniond::Identity();
   bool levelled_ = false;
+  bool levelled_at_rest_ = false;
   Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();
+  bool gyro_bias_from_rest_ = false;
   std::optional<double> forward_yaw_rad_;  ///< body forward in the levelled frame, now
   std::optional<double> push_speed_mps_;   ///< speed integrated since a standing start
   double push_distance_m_ = 0;             ///< distance integrated since a standing start
@@ -116,6 +122,7 @@ class skater_pipeline {
   Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
   std::optional<double> stroke_rate_hz_;
   std::uint64_t seq_ = 0;  ///< next sample's sequence number
+  std::uint64_t ekf_restarts_ = 0;
   bool trace_ = false;     ///< RINKNAV_EKF_TRACE: a line per second on stderr (development)
 };
 

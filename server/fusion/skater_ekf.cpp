@@ -21,6 +21,7 @@ Eigen::Quaterniond exp_quat(const Eigen::Vector3d& theta) {
 }
 
 constexpr double min_lateral_m = -0.5, max_lateral_m = 8.0;  // inner edge … outer lane edge
+constexpr double max_speed_mps = 20.0;  // no skater is faster (the 500 m record averages 15 m/s)
 
 }  // namespace
 
@@ -87,7 +88,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   const double ds = (v_ + 0.5 * a_t * dt) * k * dt + v_ * k * coast;
   s_ += ds;
   path_m_ += ds / k;
-  v_ = std::max(0.0, v_ + a_t * dt);
+  v_ = std::clamp(v_ + a_t * dt, 0.0, max_speed_mps);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
 
   P_ = F * P_ * F.transpose();
@@ -107,7 +108,7 @@ void skater_ekf::inject(const vec& dx) {
   const double k = station_factor();
   s_ += dx(S);
   path_m_ += dx(S) / k;  // the path length follows station corrections
-  v_ = std::max(0.0, v_ + dx(V));
+  v_ = std::clamp(v_ + dx(V), 0.0, max_speed_mps);
   l_ = std::clamp(l_ + dx(L), min_lateral_m, max_lateral_m);
   q_ = (exp_quat(dx.segment<3>(TH)) * q_).normalized();
   bg_ += dx.segment<3>(BG);
@@ -136,7 +137,16 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   h(V) = -k * lag;
   const double r = sigma_m * sigma_m;
   const double var = h * P_ * h.transpose() + r;
-  if (!force && std::abs(y) > params_.gate_min_m && std::abs(y) > params_.gate_sigma * std::sqrt(var)) return false;
+  const bool outlier = std::abs(y) > params_.gate_min_m && std::abs(y) > params_.gate_sigma * std::sqrt(var);
+  if (outlier && !force) return false;
+  if (outlier) {
+    // The filter lost the skater, not the loop: restart the station from the loop, keep the
+    // speed and attitude (a Kalman step with this innovation would spread it into them).
+    s_ += y;
+    for (int i = 0; i < N; ++i) P_(S, i) = P_(i, S) = 0;
+    P_(S, S) = r + (k * lag * sigma(V)) * (k * lag * sigma(V));
+    return true;
+  }
   update(y, h, r);
   return true;
 }
@@ -161,7 +171,7 @@ sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w)
 }
 
 void skater_ekf::fuse_stroke_means(const stroke_means& m) {
-  if (!initialized_ || v_ < 2.0) return;
+  if (!initialized_) return;
   const auto seg_now = track_->segment_at(s_);
   const auto seg_start = track_->segment_at(m.station_start_m);
   const double margin_m = 2.0;
@@ -172,28 +182,31 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
 
   const double radius = track_->line_radius_m() + l_;
   const bool curve = seg_now.curve;
+  // The current speed stands for the window's mean (the stroke swing of ±0.25 m/s is noise
+  // here: the window means of past estimates would feed back the corrections they missed).
+  const double v_mean = v_, v_sq = v_ * v_;
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {
     Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
     double expected = 0;
     if (curve) {
-      expected = v_ / radius;
+      expected = v_mean / radius;
       h(V) = 1 / radius;
-      h(L) = -v_ / (radius * radius);
+      h(L) = -v_mean / (radius * radius);
     }
     h.segment<3>(BG) = m.vertical_ba.transpose();
     const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
-    update(m.yaw_rate_rad_s - expected, h, sigma * sigma);
+      update(m.yaw_rate_rad_s - expected, h, sigma * sigma);
   }
   // Cross-track force: the centripetal acceleration toward the centre in a curve.
   {
     Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
     double expected = 0;
     if (curve) {
-      expected = v_ * v_ / radius;
-      h(V) = 2 * v_ / radius;
-      h(L) = -v_ * v_ / (radius * radius);
+      expected = v_sq / radius;
+      h(V) = 2 * v_mean / radius;
+      h(L) = -v_sq / (radius * radius);
     }
     h.segment<3>(TH) = m.cross_th.transpose();
     h.segment<3>(BA) = m.cross_ba.transpose();

@@ -27,7 +27,7 @@ struct ekf_params {
   double acc_noise_density = 0.08;     ///< m/s²/√Hz: accelerometer noise and skating vibration
   double speed_model_noise = 0.06;     ///< m/s/√s: what the accelerometer does not see
   double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
-  double gyro_bias_walk = 1e-4;        ///< rad/s/√s
+  double gyro_bias_walk = 5e-5;        ///< rad/s/√s (MEMS bias instability at a steady temperature)
   double acc_bias_walk = 1e-3;         ///< m/s²/√s
   double lateral_walk = 0.35;          ///< m/√s: lane changes on the crossing straight
   double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model

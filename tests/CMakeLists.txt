@@ -34,3 +34,15 @@ rinknav_test(test_hub SOURCES server/test_hub.cpp LIBS rinknav_core)
 rinknav_test(test_daemon SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_daemon rinknavd)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_pipeline.cpp LIBS rinknav_core)
+
+# The coach dashboard in Debian's Chromium (playwright-core from tests/browser, installed by
+# scripts/test): rinknavd + rinknav-sim on loopback, about 40 s.
+find_program(NODE node)
+add_test(NAME "browser: dashboard with rinknavd and rinknav-sim"
+  COMMAND ${NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.mjs ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+
+# Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
+# filter fails CI (the figures themselves are measured by rinknav-bench, README).
+add_test(NAME "bench: accuracy regression (loose bounds)"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 2.5,5.0,1.0,1.5)

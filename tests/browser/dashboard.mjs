@@ -1,0 +1,135 @@
+// The coach dashboard in a real browser: rinknavd and rinknav-sim on loopback, Debian's
+// Chromium driven by playwright-core. Checks what a coach relies on: skaters named and moving
+// with speeds shown, the status bar, a lap in the lap table, CSV export, and the page noticing
+// a lost connection and reconnecting by itself. Saves a screenshot.
+//   node dashboard.mjs BIN_DIR SOURCE_DIR OUT_DIR
+import { spawn } from 'node:child_process';
+import { mkdtempSync, readFileSync, writeFileSync, existsSync } from 'node:fs';
+import { createServer } from 'node:net';
+import { tmpdir } from 'node:os';
+import { join } from 'node:path';
+
+let chromium;
+try {
+  ({ chromium } = await import('playwright-core'));
+} catch {
+  console.error('playwright-core is missing: run `npm ci` in tests/browser (scripts/test does)');
+  process.exit(1);
+}
+const [binDir, sourceDir, outDir] = process.argv.slice(2);
+const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
+if (!existsSync(chromiumPath)) {
+  console.error(`no browser at ${chromiumPath}: apt-get install chromium (scripts/test does)`);
+  process.exit(1);
+}
+
+function freePort() {
+  return new Promise((resolve, reject) => {
+    const s = createServer();
+    s.once('error', reject);
+    s.listen(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
+  });
+}
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+async function until(what, fn, timeoutMs) {
+  const end = Date.now() + timeoutMs;
+  for (;;) {
+    const v = await fn();
+    if (v) return v;
+    if (Date.now() > end) throw new Error(`timed out waiting for ${what}`);
+    await sleep(250);
+  }
+}
+
+const dir = mkdtempSync(join(tmpdir(), 'rinknav-browser-'));
+const cfg = JSON.parse(readFileSync(join(sourceDir, 'config/sormarka.json'), 'utf8'));
+const httpPort = await freePort(), imuPort = await freePort(), bridgePort = await freePort();
+cfg.listen = { http: `127.0.0.1:${httpPort}`, imu_udp: `127.0.0.1:${imuPort}`, bridge_tcp: `127.0.0.1:${bridgePort}` };
+for (const d of cfg.decoders) d.port = await freePort();
+cfg.record_dir = join(dir, 'sessions');
+const cfgPath = join(dir, 'config.json');
+writeFileSync(cfgPath, JSON.stringify(cfg, null, 2));
+
+const children = [];
+function start(name, args) {
+  const p = spawn(join(binDir, name), args, { stdio: ['ignore', 'ignore', 'pipe'] });
+  let log = '';
+  p.stderr.on('data', (b) => { log += b; });
+  p.log = () => log;
+  children.push(p);
+  return p;
+}
+const www = join(sourceDir, 'clients/dashboard');
+let daemon = start('rinknavd', ['--config', cfgPath, '--www', www]);
+const sim = start('rinknav-sim', ['--config', cfgPath, '--imu-port', String(imuPort)]);
+let browser;
+let failed = false;
+try {
+  browser = await chromium.launch({
+    executablePath: chromiumPath,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+           '--disable-component-update', '--disable-sync'],
+  });
+  const page = await (await browser.newContext({ viewport: { width: 1400, height: 950 }, acceptDownloads: true })).newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(String(e)));
+  await until('the page to load', async () => {
+    try { await page.goto(`http://127.0.0.1:${httpPort}/`, { timeout: 2000 }); return true; } catch { return false; }
+  }, 20000);
+
+  // Skaters named from hello, live, and the uPlot chart drawn.
+  await until('the connection', async () => (await page.textContent('#conn')) === 'live', 10000);
+  const names = await page.$$eval('#skaters tbody tr .name', (els) => els.map((e) => e.textContent));
+  for (const n of ['Ada', 'Bjørn', 'Cato', 'Dina']) if (!names.includes(n)) throw new Error(`skater ${n} missing: ${names}`);
+  await page.waitForSelector('#chart .uplot', { timeout: 5000 });
+
+  // Moving: speeds above 15 km/h for the three phones and the no-phone skater, distances growing.
+  const speeds = async () => page.$$eval('#skaters tbody tr', (rows) => rows.map((r) => parseFloat(r.querySelector('.kmh').textContent)));
+  await until('skaters skating', async () => (await speeds()).filter((v) => v > 15).length >= 4, 60000);
+  const dist = async () => page.$$eval('#skaters tbody tr .dist', (els) => els.map((e) => parseFloat(e.textContent) || 0));
+  const d0 = await dist();
+  await sleep(2000);
+  const d1 = await dist();
+  if (!d1.every((v, i) => v > d0[i] + 5)) throw new Error(`distances did not grow: ${d0} -> ${d1}`);
+  const sources = await page.$$eval('#skaters tbody tr .src', (els) => els.map((e) => e.textContent));
+  if (!sources.includes('fused')) throw new Error(`no skater fused: ${sources}`);
+
+  // Status bar: the five decoders with their clock offsets, the three phones with their rate.
+  const decoders = await page.textContent('#status-decoders');
+  if ((decoders.match(/connected \(clock/g) || []).length !== 5) throw new Error(`status bar decoders: ${decoders}`);
+  const phones = await page.textContent('#status-phones');
+  if (!/ada-iphone → Ada: (9\d|10\d) Hz/.test(phones)) throw new Error(`status bar phones: ${phones}`);
+
+  // A lap in the lap table (decoder times), then fused 100 m splits.
+  await until('a lap in the table', async () => (await page.$$('#splits tr.kind-lap')).length > 0, 90000);
+  const lapRow = await page.$eval('#splits tr.kind-lap', (r) => [...r.cells].map((c) => c.textContent));
+  const lapTime = parseFloat(lapRow[5]);
+  if (!(lapTime > 20 && lapTime < 60)) throw new Error(`implausible lap: ${lapRow}`);
+  await until('a fused 100 m split', async () => (await page.$$('#splits tr.kind-100m')).length > 0, 30000);
+
+  // Follow one skater: the table filters to them; the CSV export holds the lap.
+  await page.click('#skater-s1');
+  if ((await page.textContent('#table-skater')) !== 'Ada') throw new Error('selection did not apply');
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#export')]);
+  const csv = readFileSync(await download.path(), 'utf8');
+  if (!csv.startsWith('utc_time,skater_id,skater,kind,from,to,time_s\n') || !/,"s1","Ada",(lap|loops|100 m),/.test(csv))
+    throw new Error(`CSV export: ${csv.slice(0, 300)}`);
+  await sleep(1500);
+  await page.screenshot({ path: join(outDir, 'dashboard.png') });
+
+  // The daemon goes away: the page says so; it comes back: the page is live again by itself.
+  daemon.kill('SIGTERM');
+  await until('the page to notice the lost connection', async () => /lost/.test(await page.textContent('#conn')), 10000);
+  daemon = start('rinknavd', ['--config', cfgPath, '--www', www]);
+  await until('the page to reconnect', async () => (await page.textContent('#conn')) === 'live', 20000);
+  if (errors.length) throw new Error(`page errors: ${errors.join('; ')}`);
+  console.log(`dashboard ok: lap ${lapTime.toFixed(2)} s, screenshot ${join(outDir, 'dashboard.png')}`);
+} catch (e) {
+  failed = true;
+  console.error(`FAILED: ${e.message}`);
+  for (const c of children) console.error(`--- ${c.spawnargs[0]} stderr (tail)\n${c.log().slice(-2000)}`);
+} finally {
+  if (browser) await browser.close();
+  for (const c of children) c.kill('SIGTERM');
+}
+process.exit(failed ? 1 : 0);

@@ -277,9 +277,12 @@ void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& 
   }
   if (ts.is_bridge) d->link = source;
   if (auto* gt = std::get_if<p3::get_time>(&r.body)) {
-    if (gt->rtc_time_us && ts.get_time_sent_us) {
+    // One reply per decoder per request (a bridge carries several decoders' replies to one
+    // request); a late or repeated one would skew the midpoint.
+    if (gt->rtc_time_us && ts.get_time_sent_us && d->answered_request_us != ts.get_time_sent_us &&
+        now_us - *ts.get_time_sent_us < 5'000'000) {
       d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us);
-      ts.get_time_sent_us.reset();  // one reply per request; a stale one would skew the midpoint
+      d->answered_request_us = ts.get_time_sent_us;
     }
     return;
   }

@@ -95,6 +95,7 @@ class hub {
     std::deque<std::uint32_t> recent_numbers;  ///< for "once" across RESEND
     std::set<std::uint32_t> recent_set;
     std::string link;  ///< source that last carried its records
+    std::optional<std::int64_t> answered_request_us;  ///< the GET_TIME request it last answered
   };
   struct tcp_source {
     enum class mode { unknown, p3, ammc } kind = mode::unknown;

@@ -1,0 +1,341 @@
+// rinknav-bridge: runs on the timing PC that can reach the decoders when the server cannot.
+//   rinknav-bridge --server HOST:PORT --decoder NAME=HOST:PORT [--decoder ...]
+//                  [--ammc ws://HOST:PORT[/PATH]] [--spool DIR]
+// Connects to each decoder as a P3 client and to rinknavd's listen.bridge_tcp, and relays
+// records both ways: decoder records go to the server as they are (each carries its decoder
+// id), the server's requests (GET_TIME, RESEND) go to every decoder. Or reads an AMM
+// Converter WebSocket feed and forwards its passings as JSON lines. Both sides reconnect with
+// backoff (0.5 s doubling to 10 s). Every passing is written to the spool before it is sent;
+// after the server comes back, what it may have missed is sent again (everything since 10 s
+// before the link dropped: the server drops passings it already has by decoder and number).
+#include <utility>  // before Asio (STYLE.md, Boost 1.74 pitfall)
+
+#include <boost/asio.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <deque>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+
+#include "clients/bridge/ammc_ws.hpp"
+#include "config/config.hpp"
+#include "protocol/p3.hpp"
+
+namespace asio = boost::asio;
+using asio::ip::tcp;
+using namespace rinknav;
+
+namespace {
+
+std::int64_t utc_now_us() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+std::string to_hex(const std::vector<std::uint8_t>& b) {
+  static const char* d = "0123456789abcdef";
+  std::string s;
+  for (auto c : b) {
+    s += d[c >> 4];
+    s += d[c & 15];
+  }
+  return s;
+}
+
+std::optional<std::vector<std::uint8_t>> from_hex(std::string_view h) {
+  if (h.size() % 2) return std::nullopt;
+  std::vector<std::uint8_t> out;
+  for (std::size_t i = 0; i < h.size(); i += 2) {
+    auto v = [](char c) -> int { return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : -1; };
+    const int a = v(h[i]), b = v(h[i + 1]);
+    if (a < 0 || b < 0) return std::nullopt;
+    out.push_back(static_cast<std::uint8_t>(a * 16 + b));
+  }
+  return out;
+}
+
+/// Passings kept for the server: in memory and, with --spool, appended to DIR/passings.spool
+/// (one "receive_time_us kind hex" line each; kind p3 or ammc) so that a bridge restart
+/// delivers them too.
+class spool {
+ public:
+  struct item {
+    std::int64_t t_us;
+    std::vector<std::uint8_t> bytes;  ///< wire bytes as sent to the server
+  };
+  explicit spool(std::optional<std::filesystem::path> dir) {
+    if (!dir) return;
+    std::filesystem::create_directories(*dir);
+    path_ = *dir / "passings.spool";
+    std::ifstream in(*path_);
+    std::string line;
+    while (std::getline(in, line)) {
+      const auto a = line.find(' '), b = line.find(' ', a + 1);
+      if (a == std::string::npos || b == std::string::npos) continue;
+      auto bytes = from_hex(std::string_view(line).substr(b + 1));
+      if (!bytes) continue;
+      items_.push_back({std::stoll(line.substr(0, a)), std::move(*bytes)});
+    }
+    if (!items_.empty()) spdlog::info("spool: {} passings from {} will be offered to the server", items_.size(), path_->string());
+    file_.open(*path_, std::ios::app);
+    unsent_from_us_ = items_.empty() ? utc_now_us() : items_.front().t_us;
+  }
+  void add(std::vector<std::uint8_t> bytes, const char* kind) {
+    const std::int64_t t = utc_now_us();
+    if (file_.is_open()) {
+      file_ << t << ' ' << kind << ' ' << to_hex(bytes) << '\n';
+      file_.flush();  // on disk before it is sent: a crash of the bridge loses nothing either
+    }
+    items_.push_back({t, std::move(bytes)});
+    while (items_.size() > 200'000) items_.pop_front();
+  }
+  /// Passings received since t (what a server that went away at t + 10 s may have missed).
+  std::vector<const item*> since(std::int64_t t_us) const {
+    std::vector<const item*> out;
+    for (const auto& i : items_)
+      if (i.t_us >= t_us) out.push_back(&i);
+    return out;
+  }
+  std::int64_t unsent_from_us_ = 0;  ///< the first passing the server has not surely seen
+
+ private:
+  std::optional<std::filesystem::path> path_;
+  std::ofstream file_;
+  std::deque<item> items_;
+};
+
+/// A TCP link that keeps itself connected (backoff 0.5 s doubling to 10 s).
+class tcp_link : public std::enable_shared_from_this<tcp_link> {
+ public:
+  using on_bytes = std::function<void(std::span<const std::uint8_t>)>;
+  using on_state = std::function<void(bool up)>;
+  tcp_link(asio::io_context& io, std::string name, std::string host, std::string port, on_bytes rx, on_state st)
+      : io_(io), name_(std::move(name)), host_(std::move(host)), port_(std::move(port)), socket_(io), timer_(io), resolver_(io),
+        rx_(std::move(rx)), state_(std::move(st)) {}
+  void start() { connect(); }
+  bool up() const { return up_; }
+  void send(std::vector<std::uint8_t> bytes) {
+    if (!up_) return;
+    if (queue_bytes_ > 16 * 1024 * 1024) {  // a stuck peer: cut it and resend on reconnect
+      spdlog::warn("{}: peer does not read, reconnecting", name_);
+      fail();
+      return;
+    }
+    queue_bytes_ += bytes.size();
+    out_.push_back(std::move(bytes));
+    if (out_.size() == 1) flush();
+  }
+  const std::string& name() const { return name_; }
+
+ private:
+  void connect() {
+    resolver_.async_resolve(host_, port_, [self = shared_from_this()](boost::system::error_code ec, tcp::resolver::results_type r) {
+      if (ec) return self->retry(ec.message());
+      asio::async_connect(self->socket_, r, [self](boost::system::error_code ec2, const tcp::endpoint&) {
+        if (ec2) return self->retry(ec2.message());
+        self->up_ = true;
+        self->backoff_s_ = 0.5;
+        spdlog::info("{}: connected to {}:{}", self->name_, self->host_, self->port_);
+        self->state_(true);
+        self->read();
+      });
+    });
+  }
+  void retry(const std::string& why) {
+    spdlog::info("{}: {}:{} unreachable ({}), retry in {:.1f} s", name_, host_, port_, why, backoff_s_);
+    timer_.expires_after(std::chrono::milliseconds(static_cast<int>(backoff_s_ * 1000)));
+    backoff_s_ = std::min(10.0, backoff_s_ * 2);
+    timer_.async_wait([self = shared_from_this()](boost::system::error_code ec) {
+      if (!ec) self->connect();
+    });
+  }
+  void read() {
+    socket_.async_read_some(asio::buffer(buf_), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+      if (ec) return self->fail();
+      self->rx_(std::span<const std::uint8_t>(self->buf_.data(), n));
+      self->read();
+    });
+  }
+  void flush() {
+    asio::async_write(socket_, asio::buffer(out_.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+      if (ec) return self->fail();
+      self->queue_bytes_ -= n;
+      self->out_.pop_front();
+      if (!self->out_.empty()) self->flush();
+    });
+  }
+  void fail() {
+    if (!up_) return;
+    up_ = false;
+    boost::system::error_code ignored;
+    socket_.close(ignored);
+    socket_ = tcp::socket(io_);
+    out_.clear();
+    queue_bytes_ = 0;
+    spdlog::warn("{}: link lost", name_);
+    state_(false);
+    retry("lost");
+  }
+
+  asio::io_context& io_;
+  std::string name_, host_, port_;
+  tcp::socket socket_;
+  asio::steady_timer timer_;
+  tcp::resolver resolver_;
+  on_bytes rx_;
+  on_state state_;
+  bool up_ = false;
+  double backoff_s_ = 0.5;
+  std::array<std::uint8_t, 4096> buf_{};
+  std::deque<std::vector<std::uint8_t>> out_;
+  std::size_t queue_bytes_ = 0;
+};
+
+bool split_host_port(const std::string& s, std::string& host, std::string& port) {
+  const auto c = s.rfind(':');
+  if (c == std::string::npos || c == 0 || c + 1 == s.size()) return false;
+  host = s.substr(0, c);
+  port = s.substr(c + 1);
+  return true;
+}
+
+void usage() {
+  std::fprintf(stderr,
+               "usage: rinknav-bridge --server HOST:PORT --decoder NAME=HOST:PORT [--decoder ...]\n"
+               "                      [--ammc ws://HOST:PORT[/PATH]] [--spool DIR] [--log-level info]\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::string server;
+  std::vector<std::pair<std::string, std::string>> decoders;  // name, host:port
+  std::optional<std::string> ammc_url;
+  std::optional<std::filesystem::path> spool_dir;
+  std::string level = "info";
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (i + 1 >= argc && a != "--help") {
+      usage();
+      return 2;
+    }
+    if (a == "--server") server = argv[++i];
+    else if (a == "--decoder") {
+      const std::string d = argv[++i];
+      const auto eq = d.find('=');
+      if (eq == std::string::npos) {
+        std::fprintf(stderr, "rinknav-bridge: --decoder %s: expected NAME=HOST:PORT\n", d.c_str());
+        return 2;
+      }
+      decoders.emplace_back(d.substr(0, eq), d.substr(eq + 1));
+    } else if (a == "--ammc") ammc_url = argv[++i];
+    else if (a == "--spool") spool_dir = argv[++i];
+    else if (a == "--log-level") level = argv[++i];
+    else { usage(); return a == "--help" ? 0 : 2; }
+  }
+  std::string server_host, server_port;
+  if (!split_host_port(server, server_host, server_port) || (decoders.empty() && !ammc_url)) {
+    usage();
+    return 2;
+  }
+  spdlog::set_level(spdlog::level::from_str(level));
+  spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [rinknav-bridge] [%l] %v");
+
+  asio::io_context io;
+  spool passings(spool_dir);
+  std::shared_ptr<tcp_link> server_link;
+  std::vector<std::shared_ptr<tcp_link>> decoder_links;
+  std::int64_t server_down_since_us = passings.unsent_from_us_;
+  protocol::p3::stream_splitter from_server;
+
+  // Server → decoders: requests (GET_TIME, RESEND) reach every decoder.
+  auto on_server_bytes = [&](std::span<const std::uint8_t> bytes) {
+    while (!bytes.empty()) {
+      protocol::errc st;
+      bytes = bytes.subspan(from_server.put(bytes, st));
+      if (st != protocol::errc::ok) continue;
+      auto wire = protocol::p3::escape(from_server.record());
+      for (auto& d : decoder_links) d->send(wire);
+    }
+  };
+  auto on_server_state = [&](bool up) {
+    if (!up) {
+      server_down_since_us = utc_now_us();
+      return;
+    }
+    // Back: offer what it may have missed; it drops what it already has.
+    const auto missed = passings.since(server_down_since_us - 10'000'000);
+    if (!missed.empty()) spdlog::info("server: sending {} spooled passings", missed.size());
+    for (const auto* i : missed) server_link->send(i->bytes);
+  };
+  server_link = std::make_shared<tcp_link>(io, "server", server_host, server_port, on_server_bytes, on_server_state);
+
+  // Decoders → server: records as they are; passings through the spool.
+  std::vector<std::unique_ptr<protocol::p3::stream_splitter>> splitters;
+  for (const auto& [name, ep] : decoders) {
+    std::string host, port;
+    if (!split_host_port(ep, host, port)) {
+      std::fprintf(stderr, "rinknav-bridge: --decoder %s=%s: expected HOST:PORT\n", name.c_str(), ep.c_str());
+      return 2;
+    }
+    splitters.push_back(std::make_unique<protocol::p3::stream_splitter>());
+    auto* splitter = splitters.back().get();
+    auto dname = name;
+    auto on_bytes = [&, splitter, dname](std::span<const std::uint8_t> bytes) {
+      while (!bytes.empty()) {
+        protocol::errc st;
+        bytes = bytes.subspan(splitter->put(bytes, st));
+        if (st != protocol::errc::ok) {
+          if (st != protocol::errc::truncated) spdlog::warn("decoder {}: record rejected ({})", dname, protocol::errc_name(st));
+          continue;
+        }
+        protocol::p3::record rec;
+        const auto e = protocol::p3::decode(splitter->record(), rec);
+        if (e != protocol::errc::ok) {
+          spdlog::warn("decoder {}: record rejected ({})", dname, protocol::errc_name(e));
+          continue;
+        }
+        auto wire = protocol::p3::escape(splitter->record());
+        if (std::holds_alternative<protocol::p3::passing>(rec.body)) {
+          passings.add(wire, "p3");
+          server_link->send(std::move(wire));
+        } else if (!std::holds_alternative<protocol::p3::unlock>(rec.body)) {
+          server_link->send(std::move(wire));  // status, GET_TIME replies: useful only live
+        }
+      }
+    };
+    decoder_links.push_back(std::make_shared<tcp_link>(io, "decoder " + name, host, port, on_bytes, [](bool) {}));
+  }
+
+  std::shared_ptr<ammc_feed> ammc;
+  if (ammc_url) {
+    ammc = make_ammc_feed(io, *ammc_url, [&](std::string line) {
+      std::vector<std::uint8_t> bytes(line.begin(), line.end());
+      bytes.push_back('\n');
+      passings.add(bytes, "ammc");
+      server_link->send(std::move(bytes));
+    });
+    if (!ammc) {
+      std::fprintf(stderr, "rinknav-bridge: --ammc %s: expected ws://HOST:PORT[/PATH]\n", ammc_url->c_str());
+      return 2;
+    }
+  }
+
+  server_link->start();
+  for (auto& d : decoder_links) d->start();
+  if (ammc) ammc->start();
+  spdlog::info("relaying {} decoder(s){} to {}:{}", decoder_links.size(), ammc ? " and an AMMC feed" : "", server_host, server_port);
+  asio::signal_set signals(io, SIGINT, SIGTERM);
+  signals.async_wait([&](boost::system::error_code, int) {
+    spdlog::info("stopping");
+    io.stop();
+  });
+  io.run();
+  return 0;
+}

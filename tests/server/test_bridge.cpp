@@ -1,0 +1,93 @@
+// rinknav-bridge on loopback: a simulated decoder on the "timing network", the real bridge
+// and the real rinknavd; the server is restarted while passings keep coming.
+#include <catch2/catch.hpp>
+
+#include <csignal>
+#include <fstream>
+#include <spawn.h>
+#include <sys/wait.h>
+
+#include "server/daemon_harness.hpp"
+
+using namespace rinknav::test;
+using namespace std::chrono_literals;
+
+extern char** environ;
+
+namespace {
+
+int free_tcp_port() {
+  asio::io_context io;
+  tcp::acceptor a(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+  return a.local_endpoint().port();
+}
+
+/// A long-running child (the bridge), stopped with SIGTERM at the end of the test.
+struct child {
+  explicit child(const std::vector<std::string>& argv) {
+    std::vector<char*> args;
+    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+    args.push_back(nullptr);
+    REQUIRE(posix_spawn(&pid, args[0], nullptr, nullptr, args.data(), environ) == 0);
+  }
+  ~child() {
+    kill(pid, SIGTERM);
+    int status = 0;
+    waitpid(pid, &status, 0);
+  }
+  pid_t pid = -1;
+};
+
+double metric(int http_port, const std::string& name) {
+  const auto body = http_get(http_port, "/metrics").second;
+  const auto at = body.find(name + " ");
+  return at == std::string::npos ? -1 : std::stod(body.substr(at + name.size() + 1));
+}
+
+}  // namespace
+
+TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server restart", "[bridge]") {
+  // GIVEN a decoder that only the bridge can reach, and rinknavd expecting it through a bridge
+  fake_decoder dec(7200LL * 1'000'000, 786641);
+  const int bridge_port = free_tcp_port();
+  json cfg = json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
+    "decoders": [{"id": "d1", "decoder_id": 786641}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
+  })");
+  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
+  auto server = std::make_unique<daemon_process>(cfg);
+  ws_client ws(server->http_port());
+  const auto spool_dir = std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
+  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(bridge_port), "--decoder",
+                "d1=127.0.0.1:" + std::to_string(dec.port()), "--spool", spool_dir.string()});
+
+  // WHEN the decoder reports two passings
+  REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));
+  dec.send_passing(1, 1234, dec.rtc_now_us());
+  dec.send_passing(2, 1234, dec.rtc_now_us());
+  // THEN they reach the server and its dashboards, and the server's GET_TIME reaches the
+  // decoder through the bridge (its clock is then known: 2 h ahead)
+  CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 2 && m.value("skater", "") == "s1"; }, 10s).is_object());
+  CHECK(wait_until([&] { return dec.get_time_requests.load() >= 1; }, 10s));
+  CHECK(wait_until([&] { return std::abs(metric(server->http_port(), "rinknav_decoder_clock_offset_seconds{decoder=\"d1\"}") - 7200) < 0.5; }, 10s));
+
+  // WHEN the server goes away, two more passings happen, and the server comes back
+  REQUIRE(server->terminate(5s) == 0);
+  server.reset();
+  dec.send_passing(3, 1234, dec.rtc_now_us());
+  dec.send_passing(4, 1234, dec.rtc_now_us());
+  std::this_thread::sleep_for(300ms);  // the bridge has them (in its spool) while nobody listens
+  server = std::make_unique<daemon_process>(cfg);
+  // THEN the new server gets every passing: 3 and 4 from the spool (and 1, 2 again, which a
+  // server that had them would drop by number)
+  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 4; }, 20s));
+  std::ifstream spool(spool_dir / "passings.spool");
+  std::string line;
+  int lines = 0;
+  while (std::getline(spool, line)) lines += line.find(" p3 8e") != std::string::npos;
+  CHECK(lines == 4);
+  std::filesystem::remove_all(spool_dir);
+}

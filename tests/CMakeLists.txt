@@ -48,4 +48,4 @@ add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 2.5,5.0,1.0,1.5)
 
 rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
-add_dependencies(test_bridge rinknavd rinknav-bridge)
+add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

@@ -4,6 +4,7 @@
 
 #include <csignal>
 #include <fstream>
+#include <sstream>
 #include <spawn.h>
 #include <sys/wait.h>
 
@@ -90,4 +91,47 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   while (std::getline(spool, line)) lines += line.find(" p3 8e") != std::string::npos;
   CHECK(lines == 4);
   std::filesystem::remove_all(spool_dir);
+}
+
+TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch]") {
+  fake_decoder dec(0, 786641);
+  json cfg = json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
+    "decoders": [{"id": "d1", "host": "127.0.0.1", "port": 1, "decoder_id": 786641}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}, {"id": "s2", "name": "Bo", "transponder": 99}]
+  })");
+  cfg["decoders"][0]["port"] = dec.port();
+  daemon_process server(cfg);
+  REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));
+  const std::string url = "ws://127.0.0.1:" + std::to_string(server.http_port()) + "/ws";
+  std::thread passings([&] {
+    for (std::uint32_t n = 1; n <= 3; ++n) {
+      std::this_thread::sleep_for(700ms);
+      dec.send_passing(n, n == 2 ? 99 : 1234, dec.rtc_now_us());
+    }
+  });
+  std::string out, err;
+  // GIVEN the watch in JSON mode for skater s1 — THEN hello, status and only s1's passings
+  run_program({"/usr/bin/timeout", "4", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s1", "--json"}, out, err);
+  passings.join();
+  std::istringstream lines(out);
+  std::string line;
+  int hello = 0, status = 0, s1 = 0, s2 = 0;
+  while (std::getline(lines, line)) {
+    const auto m = json::parse(line);  // every line is one JSON object
+    const std::string type = m.value("type", "");
+    hello += type == "hello";
+    status += type == "status";
+    if (type == "passing") (m["skater"] == "s1" ? s1 : s2) += 1;
+  }
+  CHECK(hello == 1);
+  CHECK(status >= 1);
+  CHECK(s1 == 2);
+  CHECK(s2 == 0);
+  // AND in table mode (not a terminal: plain lines) the skater is listed by name
+  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out, err);
+  CHECK(out.find("Bo lap=0") != std::string::npos);
+  CHECK(out.find("Ada") == std::string::npos);
 }

@@ -18,3 +18,6 @@ target_link_libraries(rinknav-bridge PRIVATE rinknav_protocol rinknav_config spd
 
 add_executable(rinknav-watch watch/main.cpp)
 target_link_libraries(rinknav-watch PRIVATE nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
+
+add_executable(rinknav-calibrate calibrate/main.cpp)
+target_link_libraries(rinknav-calibrate PRIVATE rinknav_protocol rinknav_config nlohmann_json::nlohmann_json)

@@ -21,3 +21,6 @@ target_link_libraries(rinknav-watch PRIVATE nlohmann_json::nlohmann_json Boost::
 
 add_executable(rinknav-calibrate calibrate/main.cpp)
 target_link_libraries(rinknav-calibrate PRIVATE rinknav_protocol rinknav_config nlohmann_json::nlohmann_json)
+
+add_executable(rinknav-analyze analyze/main.cpp)
+target_link_libraries(rinknav-analyze PRIVATE rinknav_core nlohmann_json::nlohmann_json)

@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <map>
 #include <sstream>
+#include <tuple>
 
 #include "config/config.hpp"
 #include "server/daemon_harness.hpp"
@@ -81,5 +83,61 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   short_csv.close();
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", (dir / "two.csv").string()}, o, e) == 1);
   CHECK(e.find("+x up") != std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's truth", "[tools]") {
+  const auto dir = temp_dir("rinknav-analyze");
+  const std::string bin = RINKNAV_BIN_DIR, cfg = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";
+  std::string o, e;
+  // GIVEN 100 s of training: Bjørn with the phone on an armband, Dina without a phone
+  REQUIRE(run_program({bin + "/rinknav-sim", "--config", cfg, "--seed", "5", "--duration", "100", "--skater", "s2=training:arm",
+                       "--skater", "s4=training:nophone", "--session", (dir / "s.jsonl").string(), "--truth", (dir / "truth.csv").string()},
+                      o, e) == 0);
+  // WHEN analysing the session
+  REQUIRE(run_program({bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg, "--out", (dir / "out").string()}, o, e) == 0);
+  INFO(o << e);
+  // THEN the lap table has laps from decoder times and 100 m splits of the smoothed track
+  std::ifstream laps(dir / "out" / "laps.csv");
+  std::string line;
+  int lap_rows = 0, split_rows = 0;
+  while (std::getline(laps, line)) {
+    lap_rows += line.rfind("s2,lap,", 0) == 0;
+    split_rows += line.rfind("s2,100 m,", 0) == 0;
+  }
+  CHECK(lap_rows >= 2);
+  CHECK(split_rows >= 8);
+  // AND the smoothed track follows the truth (loose bounds: a regression guard, not the benchmark)
+  std::map<std::string, std::vector<std::array<double, 4>>> truth;  // t, x, y, speed
+  std::ifstream tin(dir / "truth.csv");
+  std::getline(tin, line);
+  while (std::getline(tin, line)) {
+    std::stringstream ss(line);
+    std::string f[8];
+    for (auto& x : f) std::getline(ss, x, ',');
+    truth[f[1]].push_back({std::stod(f[0]), std::stod(f[2]), std::stod(f[3]), std::stod(f[6])});
+  }
+  for (const auto& [id, max_pos, max_speed] : {std::tuple{"s2", 1.5, 0.6}, std::tuple{"s4", 3.5, 1.5}}) {
+    std::ifstream in(dir / "out" / (std::string(id) + ".csv"));
+    std::getline(in, line);
+    double pos2 = 0, speed2 = 0;
+    int n = 0;
+    const auto& tr = truth[id];
+    while (std::getline(in, line)) {
+      std::stringstream ss(line);
+      std::string f[7];
+      for (auto& x : f) std::getline(ss, x, ',');
+      const double t = std::stod(f[0]);
+      auto it = std::lower_bound(tr.begin(), tr.end(), t, [](const auto& a, double v) { return a[0] < v; });
+      if (it == tr.end() || std::abs((*it)[0] - t) > 0.06 || (*it)[3] < 1) continue;
+      pos2 += std::pow(std::stod(f[3]) - (*it)[1], 2) + std::pow(std::stod(f[4]) - (*it)[2], 2);
+      speed2 += std::pow(std::stod(f[5]) - (*it)[3], 2);
+      ++n;
+    }
+    INFO(id << ": " << n << " points");
+    REQUIRE(n > 500);
+    CHECK(std::sqrt(pos2 / n) < max_pos);
+    CHECK(std::sqrt(speed2 / n) < max_speed);
+  }
   fs::remove_all(dir);
 }

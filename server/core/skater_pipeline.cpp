@@ -70,10 +70,13 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
   if (ekf_.initialized()) {
     ekf_step(e, seq, prev_t);
   } else {
-    pre_align(e, seconds(t_us - prev_t));
+    pre_align(e, seconds(t_us - prev_t), seq);
     if (seq % fix_every == 0) try_init(t_us);
   }
-  if (ekf_.initialized() && seq % fix_every == 0) guard_against_divergence(t_us);
+  if (ekf_.initialized() && seq % fix_every == 0) {
+    detect_curve_landmarks(seq);
+    guard_against_divergence(t_us);
+  }
   if (seq % 50 == 0) update_stroke_rate();
   if (trace_ && ekf_.initialized() && seq % 100 == 0) {
     const auto& b = ekf_.acc_bias();
@@ -147,6 +150,10 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
 }
 
 void skater_pipeline::ekf_passing(passing_input& p) {
+  if (p.landmark) {  // a curve's end: never forces the station, never counts toward it
+    p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, false);
+    return;
+  }
   // Two gated passings in a row mean the filter, not the loops, is wrong: the next is obeyed.
   p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, gated_in_row_ >= 2);
   gated_in_row_ = p.used ? 0 : gated_in_row_ + 1;
@@ -154,7 +161,7 @@ void skater_pipeline::ekf_passing(passing_input& p) {
 
 // ---- before the EKF: learning the mounting from the data ---------------------------------------
 
-void skater_pipeline::pre_align(imu_entry& e, double dt) {
+void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
   dt = std::clamp(dt, 0.0, 0.05);
   if (!levelled_) {
     q_level_ = Eigen::Quaterniond::FromTwoVectors(e.f, Eigen::Vector3d::UnitZ());
@@ -176,7 +183,7 @@ void skater_pipeline::pre_align(imu_entry& e, double dt) {
     levelled_at_rest_ = true;
   }
   e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
-  if (still_run_ == 0 && imu_.size() >= still_samples && imu_.size() % fix_every == 0) {
+  if (still_run_ == 0 && imu_.size() >= still_samples && seq % fix_every == 0) {
     // Moving (a phone that joined a skater already under way): over a second the mean force
     // is gravity unless the skater is in a curve; level slowly toward it when it looks vertical.
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
@@ -195,7 +202,8 @@ void skater_pipeline::pre_align(imu_entry& e, double dt) {
     }
   }
   // The body turns with the phone: forward follows the rotation about the vertical.
-  if (forward_yaw_rad_) *forward_yaw_rad_ += (q_level_ * w).z() * dt;
+  e.level_yaw_rate = (q_level_ * w).z();
+  if (forward_yaw_rad_) *forward_yaw_rad_ += e.level_yaw_rate * dt;
   if (push_samples_ >= 0) {
     const Eigen::Vector3d a = horizontal(e.level_accel);
     if (push_samples_ < push_samples) {
@@ -233,19 +241,23 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   }
   // A phone that joins a moving skater: in a curve the mean horizontal force points to the
   // centre, which is 90° left of forward (skating is counter-clockwise).
-  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.0 && lf.speed_mps() > 3 && imu_.size() >= 150 &&
+  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.5 && lf.speed_mps() > 3 && imu_.size() >= 150 &&
       track_->in_curve(s, 20.0 + 2 * sigma_s)) {
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (std::size_t i = imu_.size() - 150; i < imu_.size(); ++i) mean += horizontal(imu_[i].level_accel);
+    double turned_since_middle = 0;  // the mean describes the window's middle, 0.75 s ago
+    for (std::size_t i = imu_.size() - 150; i < imu_.size(); ++i) {
+      mean += horizontal(imu_[i].level_accel);
+      if (i >= imu_.size() - 75) turned_since_middle += imu_[i].level_yaw_rate * 0.01;
+    }
     mean /= 150.0;
-    if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2;
+    if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2 + turned_since_middle;
   }
   if (!forward_yaw_rad_ || sigma_s > 4.0) return;
   double v, sigma_v;
   if (push_speed_mps_) {
     v = *push_speed_mps_;
     sigma_v = 0.3 + 0.05 * v;
-  } else if (lf.sigma_speed_mps() < 1.5) {
+  } else if (lf.sigma_speed_mps() < 2.5) {
     v = lf.speed_mps();
     sigma_v = lf.sigma_speed_mps();
   } else {
@@ -260,6 +272,7 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   const double yaw_offset = track_->at(s).heading_rad - *forward_yaw_rad_;
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
   st.sigma_yaw_rad = push_speed_mps_ ? 0.1 : 0.2;
+  st.sigma_tilt_rad = levelled_at_rest_ ? 0.03 : 0.08;  // levelled on the move: a few degrees off
   st.gyro_bias = gyro_bias_;
   st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
   ekf_.init(st);
@@ -291,8 +304,9 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
   st.l_m = ekf_.lateral_m();
   st.q_world_phone = ekf_.attitude();
   st.sigma_yaw_rad = 0.2;
+  st.sigma_tilt_rad = 0.06;  // whatever misled it may sit in the attitude and biases too
   st.gyro_bias = ekf_.gyro_bias();
-  st.sigma_gyro_bias = 0.005;
+  st.sigma_gyro_bias = 0.008;
   path_offset_m_ += ekf_.path_m() - ds;
   ekf_.init(st);
   ++ekf_restarts_;
@@ -394,6 +408,11 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
     if (!loops_was_initialised) return passing_result::initialised;
     return loops_used ? passing_result::accepted : passing_result::gated;
   }
+  return ekf_insert(in);
+}
+
+skater_pipeline::passing_result skater_pipeline::ekf_insert(const passing_input& in) {
+  const std::int64_t t_us = in.t_us;
   if (snapshots_.empty() || t_us <= snapshots_.front().ekf.time_us()) return passing_result::too_old;
   passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), t_us,
                                     [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
@@ -407,8 +426,59 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
   snapshots_.erase(snap.base(), snapshots_.end());
   for (std::uint64_t seq = from; seq < seq_; ++seq) ekf_step(entry(seq), seq, entry(seq - 1).t_us);
   for (const auto& p : passings_)
-    if (p.t_us == t_us && p.s_m == s_m) return p.used ? passing_result::accepted : passing_result::gated;
+    if (p.t_us == t_us && p.s_m == in.s_m) return p.used ? passing_result::accepted : passing_result::gated;
   return passing_result::gated;
+}
+
+void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
+  // Where a curve begins and ends the yaw rate steps between 0 and v/(R+l): over a stroke
+  // cycle its mean crosses the middle 0.6 window after the step. Each is a line across the
+  // track at a known station, like a loop (four more per lap, where no loop may be).
+  const double cycle_s = stroke_rate_hz_ ? std::clamp(2.0 / *stroke_rate_hz_, 0.8, 2.5) : default_cycle_s;
+  const imu_entry& last = entry(seq);
+  const std::int64_t from_us = last.t_us - static_cast<std::int64_t>(cycle_s * 1e6);
+  double sum = 0;
+  std::size_t n = 0;
+  for (std::uint64_t i = seq + 1; i-- > first_seq_;) {
+    const imu_entry& e = entry(i);
+    if (e.t_us <= from_us || !e.after_init) break;
+    sum += e.view.yaw_rate_rad_s;
+    ++n;
+  }
+  const double v = ekf_.speed_mps();
+  if (n < 0.8 * cycle_s * 100 || v < 3.0) {
+    turning_.reset();
+    return;
+  }
+  const double mean = sum / static_cast<double>(n);
+  const double curve_rate = v / (track_->line_radius_m() + ekf_.lateral_m());
+  const double ratio = mean / curve_rate;
+  const bool was = turning_.value_or(ratio > 0.5);
+  const bool now = was ? ratio > 0.4 : ratio > 0.6;
+  if (turning_ && now != was && prev_turn_ratio_) {
+    const double threshold = was ? 0.4 : 0.6;
+    const double frac = std::clamp((threshold - *prev_turn_ratio_) / (ratio - *prev_turn_ratio_), 0.0, 1.0);
+    const double t_cross_s = seconds(last.t_us) - 0.1 * (1 - frac);
+    const std::int64_t t_event = static_cast<std::int64_t>((t_cross_s - 0.6 * cycle_s) * 1e6);
+    // The station the filter had then, and the nearest curve start (entry) or end (exit).
+    double s_then = ekf_.station_m();
+    for (std::uint64_t i = seq + 1; i-- > first_seq_;)
+      if (entry(i).t_us <= t_event) {
+        s_then = entry(i).station_m;
+        break;
+      }
+    const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
+    const double entries[] = {straight, 2 * straight + curve}, exits[] = {straight + curve, 0.0};
+    for (double mark : now ? entries : exits) {
+      if (std::abs(track_->circular_diff(mark, track_->wrap(s_then))) < 25.0) {
+        ekf_insert({t_event, mark, 1.5, false, true});
+        ++curve_landmarks_;
+        break;
+      }
+    }
+  }
+  turning_ = now;
+  prev_turn_ratio_ = ratio;
 }
 
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {

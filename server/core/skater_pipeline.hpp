@@ -55,12 +55,15 @@ class skater_pipeline {
   const fusion::skater_ekf& ekf() const noexcept { return ekf_; }
   /// Times the EKF disagreed with the loops and restarted from them (a metric).
   std::uint64_t ekf_restarts() const noexcept { return ekf_restarts_; }
+  /// Curve starts and ends found in the yaw rate and fused as lines (a metric).
+  std::uint64_t curve_landmarks() const noexcept { return curve_landmarks_; }
 
  private:
   struct imu_entry {
     std::int64_t t_us;
     Eigen::Vector3d f, w;                 ///< calibrated, device frame
     Eigen::Vector3d level_accel{0, 0, 0}; ///< before the EKF: acceleration in the levelled frame
+    double level_yaw_rate = 0;            ///< before the EKF: rate about the levelled vertical
     fusion::sample_view view{};           ///< after: the sample in the track frame of its time
     double station_m = 0;                 ///< EKF station after the sample (before: push distance)
     bool after_init = false;
@@ -69,7 +72,8 @@ class skater_pipeline {
   struct passing_input {
     std::int64_t t_us;
     double s_m, sigma_m;
-    bool used = false;  ///< outcome of its last application in the EKF
+    bool used = false;      ///< outcome of its last application in the EKF
+    bool landmark = false;  ///< a curve's start or end seen in the yaw rate, not a loop
   };
   struct snapshot {
     std::uint64_t seq;  ///< taken after the entry with this sequence number
@@ -84,10 +88,12 @@ class skater_pipeline {
   void ekf_passing(passing_input& p);
   void stroke_cycle_fix(std::uint64_t seq);
   void still_fix(std::uint64_t seq);
-  void pre_align(imu_entry& e, double dt);
+  void pre_align(imu_entry& e, double dt, std::uint64_t seq);
   void try_init(std::int64_t t_us);
   void update_stroke_rate();
   void guard_against_divergence(std::int64_t t_us);
+  passing_result ekf_insert(const passing_input& in);
+  void detect_curve_landmarks(std::uint64_t seq);
   imu_entry& entry(std::uint64_t seq) { return imu_[static_cast<std::size_t>(seq - first_seq_)]; }
 
   const fusion::track* track_;
@@ -123,6 +129,9 @@ class skater_pipeline {
   std::optional<double> stroke_rate_hz_;
   std::uint64_t seq_ = 0;  ///< next sample's sequence number
   std::uint64_t ekf_restarts_ = 0;
+  std::uint64_t curve_landmarks_ = 0;
+  std::optional<bool> turning_;
+  std::optional<double> prev_turn_ratio_;
   bool trace_ = false;     ///< RINKNAV_EKF_TRACE: a line per second on stderr (development)
 };
 

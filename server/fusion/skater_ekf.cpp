@@ -115,14 +115,16 @@ void skater_ekf::inject(const vec& dx) {
   ba_ += dx.segment<3>(BA);
 }
 
-void skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r) {
+bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma) {
   const Eigen::Matrix<double, N, 1> PHt = P_ * h.transpose();
   const double s = h.dot(PHt) + r;
-  if (!(s > 0)) return;
+  if (!(s > 0)) return false;
+  if (gate_sigma > 0 && y * y > gate_sigma * gate_sigma * s) return false;  // the model does not hold here
   const vec K = PHt / s;
   inject(K * y);
   P_ -= K * PHt.transpose();
   P_ = 0.5 * (P_ + P_.transpose());
+  return true;
 }
 
 bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force) {
@@ -197,7 +199,9 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     }
     h.segment<3>(BG) = m.vertical_ba.transpose();
     const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
-      update(m.yaw_rate_rad_s - expected, h, sigma * sigma);
+      // A straight that turns is a curve the station has not reached yet (or left): the
+      // landmark detector deals with it; here it must not become a gyro bias.
+      update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
   }
   // Cross-track force: the centripetal acceleration toward the centre in a curve.
   {
@@ -211,14 +215,14 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     h.segment<3>(TH) = m.cross_th.transpose();
     h.segment<3>(BA) = m.cross_ba.transpose();
     const double sigma = curve ? params_.curve_force_sigma : params_.straight_force_sigma;
-    update(m.cross_mps2 - expected, h, sigma * sigma);
+    update(m.cross_mps2 - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
   }
   // Vertical force: the body does not rise or sink over a stroke cycle.
   {
     Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
     h.segment<3>(TH) = m.vertical_th.transpose();
     h.segment<3>(BA) = m.vertical_ba.transpose();
-    update(m.vertical_mps2, h, params_.vertical_force_sigma * params_.vertical_force_sigma);
+    update(m.vertical_mps2, h, params_.vertical_force_sigma * params_.vertical_force_sigma, 4.0);
   }
 }
 

@@ -110,8 +110,9 @@ class skater_ekf {
 
  private:
   double station_factor() const noexcept;  ///< R/(R+l) in curves, 1 on straights
-  /// Scalar update with innovation y, Jacobian row h and variance r.
-  void update(double y, const Eigen::Matrix<double, 1, N>& h, double r);
+  /// Scalar update with innovation y, Jacobian row h and variance r; with gate_sigma > 0 an
+  /// innovation beyond that many σ is refused (returns false).
+  bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0);
   void inject(const vec& dx);
 
   const track* track_;

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <ctime>
 #include <map>
 #include <string>
 #include <vector>
@@ -368,11 +369,109 @@ int accuracy(int argc, char** argv) {
   return failures ? 1 : 0;
 }
 
+/// Fans each published message out to N subscriber queues, as the WebSocket layer does
+/// (one shared string, a pointer per subscriber).
+struct fan_out final : core::outputs {
+  explicit fan_out(std::size_t n) : queues(n) {}
+  std::vector<std::vector<std::shared_ptr<const std::string>>> queues;
+  std::uint64_t messages = 0;
+  void publish(core::message_kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    ++messages;
+    for (auto& q : queues) {
+      q.push_back(json);
+      if (q.size() > 256) q.clear();  // the writer drains them
+    }
+  }
+  void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+};
+
+int load(int argc, char** argv) {
+  int phones = 500, subscribers = 50;
+  double seconds = 10;
+  for (int i = 2; i + 1 < argc; i += 2) {
+    const std::string a = argv[i];
+    if (a == "--phones") phones = std::atoi(argv[i + 1]);
+    else if (a == "--subscribers") subscribers = std::atoi(argv[i + 1]);
+    else if (a == "--seconds") seconds = std::atof(argv[i + 1]);
+    else {
+      std::fprintf(stderr, "rinknav-bench load: unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  // A config with one skater per phone on the Sørmarka rink.
+  auto cfg_json = nlohmann::json::parse(embedded_config);
+  cfg_json["skaters"] = nlohmann::json::array();
+  for (int i = 0; i < phones; ++i)
+    cfg_json["skaters"].push_back({{"id", "k" + std::to_string(i)}, {"name", "Skater " + std::to_string(i)},
+                                   {"transponder", 1000 + i}, {"imu_device", "phone-" + std::to_string(i)}});
+  std::string err;
+  auto cfg = config::parse(cfg_json.dump(), err);
+  if (!cfg) {
+    std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
+    return 2;
+  }
+  spdlog::set_level(spdlog::level::err);
+  fan_out out(static_cast<std::size_t>(subscribers));
+  core::hub hub(*cfg, out, nullptr, true);
+  // The arena's skaters (physics, phones, decoders) on the same rink: 15 s to start and
+  // bring every pipeline's EKF up, untimed; then the next `seconds` are generated first and
+  // only the daemon's work on them is timed.
+  sim::scenario sc;
+  sc.seed = 42;
+  sc.duration_s = 1e6;
+  for (int i = 0; i < phones; ++i)
+    sc.skaters.push_back({"k" + std::to_string(i), sim::pattern::training, i % 2 ? sim::mounting::armband : sim::mounting::back_pouch,
+                          11.0 + (i % 7) * 0.4, 1.4 + (i % 5) * 0.1, 1.0 + (i % 10) * 0.3, 0.2, true, 0});
+  const std::int64_t start_us = 1'765'650'000'000'000;
+  sim::arena arena(*cfg, sc, start_us);
+  for (const auto& d : cfg->decoders) hub.on_tcp_open(start_us, "decoder:" + d.id);
+  std::vector<std::string> sources(static_cast<std::size_t>(phones));
+  for (int i = 0; i < phones; ++i) sources[i] = "udp:10.0." + std::to_string(i / 250) + "." + std::to_string(i % 250 + 1) + ":50000";
+  std::vector<sim::event> events;
+  auto feed = [&](const std::vector<sim::event>& evs) {
+    for (const auto& e : evs) {
+      if (e.type == sim::event::kind::udp) hub.on_udp(e.deliver_us, sources[e.index], e.bytes);
+      else hub.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+    }
+  };
+  for (std::int64_t t = start_us; t < start_us + 15'000'000; t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, nullptr);
+    feed(events);
+    hub.advance_to(t);
+  }
+  std::vector<std::pair<std::int64_t, std::vector<sim::event>>> batches;
+  for (std::int64_t t = start_us + 15'000'000; t < start_us + 15'000'000 + static_cast<std::int64_t>(seconds * 1e6); t += 10'000) {
+    batches.emplace_back(t, std::vector<sim::event>{});
+    arena.run_until(t, batches.back().second, nullptr);
+  }
+  std::uint64_t sent = 0;
+  const std::uint64_t messages_before = out.messages;
+  const auto cpu0 = std::clock();
+  const auto wall0 = std::chrono::steady_clock::now();
+  for (const auto& [t, evs] : batches) {
+    feed(evs);
+    hub.advance_to(t);
+    for (const auto& e : evs) sent += e.type == sim::event::kind::udp;
+  }
+  const std::uint64_t published = out.messages - messages_before;
+  const double cpu_s = static_cast<double>(std::clock() - cpu0) / CLOCKS_PER_SEC;
+  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  std::printf("load: %d phones x 100 Hz for %.0f s of session time, %d subscribers, one thread\n", phones, seconds, subscribers);
+  std::printf("  %llu datagrams in %.2f s CPU (%.2f s wall): %.0f datagrams/s, %.1f us each\n",
+              static_cast<unsigned long long>(sent), cpu_s, wall_s, static_cast<double>(sent) / cpu_s, 1e6 * cpu_s / static_cast<double>(sent));
+  std::printf("  at 50 000 datagrams/s this is %.0f %% of one core; %llu messages (estimates, passings, status) fanned out to %d queues\n",
+              100.0 * 50000 * cpu_s / static_cast<double>(sent), static_cast<unsigned long long>(published), subscribers);
+  std::printf("  (in process: parsing, routing, clock alignment, the EKF, serialising once, fan-out; not the sockets)\n");
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   const std::string mode = argc > 1 ? argv[1] : "";
   if (mode == "accuracy") return accuracy(argc, argv);
+  if (mode == "load") return load(argc, argv);
   std::fprintf(stderr, "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--check A,B,C,D]\n"
                        "       rinknav-bench load [--phones N] [--seconds S]\n");
   return 2;

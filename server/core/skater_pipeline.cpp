@@ -291,10 +291,14 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
   if (!loops_.initialized()) return;
   fusion::track_filter lf = loops_;
   lf.predict_to(t_us);
-  if (lf.sigma_pos_m() > 3.0 || lf.sigma_speed_mps() > 2.0) return;
   const double ds = track_->circular_diff(track_->wrap(ekf_.station_m()), track_->wrap(lf.distance_m()));
   const double dv = ekf_.speed_mps() - lf.speed_mps();
-  if (std::abs(ds) < 12.0 && std::abs(dv) < 4.0) return;
+  const bool loops_sure = lf.sigma_pos_m() < 3.0 && lf.sigma_speed_mps() < 2.0;
+  // Far apart beyond both uncertainties (long stretches without a loop): the EKF stopped or
+  // raced off while the loops keep seeing the skater go round.
+  const bool apart = std::abs(dv) > 3 * std::hypot(lf.sigma_speed_mps(), ekf_.sigma(fusion::skater_ekf::V)) + 3.0 ||
+                     std::abs(ds) > 3 * std::hypot(lf.sigma_pos_m(), ekf_.sigma(fusion::skater_ekf::S)) + 12.0;
+  if (!(loops_sure && (std::abs(ds) > 12.0 || std::abs(dv) > 4.0)) && !apart) return;
   fusion::skater_ekf::start st;
   st.t_us = ekf_.time_us();
   st.s_m = ekf_.station_m() - ds;

@@ -21,6 +21,8 @@ Eigen::Quaterniond exp_quat(const Eigen::Vector3d& theta) {
 }
 
 constexpr double min_lateral_m = -0.5, max_lateral_m = 8.0;  // inner edge … outer lane edge
+constexpr double max_gyro_bias = 0.02;  // rad/s
+constexpr double max_acc_bias = 0.5;    // m/s²
 constexpr double max_speed_mps = 20.0;  // no skater is faster (the 500 m record averages 15 m/s)
 
 }  // namespace
@@ -111,8 +113,10 @@ void skater_ekf::inject(const vec& dx) {
   v_ = std::clamp(v_ + dx(V), 0.0, max_speed_mps);
   l_ = std::clamp(l_ + dx(L), min_lateral_m, max_lateral_m);
   q_ = (exp_quat(dx.segment<3>(TH)) * q_).normalized();
-  bg_ += dx.segment<3>(BG);
-  ba_ += dx.segment<3>(BA);
+  // Biases stay within what phones have (0.025 g, 0.5 °/s, twice over): beyond that the
+  // filter would be explaining a wrong speed or lane with a bias.
+  bg_ = (bg_ + dx.segment<3>(BG)).cwiseMax(-max_gyro_bias).cwiseMin(max_gyro_bias);
+  ba_ = (ba_ + dx.segment<3>(BA)).cwiseMax(-max_acc_bias).cwiseMin(max_acc_bias);
 }
 
 bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma) {

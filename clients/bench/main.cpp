@@ -5,6 +5,9 @@
 // accuracy: simulated sessions (rinknav_sim) through the daemon's hub in simulated time, the
 // estimates taken as published (what the WebSocket shows), against the truth and against the
 // loops-only live baseline (last passing extrapolated with the last segment's mean speed).
+// Development aids (environment): RINKNAV_BENCH_TRACE prints each scored estimate against the
+// truth, RINKNAV_BENCH_DEBUG the hub's metrics and the phones' hidden errors,
+// RINKNAV_BENCH_PERFECT removes the phones' errors, RINKNAV_BENCH_SKATERS=s1,s2 keeps only those.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -65,7 +68,6 @@ struct capture final : core::outputs {
     if (kind != core::message_kind::estimate && kind != core::message_kind::passing) return;
     const auto j = nlohmann::json::parse(*json);
     if (kind == core::message_kind::estimate) {
-      if (std::getenv("RINKNAV_BENCH_RAW") && j["skater"] == std::getenv("RINKNAV_BENCH_RAW")) std::fprintf(stderr, "RAW now=%.3f %s\n", now_s, json->c_str());
       estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["source"]});
     } else if (!j["skater"].is_null()) {
       passings[j["skater"]].push_back({j["t"], now_s, loop_station[j["loop"]]});

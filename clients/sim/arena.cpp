@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <ctime>
 #include <numbers>
 
@@ -138,14 +137,10 @@ arena::arena(const config::config& cfg, scenario sc, std::int64_t start_utc_us)
       sk.gyro_scale(i) = 1 + 0.005 * u(rng_);
     }
     if (sc_.perfect_phones) {
-      // Development: RINKNAV_SIM_KEEP names the errors to keep (accbias, gyrobias, scale).
-      const std::string keep = std::getenv("RINKNAV_SIM_KEEP") ? std::getenv("RINKNAV_SIM_KEEP") : "";
-      if (keep.find("accbias") == std::string::npos) sk.acc_bias.setZero();
-      if (keep.find("gyrobias") == std::string::npos) sk.gyro_bias.setZero();
-      if (keep.find("scale") == std::string::npos) {
-        sk.acc_scale.setOnes();
-        sk.gyro_scale.setOnes();
-      }
+      sk.acc_bias.setZero();
+      sk.gyro_bias.setZero();
+      sk.acc_scale.setOnes();
+      sk.gyro_scale.setOnes();
     }
     sk.boot_s = 2000 + 50000 * std::abs(u(rng_));
     sk.clock_ppm = 30 * u(rng_);
@@ -327,10 +322,8 @@ void arena::emit_imu(skater_sim& sk, std::size_t index, std::int64_t t_us, const
                      const Eigen::Matrix3d& R_wp, const Eigen::Vector3d& w_phone) {
   std::normal_distribution<double> n01(0, 1);
   std::uniform_real_distribution<double> u01(0, 1);
-  const char* keep = std::getenv("RINKNAV_SIM_KEEP");
-  const bool keep_walk = keep && std::string(keep).find("walk") != std::string::npos;
-  const bool keep_noise = !sc_.perfect_phones || (keep && std::string(keep).find("noise") != std::string::npos);
-  if (!sc_.perfect_phones || keep_walk)
+  const bool keep_noise = !sc_.perfect_phones;
+  if (!sc_.perfect_phones)
     for (int i = 0; i < 3; ++i) sk.gyro_walk(i) += 5e-5 * std::sqrt(dt) * n01(rng_);  // gyro bias random walk, rad/s/√s
   const double tt = static_cast<double>(t_us - start_us_) / 1e6;
   if (sk.device.empty() || tt < sk.spec.phone_join_s) return;

@@ -2,8 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <numbers>
 
 namespace rinknav::core {
@@ -20,7 +18,7 @@ Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0};
 }  // namespace
 
 skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p)
-    : track_(&t), calibration_(cal), loops_(t), ekf_(t, p), trace_(std::getenv("RINKNAV_EKF_TRACE") != nullptr) {}
+    : track_(&t), calibration_(cal), loops_(t), ekf_(t, p) {}
 
 // ---- IMU ------------------------------------------------------------------------------------
 
@@ -78,13 +76,6 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
     guard_against_divergence(t_us);
   }
   if (seq % 50 == 0) update_stroke_rate();
-  if (trace_ && ekf_.initialized() && seq % 100 == 0) {
-    const auto& b = ekf_.acc_bias();
-    const auto& g = ekf_.gyro_bias();
-    std::fprintf(stderr, "EKF t=%.1f s=%.1f v=%.2f l=%.2f ba=(%.3f %.3f %.3f) bg=(%.4f %.4f %.4f) sig_v=%.2f sig_th=(%.3f %.3f %.3f)\n",
-                 seconds(t_us) - 1765651000.0, ekf_.station_m(), ekf_.speed_mps(), ekf_.lateral_m(), b.x(), b.y(), b.z(), g.x(), g.y(), g.z(),
-                 ekf_.sigma(1), ekf_.sigma(3), ekf_.sigma(4), ekf_.sigma(5));
-  }
 }
 
 void skater_pipeline::ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us) {

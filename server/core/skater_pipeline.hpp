@@ -132,7 +132,6 @@ class skater_pipeline {
   std::uint64_t curve_landmarks_ = 0;
   std::optional<bool> turning_;
   std::optional<double> prev_turn_ratio_;
-  bool trace_ = false;     ///< RINKNAV_EKF_TRACE: a line per second on stderr (development)
 };
 
 }  // namespace rinknav::core

@@ -56,7 +56,8 @@ struct stroke_means {
 /// One sample as the filter saw it, in the track frame (for the stroke-cycle means).
 struct sample_view {
   double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
-  Eigen::Vector3d cross_th, cross_ba, vertical_th, vertical_ba;
+  Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
 };
 
 class skater_ekf {

@@ -70,6 +70,7 @@ class spool {
     std::vector<std::uint8_t> bytes;  ///< wire bytes as sent to the server
   };
   explicit spool(std::optional<std::filesystem::path> dir) {
+    unsent_from_us_ = utc_now_us();
     if (!dir) return;
     std::filesystem::create_directories(*dir);
     path_ = *dir / "passings.spool";
@@ -82,9 +83,12 @@ class spool {
       if (!bytes) continue;
       items_.push_back({std::stoll(line.substr(0, a)), std::move(*bytes)});
     }
-    if (!items_.empty()) spdlog::info("spool: {} passings from {} will be offered to the server", items_.size(), path_->string());
+    // After a bridge restart the last hour is offered again (the server drops what it has);
+    // older spooled passings stay on disk for the record but are not replayed live.
+    const std::int64_t now = utc_now_us();
+    unsent_from_us_ = items_.empty() ? now : std::max(items_.front().t_us, now - 3'600'000'000LL);
+    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path_->string());
     file_.open(*path_, std::ios::app);
-    unsent_from_us_ = items_.empty() ? utc_now_us() : items_.front().t_us;
   }
   void add(std::vector<std::uint8_t> bytes, const char* kind) {
     const std::int64_t t = utc_now_us();

@@ -86,7 +86,7 @@ class spool {
     // After a bridge restart the last hour is offered again (the server drops what it has);
     // older spooled passings stay on disk for the record but are not replayed live.
     const std::int64_t now = utc_now_us();
-    unsent_from_us_ = items_.empty() ? now : std::max(items_.front().t_us, now - 3'600'000'000LL);
+    unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - 3'600'000'000LL);
     if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path_->string());
     file_.open(*path_, std::ios::app);
   }

@@ -291,7 +291,7 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
 
 int accuracy(int argc, char** argv) {
   bool quick = false;
-  int seeds = 3;
+  int seeds = 3, first_seed = 1;
   double duration_s = 240;
   std::string only;
   std::optional<std::array<double, 4>> check;
@@ -305,6 +305,9 @@ int accuracy(int argc, char** argv) {
       seeds = std::atoi(argv[++i]);
     } else if (a == "--duration" && i + 1 < argc) {
       duration_s = std::atof(argv[++i]);
+    } else if (a == "--seed" && i + 1 < argc) {  // one seed only (to look at one run)
+      first_seed = std::atoi(argv[++i]);
+      seeds = first_seed;
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
     } else if (a == "--check" && i + 1 < argc) {
@@ -327,7 +330,7 @@ int accuracy(int argc, char** argv) {
   int failures = 0;
   for (const auto& def : scenarios()) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
-    for (int seed = 1; seed <= seeds; ++seed) {
+    for (int seed = first_seed; seed <= seeds; ++seed) {
       for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s)) {
         const double pr = errors::rmse(r.fused.pos), pp = errors::p95(r.fused.pos), sr = errors::rmse(r.fused.speed);
         const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);

@@ -141,8 +141,12 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
 }
 
 void skater_pipeline::ekf_passing(passing_input& p) {
-  if (p.landmark) {  // a curve's end: never forces the station, never counts toward it
-    p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, false);
+  if (p.landmark) {
+    // A curve's start or end: the yaw rate steps only there, and the detector took the one
+    // within 25 m, so a filter that disagrees more than its gate has lost the station (it
+    // was still "on the straight" while the skater turned): it is fused with a variance as
+    // large as the disagreement, which moves the station most of the way.
+    p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, false) || ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, true, true);
     return;
   }
   // Two gated passings in a row mean the filter, not the loops, is wrong: the next is obeyed.

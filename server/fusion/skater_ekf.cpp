@@ -131,7 +131,7 @@ bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r
   return true;
 }
 
-bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force) {
+bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force, bool soft) {
   if (!initialized_) return false;
   // The state at the crossing, from the state now: s(t_pass) = s − v·k·Δt.
   const double lag = std::max(0.0, static_cast<double>(t_us_ - t_pass_us) / 1e6);
@@ -145,6 +145,10 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   const double var = h * P_ * h.transpose() + r;
   const bool outlier = std::abs(y) > params_.gate_min_m && std::abs(y) > params_.gate_sigma * std::sqrt(var);
   if (outlier && !force) return false;
+  if (outlier && soft) {
+    update(y, h, std::max(r, 0.25 * y * y));
+    return true;
+  }
   if (outlier) {
     // The filter lost the skater, not the loop: restart the station from the loop, keep the
     // speed and attitude (a Kalman step with this innovation would spread it into them).

@@ -88,7 +88,9 @@ class skater_ekf {
   void predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s);
   /// "Crossed the line at station s_loop at time t_pass" (t_pass ≤ the filter time). False
   /// if the gate rejected it.
-  bool fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force = false);
+  /// `force`: fuse even beyond the gate, by restarting the station from the loop or, with
+  /// `soft`, with a variance as large as the innovation.
+  bool fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force = false, bool soft = false);
   /// Stroke-cycle means: the track model predicts the mean of what strokes swing.
   void fuse_stroke_means(const stroke_means& m);
   /// A still period: zero speed; the device-frame means are the gyro bias and gravity.

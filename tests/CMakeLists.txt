@@ -33,7 +33,7 @@ endforeach()
 rinknav_test(test_hub SOURCES server/test_hub.cpp LIBS rinknav_core)
 rinknav_test(test_daemon SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_daemon rinknavd)
-rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_pipeline.cpp LIBS rinknav_core)
+rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_core)
 
 # The coach dashboard in Debian's Chromium (playwright-core from tests/browser, installed by
 # scripts/test): rinknavd + rinknav-sim on loopback, about 40 s.

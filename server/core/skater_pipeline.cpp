@@ -48,7 +48,10 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
 
   // Still: |f| ≈ g, hardly any rotation, and no vibration. A box gliding on the ice shows
   // gravity and no rotation too; its blades' vibration (sample-to-sample change) tells it apart.
-  if (!imu_.empty() && imu_.size() >= 2) vibration_mps2_ += 0.05 * ((f - imu_[imu_.size() - 2].f).norm() - vibration_mps2_);
+  if (imu_.size() >= 2) {
+    const double change = (f - imu_[imu_.size() - 2].f).norm();
+    vibration_mps2_ = seq_ == 2 ? change : vibration_mps2_ + 0.05 * (change - vibration_mps2_);
+  }
   const bool still = std::abs(f.norm() - gravity_mps2) < 0.5 && (w - gyro_bias_).norm() < 0.12 && vibration_mps2_ < 0.08;
   if (still) {
     ++still_run_;

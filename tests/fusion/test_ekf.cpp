@@ -1,0 +1,100 @@
+// The EKF pipeline on an analytic skater (a glider with a flat phone: no strokes, no sensor
+// errors): it must start from the first pushes, follow the track through a curve, and give
+// the same state whether a passing arrives on time or 1.2 s late (rewind and replay).
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "server/core/skater_pipeline.hpp"
+
+using namespace rinknav;
+using Catch::Matchers::WithinAbs;
+
+namespace {
+
+const config::rink_config rink{"T", 110.43, 26.0, 4.0};
+constexpr double g = 9.80665, lateral_m = 1.0;
+
+struct truth {
+  std::int64_t t_us;
+  double s, v;
+  std::array<double, 3> f, w;
+};
+
+/// Still for 3 s, then 3 m/s² up to 12 m/s, then steady, at 1 m outside the measurement line.
+/// Moving blades vibrate (0.15 m/s² here): without it, gliding at constant speed and standing
+/// still look the same to an IMU.
+std::vector<truth> glide(const fusion::track& track, double seconds) {
+  std::vector<truth> out;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> vib(0, 0.15);
+  double s = 0.2, v = 0;
+  const double R = track.line_radius_m();
+  for (int k = 0; k * 0.01 <= seconds; ++k) {
+    const double t = k * 0.01;
+    const double a_along = t > 3.0 && v < 12.0 ? 3.0 : 0.0;
+    const auto p = track.at(s, lateral_m);
+    const bool curve = track.segment_at(s).curve;
+    const double yaw_rate = curve ? v / (R + lateral_m) : 0.0;
+    const double a_cross = v * yaw_rate;  // toward the centre, i.e. to the left
+    // Specific force in the phone (= body: x forward, y left, z up) frame: a − g_world.
+    const double shake = v > 0.5 ? 1.0 : 0.05;
+    out.push_back({static_cast<std::int64_t>(std::llround(t * 1e6)), s, v,
+                   {a_along + shake * vib(rng), a_cross + shake * vib(rng), g + shake * vib(rng)}, {0, 0, yaw_rate}});
+    (void)p;
+    v = std::min(12.0, v + a_along * 0.01);
+    s += v * (curve ? R / (R + lateral_m) : 1.0) * 0.01;
+  }
+  return out;
+}
+
+/// Crossing time of station `loop` (first after t0).
+std::int64_t crossing_us(const std::vector<truth>& tr, double loop) {
+  for (std::size_t i = 1; i < tr.size(); ++i)
+    if (tr[i - 1].s < loop && tr[i].s >= loop) return tr[i].t_us;
+  return -1;
+}
+
+}  // namespace
+
+TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing gives the same state", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  const auto tr = glide(t, 26.0);
+  const double loops[] = {0.79, 56.0, 100.79, 152.06};
+  for (std::int64_t late_us : {0LL, 1'200'000LL}) {
+    INFO("the 100.79 m passing " << late_us / 1000 << " ms late");
+    core::skater_pipeline p(t, std::nullopt);
+    std::vector<std::pair<std::int64_t, double>> pending;  // (deliver at, loop)
+    for (double loop : loops) {
+      const auto at = crossing_us(tr, loop);
+      REQUIRE(at > 0);
+      pending.emplace_back(at + (loop == 100.79 ? late_us : 0), loop);
+    }
+    for (const auto& x : tr) {
+      p.add_imu(x.t_us, x.f, x.w);
+      for (auto& [deliver, loop] : pending)
+        if (deliver >= 0 && deliver <= x.t_us) {
+          p.add_passing(crossing_us(tr, loop), loop, 0.2);
+          deliver = -1;
+        }
+    }
+    // THEN the EKF runs, and at the end (in the right curve) station and speed are right
+    REQUIRE(p.imu_active());
+    const auto& last = tr.back();
+    const auto st = p.state_at(last.t_us);
+    CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.3));
+    CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(last.s)), WithinAbs(0.0, 1.0));
+    CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 0.8));
+    static double on_time_station = 0, on_time_speed = 0;
+    if (late_us == 0) {
+      on_time_station = st.station_m;
+      on_time_speed = st.speed_mps;
+    } else {
+      // AND the late delivery ends in the state of the on-time one
+      CHECK_THAT(st.station_m, WithinAbs(on_time_station, 1e-6));
+      CHECK_THAT(st.speed_mps, WithinAbs(on_time_speed, 1e-6));
+    }
+  }
+}

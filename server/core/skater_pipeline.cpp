@@ -251,6 +251,16 @@ void skater_pipeline::try_init(std::int64_t t_us) {
     if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2 + turned_since_middle;
   }
   if (!forward_yaw_rad_ || sigma_s > 4.0) return;
+  if (!push_speed_mps_) {
+    // A phone that joined a moving skater starts on a straight, where the mean force over a
+    // second is gravity: the levelling of a phone that was never still is made exact there.
+    const auto seg = track_->segment_at(s);
+    const double w = track_->wrap(s);
+    if (seg.curve || w < seg.start_m + 10 || w > seg.end_m - 20 || imu_.size() < still_samples) return;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) mean += q_level_ * imu_[i].f;
+    q_level_ = (Eigen::Quaterniond::FromTwoVectors(mean, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
+  }
   double v, sigma_v;
   if (push_speed_mps_) {
     v = *push_speed_mps_;

@@ -8,9 +8,9 @@ namespace rinknav::core {
 
 namespace {
 constexpr double gravity_mps2 = 9.80665;
-constexpr int still_samples = 100;       ///< 1 s at 100 Hz
+constexpr std::int64_t still_us = 1'000'000;  ///< still for a second: at rest
 constexpr int fix_every = 10;            ///< stroke-cycle fixes and snapshots at 10 Hz
-constexpr int push_samples = 100;        ///< the first second of a start gives the forward direction
+constexpr std::int64_t push_us = 1'000'000;   ///< the first second of a start gives the forward direction
 constexpr double default_cycle_s = 1.5;  ///< before a stroke rate is known
 
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
@@ -54,20 +54,21 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
   }
   const bool still = std::abs(f.norm() - gravity_mps2) < 0.5 && (w - gyro_bias_).norm() < 0.12 && vibration_mps2_ < 0.08;
   if (still) {
-    ++still_run_;
+    if (!still_since_us_) still_since_us_ = t_us;
   } else {
-    if (still_run_ >= still_samples && !ekf_.initialized()) {  // a start: the pushes show forward
-      push_samples_ = 0;
+    if (still_long(t_us) && !ekf_.initialized()) {  // a start: the pushes show forward
+      push_start_us_ = t_us;
+      push_done_ = false;
       push_dv_.setZero();
       push_speed_mps_.reset();
       push_distance_m_ = 0;
       forward_yaw_rad_.reset();
     }
-    still_run_ = 0;
+    still_since_us_.reset();
   }
 
   imu_entry& e = imu_.back();
-  e.still_fix = still_run_ >= still_samples && seq % fix_every == 0 && imu_.size() >= still_samples;
+  e.still_fix = still_long(t_us) && seq % fix_every == 0;
   if (ekf_.initialized()) {
     ekf_step(e, seq, prev_t);
   } else {
@@ -98,12 +99,22 @@ void skater_pipeline::ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t pre
 }
 
 void skater_pipeline::still_fix(std::uint64_t seq) {
+  // The second up to this sample (a replay near the start of the history may have less).
   Eigen::Vector3d f = Eigen::Vector3d::Zero(), w = Eigen::Vector3d::Zero();
-  for (std::uint64_t i = seq + 1 - still_samples; i <= seq; ++i) {
+  std::size_t n = 0;
+  for (std::uint64_t i = seq + 1; i-- > first_seq_ && entry(i).t_us > entry(seq).t_us - still_us;) {
     f += entry(i).f;
     w += entry(i).w;
+    ++n;
   }
-  ekf_.fuse_still(f / still_samples, w / still_samples);
+  if (n < 10) return;
+  ekf_.fuse_still(f / static_cast<double>(n), w / static_cast<double>(n));
+}
+
+std::size_t skater_pipeline::first_within(std::int64_t span_us) const {
+  std::size_t i = imu_.size();
+  while (i > 0 && imu_[i - 1].t_us > imu_.back().t_us - span_us) --i;
+  return i;
 }
 
 void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
@@ -129,7 +140,9 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   }
   if (n == 0) return;
   const double covered_s = seconds(last.t_us - entry(seq + 1 - n).t_us) + 0.01;
-  if (covered_s < 0.9 * cycle_s || n < 0.5 * cycle_s * 100) return;  // gaps in the window
+  // Gaps in the window (lost datagrams, a stall): at least 25 samples a second (SensorLog
+  // streams 100 Hz; some phones 30–50 Hz).
+  if (covered_s < 0.9 * cycle_s || static_cast<double>(n) < 25.0 * cycle_s) return;
   const double inv = 1.0 / static_cast<double>(n);
   m.cross_mps2 *= inv;
   m.vertical_mps2 *= inv;
@@ -168,25 +181,27 @@ void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
   const Eigen::Vector3d w = e.w - gyro_bias_;
   const double angle = w.norm() * dt;
   if (angle > 0) q_level_ = (q_level_ * Eigen::Quaterniond(Eigen::AngleAxisd(angle, w.normalized()))).normalized();
-  if (still_run_ >= still_samples && still_run_ % fix_every == 0) {
+  if (still_long(e.t_us) && seq % fix_every == 0) {
     // At rest: the gyro shows its bias and the accelerometer shows up (level the frame).
     Eigen::Vector3d f = Eigen::Vector3d::Zero(), wm = Eigen::Vector3d::Zero();
-    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) {
+    const std::size_t from = first_within(still_us);
+    for (std::size_t i = from; i < imu_.size(); ++i) {
       f += imu_[i].f;
       wm += imu_[i].w;
     }
-    gyro_bias_ = wm / still_samples;
+    gyro_bias_ = wm / static_cast<double>(imu_.size() - from);
     gyro_bias_from_rest_ = true;
     q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
     levelled_at_rest_ = true;
   }
   e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
-  if (still_run_ == 0 && imu_.size() >= still_samples && seq % fix_every == 0) {
+  if (!still_since_us_ && seq % fix_every == 0 && imu_.size() >= 10) {
     // Moving (a phone that joined a skater already under way): over a second the mean force
     // is gravity unless the skater is in a curve; level slowly toward it when it looks vertical.
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) mean += imu_[i].level_accel;
-    mean = mean / still_samples - fusion::skater_ekf::gravity();
+    const std::size_t from = first_within(still_us);
+    for (std::size_t i = from; i < imu_.size(); ++i) mean += imu_[i].level_accel;
+    mean = mean / static_cast<double>(imu_.size() - from) - fusion::skater_ekf::gravity();
     // On a straight (by the loops filter) the mean is gravity; elsewhere a slow pull only.
     double gain = 0.05;
     if (loops_.initialized()) {
@@ -202,12 +217,13 @@ void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
   // The body turns with the phone: forward follows the rotation about the vertical.
   e.level_yaw_rate = (q_level_ * w).z();
   if (forward_yaw_rad_) *forward_yaw_rad_ += e.level_yaw_rate * dt;
-  if (push_samples_ >= 0) {
+  if (push_start_us_) {
     const Eigen::Vector3d a = horizontal(e.level_accel);
-    if (push_samples_ < push_samples) {
+    if (!push_done_) {
       push_dv_ += a * dt;
       push_distance_m_ += push_dv_.norm() * dt;
-      if (++push_samples_ == push_samples && push_dv_.norm() > 0.5) {
+      if (e.t_us - *push_start_us_ >= push_us) push_done_ = true;
+      if (push_done_ && push_dv_.norm() > 0.5) {
         forward_yaw_rad_ = std::atan2(push_dv_.y(), push_dv_.x());  // the first pushes go forward
         push_speed_mps_ = push_dv_.norm();
       }
@@ -227,7 +243,7 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
   // After a standing start the pushes were integrated: the station is the last passing's plus
   // the distance since it (the loops filter knows no speed yet after one passing).
-  if (push_speed_mps_ && latest_passing_ && push_samples_ >= push_samples) {
+  if (push_speed_mps_ && latest_passing_ && push_done_) {
     for (std::size_t i = imu_.size(); i-- > 0;) {
       if (imu_[i].t_us > latest_passing_->t_us) continue;
       if (i + 1 == imu_.size()) break;
@@ -239,15 +255,17 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   }
   // A phone that joins a moving skater: in a curve the mean horizontal force points to the
   // centre, which is 90° left of forward (skating is counter-clockwise).
-  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.5 && lf.speed_mps() > 3 && imu_.size() >= 150 &&
-      track_->in_curve(s, 20.0 + 2 * sigma_s)) {
+  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.5 && lf.speed_mps() > 3 && imu_.size() >= 40 &&
+      imu_.back().t_us - imu_.front().t_us > 1'500'000 && track_->in_curve(s, 20.0 + 2 * sigma_s)) {
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
     double turned_since_middle = 0;  // the mean describes the window's middle, 0.75 s ago
-    for (std::size_t i = imu_.size() - 150; i < imu_.size(); ++i) {
+    const std::size_t from = first_within(1'500'000);
+    for (std::size_t i = from; i < imu_.size(); ++i) {
       mean += horizontal(imu_[i].level_accel);
-      if (i >= imu_.size() - 75) turned_since_middle += imu_[i].level_yaw_rate * 0.01;
+      if (imu_[i].t_us > imu_.back().t_us - 750'000 && i > 0)
+        turned_since_middle += imu_[i].level_yaw_rate * seconds(imu_[i].t_us - imu_[i - 1].t_us);
     }
-    mean /= 150.0;
+    mean /= static_cast<double>(imu_.size() - from);
     if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2 + turned_since_middle;
   }
   if (!forward_yaw_rad_ || sigma_s > 4.0) return;
@@ -256,9 +274,9 @@ void skater_pipeline::try_init(std::int64_t t_us) {
     // second is gravity: the levelling of a phone that was never still is made exact there.
     const auto seg = track_->segment_at(s);
     const double w = track_->wrap(s);
-    if (seg.curve || w < seg.start_m + 10 || w > seg.end_m - 20 || imu_.size() < still_samples) return;
+    if (seg.curve || w < seg.start_m + 10 || w > seg.end_m - 20 || imu_.size() < 10) return;
     Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (std::size_t i = imu_.size() - still_samples; i < imu_.size(); ++i) mean += q_level_ * imu_[i].f;
+    for (std::size_t i = first_within(still_us); i < imu_.size(); ++i) mean += q_level_ * imu_[i].f;
     q_level_ = (Eigen::Quaterniond::FromTwoVectors(mean, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
   }
   double v, sigma_v;
@@ -458,7 +476,7 @@ void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
     ++n;
   }
   const double v = ekf_.speed_mps();
-  if (n < 0.8 * cycle_s * 100 || v < 3.0) {
+  if (static_cast<double>(n) < 25.0 * cycle_s || v < 3.0) {
     turning_.reset();
     return;
   }

@@ -112,7 +112,10 @@ class skater_pipeline {
   double path_offset_m_ = 0;            ///< loops-filter distance when the EKF started
 
   // Still detection (sequential in sample time; not rewound).
-  int still_run_ = 0;
+  std::optional<std::int64_t> still_since_us_;  ///< first sample of the current still run
+  bool still_long(std::int64_t t_us) const noexcept { return still_since_us_ && t_us - *still_since_us_ >= 1'000'000; }
+  /// Index in imu_ of the oldest sample within span of the newest.
+  std::size_t first_within(std::int64_t span_us) const;
   double vibration_mps2_ = 1.0;  ///< running mean of the sample-to-sample change of f
   // Pre-alignment before the EKF starts: attitude in a levelled frame of arbitrary yaw.
   Eigen::Quaterniond q_level_ = Eigen::Quaterniond::Identity();
@@ -124,7 +127,8 @@ class skater_pipeline {
   std::optional<double> push_speed_mps_;   ///< speed integrated since a standing start
   double push_distance_m_ = 0;             ///< distance integrated since a standing start
   std::optional<passing_input> latest_passing_;
-  int push_samples_ = -1;                  ///< samples since the push began (−1: none)
+  std::optional<std::int64_t> push_start_us_;  ///< when the current start began
+  bool push_done_ = false;                     ///< its first second is over
   Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
   std::optional<double> stroke_rate_hz_;
   std::uint64_t seq_ = 0;  ///< next sample's sequence number

@@ -26,14 +26,14 @@ struct truth {
 /// Still for 3 s, then 3 m/s² up to 12 m/s, then steady, at 1 m outside the measurement line.
 /// Moving blades vibrate (0.15 m/s² here): without it, gliding at constant speed and standing
 /// still look the same to an IMU.
-std::vector<truth> glide(const fusion::track& track, double seconds) {
+std::vector<truth> glide(const fusion::track& track, double seconds, double dt = 0.01) {
   std::vector<truth> out;
   std::mt19937 rng(3);
   std::normal_distribution<double> vib(0, 0.15);
   double s = 0.2, v = 0;
   const double R = track.line_radius_m();
-  for (int k = 0; k * 0.01 <= seconds; ++k) {
-    const double t = k * 0.01;
+  for (int k = 0; k * dt <= seconds; ++k) {
+    const double t = k * dt;
     const double a_along = t > 3.0 && v < 12.0 ? 3.0 : 0.0;
     const auto p = track.at(s, lateral_m);
     const bool curve = track.segment_at(s).curve;
@@ -44,8 +44,8 @@ std::vector<truth> glide(const fusion::track& track, double seconds) {
     out.push_back({static_cast<std::int64_t>(std::llround(t * 1e6)), s, v,
                    {a_along + shake * vib(rng), a_cross + shake * vib(rng), g + shake * vib(rng)}, {0, 0, yaw_rate}});
     (void)p;
-    v = std::min(12.0, v + a_along * 0.01);
-    s += v * (curve ? R / (R + lateral_m) : 1.0) * 0.01;
+    v = std::min(12.0, v + a_along * dt);
+    s += v * (curve ? R / (R + lateral_m) : 1.0) * dt;
   }
   return out;
 }
@@ -97,4 +97,24 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
       CHECK_THAT(st.speed_mps, WithinAbs(on_time_speed, 1e-6));
     }
   }
+}
+
+TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  const auto tr = glide(t, 26.0, 1.0 / 30);
+  core::skater_pipeline p(t, std::nullopt);
+  std::vector<std::pair<std::int64_t, double>> pending;
+  for (double loop : {0.79, 56.0, 100.79, 152.06}) pending.emplace_back(crossing_us(tr, loop), loop);
+  for (const auto& x : tr) {
+    p.add_imu(x.t_us, x.f, x.w);
+    for (auto& [at, loop] : pending)
+      if (at >= 0 && at <= x.t_us) {
+        p.add_passing(at, loop, 0.2);
+        at = -1;
+      }
+  }
+  REQUIRE(p.imu_active());
+  const auto st = p.state_at(tr.back().t_us);
+  CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.5));
+  CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
 }

@@ -436,8 +436,11 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
 void hub::publish_fused_splits(skater& sk, const skater_state& st) {
   // 100 m marks of the lap crossed by the fused track (stations 0, 100, 200, 300 …), the
   // crossing time interpolated between two estimates.
-  if (!st.imu) {
+  if (!st.imu) {  // splits resume from the next mark after the EKF comes back
     sk.last_mark_station_m.reset();
+    sk.last_mark_name.reset();
+    sk.last_mark_cross_us.reset();
+    sk.last_mark_at_m.reset();
     return;
   }
   if (sk.last_mark_station_m && st.station_m > *sk.last_mark_station_m && st.t_us > sk.last_mark_t_us) {
@@ -445,7 +448,8 @@ void hub::publish_fused_splits(skater& sk, const skater_state& st) {
     for (double k = std::floor(prev / lap); k <= std::floor(st.station_m / lap); k += 1) {
       for (double mark = 0; mark < lap; mark += split_step_m) {
         const double at = k * lap + mark;
-        if (at <= prev || at > st.station_m) continue;
+        // Each mark once: after the station was corrected backwards it is not crossed again.
+        if (at <= prev || at > st.station_m || (sk.last_mark_at_m && at <= *sk.last_mark_at_m)) continue;
         const double frac = (at - prev) / (st.station_m - prev);
         const auto t_cross = sk.last_mark_t_us + static_cast<std::int64_t>(frac * static_cast<double>(st.t_us - sk.last_mark_t_us));
         const std::string name = std::to_string(static_cast<int>(mark)) + " m";
@@ -457,6 +461,7 @@ void hub::publish_fused_splits(skater& sk, const skater_state& st) {
         }
         sk.last_mark_name = name;
         sk.last_mark_cross_us = t_cross;
+        sk.last_mark_at_m = at;
       }
     }
   }

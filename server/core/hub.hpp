@@ -83,6 +83,7 @@ class hub {
     std::int64_t last_mark_t_us = 0;
     std::optional<std::string> last_mark_name;
     std::optional<std::int64_t> last_mark_cross_us;
+    std::optional<double> last_mark_at_m;  ///< unwrapped station of the last mark crossed
   };
   struct decoder {
     explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}

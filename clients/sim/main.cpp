@@ -131,17 +131,6 @@ class decoder_server {
   std::vector<std::shared_ptr<client>> clients_;
 };
 
-std::string hex(const std::vector<std::uint8_t>& b) {
-  static const char* d = "0123456789abcdef";
-  std::string s;
-  s.reserve(b.size() * 2);
-  for (auto c : b) {
-    s += d[c >> 4];
-    s += d[c & 15];
-  }
-  return s;
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -241,12 +230,12 @@ int main(int argc, char** argv) {
     sc.duration_s = duration_s;
     const std::int64_t start = 1'765'650'000'000'000;
     sim::arena arena(*cfg, sc, start);
-    std::ofstream out(session_path);
-    if (!out) {
+    core::recorder out(session_path);  // the daemon's own recording format
+    if (!out.ok()) {
       std::fprintf(stderr, "rinknav-sim: cannot write %s\n", session_path.c_str());
       return 1;
     }
-    for (const auto& d : cfg->decoders) out << "{\"t_us\":" << start << ",\"ev\":\"open\",\"src\":\"decoder:" << d.id << "\",\"hex\":\"\"}\n";
+    for (const auto& d : cfg->decoders) out.append(start, "open", "decoder:" + d.id, {});
     std::vector<sim::event> events;
     std::vector<sim::truth_sample> ts;
     for (std::int64_t t = start; t <= start + static_cast<std::int64_t>(duration_s * 1e6); t += 10'000) {
@@ -257,18 +246,19 @@ int main(int argc, char** argv) {
       if ((t - start) % 10'000'000 == 0) {  // the daemon's GET_TIME every 10 s, and the replies
         const auto request = protocol::p3::encode_get_time_request();
         for (std::size_t d = 0; d < cfg->decoders.size(); ++d) {
-          out << "{\"t_us\":" << t << ",\"ev\":\"tx\",\"src\":\"decoder:" << cfg->decoders[d].id << "\",\"hex\":\"" << hex(request) << "\"}\n";
-          out << "{\"t_us\":" << t + 2000 << ",\"ev\":\"data\",\"src\":\"decoder:" << cfg->decoders[d].id << "\",\"hex\":\""
-              << hex(arena.get_time_reply(d, t + 1000)) << "\"}\n";
+          const std::string src = "decoder:" + cfg->decoders[d].id;
+          out.append(t, "tx", src, request);
+          out.append(t + 2000, "data", src, arena.get_time_reply(d, t + 1000));
         }
       }
       for (const auto& e : events) {
         if (e.type == sim::event::kind::udp)
-          out << "{\"t_us\":" << e.deliver_us << ",\"ev\":\"udp\",\"src\":\"udp:127.0.0.1:" << 40000 + e.index << "\",\"hex\":\"" << hex(e.bytes) << "\"}\n";
+          out.append(e.deliver_us, "udp", "udp:127.0.0.1:" + std::to_string(40000 + e.index), e.bytes);
         else
-          out << "{\"t_us\":" << e.deliver_us << ",\"ev\":\"data\",\"src\":\"decoder:" << cfg->decoders[e.index].id << "\",\"hex\":\"" << hex(e.bytes) << "\"}\n";
+          out.append(e.deliver_us, "data", "decoder:" + cfg->decoders[e.index].id, e.bytes);
       }
     }
+    out.flush();
     std::fprintf(stderr, "rinknav-sim: wrote %.0f s of %zu skaters to %s\n", duration_s, sc.skaters.size(), session_path.c_str());
     return 0;
   }

@@ -21,6 +21,10 @@ recorder::recorder(const std::string& dir, std::int64_t now_us) {
   out_.open(path_, std::ios::binary | std::ios::app);
 }
 
+recorder::recorder(const std::string& file_path) : path_(file_path) {
+  out_.open(path_, std::ios::binary | std::ios::app);
+}
+
 void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src, std::span<const std::uint8_t> bytes) {
   static constexpr char hex[] = "0123456789abcdef";
   line_.clear();

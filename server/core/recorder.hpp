@@ -15,6 +15,8 @@ class recorder {
  public:
   /// Opens `dir/session-YYYYmmdd-HHMMSS.jsonl` (creating dir); check ok().
   recorder(const std::string& dir, std::int64_t now_utc_us);
+  /// Appends to the file at `file_path` (the simulator's sessions, the bridge's spool).
+  explicit recorder(const std::string& file_path);
   bool ok() const noexcept { return out_.good(); }
   const std::string& path() const noexcept { return path_; }
   void append(std::int64_t t_us, std::string_view ev, std::string_view src, std::span<const std::uint8_t> bytes);

@@ -14,7 +14,7 @@ target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOU
 target_link_libraries(rinknav-sim PRIVATE rinknav_sim rinknav_core Boost::headers Threads::Threads)
 
 add_executable(rinknav-bridge bridge/main.cpp bridge/ammc_ws.cpp)
-target_link_libraries(rinknav-bridge PRIVATE rinknav_protocol rinknav_config spdlog::spdlog Boost::headers Threads::Threads)
+target_link_libraries(rinknav-bridge PRIVATE rinknav_core Boost::headers Threads::Threads)
 
 add_executable(rinknav-watch watch/main.cpp)
 target_link_libraries(rinknav-watch PRIVATE nlohmann_json::nlohmann_json Boost::headers Threads::Threads)

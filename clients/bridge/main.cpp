@@ -27,6 +27,7 @@
 #include "clients/bridge/ammc_ws.hpp"
 #include "config/config.hpp"
 #include "protocol/p3.hpp"
+#include "server/core/recorder.hpp"
 
 namespace asio = boost::asio;
 using asio::ip::tcp;
@@ -38,66 +39,42 @@ std::int64_t utc_now_us() {
   return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-std::string to_hex(const std::vector<std::uint8_t>& b) {
-  static const char* d = "0123456789abcdef";
-  std::string s;
-  for (auto c : b) {
-    s += d[c >> 4];
-    s += d[c & 15];
-  }
-  return s;
-}
-
-std::optional<std::vector<std::uint8_t>> from_hex(std::string_view h) {
-  if (h.size() % 2) return std::nullopt;
-  std::vector<std::uint8_t> out;
-  for (std::size_t i = 0; i < h.size(); i += 2) {
-    auto v = [](char c) -> int { return c >= '0' && c <= '9' ? c - '0' : c >= 'a' && c <= 'f' ? c - 'a' + 10 : -1; };
-    const int a = v(h[i]), b = v(h[i + 1]);
-    if (a < 0 || b < 0) return std::nullopt;
-    out.push_back(static_cast<std::uint8_t>(a * 16 + b));
-  }
-  return out;
-}
-
-/// Passings kept for the server: in memory and, with --spool, appended to DIR/passings.spool
-/// (one "receive_time_us kind hex" line each; kind p3 or ammc) so that a bridge restart
-/// delivers them too.
+/// Passings kept for the server: in memory and, with --spool, appended to
+/// DIR/passings.spool in the daemon's recording format (core::recorder: receive time, kind
+/// p3|ammc, source, hex bytes) so that a bridge restart delivers them too.
 class spool {
  public:
   struct item {
     std::int64_t t_us;
     std::vector<std::uint8_t> bytes;  ///< wire bytes as sent to the server
   };
+  static constexpr std::size_t max_items = 200'000;
   explicit spool(std::optional<std::filesystem::path> dir) {
     unsent_from_us_ = utc_now_us();
     if (!dir) return;
     std::filesystem::create_directories(*dir);
-    path_ = *dir / "passings.spool";
-    std::ifstream in(*path_);
-    std::string line;
-    while (std::getline(in, line)) {
-      const auto a = line.find(' '), b = line.find(' ', a + 1);
-      if (a == std::string::npos || b == std::string::npos) continue;
-      auto bytes = from_hex(std::string_view(line).substr(b + 1));
-      if (!bytes) continue;
-      items_.push_back({std::stoll(line.substr(0, a)), std::move(*bytes)});
-    }
+    const std::string path = (*dir / "passings.spool").string();
+    std::size_t bad = 0;
+    core::read_session(path, [&](const core::recorded_event& e) {
+      items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end())});
+      if (items_.size() > max_items) items_.pop_front();
+    }, bad);
+    if (bad) spdlog::warn("spool: {} unreadable lines in {} skipped", bad, path);
     // After a bridge restart the last hour is offered again (the server drops what it has);
     // older spooled passings stay on disk for the record but are not replayed live.
     const std::int64_t now = utc_now_us();
     unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - 3'600'000'000LL);
-    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path_->string());
-    file_.open(*path_, std::ios::app);
+    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path);
+    file_.emplace(path);
   }
-  void add(std::vector<std::uint8_t> bytes, const char* kind) {
+  void add(std::vector<std::uint8_t> bytes, std::string_view kind, std::string_view source) {
     const std::int64_t t = utc_now_us();
-    if (file_.is_open()) {
-      file_ << t << ' ' << kind << ' ' << to_hex(bytes) << '\n';
-      file_.flush();  // on disk before it is sent: a crash of the bridge loses nothing either
+    if (file_) {
+      file_->append(t, kind, source, bytes);
+      file_->flush();  // on disk before it is sent: a crash of the bridge loses nothing either
     }
     items_.push_back({t, std::move(bytes)});
-    while (items_.size() > 200'000) items_.pop_front();
+    while (items_.size() > max_items) items_.pop_front();
   }
   /// Passings received since t (what a server that went away at t + 10 s may have missed).
   std::vector<const item*> since(std::int64_t t_us) const {
@@ -109,8 +86,7 @@ class spool {
   std::int64_t unsent_from_us_ = 0;  ///< the first passing the server has not surely seen
 
  private:
-  std::optional<std::filesystem::path> path_;
-  std::ofstream file_;
+  std::optional<core::recorder> file_;
   std::deque<item> items_;
 };
 
@@ -307,7 +283,7 @@ int main(int argc, char** argv) {
         }
         auto wire = protocol::p3::escape(splitter->record());
         if (std::holds_alternative<protocol::p3::passing>(rec.body)) {
-          passings.add(wire, "p3");
+          passings.add(wire, "p3", "decoder:" + dname);
           server_link->send(std::move(wire));
         } else if (!std::holds_alternative<protocol::p3::unlock>(rec.body)) {
           server_link->send(std::move(wire));  // status, GET_TIME replies: useful only live
@@ -322,7 +298,7 @@ int main(int argc, char** argv) {
     ammc = make_ammc_feed(io, *ammc_url, [&](std::string line) {
       std::vector<std::uint8_t> bytes(line.begin(), line.end());
       bytes.push_back('\n');
-      passings.add(bytes, "ammc");
+      passings.add(bytes, "ammc", "ammc");
       server_link->send(std::move(bytes));
     });
     if (!ammc) {

@@ -88,7 +88,7 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   std::ifstream spool(spool_dir / "passings.spool");
   std::string line;
   int lines = 0;
-  while (std::getline(spool, line)) lines += line.find(" p3 8e") != std::string::npos;
+  while (std::getline(spool, line)) lines += line.find(R"("ev":"p3")") != std::string::npos && line.find(R"("hex":"8e)") != std::string::npos;
   CHECK(lines == 4);
   std::filesystem::remove_all(spool_dir);
 }

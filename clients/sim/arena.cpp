@@ -303,7 +303,6 @@ void arena::step(std::int64_t t_us, std::vector<truth_sample>* truth) {
           ts.y_m = sk.pos[n - 3].y();
           ts.speed_mps = vel.norm();
           ts.path_m = sk.path;
-          ts.moving = ts.speed_mps > 0.5;
           truth->push_back(ts);
         }
       }

@@ -60,7 +60,6 @@ struct truth_sample {
   double x_m = 0, y_m = 0;
   double speed_mps = 0;  ///< along the path
   double path_m = 0;     ///< travelled since the session start
-  bool moving = false;
 };
 
 struct event {

@@ -151,7 +151,6 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.cross_ba *= inv;
   m.vertical_th *= inv;
   m.vertical_ba *= inv;
-  m.window_s = covered_s;
   m.station_start_m = station_start;
   ekf_.fuse_stroke_means(m);
 }

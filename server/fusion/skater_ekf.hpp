@@ -44,7 +44,6 @@ struct ekf_params {
 /// time (the heading turns ~40° in a curve during one cycle, so world-frame means would lose
 /// the centripetal force), with the Jacobian rows averaged the same way.
 struct stroke_means {
-  double window_s = 0;
   double cross_mps2 = 0;     ///< toward the curve centre (left of the skating direction)
   double vertical_mps2 = 0;  ///< up, gravity removed
   double yaw_rate_rad_s = 0; ///< about the vertical, gyro bias removed

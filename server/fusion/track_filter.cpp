@@ -48,9 +48,4 @@ bool track_filter::fuse_passing(std::int64_t t_us, double s_m, double sigma_m) n
   return true;
 }
 
-void track_filter::fuse_speed(std::int64_t t_us, double v_mps, double sigma_mps) noexcept {
-  predict_to(t_us);
-  update(v_mps - x_(1), Eigen::RowVector2d(0, 1), sigma_mps * sigma_mps);
-}
-
 }  // namespace rinknav::fusion

@@ -1,8 +1,9 @@
 #pragma once
-/// A first honest filter on the track: state = [distance along the measurement line d (m,
-/// unwrapped), station rate v (m/s)], constant-velocity model with white acceleration noise.
-/// Loops are lines across the track at a station (passings fuse d modulo the lap); the curve
-/// yaw rate gives v = |ω|·R_line. Driven only by the times it is given; copyable for rewind.
+/// The loops-only filter: state = [distance along the measurement line d (m, unwrapped),
+/// station rate v (m/s)], constant-velocity model with white acceleration noise. Loops are
+/// lines across the track at a station (passings fuse d modulo the lap). The estimate for a
+/// skater without a phone, and the EKF's fallback and check. Driven only by the times it is
+/// given; copyable for rewind.
 #include <cstdint>
 #include <Eigen/Dense>
 
@@ -28,8 +29,6 @@ class track_filter {
   void predict_to(std::int64_t t_us) noexcept;
   /// Fuses "crossed the line at station s at time t". Returns false if gated out.
   bool fuse_passing(std::int64_t t_us, double s_m, double sigma_m) noexcept;
-  /// Fuses a measured station rate (from the curve yaw rate).
-  void fuse_speed(std::int64_t t_us, double v_mps, double sigma_mps) noexcept;
 
   std::int64_t time_us() const noexcept { return t_us_; }
   double distance_m() const noexcept { return x_(0); }

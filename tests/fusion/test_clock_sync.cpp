@@ -78,6 +78,5 @@ TEST_CASE("Track geometry and the first track filter", "[fusion][track]") {
   CHECK(f.fuse_passing(8'333'333, 100.79, 0.35));
   CHECK_THAT(f.speed_mps(), WithinAbs(12.0, 0.5));
   // WHEN a passing claims the skater is 60 m from where the filter is sure she is
-  f.fuse_speed(9'000'000, 12.0, 0.3);
   CHECK_FALSE(f.fuse_passing(9'500'000, 180.0, 0.35));  // gated
 }

@@ -50,7 +50,7 @@ const char* embedded_config = R"({
 })";
 
 struct estimate_point {
-  double t, x, y, speed, distance;
+  double t, x, y, speed, distance, s;
   std::string source;
 };
 struct passing_point {
@@ -68,7 +68,7 @@ struct capture final : core::outputs {
     if (kind != core::message_kind::estimate && kind != core::message_kind::passing) return;
     const auto j = nlohmann::json::parse(*json);
     if (kind == core::message_kind::estimate) {
-      estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["source"]});
+      estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["s"], j["source"]});
     } else if (!j["skater"].is_null()) {
       passings[j["skater"]].push_back({j["t"], now_s, loop_station[j["loop"]]});
     }
@@ -273,8 +273,13 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
       r.fused.add(std::hypot(e.x - at.x_m, e.y - at.y_m), e.speed - at.speed_mps);
       r.base.add(b->second.first, b->second.second);
       if (std::getenv("RINKNAV_BENCH_TRACE"))
-        std::fprintf(stderr, "%s %.1f s=%.1f l=%.2f est(%.1f,%.1f) truth(%.1f,%.1f) v=%.2f/%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
-                     at.station_m, at.lateral_m, e.x, e.y, at.x_m, at.y_m, e.speed, at.speed_mps, e.source.c_str());
+      {
+        const auto on_line = track.at(e.s);  // the estimate's lateral: its distance from the line at its station
+        const double l_est = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
+        std::fprintf(stderr, "%s %.1f s=%.1f l=%.2f ds=%.2f l_est=%.2f v=%.2f/%.2f err=%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
+                     track.wrap(at.station_m), at.lateral_m, track.circular_diff(e.s, track.wrap(at.station_m)), l_est, e.speed, at.speed_mps,
+                     std::hypot(e.x - at.x_m, e.y - at.y_m), e.source.c_str());
+      }
     }
     // Distance: the last estimate within the truth against the path travelled since the first passing.
     for (auto it = shown[spec.id].rbegin(); it != shown[spec.id].rend(); ++it) {

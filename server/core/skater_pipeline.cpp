@@ -135,6 +135,7 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
     m.cross_ba += e.view.cross_ba;
     m.vertical_th += e.view.vertical_th;
     m.vertical_ba += e.view.vertical_ba;
+    m.tangent_dev += e.view.tangent_dev;
     station_start = e.station_m;
     ++n;
   }
@@ -151,6 +152,7 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.cross_ba *= inv;
   m.vertical_th *= inv;
   m.vertical_ba *= inv;
+  m.tangent_dev *= inv;
   m.station_start_m = station_start;
   ekf_.fuse_stroke_means(m);
 }

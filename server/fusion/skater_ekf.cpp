@@ -37,6 +37,9 @@ void skater_ekf::init(const start& st) {
   bg_ = st.gyro_bias;
   ba_.setZero();
   path_m_ = 0;
+  travel_axis_dev_.setZero();
+  travel_axis_windows_ = 0;
+  heading_deviation_lp_ = 0;
   P_.setZero();
   P_(S, S) = st.sigma_s_m * st.sigma_s_m;
   P_(V, V) = st.sigma_v_mps * st.sigma_v_mps;
@@ -85,12 +88,25 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   F.block<1, 3>(V, TH) = -(t_hat.transpose() * skew(w)) * dt;
   F.block<1, 3>(V, BA) = -(t_hat.transpose() * R) * dt;
   F.block<3, 3>(TH, BG) = -R * dt;
+  // Lateral: the skater heads across the lanes (the crossing straight): l̇ = −v·sin δ
+  // (outward is right of the skating direction). A yaw error δθ_z turns δ by the same angle.
+  // The body's yaw sways with the strokes: the heading is smoothed over about a stroke.
+  double lateral_rate = 0;
+  const bool heading_drives_lateral = travel_axis_known() && v_ > 3.0 && !seg.curve;
+  if (travel_axis_known()) heading_deviation_lp_ += (heading_deviation_rad(R, t_hat, n_hat) - heading_deviation_lp_) * std::min(1.0, dt / 0.5);
+  if (heading_drives_lateral) {
+    const double delta = heading_deviation_lp_;
+    lateral_rate = -v_ * std::sin(delta);
+    F(L, V) = -std::sin(delta) * dt;
+    F(L, TH + 2) = -v_ * std::cos(delta) * dt;
+  }
 
   // Nominal state.
   const double ds = (v_ + 0.5 * a_t * dt) * k * dt + v_ * k * coast;
   s_ += ds;
   path_m_ += ds / k;
   v_ = std::clamp(v_ + a_t * dt, 0.0, max_speed_mps);
+  l_ = std::clamp(l_ + lateral_rate * dt, min_lateral_m, max_lateral_m);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
 
   P_ = F * P_ * F.transpose();
@@ -98,7 +114,8 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   P_(S, S) += params_.station_walk * params_.station_walk * T;
   P_(V, V) += (params_.acc_noise_density * params_.acc_noise_density + params_.speed_model_noise * params_.speed_model_noise) * T;
   if (coast > 0) P_(V, V) += 0.5 * coast * coast;  // no accelerometer over the gap
-  P_(L, L) += params_.lateral_walk * params_.lateral_walk * T;
+  const double lateral_walk = heading_drives_lateral ? params_.lateral_walk_heading : params_.lateral_walk;
+  P_(L, L) += lateral_walk * lateral_walk * T;
   for (int i = 0; i < 3; ++i) {
     P_(TH + i, TH + i) += params_.gyro_noise_density * params_.gyro_noise_density * T;
     P_(BG + i, BG + i) += params_.gyro_bias_walk * params_.gyro_bias_walk * T;
@@ -161,6 +178,11 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   return true;
 }
 
+double skater_ekf::heading_deviation_rad(const Eigen::Matrix3d& R, const Eigen::Vector3d& t_hat, const Eigen::Vector3d& n_hat) const {
+  const Eigen::Vector3d travel = R * travel_axis_dev_;
+  return std::atan2(n_hat.dot(travel), t_hat.dot(travel));
+}
+
 sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const {
   const Eigen::Matrix3d R = q_.toRotationMatrix();
   const Eigen::Vector3d sf = R * (f - ba_);  // specific force, world
@@ -177,6 +199,7 @@ sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w)
   v.cross_ba = R.transpose() * n_hat;
   v.vertical_th = z_hat.cross(sf);
   v.vertical_ba = R.transpose() * z_hat;
+  v.tangent_dev = R.transpose() * t_hat;
   return v;
 }
 
@@ -231,6 +254,13 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     h.segment<3>(TH) = m.vertical_th.transpose();
     h.segment<3>(BA) = m.vertical_ba.transpose();
     update(m.vertical_mps2, h, params_.vertical_force_sigma * params_.vertical_force_sigma, 4.0);
+  }
+  // In a curve the skater follows the tangent: its mean direction in the device frame is the
+  // direction of travel (the lean is a roll about it, so it holds through the curve).
+  if (curve && v_ > 3.0 && m.tangent_dev.norm() > 0.5) {
+    const double gain = 1.0 / std::min(travel_axis_windows_ + 1, 100);
+    travel_axis_dev_ = (travel_axis_dev_ + gain * (m.tangent_dev.normalized() - travel_axis_dev_)).normalized();
+    ++travel_axis_windows_;
   }
 }
 

@@ -29,7 +29,8 @@ struct ekf_params {
   double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
   double gyro_bias_walk = 5e-5;        ///< rad/s/√s (MEMS bias instability at a steady temperature)
   double acc_bias_walk = 1e-3;         ///< m/s²/√s
-  double lateral_walk = 0.35;          ///< m/√s: lane changes on the crossing straight
+  double lateral_walk = 0.35;          ///< m/√s: lane changes on the crossing straight …
+  double lateral_walk_heading = 0.08;  ///< … once the heading drives the lateral offset
   double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model
   double gate_sigma = 5.0;             ///< passing innovation gate, in σ …
   double gate_min_m = 3.0;             ///< … but never closer than this
@@ -49,6 +50,7 @@ struct stroke_means {
   double yaw_rate_rad_s = 0; ///< about the vertical, gyro bias removed
   Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
   double station_start_m = 0;  ///< station at the window start
 };
 
@@ -57,6 +59,7 @@ struct sample_view {
   double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
   Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();
 };
 
 class skater_ekf {
@@ -106,6 +109,9 @@ class skater_ekf {
   const Eigen::Vector3d& gyro_bias() const noexcept { return bg_; }
   const Eigen::Vector3d& acc_bias() const noexcept { return ba_; }
   double sigma(int i) const noexcept { return std::sqrt(std::max(0.0, P_(i, i))); }
+  /// The direction of travel in the device frame, once curves have shown it (the skater
+  /// follows the tangent there): away from it, the heading moves the skater across the lanes.
+  bool travel_axis_known() const noexcept { return travel_axis_windows_ >= travel_axis_min_windows; }
   /// A sample in the track frame under the current estimate (for the pipeline's windows).
   sample_view view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const;
   static Eigen::Vector3d gravity() { return {0, 0, -9.80665}; }
@@ -117,8 +123,15 @@ class skater_ekf {
   bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0);
   void inject(const vec& dx);
 
+  static constexpr int travel_axis_min_windows = 40;  ///< 4 s of curve at 10 Hz
+  /// Heading of the direction of travel relative to the track tangent (left positive).
+  double heading_deviation_rad(const Eigen::Matrix3d& R, const Eigen::Vector3d& t_hat, const Eigen::Vector3d& n_hat) const;
+
   const track* track_;
   ekf_params params_;
+  Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
+  int travel_axis_windows_ = 0;
+  double heading_deviation_lp_ = 0;  ///< rad, smoothed over the stroke's sway
   bool initialized_ = false;
   std::int64_t t_us_ = 0;
   double s_ = 0, v_ = 0, l_ = 1.0, path_m_ = 0;

@@ -111,6 +111,16 @@ void skater_pipeline::still_fix(std::uint64_t seq) {
   ekf_.fuse_still(f / static_cast<double>(n), w / static_cast<double>(n));
 }
 
+std::int64_t skater_pipeline::whole_strokes_us() const {
+  // A stroke swings the force by ±2 m/s² (and the body's sway repeats every second stroke):
+  // over one second the mean is off by up to 0.5 m/s², 3° of tilt. Over whole sway cycles it
+  // is the mean motion.
+  if (!stroke_rate_hz_) return 2'000'000;
+  const double cycle_s = 2.0 / *stroke_rate_hz_;
+  const double cycles = std::max(1.0, std::floor(2.5 / cycle_s));
+  return static_cast<std::int64_t>(std::min(2.5, cycles * cycle_s) * 1e6);
+}
+
 std::size_t skater_pipeline::first_within(std::int64_t span_us) const {
   std::size_t i = imu_.size();
   while (i > 0 && imu_[i - 1].t_us > imu_.back().t_us - span_us) --i;
@@ -193,31 +203,10 @@ void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
     gyro_bias_ = wm / static_cast<double>(imu_.size() - from);
     gyro_bias_from_rest_ = true;
     q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
-    levelled_at_rest_ = true;
   }
   e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
-  if (!still_since_us_ && seq % fix_every == 0 && imu_.size() >= 10) {
-    // Moving (a phone that joined a skater already under way): over a second the mean force
-    // is gravity unless the skater is in a curve; level slowly toward it when it looks vertical.
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    const std::size_t from = first_within(still_us);
-    for (std::size_t i = from; i < imu_.size(); ++i) mean += imu_[i].level_accel;
-    mean = mean / static_cast<double>(imu_.size() - from) - fusion::skater_ekf::gravity();
-    // On a straight (by the loops filter) the mean is gravity; elsewhere a slow pull only.
-    double gain = 0.05;
-    if (loops_.initialized()) {
-      fusion::track_filter lf = loops_;
-      lf.predict_to(e.t_us);
-      gain = !track_->segment_at(lf.distance_m()).curve && lf.sigma_pos_m() < 10 ? 0.3 : 0.0;
-    }
-    if (gain > 0 && !levelled_at_rest_) {
-      const Eigen::Quaterniond full = Eigen::Quaterniond::FromTwoVectors(mean, Eigen::Vector3d::UnitZ());
-      q_level_ = (Eigen::Quaterniond::Identity().slerp(gain, full) * q_level_).normalized();
-    }
-  }
   // The body turns with the phone: forward follows the rotation about the vertical.
-  e.level_yaw_rate = (q_level_ * w).z();
-  if (forward_yaw_rad_) *forward_yaw_rad_ += e.level_yaw_rate * dt;
+  if (forward_yaw_rad_) *forward_yaw_rad_ += (q_level_ * w).z() * dt;
   if (push_start_us_) {
     const Eigen::Vector3d a = horizontal(e.level_accel);
     if (!push_done_) {
@@ -254,60 +243,105 @@ void skater_pipeline::try_init(std::int64_t t_us) {
       break;
     }
   }
-  // A phone that joins a moving skater: in a curve the mean horizontal force points to the
-  // centre, which is 90° left of forward (skating is counter-clockwise).
-  if (!forward_yaw_rad_ && lf.sigma_speed_mps() < 2.5 && lf.speed_mps() > 3 && imu_.size() >= 40 &&
-      imu_.back().t_us - imu_.front().t_us > 1'500'000 && track_->in_curve(s, 20.0 + 2 * sigma_s)) {
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    double turned_since_middle = 0;  // the mean describes the window's middle, 0.75 s ago
-    const std::size_t from = first_within(1'500'000);
-    for (std::size_t i = from; i < imu_.size(); ++i) {
-      mean += horizontal(imu_[i].level_accel);
-      if (imu_[i].t_us > imu_.back().t_us - 750'000 && i > 0)
-        turned_since_middle += imu_[i].level_yaw_rate * seconds(imu_[i].t_us - imu_[i - 1].t_us);
-    }
-    mean /= static_cast<double>(imu_.size() - from);
-    if (mean.norm() > 3.0) forward_yaw_rad_ = std::atan2(mean.y(), mean.x()) - std::numbers::pi / 2 + turned_since_middle;
-  }
-  if (!forward_yaw_rad_ || sigma_s > 4.0) return;
   if (!push_speed_mps_) {
-    // A phone that joined a moving skater starts on a straight, where the mean force over a
-    // second is gravity: the levelling of a phone that was never still is made exact there.
-    const auto seg = track_->segment_at(s);
-    const double w = track_->wrap(s);
-    if (seg.curve || w < seg.start_m + 10 || w > seg.end_m - 20 || imu_.size() < 10) return;
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (std::size_t i = first_within(still_us); i < imu_.size(); ++i) mean += q_level_ * imu_[i].f;
-    q_level_ = (Eigen::Quaterniond::FromTwoVectors(mean, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
-  }
-  double v, sigma_v;
-  if (push_speed_mps_) {
-    v = *push_speed_mps_;
-    sigma_v = 0.3 + 0.05 * v;
-  } else if (lf.sigma_speed_mps() < 2.5) {
-    v = lf.speed_mps();
-    sigma_v = lf.sigma_speed_mps();
-  } else {
+    init_moving(lf);
     return;
   }
+  if (!forward_yaw_rad_ || sigma_s > 4.0) return;
   fusion::skater_ekf::start st;
   st.t_us = t_us;
   st.s_m = s;
   st.sigma_s_m = std::max(0.5, sigma_s);
-  st.v_mps = v;
-  st.sigma_v_mps = sigma_v;
+  st.v_mps = *push_speed_mps_;
+  st.sigma_v_mps = 0.3 + 0.05 * st.v_mps;
   const double yaw_offset = track_->at(s).heading_rad - *forward_yaw_rad_;
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
-  st.sigma_yaw_rad = push_speed_mps_ ? 0.1 : 0.2;
-  st.sigma_tilt_rad = levelled_at_rest_ ? 0.03 : 0.08;  // levelled on the move: a few degrees off
+  st.sigma_yaw_rad = 0.1;
+  st.sigma_tilt_rad = 0.03;  // levelled at rest before the start
   st.gyro_bias = gyro_bias_;
   st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
+  start_ekf(st);
+}
+
+void skater_pipeline::init_moving(const fusion::track_filter& lf) {
+  // A phone that joins a skater already under way: in the middle of a curve the body turns
+  // about the vertical at a steady rate and leans steadily, so over whole stroke cycles the
+  // mean rate in the device frame points up and the mean force, less its vertical part,
+  // points to the centre. That is the attitude (the heading from the track at the station),
+  // and the speed is force / rate, the radius speed / rate. No levelling on the move needed.
+  const double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
+  if (sigma_s > 4.0 || lf.speed_mps() < 3.0) return;
+  const std::int64_t window_us = whole_strokes_us();
+  const double window_s = seconds(window_us);
+  if (imu_.back().t_us - imu_.front().t_us < window_us) return;
+  const auto seg = track_->segment_at(s);
+  const double w = track_->wrap(s), margin_m = 5.0 + 2 * sigma_s;
+  if (!seg.curve || w - lf.speed_mps() * window_s < seg.start_m + margin_m || w > seg.end_m - margin_m) return;
+  const std::size_t from = first_within(window_us);
+  const std::size_t n = imu_.size() - from;
+  if (static_cast<double>(n) < 25.0 * window_s) return;
+  Eigen::Vector3d w_mean = Eigen::Vector3d::Zero(), f_mean = Eigen::Vector3d::Zero();
+  for (std::size_t i = from; i < imu_.size(); ++i) {
+    w_mean += imu_[i].w - gyro_bias_;
+    f_mean += imu_[i].f;
+  }
+  w_mean /= static_cast<double>(n);
+  f_mean /= static_cast<double>(n);
+  const double rate = w_mean.norm();
+  // The body's sway swings the rate by ±0.3 rad/s: without a stroke rate to make the window
+  // whole sway cycles, only a steady turn (a glide) gives the mean.
+  if (!stroke_rate_hz_) {
+    double spread = 0;
+    for (std::size_t i = from; i < imu_.size(); ++i) spread += (imu_[i].w - gyro_bias_ - w_mean).squaredNorm();
+    if (std::sqrt(spread / static_cast<double>(n)) > 0.05) return;
+  }
+  const double r_line = track_->line_radius_m();
+  if (rate < 0.5 * lf.speed_mps() / (r_line + 8.0) || rate > 1.5 * lf.speed_mps() / r_line) return;  // not turning steadily
+  const Eigen::Vector3d up_dev = w_mean / rate;  // counter-clockwise: the rate points up
+  if (std::abs(f_mean.dot(up_dev) - gravity_mps2) > 1.5) return;
+  const Eigen::Vector3d across = f_mean - f_mean.dot(up_dev) * up_dev;
+  const double centripetal = across.norm();
+  const double v = centripetal / rate, radius = v / rate;
+  if (centripetal < 2.0 || v < 3.0 || v > 20.0 || std::abs(v - lf.speed_mps()) > 3.0) return;
+  const Eigen::Vector3d centre_dev = across / centripetal, tangent_dev = centre_dev.cross(up_dev);
+  // The attitude at the window's middle (its station by the station rate v·R/radius), then
+  // the gyro from there to now, which carries the sway of the body too.
+  const std::size_t mid = from + n / 2;
+  const double s_mid = s - v * r_line / radius * seconds(imu_.back().t_us - imu_[mid].t_us);
+  const double psi = track_->at(s_mid).heading_rad;
+  Eigen::Matrix3d world, device;
+  world << std::cos(psi), -std::sin(psi), 0, std::sin(psi), std::cos(psi), 0, 0, 0, 1;
+  device.col(0) = tangent_dev;
+  device.col(1) = centre_dev;
+  device.col(2) = up_dev;
+  Eigen::Quaterniond q(world * device.transpose());
+  for (std::size_t i = mid + 1; i < imu_.size(); ++i) {
+    const Eigen::Vector3d turn = (imu_[i].w - gyro_bias_) * seconds(imu_[i].t_us - imu_[i - 1].t_us);
+    if (turn.norm() > 0) q = (q * Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized()))).normalized();
+  }
+  fusion::skater_ekf::start st;
+  st.t_us = imu_.back().t_us;
+  st.s_m = s;
+  st.sigma_s_m = std::max(0.5, sigma_s);
+  st.v_mps = v;
+  st.sigma_v_mps = 0.5;
+  st.l_m = std::clamp(radius - r_line, 0.0, 6.0);
+  st.sigma_l_m = 1.5;
+  st.q_world_phone = q;
+  st.sigma_tilt_rad = 0.03;  // the rate's direction is off by bias / rate: ~1°
+  st.sigma_yaw_rad = 0.06;
+  st.gyro_bias = gyro_bias_;
+  st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
+  start_ekf(st);
+}
+
+void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
   ekf_.init(st);
-  path_offset_m_ = s;
+  path_offset_m_ = st.s_m;
   gated_in_row_ = 0;
   const std::uint64_t seq = seq_ - 1;
   entry(seq).after_init = true;
-  entry(seq).station_m = s;
+  entry(seq).station_m = st.s_m;
   snapshots_.push_back({seq, ekf_, 0});
 }
 
@@ -347,8 +381,8 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
 // ---- stroke rate ------------------------------------------------------------------------------
 
 void skater_pipeline::update_stroke_rate() {
-  // Strokes swing the speed once per push: the along-track (before the EKF: horizontal)
-  // force repeats with the stroke period. Autocorrelation over the last 4 s at 50 Hz.
+  // Strokes swing the speed once per push: the force repeats with the stroke period.
+  // Autocorrelation over the last 2.5 s at 50 Hz.
   constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 3 s of samples kept)
   if (imu_.size() < 2 * n) {
     stroke_rate_hz_.reset();
@@ -358,29 +392,51 @@ void skater_pipeline::update_stroke_rate() {
     stroke_rate_hz_.reset();
     return;
   }
-  std::array<double, n> x{};
-  double mean = 0;
+  // After the EKF starts: the along-track force. Before, the device-frame force as a vector,
+  // with the mean over the second around each sample taken off (entering and leaving a curve
+  // turns it by 6 m/s²), and at each lag the direction that repeats best (a generalised
+  // eigenproblem): the lateral zig-zag of the strokes repeats every second stroke, and in a
+  // sum over the axes it cancels the along-track swing.
+  std::array<Eigen::Vector3d, n> x{};
+  const bool along = imu_[imu_.size() - 2 * n].after_init;
   for (std::size_t i = 0; i < n; ++i) {
     const imu_entry& e = imu_[imu_.size() - 2 * n + 2 * i];
-    x[i] = e.after_init ? e.view.along_mps2 : horizontal(e.level_accel).norm();
-    mean += x[i];
+    x[i] = along ? Eigen::Vector3d(e.view.along_mps2, 0, 0) : e.f;
   }
+  constexpr std::size_t half = 25;  // 0.5 s at 50 Hz
+  std::array<Eigen::Vector3d, n> trend{};
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t a = i >= half ? i - half : 0, b = std::min(n, i + half + 1);
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (std::size_t j = a; j < b; ++j) sum += x[j];
+    trend[i] = along ? Eigen::Vector3d::Zero() : Eigen::Vector3d(sum / static_cast<double>(b - a));
+  }
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (std::size_t i = 0; i < n; ++i) mean += (x[i] -= trend[i]);
   mean /= n;
-  double var = 0;
+  Eigen::Matrix3d c0 = Eigen::Matrix3d::Zero();
   for (auto& v : x) {
     v -= mean;
-    var += v * v;
+    c0 += v * v.transpose();
   }
+  const double var = c0.trace();
   if (var < n * 0.25) {  // < 0.5 m/s² rms: no strokes
     stroke_rate_hz_.reset();
     return;
   }
+  c0 += Eigen::Matrix3d::Identity() * (1e-3 * var);  // a direction without motion stays defined
   // Lags 0.34–0.84 s at 50 Hz: 1.2–2.9 strokes/s.
   std::array<double, 45> r{};
   for (std::size_t lag = 17; lag < 43; ++lag) {
-    double acc = 0;
-    for (std::size_t i = lag; i < n; ++i) acc += x[i] * x[i - lag];
-    r[lag] = acc / var * static_cast<double>(n) / static_cast<double>(n - lag);
+    Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
+    for (std::size_t i = lag; i < n; ++i) c += x[i] * x[i - lag].transpose();
+    c = 0.5 * (c + c.transpose()) * (static_cast<double>(n) / static_cast<double>(n - lag));
+    if (along) {
+      r[lag] = c(0, 0) / c0(0, 0);
+    } else {
+      Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::Matrix3d> solver(c, c0, Eigen::EigenvaluesOnly);
+      r[lag] = solver.eigenvalues().maxCoeff();
+    }
   }
   std::size_t best = 0;
   for (std::size_t lag = 18; lag < 42; ++lag)
@@ -486,7 +542,12 @@ void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
   const double ratio = mean / curve_rate;
   const bool was = turning_.value_or(ratio > 0.5);
   const bool now = was ? ratio > 0.4 : ratio > 0.6;
-  if (turning_ && now != was && prev_turn_ratio_) {
+  // A curve lasts 6 s and a straight 8 s: a state held for less is the sway of the strokes
+  // (at a start the window is short and the yaw rate small), not a curve's end.
+  if (!turning_ && !turning_since_us_) turning_since_us_ = last.t_us;  // kept through gaps
+  const bool held = last.t_us - *turning_since_us_ >= 2'000'000;
+  if (now != was) turning_since_us_ = last.t_us;
+  if (turning_ && now != was && prev_turn_ratio_ && held) {
     const double threshold = was ? 0.4 : 0.6;
     const double frac = std::clamp((threshold - *prev_turn_ratio_) / (ratio - *prev_turn_ratio_), 0.0, 1.0);
     const double t_cross_s = seconds(last.t_us) - 0.1 * (1 - frac);

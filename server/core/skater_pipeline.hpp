@@ -1,8 +1,9 @@
 #pragma once
 /// One skater's filter pipeline: the loops-only track filter (always, for skaters without a
 /// phone and as the fallback), and for a skater with a phone the error-state EKF with what
-/// feeds it: the pre-alignment that learns the mounting from the data (gravity at rest, the
-/// direction of the first pushes or of the centripetal force in a curve), still detection,
+/// feeds it: the alignment that learns the mounting from the data (gravity at rest and the
+/// direction of the first pushes, or for a phone that joins a moving skater the mean rate and
+/// force in the middle of a curve), still detection,
 /// stroke-cycle means, the stroke rate, and a bounded history so that late passings are
 /// applied at their own time (rewind to the last snapshot before them, replay the samples:
 /// PX4's delayed horizon, robot_localization's smooth_lagged_data).
@@ -63,7 +64,6 @@ class skater_pipeline {
     std::int64_t t_us;
     Eigen::Vector3d f, w;                 ///< calibrated, device frame
     Eigen::Vector3d level_accel{0, 0, 0}; ///< before the EKF: acceleration in the levelled frame
-    double level_yaw_rate = 0;            ///< before the EKF: rate about the levelled vertical
     fusion::sample_view view{};           ///< after: the sample in the track frame of its time
     double station_m = 0;                 ///< EKF station after the sample (before: push distance)
     bool after_init = false;
@@ -90,6 +90,8 @@ class skater_pipeline {
   void still_fix(std::uint64_t seq);
   void pre_align(imu_entry& e, double dt, std::uint64_t seq);
   void try_init(std::int64_t t_us);
+  void init_moving(const fusion::track_filter& lf);
+  void start_ekf(const fusion::skater_ekf::start& st);
   void update_stroke_rate();
   void guard_against_divergence(std::int64_t t_us);
   passing_result ekf_insert(const passing_input& in);
@@ -114,13 +116,14 @@ class skater_pipeline {
   // Still detection (sequential in sample time; not rewound).
   std::optional<std::int64_t> still_since_us_;  ///< first sample of the current still run
   bool still_long(std::int64_t t_us) const noexcept { return still_since_us_ && t_us - *still_since_us_ >= 1'000'000; }
+  /// A window of whole stroke cycles (the means of a moving skater), at most 2.5 s.
+  std::int64_t whole_strokes_us() const;
   /// Index in imu_ of the oldest sample within span of the newest.
   std::size_t first_within(std::int64_t span_us) const;
   double vibration_mps2_ = 1.0;  ///< running mean of the sample-to-sample change of f
   // Pre-alignment before the EKF starts: attitude in a levelled frame of arbitrary yaw.
   Eigen::Quaterniond q_level_ = Eigen::Quaterniond::Identity();
   bool levelled_ = false;
-  bool levelled_at_rest_ = false;
   Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();
   bool gyro_bias_from_rest_ = false;
   std::optional<double> forward_yaw_rad_;  ///< body forward in the levelled frame, now
@@ -135,6 +138,7 @@ class skater_pipeline {
   std::uint64_t ekf_restarts_ = 0;
   std::uint64_t curve_landmarks_ = 0;
   std::optional<bool> turning_;
+  std::optional<std::int64_t> turning_since_us_;  ///< when turning_ last changed
   std::optional<double> prev_turn_ratio_;
 };
 

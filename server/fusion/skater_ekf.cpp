@@ -52,6 +52,21 @@ void skater_ekf::init(const start& st) {
   }
 }
 
+double skater_ekf::station_back(double path_m) const noexcept {
+  // Back along the skater's own path, segment by segment (R/(R+l) of the station per metre in
+  // the curves, 1 on the straights).
+  double station = s_;
+  for (int i = 0; i < 8 && path_m > 1e-9; ++i) {
+    const auto seg = track_->segment_at(station);
+    const double k = seg.curve ? track_->line_radius_m() / (track_->line_radius_m() + l_) : 1.0;
+    const double room_m = track_->wrap(station) - seg.start_m;  // station back to the segment's start
+    if (path_m * k <= room_m) return station - path_m * k;
+    station -= room_m + 1e-6;
+    path_m -= (room_m + 1e-6) / k;
+  }
+  return station;
+}
+
 double skater_ekf::station_factor() const noexcept {
   if (!track_->segment_at(s_).curve) return 1.0;
   const double r = track_->line_radius_m();
@@ -152,8 +167,10 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   if (!initialized_) return false;
   // The state at the crossing, from the state now: s(t_pass) = s − v·k·Δt.
   const double lag = std::max(0.0, static_cast<double>(t_us_ - t_pass_us) / 1e6);
-  const double k = station_factor();
-  const double s_then = s_ - v_ * k * lag;
+  const double s_then = station_back(v_ * lag);
+  // The mean station factor over the lag: a curve's start or end lies inside it for every
+  // landmark, and in the outer lane the factor steps there by 15 %.
+  const double k = lag > 0 && v_ > 0.1 ? (s_ - s_then) / (v_ * lag) : station_factor();
   const double y = track_->circular_diff(s_loop_m, track_->wrap(s_then));
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h(S) = 1;

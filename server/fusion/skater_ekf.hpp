@@ -118,6 +118,8 @@ class skater_ekf {
 
  private:
   double station_factor() const noexcept;  ///< R/(R+l) in curves, 1 on straights
+  /// The station path_m back along the skater's path from the current one (lateral held).
+  double station_back(double path_m) const noexcept;
   /// Scalar update with innovation y, Jacobian row h and variance r; with gate_sigma > 0 an
   /// innovation beyond that many σ is refused (returns false).
   bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0);

@@ -118,3 +118,36 @@ TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption
   CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.5));
   CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
 }
+
+TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in the middle of a curve", "[fusion][ekf]") {
+  // GIVEN the glider, but the phone streams only from 9 s (12 m/s on the straight) and is
+  // mounted turned 100° about one axis and 35° about another: no rest, no pushes to learn from
+  const fusion::track t(rink);
+  const auto tr = glide(t, 26.0);
+  const Eigen::Matrix3d mount =
+      (Eigen::AngleAxisd(1.745, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.61, Eigen::Vector3d::UnitX())).toRotationMatrix();
+  core::skater_pipeline p(t, std::nullopt);
+  std::vector<std::pair<std::int64_t, double>> pending;
+  for (double loop : {0.79, 56.0, 100.79, 152.06}) pending.emplace_back(crossing_us(tr, loop), loop);
+  bool imu_before_curve_middle = false;
+  for (const auto& x : tr) {
+    if (x.t_us >= 9'000'000) {
+      const Eigen::Vector3d f = mount.transpose() * Eigen::Vector3d(x.f[0], x.f[1], x.f[2]);
+      const Eigen::Vector3d w = mount.transpose() * Eigen::Vector3d(x.w[0], x.w[1], x.w[2]);
+      p.add_imu(x.t_us, {f.x(), f.y(), f.z()}, {w.x(), w.y(), w.z()});
+    }
+    for (auto& [at, loop] : pending)
+      if (at >= 0 && at <= x.t_us) {
+        p.add_passing(at, loop, 0.2);
+        at = -1;
+      }
+    if (p.imu_active() && t.wrap(x.s) < 120.0) imu_before_curve_middle = true;
+  }
+  // THEN the EKF started only once the curve showed the attitude, and follows the skater
+  CHECK_FALSE(imu_before_curve_middle);
+  REQUIRE(p.imu_active());
+  const auto st = p.state_at(tr.back().t_us);
+  CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.4));
+  CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
+  CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 1.0));
+}

@@ -122,8 +122,10 @@ TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption
 TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in the middle of a curve", "[fusion][ekf]") {
   // GIVEN the glider, but the phone streams only from 9 s (12 m/s on the straight) and is
   // mounted turned 100° about one axis and 35° about another: no rest, no pushes to learn from
+  const double dt = GENERATE(0.01, 1.0 / 30);
+  INFO("sample interval " << dt << " s");
   const fusion::track t(rink);
-  const auto tr = glide(t, 26.0);
+  const auto tr = glide(t, 26.0, dt);
   const Eigen::Matrix3d mount =
       (Eigen::AngleAxisd(1.745, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.61, Eigen::Vector3d::UnitX())).toRotationMatrix();
   core::skater_pipeline p(t, std::nullopt);

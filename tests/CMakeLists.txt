@@ -46,6 +46,9 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 2.0,4.0,0.7,1.2)
+# The race pattern: lane changes on the crossing straight (followed from the heading).
+add_test(NAME "bench: race accuracy regression (loose bounds)"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 2.6,4.0,0.8,1.2)
 
 rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

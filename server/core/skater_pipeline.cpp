@@ -402,16 +402,19 @@ void skater_pipeline::update_stroke_rate() {
     const imu_entry& e = imu_[imu_.size() - 2 * n + 2 * i];
     x[i] = along ? Eigen::Vector3d(e.view.along_mps2, 0, 0) : e.f;
   }
-  constexpr std::size_t half = 25;  // 0.5 s at 50 Hz
-  std::array<Eigen::Vector3d, n> trend{};
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::size_t a = i >= half ? i - half : 0, b = std::min(n, i + half + 1);
-    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-    for (std::size_t j = a; j < b; ++j) sum += x[j];
-    trend[i] = along ? Eigen::Vector3d::Zero() : Eigen::Vector3d(sum / static_cast<double>(b - a));
+  if (!along) {
+    constexpr std::size_t half = 25;  // 0.5 s at 50 Hz
+    std::array<Eigen::Vector3d, n> trend{};
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t a = i >= half ? i - half : 0, b = std::min(n, i + half + 1);
+      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+      for (std::size_t j = a; j < b; ++j) sum += x[j];
+      trend[i] = sum / static_cast<double>(b - a);
+    }
+    for (std::size_t i = 0; i < n; ++i) x[i] -= trend[i];
   }
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) mean += (x[i] -= trend[i]);
+  for (const auto& v : x) mean += v;
   mean /= n;
   Eigen::Matrix3d c0 = Eigen::Matrix3d::Zero();
   for (auto& v : x) {

@@ -53,5 +53,5 @@ add_test(NAME "bench: race accuracy regression (loose bounds)"
 rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)
 
-rinknav_test(test_tools SOURCES clients/test_tools.cpp server/daemon_harness.cpp LIBS rinknav_config rinknav_protocol Boost::headers Threads::Threads)
+rinknav_test(test_tools SOURCES clients/test_tools.cpp server/daemon_harness.cpp LIBS rinknav_config rinknav_protocol rinknav_sim Boost::headers Threads::Threads)
 add_dependencies(test_tools rinknav-calibrate rinknav-analyze rinknav-sim)

@@ -249,8 +249,21 @@ void arena::step(std::int64_t t_us, std::vector<truth_sample>* truth) {
     sk.prev_segment = seg.index;
     const double zigzag = box || base == 0 ? 0.0 : 0.15 * std::min(1.0, base / 5) * std::sin(sk.stroke_phase / 2);
     sk.l = l_base + zigzag;
-    const double k = seg.curve ? track_.line_radius_m() / (track_.line_radius_m() + l_base) : 1.0;
-    sk.s += sk.v * k * dt;
+    // The station rate is R/(R+l) of the speed in a curve and the speed on a straight: a step
+    // that crosses a curve's start or end is split there (one rate for the whole step put a
+    // 2 cm kink into the outer lane's path, a ±16 g spike in the accelerometer).
+    double path_left_m = sk.v * dt;
+    for (int part = 0; part < 3 && path_left_m > 0; ++part) {
+      const auto here = track_.segment_at(sk.s);
+      const double k = here.curve ? track_.line_radius_m() / (track_.line_radius_m() + l_base) : 1.0;
+      const double room_m = here.end_m - track_.wrap(sk.s);
+      if (path_left_m * k <= room_m) {
+        sk.s += path_left_m * k;
+        break;
+      }
+      sk.s += room_m + 1e-9;
+      path_left_m -= room_m / k;
+    }
 
     const auto p = track_.at(sk.s, sk.l);
     sk.pos.emplace_back(p.x_m, p.y_m);

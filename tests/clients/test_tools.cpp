@@ -1,5 +1,6 @@
 // The offline tools on real files: rinknav-calibrate on a six-position recording, and
-// rinknav-analyze on a session rinknav-sim wrote, against the simulator's truth.
+// rinknav-analyze on a session rinknav-sim wrote, against the simulator's truth; the
+// simulator's own physics.
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -7,9 +8,11 @@
 #include <fstream>
 #include <random>
 #include <map>
+#include <numbers>
 #include <sstream>
 #include <tuple>
 
+#include "clients/sim/arena.hpp"
 #include "config/config.hpp"
 #include "server/daemon_harness.hpp"
 
@@ -140,4 +143,42 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
     CHECK(std::sqrt(speed2 / n) < max_speed);
   }
   fs::remove_all(dir);
+}
+
+TEST_CASE("rinknav-sim: the skater's path is smooth where curves begin and end, in every lane", "[tools][sim]") {
+  // GIVEN a race skater (inner and outer lane, the crossing) and a training skater on the
+  // Sørmarka rink, simulated for two laps
+  std::string err;
+  const auto cfg = rinknav::config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  REQUIRE(cfg);
+  rinknav::sim::scenario sc;
+  sc.duration_s = 70;
+  sc.skaters = {{"s1", rinknav::sim::pattern::race, rinknav::sim::mounting::back_pouch, 14.0, 1.4, 1.0, 0.2, true, 0},
+                {"s2", rinknav::sim::pattern::training, rinknav::sim::mounting::armband, 12.0, 1.6, 1.0, 0.2, true, 0}};
+  const std::int64_t start_us = 1'765'650'000'000'000;
+  rinknav::sim::arena arena(*cfg, sc, start_us);
+  std::vector<rinknav::sim::event> events;
+  std::vector<rinknav::sim::truth_sample> truth;
+  arena.run_until(start_us + 70'000'000, events, &truth);
+  // WHEN the acceleration is taken from the truth positions (what the phone's accelerometer
+  // is fed), at 100 Hz
+  const double lap_m = 2 * 110.43 + 2 * std::numbers::pi * 26.5;
+  for (std::size_t who = 0; who < 2; ++who) {
+    std::vector<rinknav::sim::truth_sample> mine;
+    for (const auto& t : truth)
+      if (t.skater == who) mine.push_back(t);
+    REQUIRE(mine.size() > 6000);
+    double max_accel = 0, max_lateral = 0;
+    for (std::size_t i = 1; i + 1 < mine.size(); ++i) {
+      const double ax = (mine[i + 1].x_m - 2 * mine[i].x_m + mine[i - 1].x_m) / 1e-4;
+      const double ay = (mine[i + 1].y_m - 2 * mine[i].y_m + mine[i - 1].y_m) / 1e-4;
+      max_accel = std::max(max_accel, std::hypot(ax, ay));
+      max_lateral = std::max(max_lateral, mine[i].lateral_m);
+    }
+    // THEN it stays within what skating gives (centripetal 7.5 m/s², strokes and the zig-zag
+    // a few m/s² more), also where the station rate steps at a curve's start and end
+    CHECK(max_accel < 16.0);
+    CHECK(mine.back().station_m > 1.5 * lap_m);  // it went round
+    if (who == 0) CHECK(max_lateral > 4.0);       // the race skater was in the outer lane
+  }
 }

@@ -5,6 +5,8 @@
 // accuracy: simulated sessions (rinknav_sim) through the daemon's hub in simulated time, the
 // estimates taken as published (what the WebSocket shows), against the truth and against the
 // loops-only live baseline (last passing extrapolated with the last segment's mean speed).
+// A skater whose phone joins later is a skater without a phone until it streams: that part is
+// its own row ("s2<*"), scored with the skaters without a phone.
 // Development aids (environment): RINKNAV_BENCH_TRACE prints each scored estimate against the
 // truth, RINKNAV_BENCH_DEBUG the hub's metrics and the phones' hidden errors,
 // RINKNAV_BENCH_PERFECT removes the phones' errors, RINKNAV_BENCH_SKATERS=s1,s2 keeps only those.
@@ -239,6 +241,10 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     for (const auto& ts : truth)
       if (ts.skater == si) tr.push_back(ts);
     row r{def.name, spec.id, spec.phone, {}, {}};
+    // A phone that joins later: until it streams, this is a skater without a phone (scored
+    // with them, against the same baseline); the phone's figures start when it streams.
+    row before{def.name, spec.id + "<", false, {}, {}};
+    const double phone_from_s = static_cast<double>(start_us) / 1e6 + (spec.phone ? spec.phone_join_s : 0.0);
     const auto& ps = out.passings[spec.id];
     if (ps.empty()) continue;
     const double first_passing_t = ps.front().t;
@@ -270,8 +276,9 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
       if (b == base_at.end()) continue;
       sim::truth_sample at;
       if (interp_truth(tr, e.t, start_us, at) < 0 || at.speed_mps < 1.0) continue;
-      r.fused.add(std::hypot(e.x - at.x_m, e.y - at.y_m), e.speed - at.speed_mps);
-      r.base.add(b->second.first, b->second.second);
+      row& scored = grid_t < phone_from_s ? before : r;
+      scored.fused.add(std::hypot(e.x - at.x_m, e.y - at.y_m), e.speed - at.speed_mps);
+      scored.base.add(b->second.first, b->second.second);
       if (std::getenv("RINKNAV_BENCH_TRACE"))
       {
         const auto on_line = track.at(e.s);  // the estimate's lateral: its distance from the line at its station
@@ -289,6 +296,7 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
         r.fused.dist_pct = 100.0 * (it->second.distance - (a1.path_m - a0.path_m)) / (a1.path_m - a0.path_m);
       break;
     }
+    if (!before.fused.pos.empty()) rows.push_back(std::move(before));
     rows.push_back(std::move(r));
   }
   return rows;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 namespace rinknav::core {
 
@@ -72,7 +73,15 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
     ekf_step(e, seq, prev_t);
   } else {
     pre_align(e, seconds(t_us - prev_t), seq);
-    if (seq % fix_every == 0) try_init(t_us);
+    if (seq % fix_every == 0) {
+      if (const auto turn = detect_turn(seq)) {
+        (turn->entry ? curve_entry_us_ : curve_exit_us_) = turn->t_us;
+        if (turn->entry) curve_exit_us_.reset();
+        if (!turn->entry) last_entry_us_ = std::exchange(curve_entry_us_, std::nullopt);
+      }
+      if (!turning_) curve_entry_us_.reset();
+      try_init(t_us);
+    }
   }
   if (ekf_.initialized() && seq % fix_every == 0) {
     detect_curve_landmarks(seq);
@@ -268,19 +277,39 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   // mean rate in the device frame points up and the mean force, less its vertical part,
   // points to the centre. That is the attitude (the heading from the track at the station),
   // and the speed is force / rate, the radius speed / rate. No levelling on the move needed.
-  const double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
-  if (sigma_s > 4.0 || lf.speed_mps() < 3.0) return;
+  if (lf.speed_mps() < 3.0 || imu_.size() < 2) return;
   const std::int64_t window_us = whole_strokes_us();
-  const double window_s = seconds(window_us);
-  if (imu_.back().t_us - imu_.front().t_us < window_us) return;
-  const auto seg = track_->segment_at(s);
-  const double w = track_->wrap(s), margin_m = 5.0 + 2 * sigma_s;
-  if (!seg.curve || w - lf.speed_mps() * window_s < seg.start_m + margin_m || w > seg.end_m - margin_m) return;
-  const std::size_t from = first_within(window_us);
-  const std::size_t n = imu_.size() - from;
-  if (static_cast<double>(n) < 25.0 * window_s) return;
+  const std::int64_t now_us = imu_.back().t_us;
+  // The station comes from what is surest: the curve's end just seen in the gyro (the window
+  // then ends before it), its start (the window begins a second after it: the body leans in
+  // over most of a second, and the roll would tilt the mean rate), or the loops when they are
+  // sure and the whole window lies inside the curve. Far from the last loop the loops filter
+  // is metres off: in the outer lane it runs 14 % ahead through a curve.
+  enum class anchor { exit, entry, loops } how;
+  std::int64_t end_us = now_us;
+  if (curve_exit_us_ && now_us - *curve_exit_us_ < 2'000'000) {
+    how = anchor::exit;
+    end_us = *curve_exit_us_ - 300'000;
+    if (last_entry_us_ && end_us - window_us < *last_entry_us_ + 1'000'000) return;
+  } else if (turning_.value_or(false) && curve_entry_us_ && now_us - window_us > *curve_entry_us_ + 1'000'000) {
+    how = anchor::entry;
+  } else if (turning_.value_or(false) && lf.sigma_pos_m() <= 4.0) {
+    how = anchor::loops;
+    const auto seg = track_->segment_at(lf.distance_m());
+    const double w = track_->wrap(lf.distance_m()), margin_m = 5.0 + 2 * lf.sigma_pos_m();
+    if (!seg.curve || w - lf.speed_mps() * seconds(window_us) < seg.start_m + margin_m || w > seg.end_m - margin_m) return;
+  } else {
+    return;
+  }
+  if (end_us - window_us < imu_.front().t_us) return;  // the window is no longer kept
+  std::size_t end = imu_.size();
+  while (end > 0 && imu_[end - 1].t_us > end_us) --end;
+  std::size_t from = end;
+  while (from > 0 && imu_[from - 1].t_us > end_us - window_us) --from;
+  const std::size_t n = end - from;
+  if (static_cast<double>(n) < 25.0 * seconds(window_us)) return;
   Eigen::Vector3d w_mean = Eigen::Vector3d::Zero(), f_mean = Eigen::Vector3d::Zero();
-  for (std::size_t i = from; i < imu_.size(); ++i) {
+  for (std::size_t i = from; i < end; ++i) {
     w_mean += imu_[i].w - gyro_bias_;
     f_mean += imu_[i].f;
   }
@@ -291,7 +320,7 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   // whole sway cycles, only a steady turn (a glide) gives the mean.
   if (!stroke_rate_hz_) {
     double spread = 0;
-    for (std::size_t i = from; i < imu_.size(); ++i) spread += (imu_[i].w - gyro_bias_ - w_mean).squaredNorm();
+    for (std::size_t i = from; i < end; ++i) spread += (imu_[i].w - gyro_bias_ - w_mean).squaredNorm();
     if (std::sqrt(spread / static_cast<double>(n)) > 0.05) return;
   }
   const double r_line = track_->line_radius_m();
@@ -302,11 +331,46 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   const double centripetal = across.norm();
   const double v = centripetal / rate, radius = v / rate;
   if (centripetal < 2.0 || v < 3.0 || v > 20.0 || std::abs(v - lf.speed_mps()) > 3.0) return;
-  const Eigen::Vector3d centre_dev = across / centripetal, tangent_dev = centre_dev.cross(up_dev);
-  // The attitude at the window's middle (its station by the station rate v·R/radius), then
-  // the gyro from there to now, which carries the sway of the body too.
+  const double curve_rate_mps = v * r_line / radius;  // station rate in the curve
+
+  // The station at the window's middle (for the heading there) and now.
   const std::size_t mid = from + n / 2;
-  const double s_mid = s - v * r_line / radius * seconds(imu_.back().t_us - imu_[mid].t_us);
+  const double mid_to_end_s = seconds(imu_[end - 1].t_us - imu_[mid].t_us);
+  double s_mid = 0, s_now = 0, sigma_s = 0;
+  const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
+  // The curve start or end nearest to where the loops had the skater at time t (curve starts
+  // lie half a lap apart): the loops' station then plus how far it is off.
+  const auto nearest = [&](bool start, std::int64_t t_us) {
+    const double s_then = lf.distance_m() - lf.speed_mps() * seconds(now_us - t_us);
+    double best = 1e9;
+    for (double mark : start ? std::array{straight, 2 * straight + curve} : std::array{straight + curve, 0.0}) {
+      const double d = track_->circular_diff(mark, track_->wrap(s_then));
+      if (std::abs(d) < std::abs(best)) best = d;
+    }
+    return std::abs(best) < 60.0 ? std::optional(s_then + best) : std::nullopt;
+  };
+  if (how == anchor::exit) {
+    const auto exit_m = nearest(false, *curve_exit_us_);
+    if (!exit_m) return;
+    s_mid = *exit_m - curve_rate_mps * seconds(*curve_exit_us_ - imu_[mid].t_us);
+    s_now = *exit_m + v * seconds(now_us - *curve_exit_us_);
+    sigma_s = 1.5;
+  } else if (how == anchor::entry) {
+    const auto entry_m = nearest(true, *curve_entry_us_);
+    if (!entry_m) return;
+    const double along_m = curve_rate_mps * seconds(now_us - *curve_entry_us_);
+    if (along_m > curve - 5.0) return;  // past the curve's end by now
+    s_now = *entry_m + along_m;
+    s_mid = s_now - curve_rate_mps * mid_to_end_s;
+    sigma_s = 1.0 + 0.05 * along_m;
+  } else {
+    s_now = lf.distance_m();
+    s_mid = s_now - curve_rate_mps * mid_to_end_s;
+    sigma_s = lf.sigma_pos_m();
+  }
+  // The attitude at the window's middle, then the gyro from there to now, which carries the
+  // sway of the body too.
+  const Eigen::Vector3d centre_dev = across / centripetal, tangent_dev = centre_dev.cross(up_dev);
   const double psi = track_->at(s_mid).heading_rad;
   Eigen::Matrix3d world, device;
   world << std::cos(psi), -std::sin(psi), 0, std::sin(psi), std::cos(psi), 0, 0, 0, 1;
@@ -319,8 +383,8 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
     if (turn.norm() > 0) q = (q * Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized()))).normalized();
   }
   fusion::skater_ekf::start st;
-  st.t_us = imu_.back().t_us;
-  st.s_m = s;
+  st.t_us = now_us;
+  st.s_m = s_now;
   st.sigma_s_m = std::max(0.5, sigma_s);
   st.v_mps = v;
   st.sigma_v_mps = 0.5;
@@ -382,7 +446,7 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
 void skater_pipeline::update_stroke_rate() {
   // Strokes swing the speed once per push: the force repeats with the stroke period.
   // Autocorrelation over the last 2.5 s at 50 Hz.
-  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 3 s of samples kept)
+  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 4 s of samples kept)
   if (imu_.size() < 2 * n) {
     stroke_rate_hz_.reset();
     return;
@@ -519,28 +583,38 @@ skater_pipeline::passing_result skater_pipeline::ekf_insert(const passing_input&
   return passing_result::gated;
 }
 
-void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
+std::optional<skater_pipeline::turn_event> skater_pipeline::detect_turn(std::uint64_t seq) {
   // Where a curve begins and ends the yaw rate steps between 0 and v/(R+l): over a stroke
-  // cycle its mean crosses the middle 0.6 window after the step. Each is a line across the
-  // track at a known station, like a loop (four more per lap, where no loop may be).
+  // cycle its mean crosses the middle 0.6 window after the step. With the EKF running that is
+  // the rate about the vertical; before it, the size of the mean rate in the device frame
+  // (over whole cycles the sway cancels and only the turn is left), against the loops' speed.
   const double cycle_s = stroke_rate_hz_ ? std::clamp(2.0 / *stroke_rate_hz_, 0.8, 2.5) : default_cycle_s;
   const imu_entry& last = entry(seq);
   const std::int64_t from_us = last.t_us - static_cast<std::int64_t>(cycle_s * 1e6);
+  const bool with_ekf = ekf_.initialized();
   double sum = 0;
+  Eigen::Vector3d w_device = Eigen::Vector3d::Zero(), f_device = Eigen::Vector3d::Zero();
   std::size_t n = 0;
   for (std::uint64_t i = seq + 1; i-- > first_seq_;) {
     const imu_entry& e = entry(i);
-    if (e.t_us <= from_us || !e.after_init) break;
+    if (e.t_us <= from_us || (with_ekf && !e.after_init)) break;
     sum += e.view.yaw_rate_rad_s;
+    w_device += e.w - gyro_bias_;
+    f_device += e.f;
     ++n;
   }
-  const double v = ekf_.speed_mps();
-  if (static_cast<double>(n) < 25.0 * cycle_s || v < 3.0) {
+  const double v = with_ekf ? ekf_.speed_mps() : loops_.initialized() ? loops_.speed_mps() : 0.0;
+  if (static_cast<double>(n) < 25.0 * cycle_s || v < 3.0 || f_device.norm() < 1e-6) {
     turning_.reset();
-    return;
+    return std::nullopt;
   }
-  const double mean = sum / static_cast<double>(n);
-  const double curve_rate = v / (track_->line_radius_m() + ekf_.lateral_m());
+  const double curve_rate = v / (track_->line_radius_m() + (with_ekf ? ekf_.lateral_m() : 2.0));
+  // Before the EKF the vertical is not known, but the mean force is the resultant through the
+  // blade, leaned by atan(v²/(R g)) from it in a curve: the turn about the vertical shows on it
+  // by the lean's cosine, and the roll of leaning in and out does not show at all.
+  const double lean_cos = gravity_mps2 / std::hypot(gravity_mps2, v * curve_rate);
+  const double mean = with_ekf ? sum / static_cast<double>(n)
+                               : w_device.dot(f_device.normalized()) / static_cast<double>(n) / lean_cos;
   const double ratio = mean / curve_rate;
   const bool was = turning_.value_or(ratio > 0.5);
   const bool now = was ? ratio > 0.4 : ratio > 0.6;
@@ -549,30 +623,39 @@ void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
   if (!turning_ && !turning_since_us_) turning_since_us_ = last.t_us;  // kept through gaps
   const bool held = last.t_us - *turning_since_us_ >= 2'000'000;
   if (now != was) turning_since_us_ = last.t_us;
+  std::optional<turn_event> event;
   if (turning_ && now != was && prev_turn_ratio_ && held) {
     const double threshold = was ? 0.4 : 0.6;
     const double frac = std::clamp((threshold - *prev_turn_ratio_) / (ratio - *prev_turn_ratio_), 0.0, 1.0);
     const double t_cross_s = seconds(last.t_us) - 0.1 * (1 - frac);
-    const std::int64_t t_event = static_cast<std::int64_t>((t_cross_s - 0.6 * cycle_s) * 1e6);
-    // The station the filter had then, and the nearest curve start (entry) or end (exit).
-    double s_then = ekf_.station_m();
-    for (std::uint64_t i = seq + 1; i-- > first_seq_;)
-      if (entry(i).t_us <= t_event) {
-        s_then = entry(i).station_m;
-        break;
-      }
-    const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
-    const double entries[] = {straight, 2 * straight + curve}, exits[] = {straight + curve, 0.0};
-    for (double mark : now ? entries : exits) {
-      if (std::abs(track_->circular_diff(mark, track_->wrap(s_then))) < 25.0) {
-        ekf_insert({t_event, mark, 1.5, false, true});
-        ++curve_landmarks_;
-        break;
-      }
-    }
+    event = turn_event{static_cast<std::int64_t>((t_cross_s - 0.6 * cycle_s) * 1e6), now};
   }
   turning_ = now;
   prev_turn_ratio_ = ratio;
+  return event;
+}
+
+void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
+  // Each curve start and end is a line across the track at a known station, like a loop
+  // (four more per lap, where no loop may be).
+  const auto turn = detect_turn(seq);
+  if (!turn) return;
+  // The station the filter had then, and the nearest curve start (entry) or end (exit).
+  double s_then = ekf_.station_m();
+  for (std::uint64_t i = seq + 1; i-- > first_seq_;)
+    if (entry(i).t_us <= turn->t_us) {
+      s_then = entry(i).station_m;
+      break;
+    }
+  const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
+  const double entries[] = {straight, 2 * straight + curve}, exits[] = {straight + curve, 0.0};
+  for (double mark : turn->entry ? entries : exits) {
+    if (std::abs(track_->circular_diff(mark, track_->wrap(s_then))) < 25.0) {
+      ekf_insert({turn->t_us, mark, 1.5, false, true});
+      ++curve_landmarks_;
+      break;
+    }
+  }
 }
 
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {

@@ -3,7 +3,7 @@
 /// phone and as the fallback), and for a skater with a phone the error-state EKF with what
 /// feeds it: the alignment that learns the mounting from the data (gravity at rest and the
 /// direction of the first pushes, or for a phone that joins a moving skater the mean rate and
-/// force in the middle of a curve), still detection,
+/// force in a curve, placed by the curve's start or end seen in the gyro), still detection,
 /// stroke-cycle means, the stroke rate, and a bounded history so that late passings are
 /// applied at their own time (rewind to the last snapshot before them, replay the samples:
 /// PX4's delayed horizon, robot_localization's smooth_lagged_data).
@@ -34,9 +34,10 @@ struct skater_state {
 
 class skater_pipeline {
  public:
-  /// Passings arrive up to 1.5 s late: the loops filter keeps 5 s, the EKF 3 s of samples.
+  /// Passings arrive up to 1.5 s late: the loops filter keeps 5 s, the EKF 4 s of samples
+  /// (a joining phone's first window of whole strokes ends before a curve's end seen 1 s later).
   static constexpr std::int64_t history_us = 5'000'000;
-  static constexpr std::int64_t imu_history_us = 3'000'000;
+  static constexpr std::int64_t imu_history_us = 4'000'000;
 
   skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p = {});
 
@@ -95,6 +96,12 @@ class skater_pipeline {
   void update_stroke_rate();
   void guard_against_divergence(std::int64_t t_us);
   passing_result ekf_insert(const passing_input& in);
+  struct turn_event {
+    std::int64_t t_us;  ///< when the curve began or ended
+    bool entry;         ///< began (else ended)
+  };
+  /// The yaw rate's mean over a stroke cycle stepping at a curve's start or end (every 10th sample).
+  std::optional<turn_event> detect_turn(std::uint64_t seq);
   void detect_curve_landmarks(std::uint64_t seq);
   imu_entry& entry(std::uint64_t seq) { return imu_[static_cast<std::size_t>(seq - first_seq_)]; }
 
@@ -140,6 +147,8 @@ class skater_pipeline {
   std::optional<bool> turning_;
   std::optional<std::int64_t> turning_since_us_;  ///< when turning_ last changed
   std::optional<double> prev_turn_ratio_;
+  // Before the EKF: the current curve's start, if seen; the last curve's end and its start.
+  std::optional<std::int64_t> curve_entry_us_, curve_exit_us_, last_entry_us_;
 };
 
 }  // namespace rinknav::core

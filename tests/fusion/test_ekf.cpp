@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <optional>
 #include <random>
 #include <vector>
 
@@ -23,10 +24,11 @@ struct truth {
   std::array<double, 3> f, w;
 };
 
-/// Still for 3 s, then 3 m/s² up to 12 m/s, then steady, at 1 m outside the measurement line.
+/// Still for 3 s, then 3 m/s² up to 12 m/s, then steady, at 1 m (or `lateral`) outside the
+/// measurement line.
 /// Moving blades vibrate (0.15 m/s² here): without it, gliding at constant speed and standing
 /// still look the same to an IMU.
-std::vector<truth> glide(const fusion::track& track, double seconds, double dt = 0.01) {
+std::vector<truth> glide(const fusion::track& track, double seconds, double dt = 0.01, double lateral = lateral_m) {
   std::vector<truth> out;
   std::mt19937 rng(3);
   std::normal_distribution<double> vib(0, 0.15);
@@ -35,17 +37,15 @@ std::vector<truth> glide(const fusion::track& track, double seconds, double dt =
   for (int k = 0; k * dt <= seconds; ++k) {
     const double t = k * dt;
     const double a_along = t > 3.0 && v < 12.0 ? 3.0 : 0.0;
-    const auto p = track.at(s, lateral_m);
     const bool curve = track.segment_at(s).curve;
-    const double yaw_rate = curve ? v / (R + lateral_m) : 0.0;
+    const double yaw_rate = curve ? v / (R + lateral) : 0.0;
     const double a_cross = v * yaw_rate;  // toward the centre, i.e. to the left
     // Specific force in the phone (= body: x forward, y left, z up) frame: a − g_world.
     const double shake = v > 0.5 ? 1.0 : 0.05;
     out.push_back({static_cast<std::int64_t>(std::llround(t * 1e6)), s, v,
                    {a_along + shake * vib(rng), a_cross + shake * vib(rng), g + shake * vib(rng)}, {0, 0, yaw_rate}});
-    (void)p;
     v = std::min(12.0, v + a_along * dt);
-    s += v * (curve ? R / (R + lateral_m) : 1.0) * dt;
+    s += v * (curve ? R / (R + lateral) : 1.0) * dt;
   }
   return out;
 }
@@ -152,4 +152,37 @@ TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in 
   CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.4));
   CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
   CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 1.0));
+}
+
+TEST_CASE("EKF: a phone that joins far from the last loop takes the station from the curve's start or end in the gyro", "[fusion][ekf]") {
+  // GIVEN the glider in the outer lane (4.4 m out: the loops filter runs 14 % ahead through a
+  // curve) with the loops after 56 m dead, so the loops are metres off and unsure in the curve;
+  // the phone streams from 9 s (the curve's start at 14 s is seen) or from 16 s (in the curve:
+  // only its end at 22 s is seen)
+  const double join_s = GENERATE(9.0, 16.0);
+  INFO("phone from " << join_s << " s");
+  const double outer_m = 4.4;
+  const fusion::track t(rink);
+  const auto tr = glide(t, 26.0, 0.01, outer_m);
+  core::skater_pipeline p(t, std::nullopt);
+  std::vector<std::pair<std::int64_t, double>> pending;
+  for (double loop : {0.79, 56.0}) pending.emplace_back(crossing_us(tr, loop), loop);
+  std::optional<double> start_station_error_m;
+  for (const auto& x : tr) {
+    if (x.t_us >= static_cast<std::int64_t>(join_s * 1e6)) p.add_imu(x.t_us, x.f, x.w);
+    for (auto& [at, loop] : pending)
+      if (at >= 0 && at <= x.t_us) {
+        p.add_passing(at, loop, 0.2);
+        at = -1;
+      }
+    if (p.imu_active() && !start_station_error_m)
+      start_station_error_m = t.circular_diff(t.wrap(p.state_at(x.t_us).station_m), t.wrap(x.s));
+  }
+  // THEN the EKF started (no loop could have placed it) where the skater was, and follows
+  REQUIRE(start_station_error_m);
+  CHECK_THAT(*start_station_error_m, WithinAbs(0.0, 2.0));  // the loops alone: 6 m
+  const auto st = p.state_at(tr.back().t_us);
+  CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.4));
+  CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
+  CHECK_THAT(st.lateral_m, WithinAbs(outer_m, 1.0));
 }

@@ -107,8 +107,13 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   // (outward is right of the skating direction). A yaw error δθ_z turns δ by the same angle.
   // The body's yaw sways with the strokes: the heading is smoothed over about a stroke.
   double lateral_rate = 0;
-  const bool heading_drives_lateral = travel_axis_known() && v_ > 3.0 && !seg.curve;
   if (travel_axis_known()) heading_deviation_lp_ += (heading_deviation_rad(R, t_hat, n_hat) - heading_deviation_lp_) * std::min(1.0, dt / 0.5);
+  // Only a heading clearly off the tangent moves the skater (a lane change is 4–8°): below
+  // twice the yaw's own uncertainty it is the yaw error, and over a 22 s straight at 5 m/s
+  // 1.5° of it would carry the lateral 3 m (the pushed box); the lane is held instead.
+  const double significant_rad = std::max(0.02, 2.0 * sigma(TH + 2));
+  const bool heading_drives_lateral =
+      travel_axis_known() && v_ > 3.0 && !seg.curve && std::abs(heading_deviation_lp_) > significant_rad;
   if (heading_drives_lateral) {
     const double delta = heading_deviation_lp_;
     lateral_rate = -v_ * std::sin(delta);
@@ -129,7 +134,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   P_(S, S) += params_.station_walk * params_.station_walk * T;
   P_(V, V) += (params_.acc_noise_density * params_.acc_noise_density + params_.speed_model_noise * params_.speed_model_noise) * T;
   if (coast > 0) P_(V, V) += 0.5 * coast * coast;  // no accelerometer over the gap
-  const double lateral_walk = heading_drives_lateral ? params_.lateral_walk_heading : params_.lateral_walk;
+  const double lateral_walk = travel_axis_known() && !seg.curve ? params_.lateral_walk_heading : params_.lateral_walk;
   P_(L, L) += lateral_walk * lateral_walk * T;
   for (int i = 0; i < 3; ++i) {
     P_(TH + i, TH + i) += params_.gyro_noise_density * params_.gyro_noise_density * T;

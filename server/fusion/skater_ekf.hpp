@@ -29,8 +29,8 @@ struct ekf_params {
   double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
   double gyro_bias_walk = 5e-5;        ///< rad/s/√s (MEMS bias instability at a steady temperature)
   double acc_bias_walk = 1e-3;         ///< m/s²/√s
-  double lateral_walk = 0.35;          ///< m/√s: lane changes on the crossing straight …
-  double lateral_walk_heading = 0.08;  ///< … once the heading drives the lateral offset
+  double lateral_walk = 0.35;          ///< m/√s: lane changes, in curves and until the heading is known …
+  double lateral_walk_heading = 0.08;  ///< … on straights once it is (it moves the skater across)
   double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model
   double gate_sigma = 5.0;             ///< passing innovation gate, in σ …
   double gate_min_m = 3.0;             ///< … but never closer than this

@@ -80,6 +80,13 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
         if (!turn->entry) last_entry_us_ = std::exchange(curve_entry_us_, std::nullopt);
       }
       if (!turning_) curve_entry_us_.reset();
+      // In a curve the station rate is the turn rate times the line's radius, whatever the
+      // lane; the loops filter's rate comes from the last segments (14 % fast in the outer
+      // lane's curves). The difference is added to the loops' station until the next passing.
+      if (turning_.value_or(false) && loops_.initialized() && last_tick_us_)
+        gyro_station_steps_.push_back({t_us, (turn_rate_rad_s_ * track_->line_radius_m() - loops_.speed_mps()) *
+                                                 std::min(0.5, seconds(t_us - *last_tick_us_))});
+      last_tick_us_ = t_us;
       try_init(t_us);
     }
   }
@@ -400,6 +407,7 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
 
 void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
   ekf_.init(st);
+  gyro_station_steps_.clear();
   path_offset_m_ = st.s_m;
   gated_in_row_ = 0;
   const std::uint64_t seq = seq_ - 1;
@@ -555,6 +563,7 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
   const bool loops_used = loops_too_old ? false : loops_insert(in);
   last_passing_us_ = std::max(last_passing_us_.value_or(t_us), t_us);
   if (!latest_passing_ || t_us > latest_passing_->t_us) latest_passing_ = in;
+  while (!gyro_station_steps_.empty() && gyro_station_steps_.front().first <= latest_passing_->t_us) gyro_station_steps_.pop_front();
 
   if (!ekf_.initialized()) {
     if (loops_too_old) return passing_result::too_old;
@@ -615,6 +624,7 @@ std::optional<skater_pipeline::turn_event> skater_pipeline::detect_turn(std::uin
   const double lean_cos = gravity_mps2 / std::hypot(gravity_mps2, v * curve_rate);
   const double mean = with_ekf ? sum / static_cast<double>(n)
                                : w_device.dot(f_device.normalized()) / static_cast<double>(n) / lean_cos;
+  turn_rate_rad_s_ = mean;
   const double ratio = mean / curve_rate;
   const bool was = turning_.value_or(ratio > 0.5);
   const bool now = was ? ratio > 0.4 : ratio > 0.6;
@@ -677,7 +687,10 @@ skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   f.predict_to(t_us);
   skater_state st;
   st.t_us = std::max(t_us, f.time_us());
-  st.station_m = st.path_m = f.distance_m();
+  double gyro_m = 0;  // a phone before its EKF starts: the curves' station rate from the gyro
+  for (const auto& [at_us, m] : gyro_station_steps_)
+    if (!latest_passing_ || at_us > latest_passing_->t_us) gyro_m += m;
+  st.station_m = st.path_m = f.distance_m() + gyro_m;
   st.speed_mps = f.speed_mps();
   st.sigma_pos_m = f.sigma_pos_m();
   st.sigma_speed_mps = f.sigma_speed_mps();

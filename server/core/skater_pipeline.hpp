@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <deque>
 #include <optional>
+#include <utility>
 
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
@@ -149,6 +150,10 @@ class skater_pipeline {
   std::optional<double> prev_turn_ratio_;
   // Before the EKF: the current curve's start, if seen; the last curve's end and its start.
   std::optional<std::int64_t> curve_entry_us_, curve_exit_us_, last_entry_us_;
+  double turn_rate_rad_s_ = 0;                  ///< the turn detector's last mean rate
+  std::optional<std::int64_t> last_tick_us_;    ///< its last 10 Hz tick
+  /// Before the EKF: (time, metres) the gyro's station rate in curves adds to the loops'.
+  std::deque<std::pair<std::int64_t, double>> gyro_station_steps_;
 };
 
 }  // namespace rinknav::core

@@ -186,3 +186,34 @@ TEST_CASE("EKF: a phone that joins far from the last loop takes the station from
   CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
   CHECK_THAT(st.lateral_m, WithinAbs(outer_m, 1.0));
 }
+
+TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops the station rate of the turn", "[fusion][ekf]") {
+  // GIVEN the glider in the outer lane with the loops after 100.79 m dead (the last one on the
+  // straight at full speed), and the phone streaming from 16 s, in the middle of the curve (its
+  // start unseen: the EKF waits for the curve's end)
+  const double outer_m = 4.4;
+  const fusion::track t(rink);
+  const auto tr = glide(t, 22.0, 0.01, outer_m);
+  core::skater_pipeline with_phone(t, std::nullopt), loops_only(t, std::nullopt);
+  std::vector<std::pair<std::int64_t, double>> pending;
+  for (double loop : {0.79, 56.0, 100.79}) pending.emplace_back(crossing_us(tr, loop), loop);
+  for (const auto& x : tr) {
+    if (x.t_us >= 16'000'000) with_phone.add_imu(x.t_us, x.f, x.w);
+    for (auto& [at, loop] : pending)
+      if (at >= 0 && at <= x.t_us) {
+        with_phone.add_passing(at, loop, 0.2);
+        loops_only.add_passing(at, loop, 0.2);
+        at = -1;
+      }
+  }
+  // WHEN both are asked at 22 s, still in the curve (8 s of it, 14 % too fast for the loops)
+  const auto& last = tr.back();
+  REQUIRE(t.segment_at(last.s).curve);
+  REQUIRE_FALSE(with_phone.imu_active());
+  const double loops_error = t.circular_diff(t.wrap(loops_only.state_at(last.t_us).station_m), t.wrap(last.s));
+  const double phone_error = t.circular_diff(t.wrap(with_phone.state_at(last.t_us).station_m), t.wrap(last.s));
+  INFO("station error: loops alone " << loops_error << " m, with the phone " << phone_error << " m");
+  // THEN the loops alone are metres ahead, and the turn rate took back what it saw (6 s of it)
+  CHECK(loops_error > 6.0);
+  CHECK(std::abs(phone_error) < loops_error - 4.0);
+}

@@ -44,11 +44,18 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 
 # Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
+# Measured at the time of writing (quick runs): training 1.24 m / 2.63 m / 0.39 m/s / 0.77 %,
+# race 0.98 / 1.94 / 0.32 / 0.65, joining phone 1.39 / 3.35 / 0.40 / 0.62.
 add_test(NAME "bench: accuracy regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 2.0,4.0,0.7,1.2)
-# The race pattern: lane changes on the crossing straight (followed from the heading).
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
+# The race pattern: lane changes on the crossing straight, followed from the heading (with the
+# heading-driven lane off: 2.09 m, p95 4.40 m).
 add_test(NAME "bench: race accuracy regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 2.6,4.0,0.8,1.2)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 1.6,3.0,0.6,1.2)
+# A phone that joins a moving skater, placed by the curve's start or end in the gyro (without
+# that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
+add_test(NAME "bench: joining phone accuracy regression (loose bounds)"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 2.2,5.0,0.7,1.2)
 
 rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

@@ -87,6 +87,9 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
         gyro_station_steps_.push_back({t_us, (turn_rate_rad_s_ * track_->line_radius_m() - loops_.speed_mps()) *
                                                  std::min(0.5, seconds(t_us - *last_tick_us_))});
       last_tick_us_ = t_us;
+      // Without a passing for a minute the loops' station says little anyway: the steps are
+      // bounded (state_at sums them).
+      while (!gyro_station_steps_.empty() && gyro_station_steps_.front().first < t_us - 60'000'000) gyro_station_steps_.pop_front();
       try_init(t_us);
     }
   }

@@ -1,7 +1,14 @@
 #include "server/core/hub.hpp"
 
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <utility>
+
+#include "clients/sim/arena.hpp"
+#include "server/fusion/track.hpp"
 
 using namespace rinknav;
 
@@ -39,4 +46,70 @@ TEST_CASE("Hub: a flood of senders cannot grow memory without bound", "[server][
   CHECK(h.metrics_text().find("rinknav_unknown_devices 0") != std::string::npos);
   h.on_udp(t + 63'500'000, "udp:10.9.1.1", bytes(csv + "2,0,0,0,ada\n"));
   CHECK(h.metrics_text().find("rinknav_imu_samples_dropped_total{reason=\"incomplete\"} 1") != std::string::npos);
+}
+
+TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, each mark once", "[server][hub][splits]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the Sørmarka config and the simulated arena: one training skater with a phone in an
+  // armband, its decoders answering GET_TIME, fed to the hub in simulated time for 100 s
+  std::string err;
+  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  REQUIRE(cfg);
+  sim::scenario sc;
+  sc.duration_s = 100;
+  sc.skaters = {{"s2", sim::pattern::training, sim::mounting::armband, 11.6, 1.7, 3.0, 0.2, true, 0}};
+  const std::int64_t start_us = 1'765'650'000'000'000;
+  sim::arena arena(*cfg, sc, start_us);
+  struct split_capture final : core::outputs {
+    std::vector<nlohmann::json> fused_splits;
+    std::vector<std::string> asked;  ///< decoders sent a request (GET_TIME at connect)
+    void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+      auto j = nlohmann::json::parse(*json);
+      if (kind == core::message_kind::split && j["source"] == "fused") fused_splits.push_back(j);
+    }
+    void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
+  } out;
+  core::hub h(*cfg, out, nullptr, true);
+  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
+  std::vector<sim::event> events;
+  std::vector<sim::truth_sample> truth;
+  for (std::int64_t t = start_us; t <= start_us + 100'000'000; t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, &truth);
+    for (const auto& e : events)
+      if (e.type == sim::event::kind::udp)
+        h.on_udp(e.deliver_us, "udp:127.0.0.1:40000", e.bytes);
+      else
+        h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+    for (const auto& source : std::exchange(out.asked, {}))  // any request: answer the time
+      for (std::size_t di = 0; di < cfg->decoders.size(); ++di)
+        if (source == "decoder:" + cfg->decoders[di].id) h.on_tcp_data(t, source, arena.get_time_reply(di, t));
+    h.advance_to(t);
+  }
+  // WHEN each split's crossing time is compared with the truth's crossing of that mark
+  const fusion::track track(cfg->rink);
+  const auto truth_crossing_s = [&](double mark_m, double near_s) {
+    double best = 1e18;
+    for (std::size_t i = 1; i < truth.size(); ++i) {
+      const double a = track.circular_diff(truth[i - 1].station_m, mark_m), b = track.circular_diff(truth[i].station_m, mark_m);
+      const double t_s = static_cast<double>(truth[i].t_us) / 1e6;
+      if (a < 0 && b >= 0 && b - a < 5 && std::abs(t_s - near_s) < std::abs(best - near_s)) best = t_s;
+    }
+    return best;
+  };
+  // THEN about one split per 100 m skated arrived (about 1000 m after the EKF starts), in
+  // order, no mark twice, each within 0.3 s of the truth and its split time within 0.4 s
+  REQUIRE(out.fused_splits.size() >= 7);
+  double prev_t = 0, prev_truth_s = 0;
+  for (const auto& s : out.fused_splits) {
+    const double t = s["t"], mark = std::stod(s["loop"].get<std::string>()), from = std::stod(s["from_loop"].get<std::string>());
+    INFO("split " << s.dump());
+    CHECK(t > prev_t);
+    CHECK(std::fmod(from + 100.0, 400.0) == mark);  // the previous 100 m mark of the lap
+    const double truth_s = truth_crossing_s(mark, t);
+    CHECK(std::abs(t - truth_s) < 0.3);
+    if (prev_truth_s > 0) CHECK(std::abs(s["split_time"].get<double>() - (truth_s - prev_truth_s)) < 0.4);
+    prev_t = t;
+    prev_truth_s = truth_s;
+  }
 }

@@ -58,7 +58,7 @@ double skater_ekf::station_back(double path_m) const noexcept {
   double station = s_;
   for (int i = 0; i < 8 && path_m > 1e-9; ++i) {
     const auto seg = track_->segment_at(station);
-    const double k = seg.curve ? track_->line_radius_m() / (track_->line_radius_m() + l_) : 1.0;
+    const double k = station_factor(seg.curve);
     const double room_m = track_->wrap(station) - seg.start_m;  // station back to the segment's start
     if (path_m * k <= room_m) return station - path_m * k;
     station -= room_m + 1e-6;
@@ -67,10 +67,11 @@ double skater_ekf::station_back(double path_m) const noexcept {
   return station;
 }
 
-double skater_ekf::station_factor() const noexcept {
-  if (!track_->segment_at(s_).curve) return 1.0;
+double skater_ekf::station_factor() const noexcept { return station_factor(track_->segment_at(s_).curve); }
+
+double skater_ekf::station_factor(bool curve) const noexcept {
   const double r = track_->line_radius_m();
-  return r / (r + l_);
+  return curve ? r / (r + l_) : 1.0;
 }
 
 void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s) {

@@ -117,7 +117,8 @@ class skater_ekf {
   static Eigen::Vector3d gravity() { return {0, 0, -9.80665}; }
 
  private:
-  double station_factor() const noexcept;  ///< R/(R+l) in curves, 1 on straights
+  double station_factor() const noexcept;  ///< here: R/(R+l) in curves, 1 on straights
+  double station_factor(bool curve) const noexcept;
   /// The station path_m back along the skater's path from the current one (lateral held).
   double station_back(double path_m) const noexcept;
   /// Scalar update with innovation y, Jacobian row h and variance r; with gate_sigma > 0 an

@@ -27,6 +27,9 @@ namespace {
 constexpr std::size_t queue_soft_cap = 256;      ///< estimates beyond this replace older ones
 constexpr std::size_t queue_hard_cap = 4096;     ///< events beyond this: the client is gone
 constexpr auto stall_limit = std::chrono::seconds(10);
+/// Kernel send buffer per dashboard: seconds of a full arena's estimates. Linux would grow it
+/// to 4 MB for a client that stopped reading, minutes of data before the stall is noticed.
+constexpr int ws_send_buffer_bytes = 128 * 1024;
 
 std::string_view mime_type(std::string_view path) {
   auto ext = path.substr(std::min(path.size(), path.rfind('.') == std::string_view::npos ? path.size() : path.rfind('.')));
@@ -109,6 +112,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     auto self = shared_from_this();
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
     beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().set_option(asio::socket_base::send_buffer_size(ws_send_buffer_bytes), ec);
     co_await ws_.async_accept(req, asio::redirect_error(use_awaitable, ec));
     if (ec) co_return;
     server_->joined(self);

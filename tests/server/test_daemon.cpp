@@ -202,6 +202,47 @@ TEST_CASE("rinknavd: junk is counted, a slow subscriber does not slow others", "
   CHECK(metrics.find("rinknav_websocket_clients 2") != std::string::npos);
 }
 
+TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the others keep theirs", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  // GIVEN a client with a 2 KB receive buffer that subscribes to everything and never reads
+  // (a tablet gone to sleep), and a normal client
+  asio::io_context ioc;
+  boost::beast::websocket::stream<tcp::socket> asleep(ioc);
+  asleep.next_layer().open(tcp::v4());
+  asleep.next_layer().set_option(asio::socket_base::receive_buffer_size(2048));
+  asleep.next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
+  asleep.handshake("127.0.0.1", "/ws");
+  asleep.write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
+  ws_client awake(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":10})");
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us());
+  const auto clients = [&](int n) {
+    return http_get(d.http_port(), "/metrics").second.find("rinknav_websocket_clients " + std::to_string(n) + "\n") != std::string::npos;
+  };
+  REQUIRE(wait_until([&] { return clients(2); }, 5s));
+  // WHEN a phone streams at 300 Hz (its estimates, 90 kB/s, fill the sleeping client's
+  // buffers within two seconds) until the server gives up on that client, for at most 25 s
+  const auto start_us = utc_now_us();
+  std::int64_t closed_after_us = -1;
+  for (int k = 0; k < 2500 && closed_after_us < 0; ++k) {
+    for (int i = 0; i < 3; ++i) send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + (3 * k + i) / 300.0, 0.3));
+    wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 10'000; }, 50ms);
+    if (k % 50 == 49 && clients(1)) closed_after_us = utc_now_us() - start_us;
+  }
+  // THEN it was closed, not before it had been stalled for 10 s, and the log says why; the
+  // other client still receives estimates
+  REQUIRE(closed_after_us > 0);
+  CHECK(closed_after_us >= 10'000'000);
+  CHECK(d.log().find("stalled") != std::string::npos);
+  const auto before = awake.count(is_type("estimate"));
+  for (int k = 0; k < 100; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", 100.0 + k * 0.01, 0.3));
+    wait_until([&] { return utc_now_us() >= start_us + closed_after_us + (k + 1) * 10'000; }, 50ms);
+  }
+  CHECK(wait_until([&] { return awake.count(is_type("estimate")) > before; }, 3s));
+}
+
 TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][daemon]") {
   fake_decoder dec(0, 786640);
   daemon_process d(base_config(dec.port()));

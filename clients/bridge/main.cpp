@@ -13,6 +13,7 @@
 #include <boost/asio.hpp>
 
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <deque>
 #include <filesystem>
@@ -41,39 +42,46 @@ std::int64_t utc_now_us() {
 
 /// Passings kept for the server: in memory and, with --spool, appended to
 /// DIR/passings.spool in the daemon's recording format (core::recorder: receive time, kind
-/// p3|ammc, source, hex bytes) so that a bridge restart delivers them too.
+/// p3|ammc, source, hex bytes) so that a bridge restart delivers them too. A spool file
+/// whose first passing is a day old is renamed DIR/passings-YYYYmmdd-HHMMSS.spool (kept for
+/// the record, never read again) and a new one starts with the last hour's passings.
 class spool {
  public:
   struct item {
     std::int64_t t_us;
     std::vector<std::uint8_t> bytes;  ///< wire bytes as sent to the server
+    std::string kind, source;
   };
   static constexpr std::size_t max_items = 200'000;
-  explicit spool(std::optional<std::filesystem::path> dir) {
+  static constexpr std::int64_t replay_us = 3'600'000'000LL;  ///< offered again after a restart
+  static constexpr std::int64_t rotate_us = 24 * replay_us;    ///< a spool file's span
+  explicit spool(std::optional<std::filesystem::path> dir) : dir_(std::move(dir)) {
     unsent_from_us_ = utc_now_us();
-    if (!dir) return;
-    std::filesystem::create_directories(*dir);
-    const std::string path = (*dir / "passings.spool").string();
+    if (!dir_) return;
+    std::filesystem::create_directories(*dir_);
     std::size_t bad = 0;
-    core::read_session(path, [&](const core::recorded_event& e) {
-      items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end())});
+    core::read_session(path(), [&](const core::recorded_event& e) {
+      items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end()), e.ev, e.src});
       if (items_.size() > max_items) items_.pop_front();
     }, bad);
-    if (bad) spdlog::warn("spool: {} unreadable lines in {} skipped", bad, path);
+    if (bad) spdlog::warn("spool: {} unreadable lines in {} skipped", bad, path());
     // After a bridge restart the last hour is offered again (the server drops what it has);
     // older spooled passings stay on disk for the record but are not replayed live.
     const std::int64_t now = utc_now_us();
-    unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - 3'600'000'000LL);
-    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path);
-    file_.emplace(path);
+    unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - replay_us);
+    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path());
+    file_started_us_ = items_.empty() ? now : items_.front().t_us;
+    if (now - file_started_us_ > rotate_us) rotate(now);
+    if (!file_) file_.emplace(path());
   }
   void add(std::vector<std::uint8_t> bytes, std::string_view kind, std::string_view source) {
     const std::int64_t t = utc_now_us();
+    if (file_ && t - file_started_us_ > rotate_us) rotate(t);
     if (file_) {
       file_->append(t, kind, source, bytes);
       file_->flush();  // on disk before it is sent: a crash of the bridge loses nothing either
     }
-    items_.push_back({t, std::move(bytes)});
+    items_.push_back({t, std::move(bytes), std::string(kind), std::string(source)});
     while (items_.size() > max_items) items_.pop_front();
   }
   /// Passings received since t (what a server that went away at t + 10 s may have missed).
@@ -86,7 +94,32 @@ class spool {
   std::int64_t unsent_from_us_ = 0;  ///< the first passing the server has not surely seen
 
  private:
+  std::string path() const { return (*dir_ / "passings.spool").string(); }
+  /// The current file is renamed for the record; the new one starts with the last hour.
+  void rotate(std::int64_t now_us) {
+    file_.reset();
+    const std::time_t secs = static_cast<std::time_t>(now_us / 1'000'000);
+    std::tm tm{};
+    gmtime_r(&secs, &tm);
+    char name[64];
+    std::strftime(name, sizeof name, "passings-%Y%m%d-%H%M%S.spool", &tm);
+    std::error_code ec;
+    std::filesystem::rename(path(), *dir_ / name, ec);
+    if (ec) spdlog::warn("spool: cannot rename {} to {}: {}", path(), name, ec.message());
+    else spdlog::info("spool: {} kept as {}, a new spool begins", path(), name);
+    file_.emplace(path());
+    file_started_us_ = now_us;
+    for (const auto& i : items_)
+      if (i.t_us >= now_us - replay_us) {
+        if (file_started_us_ == now_us) file_started_us_ = i.t_us;
+        file_->append(i.t_us, i.kind, i.source, i.bytes);
+      }
+    file_->flush();
+  }
+
+  std::optional<std::filesystem::path> dir_;
   std::optional<core::recorder> file_;
+  std::int64_t file_started_us_ = 0;  ///< the first passing in the current file
   std::deque<item> items_;
 };
 

@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <csignal>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <spawn.h>
@@ -90,6 +91,46 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   int lines = 0;
   while (std::getline(spool, line)) lines += line.find(R"("ev":"p3")") != std::string::npos && line.find(R"("hex":"8e)") != std::string::npos;
   CHECK(lines == 4);
+  std::filesystem::remove_all(spool_dir);
+}
+
+TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one starts with the last hour", "[bridge]") {
+  // GIVEN a spool left by a bridge that ran for more than a day: passings from 25 h, 2 h and
+  // 10 min ago
+  const auto spool_dir = std::filesystem::temp_directory_path() / ("rinknav-bridge-rotate-" + std::to_string(utc_now_us()));
+  std::filesystem::create_directories(spool_dir);
+  const std::int64_t now_us = utc_now_us(), hour_us = 3'600'000'000LL;
+  const std::int64_t recent_us = now_us - 600'000'000LL;
+  {
+    std::ofstream old(spool_dir / "passings.spool");
+    for (const std::int64_t t : {now_us - 25 * hour_us, now_us - 2 * hour_us, recent_us})
+      old << R"({"t_us":)" << t << R"(,"ev":"p3","src":"decoder:d1","hex":"8e0211"})" << "\n";
+  }
+  // WHEN the bridge starts on it (no server, no decoder reachable)
+  {
+    child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(free_tcp_port()),
+                  "--decoder", "d1=127.0.0.1:" + std::to_string(free_tcp_port()), "--spool", spool_dir.string()});
+    REQUIRE(wait_until([&] {
+      for (const auto& f : std::filesystem::directory_iterator(spool_dir))
+        if (f.path().filename().string().rfind("passings-", 0) == 0) return true;
+      return false;
+    }, 10s));
+  }
+  // THEN the old file is kept whole under a dated name, and the new spool holds only the
+  // passing of the last hour (what a restart offers the server)
+  const auto lines_of = [](const std::filesystem::path& f) {
+    std::ifstream in(f);
+    std::vector<std::string> out;
+    for (std::string line; std::getline(in, line);) out.push_back(line);
+    return out;
+  };
+  std::vector<std::string> kept;
+  for (const auto& f : std::filesystem::directory_iterator(spool_dir))
+    if (f.path().filename().string().rfind("passings-", 0) == 0) kept = lines_of(f.path());
+  CHECK(kept.size() == 3);
+  const auto fresh = lines_of(spool_dir / "passings.spool");
+  REQUIRE(fresh.size() == 1);
+  CHECK(fresh[0].find(R"("t_us":)" + std::to_string(recent_us)) != std::string::npos);
   std::filesystem::remove_all(spool_dir);
 }
 

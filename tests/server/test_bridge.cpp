@@ -171,8 +171,15 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(status >= 1);
   CHECK(s1 == 2);
   CHECK(s2 == 0);
-  // AND in table mode (not a terminal: plain lines) the skater is listed by name
+  // AND in table mode (not a terminal: plain lines) the skater is listed by name, and the
+  // estimates that follow Bo's passing fill the row (their source, from the loops)
+  std::thread bo_passing([&] {
+    std::this_thread::sleep_for(700ms);
+    dec.send_passing(4, 99, dec.rtc_now_us());
+  });
   run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out, err);
+  bo_passing.join();
   CHECK(out.find("Bo lap=0") != std::string::npos);
+  CHECK(out.find("source=loops") != std::string::npos);
   CHECK(out.find("Ada") == std::string::npos);
 }

@@ -105,10 +105,13 @@ class spool {
     std::strftime(name, sizeof name, "passings-%Y%m%d-%H%M%S.spool", &tm);
     std::error_code ec;
     std::filesystem::rename(path(), *dir_ / name, ec);
-    if (ec) spdlog::warn("spool: cannot rename {} to {}: {}", path(), name, ec.message());
-    else spdlog::info("spool: {} kept as {}, a new spool begins", path(), name);
     file_.emplace(path());
     file_started_us_ = now_us;
+    if (ec) {  // it keeps growing, but nothing is written twice
+      spdlog::warn("spool: cannot rename {} to {}: {}", path(), name, ec.message());
+      return;
+    }
+    spdlog::info("spool: {} kept as {}, a new spool begins", path(), name);
     for (const auto& i : items_)
       if (i.t_us >= now_us - replay_us) {
         if (file_started_us_ == now_us) file_started_us_ = i.t_us;

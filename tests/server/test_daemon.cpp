@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <fstream>
+#include <memory>
 #include <set>
 #include <sstream>
 
@@ -41,6 +42,19 @@ std::string sensorlog_record(const std::string& device, double t_sensor, double 
                 R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"%.5f"})",
                 device.c_str(), t_sensor, t_sensor, wz);
   return buf;
+}
+
+/// A dashboard that subscribes to everything and then never reads (a tablet gone to sleep),
+/// with its receive buffer set before it connects if asked.
+std::unique_ptr<boost::beast::websocket::stream<tcp::socket>> silent_subscriber(asio::io_context& ioc, int http_port,
+                                                                                 int receive_buffer_bytes = 0) {
+  auto ws = std::make_unique<boost::beast::websocket::stream<tcp::socket>>(ioc);
+  ws->next_layer().open(tcp::v4());
+  if (receive_buffer_bytes > 0) ws->next_layer().set_option(asio::socket_base::receive_buffer_size(receive_buffer_bytes));
+  ws->next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(http_port)));
+  ws->handshake("127.0.0.1", "/ws");
+  ws->write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
+  return ws;
 }
 
 auto is_type(const char* t) {
@@ -176,10 +190,7 @@ TEST_CASE("rinknavd: junk is counted, a slow subscriber does not slow others", "
   daemon_process d(base_config(dec.port()));
   // GIVEN a client that connects and never reads, and a normal client at 50 Hz
   asio::io_context ioc;
-  boost::beast::websocket::stream<tcp::socket> slow(ioc);
-  slow.next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
-  slow.handshake("127.0.0.1", "/ws");
-  slow.write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
+  const auto slow = silent_subscriber(ioc, d.http_port());
   ws_client fast(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":50})");
   REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
   dec.send_passing(1, ada_transponder, dec.rtc_now_us());
@@ -208,12 +219,7 @@ TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the ot
   // GIVEN a client with a 2 KB receive buffer that subscribes to everything and never reads
   // (a tablet gone to sleep), and a normal client
   asio::io_context ioc;
-  boost::beast::websocket::stream<tcp::socket> asleep(ioc);
-  asleep.next_layer().open(tcp::v4());
-  asleep.next_layer().set_option(asio::socket_base::receive_buffer_size(2048));
-  asleep.next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
-  asleep.handshake("127.0.0.1", "/ws");
-  asleep.write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
+  const auto asleep = silent_subscriber(ioc, d.http_port(), 2048);
   ws_client awake(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":10})");
   REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
   dec.send_passing(1, ada_transponder, dec.rtc_now_us());

@@ -84,12 +84,11 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
       // lane; the loops filter's rate comes from the last segments (14 % fast in the outer
       // lane's curves). The difference is added to the loops' station until the next passing.
       if (turning_.value_or(false) && loops_.initialized() && last_tick_us_)
-        gyro_station_steps_.push_back({t_us, (turn_rate_rad_s_ * track_->line_radius_m() - loops_.speed_mps()) *
-                                                 std::min(0.5, seconds(t_us - *last_tick_us_))});
+        add_gyro_station_step(t_us, (turn_rate_rad_s_ * track_->line_radius_m() - loops_.speed_mps()) *
+                                        std::min(0.5, seconds(t_us - *last_tick_us_)));
       last_tick_us_ = t_us;
-      // Without a passing for a minute the loops' station says little anyway: the steps are
-      // bounded (state_at sums them).
-      while (!gyro_station_steps_.empty() && gyro_station_steps_.front().first < t_us - 60'000'000) gyro_station_steps_.pop_front();
+      // Without a passing for a minute the loops' station says little anyway: the steps are bounded.
+      drop_gyro_station_steps(t_us - 60'000'000);
       try_init(t_us);
     }
   }
@@ -408,9 +407,23 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   start_ekf(st);
 }
 
+void skater_pipeline::add_gyro_station_step(std::int64_t t_us, double m) {
+  gyro_station_steps_.push_back({t_us, m});
+  gyro_station_m_ += m;
+}
+
+void skater_pipeline::drop_gyro_station_steps(std::int64_t before_us) {
+  while (!gyro_station_steps_.empty() && gyro_station_steps_.front().first < before_us) {
+    gyro_station_m_ -= gyro_station_steps_.front().second;
+    gyro_station_steps_.pop_front();
+  }
+  if (gyro_station_steps_.empty()) gyro_station_m_ = 0;  // no rounding left over
+}
+
 void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
   ekf_.init(st);
   gyro_station_steps_.clear();
+  gyro_station_m_ = 0;
   path_offset_m_ = st.s_m;
   gated_in_row_ = 0;
   const std::uint64_t seq = seq_ - 1;
@@ -566,7 +579,7 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
   const bool loops_used = loops_too_old ? false : loops_insert(in);
   last_passing_us_ = std::max(last_passing_us_.value_or(t_us), t_us);
   if (!latest_passing_ || t_us > latest_passing_->t_us) latest_passing_ = in;
-  while (!gyro_station_steps_.empty() && gyro_station_steps_.front().first <= latest_passing_->t_us) gyro_station_steps_.pop_front();
+  drop_gyro_station_steps(latest_passing_->t_us + 1);  // the loops have the skater from here
 
   if (!ekf_.initialized()) {
     if (loops_too_old) return passing_result::too_old;
@@ -690,10 +703,8 @@ skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   f.predict_to(t_us);
   skater_state st;
   st.t_us = std::max(t_us, f.time_us());
-  double gyro_m = 0;  // a phone before its EKF starts: the curves' station rate from the gyro
-  for (const auto& [at_us, m] : gyro_station_steps_)
-    if (!latest_passing_ || at_us > latest_passing_->t_us) gyro_m += m;
-  st.station_m = st.path_m = f.distance_m() + gyro_m;
+  // A phone before its EKF starts: the curves' station rate from the gyro since the last passing.
+  st.station_m = st.path_m = f.distance_m() + gyro_station_m_;
   st.speed_mps = f.speed_mps();
   st.sigma_pos_m = f.sigma_pos_m();
   st.sigma_speed_mps = f.sigma_speed_mps();

@@ -152,8 +152,12 @@ class skater_pipeline {
   std::optional<std::int64_t> curve_entry_us_, curve_exit_us_, last_entry_us_;
   double turn_rate_rad_s_ = 0;                  ///< the turn detector's last mean rate
   std::optional<std::int64_t> last_tick_us_;    ///< its last 10 Hz tick
-  /// Before the EKF: (time, metres) the gyro's station rate in curves adds to the loops'.
+  /// Before the EKF: (time, metres) the gyro's station rate in curves adds to the loops',
+  /// all after the latest passing, and their sum.
   std::deque<std::pair<std::int64_t, double>> gyro_station_steps_;
+  double gyro_station_m_ = 0;
+  void add_gyro_station_step(std::int64_t t_us, double m);
+  void drop_gyro_station_steps(std::int64_t before_us);
 };
 
 }  // namespace rinknav::core

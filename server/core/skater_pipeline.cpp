@@ -12,6 +12,9 @@ constexpr std::int64_t still_us = 1'000'000;  ///< still for a second: at rest
 constexpr int fix_every = 10;            ///< stroke-cycle fixes and snapshots at 10 Hz
 constexpr std::int64_t push_us = 1'000'000;   ///< the first second of a start gives the forward direction
 constexpr double default_cycle_s = 1.5;  ///< before a stroke rate is known
+/// Gyro bias uncertainty, rad/s: from a still second, or a phone's spread (within ±0.5 °/s,
+/// so σ 0.29 °/s; twice that let a joining phone's tilt wander 0.6 °/s on the first straight).
+constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
 
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
@@ -276,7 +279,7 @@ void skater_pipeline::try_init(std::int64_t t_us) {
   st.sigma_yaw_rad = 0.1;
   st.sigma_tilt_rad = 0.03;  // levelled at rest before the start
   st.gyro_bias = gyro_bias_;
-  st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
+  st.sigma_gyro_bias = gyro_bias_from_rest_ ? gyro_bias_sigma_rest : gyro_bias_sigma_phone;
   start_ekf(st);
 }
 
@@ -403,7 +406,7 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   st.sigma_tilt_rad = 0.03;  // the rate's direction is off by bias / rate: ~1°
   st.sigma_yaw_rad = 0.06;
   st.gyro_bias = gyro_bias_;
-  st.sigma_gyro_bias = gyro_bias_from_rest_ ? 0.0015 : 0.01;
+  st.sigma_gyro_bias = gyro_bias_from_rest_ ? gyro_bias_sigma_rest : gyro_bias_sigma_phone;
   start_ekf(st);
 }
 

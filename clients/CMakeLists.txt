@@ -17,10 +17,10 @@ add_executable(rinknav-bridge bridge/main.cpp bridge/ammc_ws.cpp)
 target_link_libraries(rinknav-bridge PRIVATE rinknav_core Boost::headers Threads::Threads)
 
 add_executable(rinknav-watch watch/main.cpp)
-target_link_libraries(rinknav-watch PRIVATE nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
+target_link_libraries(rinknav-watch PRIVATE rinknav_protocol nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 add_executable(rinknav-calibrate calibrate/main.cpp)
 target_link_libraries(rinknav-calibrate PRIVATE rinknav_protocol rinknav_config nlohmann_json::nlohmann_json)
 
 add_executable(rinknav-analyze analyze/main.cpp)
-target_link_libraries(rinknav-analyze PRIVATE rinknav_core nlohmann_json::nlohmann_json)
+target_link_libraries(rinknav-analyze PRIVATE rinknav_core)

@@ -2,6 +2,8 @@
 
 #include <charconv>
 #include <cmath>
+#include <limits>
+#include <type_traits>
 #include <nlohmann/json.hpp>
 
 namespace rinknav::protocol::msg {
@@ -142,6 +144,131 @@ void write(std::string& out, const status& m) {
   array(out, m.unknown_devices, [&](const unknown_device& d) {
     object_writer(out).str("device", d.device).num("last_seen", d.last_seen).integer("datagrams", static_cast<std::int64_t>(d.datagrams));
   });
+}
+
+namespace {
+
+/// The fields of one parsed message, read by name; the first missing or mistyped one is kept.
+class field_reader {
+ public:
+  explicit field_reader(const nlohmann::json& doc) : doc_(doc) {}
+  bool ok() const noexcept { return ok_; }
+  void fail() noexcept { ok_ = false; }
+  void num(const char* key, double& out) {
+    const auto it = doc_.find(key);
+    if (it == doc_.end() || !it->is_number()) ok_ = false;
+    else out = it->get<double>();
+  }
+  template <class Int>
+  void integer(const char* key, Int& out) {
+    const auto it = doc_.find(key);
+    if (it == doc_.end() || !it->is_number_integer()) {
+      ok_ = false;
+    } else if constexpr (std::is_unsigned_v<Int>) {
+      // A negative or too large number must not wrap into a valid-looking one.
+      if (!it->is_number_unsigned() || it->get<std::uint64_t>() > std::numeric_limits<Int>::max()) ok_ = false;
+      else out = static_cast<Int>(it->get<std::uint64_t>());
+    } else {
+      out = it->get<Int>();
+    }
+  }
+  void str(const char* key, std::string& out) {
+    const auto it = doc_.find(key);
+    if (it == doc_.end() || !it->is_string()) ok_ = false;
+    else out = it->get<std::string>();
+  }
+  void opt_num(const char* key, std::optional<double>& out) {
+    const auto it = doc_.find(key);
+    if (it == doc_.end() || it->is_null()) out.reset();
+    else if (!it->is_number()) ok_ = false;
+    else out = it->get<double>();
+  }
+
+ private:
+  const nlohmann::json& doc_;
+  bool ok_ = true;
+};
+
+/// Parses text as one object of the given type and hands its fields to `read`.
+template <class Read>
+errc parse_message(std::string_view text, std::string_view type, Read&& read) noexcept {
+  try {
+    const auto doc = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
+    if (doc.is_discarded() || !doc.is_object()) return errc::bad_json;
+    const auto t = doc.find("type");
+    if (t == doc.end() || !t->is_string() || t->get<std::string>() != type) return errc::bad_value;
+    field_reader f(doc);
+    read(doc, f);
+    return f.ok() ? errc::ok : errc::bad_value;
+  } catch (...) {
+    return errc::bad_value;
+  }
+}
+
+}  // namespace
+
+errc parse(std::string_view text, estimate& out) noexcept {
+  estimate m;
+  const errc e = parse_message(text, "estimate", [&](const nlohmann::json&, field_reader& f) {
+    std::string src;
+    f.str("skater", m.skater);
+    f.num("t", m.t);
+    f.num("x", m.x);
+    f.num("y", m.y);
+    f.num("s", m.s);
+    f.integer("lap", m.lap);
+    f.num("distance_m", m.distance_m);
+    f.num("speed", m.speed);
+    f.num("vx", m.vx);
+    f.num("vy", m.vy);
+    f.num("heading", m.heading);
+    f.num("sigma_pos", m.sigma_pos);
+    f.num("sigma_speed", m.sigma_speed);
+    f.str("source", src);
+    f.opt_num("stroke_rate_hz", m.stroke_rate_hz);
+    if (src == "fused") m.src = source::fused;
+    else if (src == "imu") m.src = source::imu;
+    else if (src == "loops") m.src = source::loops;
+    else f.fail();
+  });
+  if (e == errc::ok) out = std::move(m);
+  return e;
+}
+
+errc parse(std::string_view text, passing& out) noexcept {
+  passing m;
+  bool skater_ok = true;
+  const errc e = parse_message(text, "passing", [&](const nlohmann::json& doc, field_reader& f) {
+    const auto it = doc.find("skater");
+    if (it != doc.end() && it->is_string()) m.skater = it->get<std::string>();
+    else skater_ok = it != doc.end() && it->is_null();
+    f.integer("transponder", m.transponder);
+    f.str("loop", m.loop);
+    f.str("decoder", m.decoder);
+    f.num("t", m.t);
+    f.integer("rtc_time_us", m.rtc_time_us);
+    if (doc.contains("passing_number")) {
+      std::uint32_t n = 0;
+      f.integer("passing_number", n);
+      m.passing_number = n;
+    }
+  });
+  if (e != errc::ok) return e;
+  if (!skater_ok) return errc::bad_value;
+  out = std::move(m);
+  return errc::ok;
+}
+
+errc parse(std::string_view text, lap& out) noexcept {
+  lap m;
+  const errc e = parse_message(text, "lap", [&](const nlohmann::json&, field_reader& f) {
+    f.str("skater", m.skater);
+    f.integer("lap", m.lap);
+    f.num("lap_time", m.lap_time);
+    f.num("t", m.t);
+  });
+  if (e == errc::ok) out = std::move(m);
+  return e;
 }
 
 errc parse_subscribe(std::string_view text, subscribe& out) noexcept {

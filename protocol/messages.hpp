@@ -43,7 +43,7 @@ enum class source : std::uint8_t { fused, loops, imu };
 std::string_view source_name(source s) noexcept;
 
 struct estimate {
-  std::string_view skater;
+  std::string skater;
   double t = 0;            ///< UTC epoch s of the state
   double x = 0, y = 0;     ///< m, rink frame
   double s = 0;            ///< station, m in [0, lap)
@@ -116,6 +116,14 @@ void write(std::string& out, const passing& m);
 void write(std::string& out, const lap& m);
 void write(std::string& out, const split& m);
 void write(std::string& out, const status& m);
+
+/// Reading back what the server sends (watch, analyze, bench: one way to read a message).
+/// bad_json for text that is not a JSON object; bad_value when "type" is another message's or
+/// a field is missing or of the wrong type. Unknown fields are ignored (a newer server may add
+/// some). Never throws.
+errc parse(std::string_view text, estimate& out) noexcept;
+errc parse(std::string_view text, passing& out) noexcept;
+errc parse(std::string_view text, lap& out) noexcept;
 
 /// `{"type":"subscribe","skaters":"*"|["id",...],"rate_hz":N}`; rate 0 = every filter step.
 struct subscribe {

@@ -18,15 +18,14 @@
 #include <vector>
 
 #include <Eigen/Dense>
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include "config/config.hpp"
+#include "protocol/messages.hpp"
 #include "server/core/hub.hpp"
 #include "server/fusion/track.hpp"
 
 using namespace rinknav;
-using json = nlohmann::json;
 
 namespace {
 
@@ -49,17 +48,25 @@ struct capture final : core::outputs {
   std::map<std::string, std::vector<passing_point>> passings;
   std::map<std::string, std::vector<lap_point>> laps;
   std::map<std::string, double> loop_station;
+  std::uint64_t unreadable = 0;  ///< recorded output that does not read back
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> text) override {
-    if (kind == core::message_kind::status || kind == core::message_kind::split) return;
-    const auto m = json::parse(*text);
+    namespace msg = protocol::msg;
+    const auto read = [&](auto& m) {
+      const bool ok = msg::parse(*text, m) == protocol::errc::ok;
+      if (!ok) ++unreadable;
+      return ok;
+    };
     if (kind == core::message_kind::estimate) {
-      estimates[m["skater"]].push_back({m["t"], m["s"], m["x"], m["y"], m["distance_m"], m["speed"], m["sigma_pos"], m["sigma_speed"], m["lap"],
-                                        m.contains("stroke_rate_hz") ? std::optional<double>(m["stroke_rate_hz"]) : std::nullopt,
-                                        m["source"]});
-    } else if (kind == core::message_kind::passing && m["skater"].is_string()) {
-      passings[m["skater"]].push_back({m["t"], loop_station[m["loop"]]});
+      msg::estimate m;
+      if (read(m))
+        estimates[m.skater].push_back({m.t, m.s, m.x, m.y, m.distance_m, m.speed, m.sigma_pos, m.sigma_speed, static_cast<long>(m.lap),
+                                       m.stroke_rate_hz, std::string(msg::source_name(m.src))});
+    } else if (kind == core::message_kind::passing) {
+      msg::passing m;
+      if (read(m) && m.skater) passings[*m.skater].push_back({m.t, loop_station[m.loop]});
     } else if (kind == core::message_kind::lap) {
-      laps[m["skater"]].push_back({m["t"], m["lap_time"], m["lap"]});
+      msg::lap m;
+      if (read(m)) laps[m.skater].push_back({m.t, m.lap_time, static_cast<long>(m.lap)});
     }
   }
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
@@ -181,6 +188,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   if (bad) std::fprintf(stderr, "rinknav-analyze: %zu bad lines in %s skipped\n", bad, session.c_str());
+  if (cap.unreadable) std::fprintf(stderr, "rinknav-analyze: %llu estimates or passings did not read back (a bug: please report)\n",
+                                   static_cast<unsigned long long>(cap.unreadable));
   std::filesystem::create_directories(out_dir);
   const fusion::track track(cfg->rink);
   std::ofstream laps(std::filesystem::path(out_dir) / "laps.csv");

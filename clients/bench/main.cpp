@@ -25,6 +25,7 @@
 
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
+#include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
 #include "server/core/hub.hpp"
 
@@ -66,13 +67,23 @@ struct capture final : core::outputs {
   std::map<std::string, double> loop_station;
   std::vector<std::pair<std::string, std::vector<std::uint8_t>>> requests;
   double now_s = 0;
+  std::uint64_t unreadable = 0;  ///< published text that does not read back: a server bug
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
-    if (kind != core::message_kind::estimate && kind != core::message_kind::passing) return;
-    const auto j = nlohmann::json::parse(*json);
+    namespace msg = protocol::msg;
     if (kind == core::message_kind::estimate) {
-      estimates[j["skater"]].push_back({j["t"], j["x"], j["y"], j["speed"], j["distance_m"], j["s"], j["source"]});
-    } else if (!j["skater"].is_null()) {
-      passings[j["skater"]].push_back({j["t"], now_s, loop_station[j["loop"]]});
+      msg::estimate m;
+      if (msg::parse(*json, m) != protocol::errc::ok) {
+        ++unreadable;
+        return;
+      }
+      estimates[m.skater].push_back({m.t, m.x, m.y, m.speed, m.distance_m, m.s, std::string(msg::source_name(m.src))});
+    } else if (kind == core::message_kind::passing) {
+      msg::passing m;
+      if (msg::parse(*json, m) != protocol::errc::ok) {
+        ++unreadable;
+        return;
+      }
+      if (m.skater) passings[*m.skater].push_back({m.t, now_s, loop_station[m.loop]});
     }
   }
   void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { requests.emplace_back(source, std::move(bytes)); }
@@ -298,6 +309,10 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     }
     if (!before.fused.pos.empty()) rows.push_back(std::move(before));
     rows.push_back(std::move(r));
+  }
+  if (out.unreadable > 0) {  // the figures would be from part of what a dashboard sees
+    std::fprintf(stderr, "rinknav-bench: %llu published messages do not read back\n", static_cast<unsigned long long>(out.unreadable));
+    std::exit(1);
   }
   return rows;
 }

@@ -19,10 +19,13 @@
 
 #include <nlohmann/json.hpp>
 
+#include "protocol/messages.hpp"
+
 namespace asio = boost::asio;
 namespace beast = boost::beast;
 using asio::ip::tcp;
 using json = nlohmann::json;
+namespace protocol = rinknav::protocol;
 
 namespace {
 
@@ -116,16 +119,16 @@ int main(int argc, char** argv) {
             if (!rows.count(id)) order.push_back(id);
             rows[id].name = s.value("name", id);
           }
-        } else if (type == "estimate" && rows.count(skater)) {
-          row& r = rows[skater];
+        } else if (protocol::msg::estimate e; type == "estimate" && protocol::msg::parse(text, e) == protocol::errc::ok && rows.count(e.skater)) {
+          row& r = rows[e.skater];
           r.seen = true;
-          r.lap = m.value("lap", 0L);
-          r.speed_mps = m.value("speed", 0.0);
-          r.sigma_pos = m.value("sigma_pos", 0.0);
-          r.source = m.value("source", "-");
-          r.stroke_hz = m.contains("stroke_rate_hz") ? std::optional<double>(m["stroke_rate_hz"].get<double>()) : std::nullopt;
-        } else if (type == "lap" && rows.count(skater)) {
-          rows[skater].last_lap_s = m.value("lap_time", 0.0);
+          r.lap = static_cast<long>(e.lap);
+          r.speed_mps = e.speed;
+          r.sigma_pos = e.sigma_pos;
+          r.source = protocol::msg::source_name(e.src);
+          r.stroke_hz = e.stroke_rate_hz;
+        } else if (protocol::msg::lap l; type == "lap" && protocol::msg::parse(text, l) == protocol::errc::ok && rows.count(l.skater)) {
+          rows[l.skater].last_lap_s = l.lap_time;
         }
         const auto now = std::chrono::steady_clock::now();
         if (now - last_draw > std::chrono::milliseconds(500)) {

@@ -1,4 +1,5 @@
-// libFuzzer target: AMMC JSON payloads, subscribe requests and wall-clock strings.
+// libFuzzer target: AMMC JSON payloads, subscribe requests, the server's messages read back
+// and wall-clock strings.
 #include <cstddef>
 #include <cstdint>
 #include <string_view>
@@ -14,6 +15,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   (void)ammc::parse(text, out);
   msg::subscribe s;
   (void)msg::parse_subscribe(text, s);
+  msg::estimate e;
+  (void)msg::parse(text, e);
+  msg::passing p;
+  (void)msg::parse(text, p);
+  msg::lap l;
+  (void)msg::parse(text, l);
   (void)parse_datetime_us(text);
   return 0;
 }

@@ -77,3 +77,103 @@ TEST_CASE("Subscribe requests", "[protocol][messages]") {
   CHECK(msg::parse_subscribe(R"({"type":"subscribe","skaters":"s1"})", s) == errc::bad_value);
   CHECK(msg::parse_subscribe("{", s) == errc::bad_json);
 }
+
+TEST_CASE("What the server writes reads back field for field", "[protocol][messages]") {
+  msg::estimate e;
+  e.skater = "s1";
+  e.t = 1765650000.123;
+  e.x = -12.5;
+  e.y = 40.25;
+  e.s = 201.5;
+  e.lap = 3;
+  e.distance_m = 1405.75;
+  e.speed = 12.5;
+  e.vx = 3.5;
+  e.vy = -12.0;
+  e.heading = 1.25;
+  e.sigma_pos = 0.75;
+  e.sigma_speed = 0.125;
+  e.src = msg::source::imu;
+  e.stroke_rate_hz = 1.4;
+  std::string text;
+  msg::write(text, e);
+  msg::estimate back;
+  REQUIRE(msg::parse(text, back) == errc::ok);
+  CHECK(back.skater == "s1");
+  CHECK(back.t == e.t);
+  CHECK((back.x == e.x && back.y == e.y && back.s == e.s && back.lap == 3 && back.distance_m == e.distance_m));
+  CHECK((back.speed == e.speed && back.vx == e.vx && back.vy == e.vy && back.heading == e.heading));
+  CHECK((back.sigma_pos == e.sigma_pos && back.sigma_speed == e.sigma_speed));
+  CHECK(back.src == msg::source::imu);
+  CHECK(back.stroke_rate_hz == 1.4);
+  e.stroke_rate_hz.reset();
+  text.clear();
+  msg::write(text, e);
+  REQUIRE(msg::parse(text, back) == errc::ok);
+  CHECK_FALSE(back.stroke_rate_hz);
+
+  msg::passing p{std::nullopt, 102758186, "500m start", "d1", 1765650000.5, 1765657200500000ull, 8857};
+  text.clear();
+  msg::write(text, p);
+  msg::passing pb;
+  REQUIRE(msg::parse(text, pb) == errc::ok);
+  CHECK_FALSE(pb.skater);
+  CHECK((pb.transponder == 102758186u && pb.loop == "500m start" && pb.decoder == "d1"));
+  CHECK((pb.t == 1765650000.5 && pb.rtc_time_us == 1765657200500000ull && pb.passing_number == 8857u));
+  p.skater = "s2";
+  p.passing_number.reset();
+  text.clear();
+  msg::write(text, p);
+  REQUIRE(msg::parse(text, pb) == errc::ok);
+  CHECK(pb.skater == "s2");
+  CHECK_FALSE(pb.passing_number);
+
+  text.clear();
+  msg::write(text, msg::lap{"s1", 2, 31.234, 1765650031.0});
+  msg::lap lb;
+  REQUIRE(msg::parse(text, lb) == errc::ok);
+  CHECK((lb.skater == "s1" && lb.lap == 2 && lb.lap_time == 31.234 && lb.t == 1765650031.0));
+}
+
+TEST_CASE("A message read back that is not what it claims is an error, and changes nothing", "[protocol][messages]") {
+  msg::estimate e;
+  e.skater = "kept";
+  CHECK(msg::parse("", e) == errc::bad_json);
+  CHECK(msg::parse("{\"type\":\"estimate\"", e) == errc::bad_json);
+  CHECK(msg::parse("[1,2]", e) == errc::bad_json);
+  std::string good;
+  msg::write(good, msg::estimate{"s1"});
+  REQUIRE(msg::parse(good, e) == errc::ok);
+  e.skater = "kept";
+  const auto with = [&](const char* key, nlohmann::json v) {
+    auto j = nlohmann::json::parse(good);
+    if (v.is_discarded()) j.erase(key);
+    else j[key] = v;
+    return j.dump();
+  };
+  const nlohmann::json absent(nlohmann::json::value_t::discarded);
+  CHECK(msg::parse(with("type", "lap"), e) == errc::bad_value);
+  CHECK(msg::parse(with("speed", absent), e) == errc::bad_value);
+  CHECK(msg::parse(with("speed", "12"), e) == errc::bad_value);
+  CHECK(msg::parse(with("lap", 2.5), e) == errc::bad_value);
+  CHECK(msg::parse(with("source", "gps"), e) == errc::bad_value);
+  CHECK(msg::parse(with("stroke_rate_hz", "fast"), e) == errc::bad_value);
+  CHECK(e.skater == "kept");
+  CHECK(msg::parse(with("future_field", 1), e) == errc::ok);  // a newer server may add fields
+
+  msg::passing p;
+  std::string pt;
+  msg::write(pt, msg::passing{"s1", 7, "l", "d1", 1.0, 2, std::nullopt});
+  auto pj = nlohmann::json::parse(pt);
+  pj["transponder"] = -7;  // must not wrap into a valid number
+  CHECK(msg::parse(pj.dump(), p) == errc::bad_value);
+  pj["transponder"] = 7;
+  pj.erase("skater");  // null when unknown, never absent
+  CHECK(msg::parse(pj.dump(), p) == errc::bad_value);
+  pj["skater"] = 3;
+  CHECK(msg::parse(pj.dump(), p) == errc::bad_value);
+  pj["skater"] = nullptr;
+  CHECK(msg::parse(pj.dump(), p) == errc::ok);
+  msg::lap l;
+  CHECK(msg::parse(pt, l) == errc::bad_value);  // a passing is not a lap
+}

@@ -18,6 +18,11 @@ constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
 
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
+/// The rotation a gyro sample makes over dt (device frame before ← after).
+Eigen::Matrix3d rotation(const Eigen::Vector3d& w_rad_s, double dt) {
+  const Eigen::Vector3d turn = w_rad_s * dt;
+  return turn.norm() > 0 ? Eigen::AngleAxisd(turn.norm(), turn.normalized()).toRotationMatrix() : Eigen::Matrix3d::Identity();
+}
 }  // namespace
 
 skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p)
@@ -320,24 +325,42 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   while (from > 0 && imu_[from - 1].t_us > end_us - window_us) --from;
   const std::size_t n = end - from;
   if (static_cast<double>(n) < 25.0 * seconds(window_us)) return;
-  Eigen::Vector3d w_mean = Eigen::Vector3d::Zero(), f_mean = Eigen::Vector3d::Zero();
-  for (std::size_t i = from; i < end; ++i) {
-    w_mean += imu_[i].w - gyro_bias_;
-    f_mean += imu_[i].f;
-  }
-  w_mean /= static_cast<double>(n);
-  f_mean /= static_cast<double>(n);
-  const double rate = w_mean.norm();
   // The body's sway swings the rate by ±0.3 rad/s: without a stroke rate to make the window
   // whole sway cycles, only a steady turn (a glide) gives the mean.
   if (!stroke_rate_hz_) {
+    Eigen::Vector3d w_mean = Eigen::Vector3d::Zero();
+    for (std::size_t i = from; i < end; ++i) w_mean += imu_[i].w - gyro_bias_;
+    w_mean /= static_cast<double>(n);
     double spread = 0;
     for (std::size_t i = from; i < end; ++i) spread += (imu_[i].w - gyro_bias_ - w_mean).squaredNorm();
     if (std::sqrt(spread / static_cast<double>(n)) > 0.05) return;
   }
+  // Everything in the device frame at the window's middle, turned there with the gyro. Over
+  // whole sway cycles the body comes back to the same lean and sway, turned about the
+  // vertical: the rotation from the window's start to its end is the turn, its axis the
+  // vertical. (The mean rate is not: the lean swings with the strokes' lateral push, in step
+  // with the sway, and the two make a mean rate off the vertical; so does the mean force.)
+  const std::size_t mid = from + n / 2;
+  std::vector<Eigen::Matrix3d> mid_from(n);  // device at mid ← device at sample from + k
+  mid_from[mid - from].setIdentity();
+  for (std::size_t i = mid + 1; i < end; ++i)
+    mid_from[i - from] = mid_from[i - 1 - from] * rotation(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us));
+  for (std::size_t i = mid; i-- > from;)
+    mid_from[i - from] = mid_from[i + 1 - from] * rotation(imu_[i + 1].w - gyro_bias_, seconds(imu_[i + 1].t_us - imu_[i].t_us)).transpose();
+  const Eigen::AngleAxisd turn(mid_from[n - 1] * mid_from[0].transpose());
+  const double rate = turn.angle() / seconds(imu_[end - 1].t_us - imu_[from].t_us);
   const double r_line = track_->line_radius_m();
   if (rate < 0.5 * lf.speed_mps() / (r_line + 8.0) || rate > 1.5 * lf.speed_mps() / r_line) return;  // not turning steadily
-  const Eigen::Vector3d up_dev = w_mean / rate;  // counter-clockwise: the rate points up
+  const Eigen::Vector3d up_dev = turn.axis();  // counter-clockwise: the turn is about up
+  // The force of each sample, in the middle's frame and its turn about the vertical since
+  // undone: the world-frame force in the track frame of the middle. Its mean is gravity and
+  // the centripetal force.
+  Eigen::Vector3d f_mean = Eigen::Vector3d::Zero();
+  for (std::size_t i = from; i < end; ++i) {
+    const double turn_rad = rate * seconds(imu_[i].t_us - imu_[mid].t_us);
+    f_mean += Eigen::AngleAxisd(-turn_rad, up_dev) * (mid_from[i - from] * imu_[i].f);
+  }
+  f_mean /= static_cast<double>(n);
   if (std::abs(f_mean.dot(up_dev) - gravity_mps2) > 1.5) return;
   const Eigen::Vector3d across = f_mean - f_mean.dot(up_dev) * up_dev;
   const double centripetal = across.norm();
@@ -346,7 +369,6 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   const double curve_rate_mps = v * r_line / radius;  // station rate in the curve
 
   // The station at the window's middle (for the heading there) and now.
-  const std::size_t mid = from + n / 2;
   const double mid_to_end_s = seconds(imu_[end - 1].t_us - imu_[mid].t_us);
   double s_mid = 0, s_now = 0, sigma_s = 0;
   const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;

@@ -5,9 +5,11 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <map>
 #include <utility>
 
 #include "clients/sim/arena.hpp"
+#include "protocol/messages.hpp"
 #include "server/fusion/track.hpp"
 
 using namespace rinknav;
@@ -111,5 +113,62 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
     if (prev_truth_s > 0) CHECK(std::abs(s["split_time"].get<double>() - (truth_s - prev_truth_s)) < 0.4);
     prev_t = t;
     prev_truth_s = truth_s;
+  }
+}
+
+TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's speed and lane", "[server][hub][join]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the simulated arena with sensors free of errors, and two skaters whose phones start
+  // streaming when they are under way: a training skater in the inner lane and a race skater
+  // who is in the outer lane when the phone joins. Their bodies lean with each stroke's
+  // lateral push and sway every second stroke: a curve's device-frame means lean with them.
+  std::string err;
+  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  REQUIRE(cfg);
+  sim::scenario sc;
+  sc.seed = 11;
+  sc.duration_s = 120;  // the glide at the end is not in the 60 s run
+  sc.perfect_phones = true;
+  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+                {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
+  const std::int64_t start_us = 1'765'650'000'000'000;
+  sim::arena arena(*cfg, sc, start_us);
+  struct first_fused final : core::outputs {
+    std::map<std::string, protocol::msg::estimate> first;
+    void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+      protocol::msg::estimate e;
+      if (kind != core::message_kind::estimate || protocol::msg::parse(*json, e) != protocol::errc::ok) return;
+      if (e.src != protocol::msg::source::loops && !first.count(e.skater)) first[e.skater] = e;
+    }
+    void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+  } out;
+  core::hub h(*cfg, out, nullptr, true);
+  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
+  std::vector<sim::event> events;
+  std::vector<sim::truth_sample> truth;
+  for (std::int64_t t = start_us; t <= start_us + 60'000'000; t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, &truth);
+    for (const auto& e : events)
+      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:4000" + std::to_string(e.index), e.bytes);
+      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+    h.advance_to(t);
+  }
+  // WHEN the first estimate from each phone's EKF is compared with the truth at its time
+  // THEN its speed is within 2.5 % and it is within 1.5 m of the skater (the device-frame
+  // means gave the speed and the radius 6–7 % low: 1.8 m and 2.6 m off)
+  for (const std::size_t who : {0u, 1u}) {
+    const std::string id = sc.skaters[who].id;
+    INFO(id);
+    REQUIRE(out.first.count(id));
+    const auto& e = out.first[id];
+    const sim::truth_sample* at = nullptr;
+    for (const auto& ts : truth)
+      if (ts.skater == who && static_cast<double>(ts.t_us) / 1e6 <= e.t) at = &ts;
+    REQUIRE(at);
+    INFO("t " << e.t - static_cast<double>(start_us) / 1e6 << " truth t " << static_cast<double>(at->t_us - start_us) / 1e6 << " speed " << e.speed << " truth " << at->speed_mps << ", lateral " << at->lateral_m);
+    CHECK(e.t > static_cast<double>(start_us) / 1e6 + sc.skaters[who].phone_join_s);
+    CHECK(std::abs(e.speed - at->speed_mps) < 0.025 * at->speed_mps);
+    CHECK(std::hypot(e.x - at->x_m, e.y - at->y_m) < 1.5);
   }
 }

@@ -700,9 +700,13 @@ void skater_pipeline::detect_curve_landmarks(std::uint64_t seq) {
     }
   const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
   const double entries[] = {straight, 2 * straight + curve}, exits[] = {straight + curve, 0.0};
+  // Measured on the simulator against the truth: 0.2–0.6 m rms (the detector's step time),
+  // with the skater taking the curve on its line. Real skaters may start turning a little
+  // before it; 0.7 m leaves them room.
+  constexpr double landmark_sigma_m = 0.7;
   for (double mark : turn->entry ? entries : exits) {
     if (std::abs(track_->circular_diff(mark, track_->wrap(s_then))) < 25.0) {
-      ekf_insert({turn->t_us, mark, 1.5, false, true});
+      ekf_insert({turn->t_us, mark, landmark_sigma_m, false, true});
       ++curve_landmarks_;
       break;
     }

@@ -230,9 +230,12 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   if (!initialized_) return;
   const auto seg_now = track_->segment_at(s_);
   const auto seg_start = track_->segment_at(m.station_start_m);
-  const double margin_m = 2.0;
+  // The whole window on one segment, clear of its ends (the curvature steps there) by twice
+  // the station's uncertainty: a filter that is 20 m unsure whether the skater is in the curve
+  // must not weigh the yaw rate against v/(R+l) (it took a skater entering the curve to be
+  // standing, at 15 m/s, and moved the station back 70 m).
+  const double margin_m = std::max(2.0, 2.0 * sigma(S));
   const double w_now = track_->wrap(s_), w_start = track_->wrap(m.station_start_m);
-  // The whole window on one segment, clear of its ends (the curvature steps there).
   if (seg_now.index != seg_start.index || w_start > w_now) return;
   if (w_start < seg_now.start_m + margin_m || w_now > seg_now.end_m - margin_m) return;
 

@@ -8,6 +8,7 @@ void track_filter::init(std::int64_t t_us, double s_m) noexcept {
   initialized_ = true;
   t_us_ = t_us;
   x_ << s_m, 0.0;
+  last_passing_m_ = s_m;
   P_ << params_.passing_sigma_m * params_.passing_sigma_m, 0, 0,
       params_.initial_speed_sigma_mps * params_.initial_speed_sigma_mps;
 }
@@ -38,13 +39,17 @@ void track_filter::update(double innovation, const Eigen::RowVector2d& H, double
 
 bool track_filter::fuse_passing(std::int64_t t_us, double s_m, double sigma_m) noexcept {
   predict_to(t_us);
-  // A loop is at s modulo the lap: the nearest crossing of that line to the predicted state.
-  const double innovation = track_->circular_diff(s_m, track_->wrap(x_(0)));
+  // A loop is at s modulo the lap: the nearest crossing of that line to the predicted state,
+  // but never behind the last passing. After a standing start the speed is not known yet and
+  // the prediction stands still: a loop 256 m ahead, 23 s later, is nearer half a lap back.
+  double innovation = track_->circular_diff(s_m, track_->wrap(x_(0)));
+  if (x_(0) + innovation < last_passing_m_ - 1.0) innovation += track_->lap_m();
   const Eigen::RowVector2d H(1, 0);
   const double r = sigma_m * sigma_m;
   const double S = P_(0, 0) + r;
   if (std::abs(innovation) > params_.gate_min_m && std::abs(innovation) > params_.gate_sigma * std::sqrt(S)) return false;
   update(innovation, H, r);
+  last_passing_m_ = std::max(last_passing_m_, x_(0));
   return true;
 }
 

@@ -44,6 +44,7 @@ class track_filter {
   std::int64_t t_us_ = 0;
   Eigen::Vector2d x_ = Eigen::Vector2d::Zero();
   Eigen::Matrix2d P_ = Eigen::Matrix2d::Identity();
+  double last_passing_m_ = 0;  ///< distance at the last fused passing: the next one is ahead
 };
 
 }  // namespace rinknav::fusion

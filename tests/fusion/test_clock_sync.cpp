@@ -80,3 +80,21 @@ TEST_CASE("Track geometry and the first track filter", "[fusion][track]") {
   // WHEN a passing claims the skater is 60 m from where the filter is sure she is
   CHECK_FALSE(f.fuse_passing(9'500'000, 180.0, 0.35));  // gated
 }
+
+TEST_CASE("Loops filter: after a standing start and a long gap the next loop is ahead, not half a lap back", "[fusion][track]") {
+  rinknav::config::rink_config rink{"T", 110.43, 26.0, 4.0};
+  track t(rink);
+  // GIVEN a skater seen at the start loop just after a standing start (speed not known yet),
+  // then no passing for 23 s (a missed detection and two dead loops)
+  track_filter f(t);
+  f.init(0, 0.79);
+  // WHEN the loop at 257.06 m sees her: the nearest crossing to a standing prediction would be
+  // 130 m behind the start, the one ahead is 256 m on
+  REQUIRE(f.fuse_passing(23'250'000, 257.06, 0.35));
+  // THEN she went forward, at about 11 m/s
+  CHECK_THAT(f.distance_m(), WithinAbs(257.06, 1.0));
+  CHECK_THAT(f.speed_mps(), WithinAbs(256.27 / 23.25, 2.0));
+  // and the next passing of the start loop is a lap on from the first
+  REQUIRE(f.fuse_passing(35'000'000, 0.79, 0.35));
+  CHECK_THAT(f.distance_m(), WithinAbs(0.79 + t.lap_m(), 1.0));
+}

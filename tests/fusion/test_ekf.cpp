@@ -217,3 +217,30 @@ TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops t
   CHECK(loops_error > 6.0);
   CHECK(std::abs(phone_error) < loops_error - 4.0);
 }
+
+TEST_CASE("EKF: a filter unsure whether the skater is in a curve does not weigh the curve's yaw rate", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter that has the skater 25 m into the curve at 15 m/s, 20 m unsure of the
+  // station (a long stretch without loops), and a stroke cycle in which the phone did not
+  // turn: the skater is still on the straight
+  fusion::skater_ekf::start st;
+  st.s_m = 135.0;
+  st.sigma_s_m = 20.0;
+  st.v_mps = 15.0;
+  st.sigma_v_mps = 4.0;
+  fusion::stroke_means no_turn;
+  no_turn.station_start_m = 120.0;
+  no_turn.vertical_ba = Eigen::Vector3d::UnitZ();
+  fusion::skater_ekf unsure(t);
+  unsure.init(st);
+  // WHEN the cycle's means are fused
+  unsure.fuse_stroke_means(no_turn);
+  // THEN the curve's model (yaw rate v/(R+l)) is not applied: it would have her standing
+  CHECK_THAT(unsure.speed_mps(), WithinAbs(15.0, 0.5));
+  // while a filter sure of the station does weigh the same cycle against the curve
+  st.sigma_s_m = 0.5;
+  fusion::skater_ekf sure(t);
+  sure.init(st);
+  sure.fuse_stroke_means(no_turn);
+  CHECK(sure.speed_mps() < 13.0);
+}

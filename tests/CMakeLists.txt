@@ -44,8 +44,9 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 
 # Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
-# Measured at the time of writing (quick runs): training 1.24 m / 2.63 m / 0.39 m/s / 0.77 %,
-# race 0.98 / 1.94 / 0.32 / 0.65, joining phone 1.39 / 3.35 / 0.40 / 0.62.
+# Measured at the time of writing (quick runs): training 1.19 m / 2.43 m / 0.38 m/s / 0.70 %,
+# race 0.94 / 1.86 / 0.31 / 0.70, joining phone 1.41 / 3.13 / 0.38 / 0.35, dead loops seed 5
+# 1.07 / 2.07 / 0.31 / 0.56.
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the
@@ -56,6 +57,11 @@ add_test(NAME "bench: race accuracy regression (loose bounds)"
 # that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
 add_test(NAME "bench: joining phone accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 2.2,5.0,0.7,1.2)
+# Dead loops, seed 5: a missed passing after the standing start leaves 23 s and 256 m without
+# a loop (the loops filter took the next one to be half a lap back, and the EKF, 20 m unsure,
+# weighed the straight against the curve's model: 6.35 m, a skater at 20.5 m and 14.5 %).
+add_test(NAME "bench: dead loops after a missed passing regression (loose bounds)"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 1.6,3.0,0.6,1.2)
 
 rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

@@ -106,9 +106,13 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   F.block<3, 3>(TH, BG) = -R * dt;
   // Lateral: the skater heads across the lanes (the crossing straight): l̇ = −v·sin δ
   // (outward is right of the skating direction). A yaw error δθ_z turns δ by the same angle.
-  // The body's yaw sways with the strokes: the heading is smoothed over about a stroke.
+  // The body's yaw sways with the strokes, ±3–4° every second stroke (0.6–0.9 Hz): smoothed
+  // over 0.5 s, ±1.4° of it was left, beyond the threshold below, and a training skater who
+  // never changes lanes drifted across; over 1 s ±0.7° is (the lane change comes 1 s later).
+  constexpr double heading_smoothing_s = 1.0;
   double lateral_rate = 0;
-  if (travel_axis_known()) heading_deviation_lp_ += (heading_deviation_rad(R, t_hat, n_hat) - heading_deviation_lp_) * std::min(1.0, dt / 0.5);
+  if (travel_axis_known())
+    heading_deviation_lp_ += (heading_deviation_rad(R, t_hat, n_hat) - heading_deviation_lp_) * std::min(1.0, dt / heading_smoothing_s);
   // Only a heading clearly off the tangent moves the skater (a lane change is 4–8°): below
   // twice the yaw's own uncertainty it is the yaw error, and over a 22 s straight at 5 m/s
   // 1.5° of it would carry the lateral 3 m (the pushed box); the lane is held instead.

@@ -50,7 +50,7 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the
-# heading-driven lane off: 2.09 m, p95 4.40 m).
+# heading-driven lane off: 2.08 m, p95 4.31 m).
 add_test(NAME "bench: race accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 1.6,3.0,0.6,1.2)
 # A phone that joins a moving skater, placed by the curve's start or end in the gyro (without

@@ -39,7 +39,7 @@ void skater_ekf::init(const start& st) {
   path_m_ = 0;
   travel_axis_dev_.setZero();
   travel_axis_windows_ = 0;
-  heading_deviation_lp_ = 0;
+  heading_deviation_rad_ = 0;
   P_.setZero();
   P_(S, S) = st.sigma_s_m * st.sigma_s_m;
   P_(V, V) = st.sigma_v_mps * st.sigma_v_mps;
@@ -106,21 +106,15 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   F.block<3, 3>(TH, BG) = -R * dt;
   // Lateral: the skater heads across the lanes (the crossing straight): l̇ = −v·sin δ
   // (outward is right of the skating direction). A yaw error δθ_z turns δ by the same angle.
-  // The body's yaw sways with the strokes, ±3–4° every second stroke (0.6–0.9 Hz): smoothed
-  // over 0.5 s, ±1.4° of it was left, beyond the threshold below, and a training skater who
-  // never changes lanes drifted across; over 1 s ±0.7° is (the lane change comes 1 s later).
-  constexpr double heading_smoothing_s = 1.0;
   double lateral_rate = 0;
-  if (travel_axis_known())
-    heading_deviation_lp_ += (heading_deviation_rad(R, t_hat, n_hat) - heading_deviation_lp_) * std::min(1.0, dt / heading_smoothing_s);
   // Only a heading clearly off the tangent moves the skater (a lane change is 4–8°): below
   // twice the yaw's own uncertainty it is the yaw error, and over a 22 s straight at 5 m/s
   // 1.5° of it would carry the lateral 3 m (the pushed box); the lane is held instead.
   const double significant_rad = std::max(0.02, 2.0 * sigma(TH + 2));
   const bool heading_drives_lateral =
-      travel_axis_known() && v_ > 3.0 && !seg.curve && std::abs(heading_deviation_lp_) > significant_rad;
+      travel_axis_known() && v_ > 3.0 && !seg.curve && std::abs(heading_deviation_rad_) > significant_rad;
   if (heading_drives_lateral) {
-    const double delta = heading_deviation_lp_;
+    const double delta = heading_deviation_rad_;
     lateral_rate = -v_ * std::sin(delta);
     F(L, V) = -std::sin(delta) * dt;
     F(L, TH + 2) = -v_ * std::cos(delta) * dt;
@@ -205,11 +199,6 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   return true;
 }
 
-double skater_ekf::heading_deviation_rad(const Eigen::Matrix3d& R, const Eigen::Vector3d& t_hat, const Eigen::Vector3d& n_hat) const {
-  const Eigen::Vector3d travel = R * travel_axis_dev_;
-  return std::atan2(n_hat.dot(travel), t_hat.dot(travel));
-}
-
 sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const {
   const Eigen::Matrix3d R = q_.toRotationMatrix();
   const Eigen::Vector3d sf = R * (f - ba_);  // specific force, world
@@ -245,6 +234,17 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
 
   const double radius = track_->line_radius_m() + l_;
   const bool curve = seg_now.curve;
+  // On a straight, the cycle's mean tangent against the direction of travel (both in the
+  // device frame) is the heading that moves the lane: the sway is gone from a whole cycle
+  // (smoothed over 0.5 s, ±1.4° of it was left, and a skater who never changes lanes drifted).
+  // In a curve the skater follows the tangent: the straight after it starts from 0, not from
+  // the last straight's heading.
+  if (curve) {
+    heading_deviation_rad_ = 0;
+  } else if (travel_axis_known() && m.tangent_dev.norm() > 0.5) {
+    const Eigen::Vector3d t_dev = m.tangent_dev.normalized(), up_dev = m.vertical_ba.normalized();
+    heading_deviation_rad_ = std::atan2(up_dev.cross(t_dev).dot(travel_axis_dev_), t_dev.dot(travel_axis_dev_));
+  }
   // The current speed stands for the window's mean (the stroke swing of ±0.25 m/s is noise
   // here: the window means of past estimates would feed back the corrections they missed).
   const double v_mean = v_, v_sq = v_ * v_;

@@ -127,14 +127,15 @@ class skater_ekf {
   void inject(const vec& dx);
 
   static constexpr int travel_axis_min_windows = 40;  ///< 4 s of curve at 10 Hz
-  /// Heading of the direction of travel relative to the track tangent (left positive).
-  double heading_deviation_rad(const Eigen::Matrix3d& R, const Eigen::Vector3d& t_hat, const Eigen::Vector3d& n_hat) const;
 
   const track* track_;
   ekf_params params_;
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
-  double heading_deviation_lp_ = 0;  ///< rad, smoothed over the stroke's sway
+  /// Heading of the direction of travel against the track tangent (left positive), rad: the
+  /// mean over the last stroke cycle on a straight (the body's yaw sways ±3–4° every second
+  /// stroke; a whole cycle's mean has none of it).
+  double heading_deviation_rad_ = 0;
   bool initialized_ = false;
   std::int64_t t_us_ = 0;
   double s_ = 0, v_ = 0, l_ = 1.0, path_m_ = 0;

@@ -19,9 +19,9 @@ constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
 /// The rotation a gyro sample makes over dt (device frame before ← after).
-Eigen::Matrix3d rotation(const Eigen::Vector3d& w_rad_s, double dt) {
+Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
   const Eigen::Vector3d turn = w_rad_s * dt;
-  return turn.norm() > 0 ? Eigen::AngleAxisd(turn.norm(), turn.normalized()).toRotationMatrix() : Eigen::Matrix3d::Identity();
+  return turn.norm() > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized())) : Eigen::Quaterniond::Identity();
 }
 }  // namespace
 
@@ -215,8 +215,7 @@ void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
     levelled_ = true;
   }
   const Eigen::Vector3d w = e.w - gyro_bias_;
-  const double angle = w.norm() * dt;
-  if (angle > 0) q_level_ = (q_level_ * Eigen::Quaterniond(Eigen::AngleAxisd(angle, w.normalized()))).normalized();
+  q_level_ = (q_level_ * gyro_turn(w, dt)).normalized();
   if (still_long(e.t_us) && seq % fix_every == 0) {
     // At rest: the gyro shows its bias and the accelerometer shows up (level the frame).
     Eigen::Vector3d f = Eigen::Vector3d::Zero(), wm = Eigen::Vector3d::Zero();
@@ -344,9 +343,9 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   std::vector<Eigen::Matrix3d> mid_from(n);  // device at mid ← device at sample from + k
   mid_from[mid - from].setIdentity();
   for (std::size_t i = mid + 1; i < end; ++i)
-    mid_from[i - from] = mid_from[i - 1 - from] * rotation(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us));
+    mid_from[i - from] = mid_from[i - 1 - from] * gyro_turn(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us)).toRotationMatrix();
   for (std::size_t i = mid; i-- > from;)
-    mid_from[i - from] = mid_from[i + 1 - from] * rotation(imu_[i + 1].w - gyro_bias_, seconds(imu_[i + 1].t_us - imu_[i].t_us)).transpose();
+    mid_from[i - from] = mid_from[i + 1 - from] * gyro_turn(imu_[i + 1].w - gyro_bias_, seconds(imu_[i + 1].t_us - imu_[i].t_us)).toRotationMatrix().transpose();
   const Eigen::AngleAxisd turn(mid_from[n - 1] * mid_from[0].transpose());
   const double rate = turn.angle() / seconds(imu_[end - 1].t_us - imu_[from].t_us);
   const double r_line = track_->line_radius_m();
@@ -412,10 +411,7 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   device.col(1) = centre_dev;
   device.col(2) = up_dev;
   Eigen::Quaterniond q(world * device.transpose());
-  for (std::size_t i = mid + 1; i < imu_.size(); ++i) {
-    const Eigen::Vector3d turn = (imu_[i].w - gyro_bias_) * seconds(imu_[i].t_us - imu_[i - 1].t_us);
-    if (turn.norm() > 0) q = (q * Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized()))).normalized();
-  }
+  for (std::size_t i = mid + 1; i < imu_.size(); ++i) q = (q * gyro_turn(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us))).normalized();
   fusion::skater_ekf::start st;
   st.t_us = now_us;
   st.s_m = s_now;

@@ -44,9 +44,9 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 
 # Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
-# Measured at the time of writing (quick runs): training 1.19 m / 2.43 m / 0.38 m/s / 0.70 %,
-# race 0.94 / 1.86 / 0.31 / 0.70, joining phone 1.41 / 3.13 / 0.38 / 0.35, dead loops seed 5
-# 1.07 / 2.07 / 0.31 / 0.56.
+# Measured at the time of writing (quick runs): training 0.97 m / 2.17 m / 0.35 m/s / 0.34 %,
+# race 0.93 / 1.87 / 0.30 / 0.68, joining phone 1.39 / 3.12 / 0.38 / 0.37, dead loops seed 5
+# 0.97 / 1.92 / 0.28 / 0.48.
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the

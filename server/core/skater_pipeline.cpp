@@ -467,7 +467,15 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
   // raced off while the loops keep seeing the skater go round.
   const bool apart = std::abs(dv) > 3 * std::hypot(lf.sigma_speed_mps(), ekf_.sigma(fusion::skater_ekf::V)) + 3.0 ||
                      std::abs(ds) > 3 * std::hypot(lf.sigma_pos_m(), ekf_.sigma(fusion::skater_ekf::S)) + 12.0;
-  if (!(loops_sure && (std::abs(ds) > 12.0 || std::abs(dv) > 4.0)) && !apart) return;
+  // An EKF that has the skater standing for 2 s while the phone does not rest and the loops
+  // see her going round has lost her, however wide its own sigmas have grown meanwhile (a
+  // pushed box ran down to 0 m/s over 12 s, its sigmas with it, and stayed there).
+  const bool standing = ekf_.speed_mps() < 1.0 && !still_since_us_ && lf.speed_mps() > 3.0;
+  if (!standing) ekf_standing_since_us_.reset();
+  else if (!ekf_standing_since_us_) ekf_standing_since_us_ = t_us;
+  const bool lost_standing = ekf_standing_since_us_ && t_us - *ekf_standing_since_us_ >= 2'000'000;
+  if (!(loops_sure && (std::abs(ds) > 12.0 || std::abs(dv) > 4.0)) && !apart && !lost_standing) return;
+  ekf_standing_since_us_.reset();
   fusion::skater_ekf::start st;
   st.t_us = ekf_.time_us();
   st.s_m = ekf_.station_m() - ds;

@@ -144,6 +144,7 @@ class skater_pipeline {
   std::optional<double> stroke_rate_hz_;
   std::uint64_t seq_ = 0;  ///< next sample's sequence number
   std::uint64_t ekf_restarts_ = 0;
+  std::optional<std::int64_t> ekf_standing_since_us_;  ///< the EKF's speed under 1 m/s, the phone moving
   std::uint64_t curve_landmarks_ = 0;
   std::optional<bool> turning_;
   std::optional<std::int64_t> turning_since_us_;  ///< when turning_ last changed

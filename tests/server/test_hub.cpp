@@ -172,3 +172,54 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
     CHECK(std::hypot(e.x - at->x_m, e.y - at->y_m) < 1.5);
   }
 }
+
+TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops", "[server][hub][guard]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the study's pushed box, seed 19 of the benchmark: late in the run its EKF let the
+  // speed run down over 12 s to 0 m/s, its sigmas growing with it, and held it there while
+  // the box kept going (9.2 m, against 3.3 m for the loops alone)
+  std::string err;
+  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  REQUIRE(cfg);
+  sim::scenario sc;
+  sc.seed = 19;
+  sc.duration_s = 240;
+  sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
+  const std::int64_t start_us = 1'765'650'000'000'000 + 19 * 1'000'000'000LL;
+  sim::arena arena(*cfg, sc, start_us);
+  struct speeds final : core::outputs {
+    std::vector<protocol::msg::estimate> fused;
+    void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+      protocol::msg::estimate e;
+      if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
+        fused.push_back(e);
+    }
+    void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+  } out;
+  core::hub h(*cfg, out, nullptr, true);
+  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
+  std::vector<sim::event> events;
+  std::vector<sim::truth_sample> truth;
+  for (std::int64_t t = start_us; t <= start_us + 240'000'000; t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, &truth);
+    for (const auto& e : events)
+      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:40000", e.bytes);
+      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+    h.advance_to(t);
+  }
+  // WHEN its published speed is compared with the truth
+  // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s
+  // or more
+  REQUIRE(out.fused.size() > 1000);
+  std::size_t ti = 0;
+  double standing_s = 0, longest_s = 0, prev_t = out.fused.front().t;
+  for (const auto& e : out.fused) {
+    while (ti + 1 < truth.size() && static_cast<double>(truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
+    const bool wrongly_standing = e.speed < 1.0 && truth[ti].speed_mps > 2.0;
+    standing_s = wrongly_standing ? standing_s + (e.t - prev_t) : 0.0;
+    longest_s = std::max(longest_s, standing_s);
+    prev_t = e.t;
+  }
+  CHECK(longest_s < 3.0);
+}

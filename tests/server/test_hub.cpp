@@ -21,6 +21,26 @@ struct captured_outputs final : core::outputs {
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
 };
 std::span<const std::uint8_t> bytes(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
+/// Feeds the simulated arena to the hub in simulated time, 10 ms a step, for `seconds` from
+/// its start: each phone its own UDP source, each decoder connected. Decoders that asked (the
+/// test's outputs collect `asked`) get the arena's GET_TIME reply.
+void drive(core::hub& h, sim::arena& arena, const config::config& cfg, std::int64_t start_us, double seconds,
+           std::vector<sim::truth_sample>& truth, std::vector<std::string>* asked = nullptr) {
+  for (const auto& d : cfg.decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
+  std::vector<sim::event> events;
+  for (std::int64_t t = start_us; t <= start_us + static_cast<std::int64_t>(seconds * 1e6); t += 10'000) {
+    events.clear();
+    arena.run_until(t, events, &truth);
+    for (const auto& e : events)
+      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:" + std::to_string(40000 + e.index), e.bytes);
+      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg.decoders[e.index].id, e.bytes);
+    if (asked)
+      for (const auto& source : std::exchange(*asked, {}))  // any request: answer the time
+        for (std::size_t di = 0; di < cfg.decoders.size(); ++di)
+          if (source == "decoder:" + cfg.decoders[di].id) h.on_tcp_data(t, source, arena.get_time_reply(di, t));
+    h.advance_to(t);
+  }
+}
 }  // namespace
 
 TEST_CASE("Hub: a flood of senders cannot grow memory without bound", "[server][hub]") {
@@ -72,22 +92,8 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
     void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
   } out;
   core::hub h(*cfg, out, nullptr, true);
-  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
-  std::vector<sim::event> events;
   std::vector<sim::truth_sample> truth;
-  for (std::int64_t t = start_us; t <= start_us + 100'000'000; t += 10'000) {
-    events.clear();
-    arena.run_until(t, events, &truth);
-    for (const auto& e : events)
-      if (e.type == sim::event::kind::udp)
-        h.on_udp(e.deliver_us, "udp:127.0.0.1:40000", e.bytes);
-      else
-        h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
-    for (const auto& source : std::exchange(out.asked, {}))  // any request: answer the time
-      for (std::size_t di = 0; di < cfg->decoders.size(); ++di)
-        if (source == "decoder:" + cfg->decoders[di].id) h.on_tcp_data(t, source, arena.get_time_reply(di, t));
-    h.advance_to(t);
-  }
+  drive(h, arena, *cfg, start_us, 100, truth, &out.asked);
   // WHEN each split's crossing time is compared with the truth's crossing of that mark
   const fusion::track track(cfg->rink);
   const auto truth_crossing_s = [&](double mark_m, double near_s) {
@@ -143,17 +149,8 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
     void send_to(const std::string&, std::vector<std::uint8_t>) override {}
   } out;
   core::hub h(*cfg, out, nullptr, true);
-  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
-  std::vector<sim::event> events;
   std::vector<sim::truth_sample> truth;
-  for (std::int64_t t = start_us; t <= start_us + 60'000'000; t += 10'000) {
-    events.clear();
-    arena.run_until(t, events, &truth);
-    for (const auto& e : events)
-      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:4000" + std::to_string(e.index), e.bytes);
-      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
-    h.advance_to(t);
-  }
+  drive(h, arena, *cfg, start_us, 60, truth);
   // WHEN the first estimate from each phone's EKF is compared with the truth at its time
   // THEN its speed is within 2.5 % and it is within 1.5 m of the skater (the device-frame
   // means gave the speed and the radius 6–7 % low: 1.8 m and 2.6 m off)
@@ -197,17 +194,8 @@ TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops
     void send_to(const std::string&, std::vector<std::uint8_t>) override {}
   } out;
   core::hub h(*cfg, out, nullptr, true);
-  for (const auto& d : cfg->decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
-  std::vector<sim::event> events;
   std::vector<sim::truth_sample> truth;
-  for (std::int64_t t = start_us; t <= start_us + 240'000'000; t += 10'000) {
-    events.clear();
-    arena.run_until(t, events, &truth);
-    for (const auto& e : events)
-      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:40000", e.bytes);
-      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
-    h.advance_to(t);
-  }
+  drive(h, arena, *cfg, start_us, 240, truth);
   // WHEN its published speed is compared with the truth
   // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s
   // or more

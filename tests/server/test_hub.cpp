@@ -4,8 +4,8 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cmath>
-#include <map>
 #include <utility>
 
 #include "clients/sim/arena.hpp"
@@ -21,6 +21,23 @@ struct captured_outputs final : core::outputs {
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
 };
 std::span<const std::uint8_t> bytes(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
+/// The rink the simulator's scenarios are laid out on.
+config::config sormarka() {
+  std::string err;
+  auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
+  REQUIRE(cfg);
+  return *cfg;
+}
+/// The estimates a dashboard is shown that rest on a phone (not the loops alone), read back.
+struct phone_estimates final : core::outputs {
+  std::vector<protocol::msg::estimate> fused;
+  void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    protocol::msg::estimate e;
+    if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
+      fused.push_back(std::move(e));
+  }
+  void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+};
 /// Feeds the simulated arena to the hub in simulated time, 10 ms a step, for `seconds` from
 /// its start: each phone its own UDP source, each decoder connected. Decoders that asked (the
 /// test's outputs collect `asked`) get the arena's GET_TIME reply.
@@ -74,14 +91,12 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the Sørmarka config and the simulated arena: one training skater with a phone in an
   // armband, its decoders answering GET_TIME, fed to the hub in simulated time for 100 s
-  std::string err;
-  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
-  REQUIRE(cfg);
+  const auto cfg = sormarka();
   sim::scenario sc;
   sc.duration_s = 100;
   sc.skaters = {{"s2", sim::pattern::training, sim::mounting::armband, 11.6, 1.7, 3.0, 0.2, true, 0}};
   const std::int64_t start_us = 1'765'650'000'000'000;
-  sim::arena arena(*cfg, sc, start_us);
+  sim::arena arena(cfg, sc, start_us);
   struct split_capture final : core::outputs {
     std::vector<nlohmann::json> fused_splits;
     std::vector<std::string> asked;  ///< decoders sent a request (GET_TIME at connect)
@@ -91,11 +106,11 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
     }
     void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
   } out;
-  core::hub h(*cfg, out, nullptr, true);
+  core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
-  drive(h, arena, *cfg, start_us, 100, truth, &out.asked);
+  drive(h, arena, cfg, start_us, 100, truth, &out.asked);
   // WHEN each split's crossing time is compared with the truth's crossing of that mark
-  const fusion::track track(cfg->rink);
+  const fusion::track track(cfg.rink);
   const auto truth_crossing_s = [&](double mark_m, double near_s) {
     double best = 1e18;
     for (std::size_t i = 1; i < truth.size(); ++i) {
@@ -128,9 +143,7 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   // streaming when they are under way: a training skater in the inner lane and a race skater
   // who is in the outer lane when the phone joins. Their bodies lean with each stroke's
   // lateral push and sway every second stroke: a curve's device-frame means lean with them.
-  std::string err;
-  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
-  REQUIRE(cfg);
+  const auto cfg = sormarka();
   sim::scenario sc;
   sc.seed = 11;
   sc.duration_s = 120;  // the glide at the end is not in the 60 s run
@@ -138,27 +151,20 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
                 {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
   const std::int64_t start_us = 1'765'650'000'000'000;
-  sim::arena arena(*cfg, sc, start_us);
-  struct first_fused final : core::outputs {
-    std::map<std::string, protocol::msg::estimate> first;
-    void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
-      protocol::msg::estimate e;
-      if (kind != core::message_kind::estimate || protocol::msg::parse(*json, e) != protocol::errc::ok) return;
-      if (e.src != protocol::msg::source::loops && !first.count(e.skater)) first[e.skater] = e;
-    }
-    void send_to(const std::string&, std::vector<std::uint8_t>) override {}
-  } out;
-  core::hub h(*cfg, out, nullptr, true);
+  sim::arena arena(cfg, sc, start_us);
+  phone_estimates out;
+  core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
-  drive(h, arena, *cfg, start_us, 60, truth);
+  drive(h, arena, cfg, start_us, 60, truth);
   // WHEN the first estimate from each phone's EKF is compared with the truth at its time
   // THEN its speed is within 2.5 % and it is within 1.5 m of the skater (the device-frame
   // means gave the speed and the radius 6–7 % low: 1.8 m and 2.6 m off)
   for (const std::size_t who : {0u, 1u}) {
     const std::string id = sc.skaters[who].id;
     INFO(id);
-    REQUIRE(out.first.count(id));
-    const auto& e = out.first[id];
+    const auto first = std::find_if(out.fused.begin(), out.fused.end(), [&](const auto& e) { return e.skater == id; });
+    REQUIRE(first != out.fused.end());
+    const auto& e = *first;
     const sim::truth_sample* at = nullptr;
     for (const auto& ts : truth)
       if (ts.skater == who && static_cast<double>(ts.t_us) / 1e6 <= e.t) at = &ts;
@@ -175,27 +181,17 @@ TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops
   // GIVEN the study's pushed box, seed 19 of the benchmark: late in the run its EKF let the
   // speed run down over 12 s to 0 m/s, its sigmas growing with it, and held it there while
   // the box kept going (9.2 m, against 3.3 m for the loops alone)
-  std::string err;
-  const auto cfg = config::load(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json", err);
-  REQUIRE(cfg);
+  const auto cfg = sormarka();
   sim::scenario sc;
   sc.seed = 19;
   sc.duration_s = 240;
   sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
   const std::int64_t start_us = 1'765'650'000'000'000 + 19 * 1'000'000'000LL;
-  sim::arena arena(*cfg, sc, start_us);
-  struct speeds final : core::outputs {
-    std::vector<protocol::msg::estimate> fused;
-    void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
-      protocol::msg::estimate e;
-      if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
-        fused.push_back(e);
-    }
-    void send_to(const std::string&, std::vector<std::uint8_t>) override {}
-  } out;
-  core::hub h(*cfg, out, nullptr, true);
+  sim::arena arena(cfg, sc, start_us);
+  phone_estimates out;
+  core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
-  drive(h, arena, *cfg, start_us, 240, truth);
+  drive(h, arena, cfg, start_us, 240, truth);
   // WHEN its published speed is compared with the truth
   // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s
   // or more

@@ -207,6 +207,9 @@ config read_config(const json& root) {
       cr.finish();
       s.calibration = k;
     }
+    const std::string carrier_name = r.str("carrier", "skater");
+    if (carrier_name == "box") s.carrier = carrier::box;
+    else if (carrier_name != "skater") fail(r.path("carrier"), "expected \"skater\" or \"box\" (got \"" + carrier_name + "\")");
     r.finish();
     if (!s.transponder && !s.imu_device) fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
     c.skaters.push_back(std::move(s));

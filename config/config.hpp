@@ -57,12 +57,18 @@ struct imu_calibration {
   std::array<double, 3> gyro_offset_rad_s{0, 0, 0};
 };
 
+/// What the phone rides on. A skater leans 30° into the curves and bends 50–70° forward; a
+/// box pushed on the ice (the study's set-up) or a sled stays level, so its tilt is the one
+/// it had at the start.
+enum class carrier { skater, box };
+
 struct skater_config {
   std::string id;
   std::string name;
   std::optional<std::uint32_t> transponder;  ///< P3 0x03
   std::optional<std::string> imu_device;     ///< SensorLog deviceID, or "udp:IP:PORT"
   std::optional<imu_calibration> calibration;
+  config::carrier carrier = config::carrier::skater;  ///< "carrier": "skater" (default) or "box"
 };
 
 struct config {

@@ -168,6 +168,9 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     const double old_lap = config::lap_length_m(config::rink_config{"", 110.43, 26.0, 4.0});
     for (auto& l : cfg->loops) l.s_m *= config::lap_length_m(cfg->rink) / old_lap;
   }
+  for (const auto& spec : def.skaters)  // the rink says what carries each phone
+    for (auto& c : cfg->skaters)
+      if (c.id == spec.id) c.carrier = spec.kind == sim::pattern::box ? config::carrier::box : config::carrier::skater;
   sim::scenario sc;
   sc.seed = seed;
   sc.duration_s = duration_s;

@@ -90,8 +90,13 @@ scenario default_scenario(const config::config& cfg, std::uint64_t seed, double 
       {"", pattern::box, mounting::box_flat, 5.0, 1.0, 9.0, 0.2, true, 0},
       {"", pattern::training, mounting::back_pouch, 12.2, 1.5, 12.0, 0.2, false, 0},
   };
+  // The rink's config says what carries each phone: a box is simulated as the box, and no
+  // skater as one.
+  const skater_spec on_box = patterns[2], on_skater = {"", pattern::training, mounting::back_pouch, 12.0, 1.5, 9.0, 0.2, true, 0};
   for (std::size_t i = 0; i < cfg.skaters.size() && i < 4; ++i) {
     skater_spec s = patterns[i];
+    if (cfg.skaters[i].carrier == config::carrier::box) s = on_box, s.start_s = patterns[i].start_s;
+    else if (s.kind == pattern::box) s = on_skater;
     s.id = cfg.skaters[i].id;
     if (!cfg.skaters[i].imu_device) s.phone = false;
     sc.skaters.push_back(s);

@@ -38,7 +38,8 @@ void usage() {
                "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone]]... [--dead DECODER]...\n"
                "                   [--truth FILE.csv] [--session FILE.jsonl]\n"
                "  PATTERN training|race|box, MOUNT back|arm|flat. Without --skater: the config's first four\n"
-               "  skaters as race, training, the pushed box and a skater without phone.\n"
+               "  skaters as race, training, the pushed box and a skater without phone; a skater is the box\n"
+               "  if and only if its config says \"carrier\": \"box\".\n"
                "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n");
 }
 
@@ -202,6 +203,10 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone] with an ID from the config\n", s.c_str());
         return 2;
       }
+      for (const auto& c : cfg->skaters)
+        if (c.id == spec.id && (c.carrier == config::carrier::box) != (spec.kind == sim::pattern::box))
+          std::fprintf(stderr, "rinknav-sim: warning: %s is simulated %s, but the config's \"carrier\" says %s\n", spec.id.c_str(),
+                       spec.kind == sim::pattern::box ? "on a box" : "as a skater", c.carrier == config::carrier::box ? "box" : "skater");
       spec.start_s = 3.0 + 2.0 * static_cast<double>(sc.skaters.size());
       sc.skaters.push_back(spec);
     }

@@ -36,7 +36,7 @@ hub::hub(const config::config& cfg, outputs& out, recorder* rec, bool live)
   for (const auto& s : cfg_.skaters) {
     skater sk;
     sk.cfg = &s;
-    sk.pipeline = std::make_unique<skater_pipeline>(track_, s.calibration);
+    sk.pipeline = std::make_unique<skater_pipeline>(track_, s.calibration, s.carrier);
     if (s.imu_device) skater_by_device_[*s.imu_device] = skaters_.size();
     if (s.transponder) skater_by_transponder_[*s.transponder] = skaters_.size();
     skaters_.push_back(std::move(sk));

@@ -15,6 +15,9 @@ constexpr double default_cycle_s = 1.5;  ///< before a stroke rate is known
 /// Gyro bias uncertainty, rad/s: from a still second, or a phone's spread (within ±0.5 °/s,
 /// so σ 0.29 °/s; twice that let a joining phone's tilt wander 0.6 °/s on the first straight).
 constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
+/// A box on the ice keeps its tilt within 0.3° (the ice is flat to a few mm over a metre; the
+/// pushes rock it a little).
+constexpr double box_level_sigma_rad = 0.005;
 
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
@@ -25,8 +28,9 @@ Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
 }
 }  // namespace
 
-skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p)
-    : track_(&t), calibration_(cal), loops_(t), ekf_(t, p) {}
+skater_pipeline::skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, config::carrier carrier,
+                                 fusion::ekf_params p)
+    : track_(&t), calibration_(cal), carrier_(carrier), loops_(t), ekf_(t, p) {}
 
 // ---- IMU ------------------------------------------------------------------------------------
 
@@ -119,6 +123,9 @@ void skater_pipeline::ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t pre
       still_fix(seq);
     else
       stroke_cycle_fix(seq);
+    // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
+    // walk about the lateral axis, which tilts gravity into the along-track acceleration.
+    if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, box_level_sigma_rad);
     snapshots_.push_back({seq, ekf_, gated_in_row_});
   }
 }
@@ -443,6 +450,9 @@ void skater_pipeline::drop_gyro_station_steps(std::int64_t before_us) {
 
 void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
   ekf_.init(st);
+  // A box's level is its first attitude's (levelled at rest, or from a curve's mean force);
+  // restarts keep it.
+  if (carrier_ == config::carrier::box && !level_up_dev_) level_up_dev_ = st.q_world_phone.conjugate() * Eigen::Vector3d::UnitZ();
   gyro_station_steps_.clear();
   gyro_station_m_ = 0;
   path_offset_m_ = st.s_m;

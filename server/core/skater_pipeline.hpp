@@ -40,7 +40,8 @@ class skater_pipeline {
   static constexpr std::int64_t history_us = 5'000'000;
   static constexpr std::int64_t imu_history_us = 4'000'000;
 
-  skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal, fusion::ekf_params p = {});
+  skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal,
+                  config::carrier carrier = config::carrier::skater, fusion::ekf_params p = {});
 
   /// One IMU sample at server time t (specific force m/s², rate rad/s, device frame).
   void add_imu(std::int64_t t_us, const std::array<double, 3>& f_mps2, const std::array<double, 3>& w_rad_s);
@@ -108,6 +109,8 @@ class skater_pipeline {
 
   const fusion::track* track_;
   std::optional<config::imu_calibration> calibration_;
+  config::carrier carrier_;
+  std::optional<Eigen::Vector3d> level_up_dev_;  ///< a box's up in the device frame, from its first start
   fusion::track_filter loops_;
   std::deque<passing_input> loops_inputs_;
   std::deque<fusion::track_filter> loops_after_;

@@ -316,4 +316,19 @@ void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::V
   }
 }
 
+bool skater_ekf::fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad) {
+  if (!initialized_) return false;
+  // The device's up, turned into the world by the estimate, has no horizontal part:
+  // u = R̂·up_dev, and with R = Exp(δθ)·R̂ the true one is u + δθ × u = u − [u]× δθ.
+  const Eigen::Vector3d u = q_ * up_dev.normalized();
+  const Eigen::Matrix3d minus_u_cross = -skew(u);
+  bool all = true;
+  for (int i = 0; i < 2; ++i) {
+    Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+    h.segment<3>(TH) = minus_u_cross.row(i);
+    all = update(-u(i), h, sigma_rad * sigma_rad, 5.0) && all;
+  }
+  return all;
+}
+
 }  // namespace rinknav::fusion

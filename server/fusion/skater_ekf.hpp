@@ -13,7 +13,8 @@
 /// Measurements: a passing (the loop is a line across the track at station s_loop), the
 /// means over one stroke cycle of the world-frame rate and specific force (curve: yaw rate
 /// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero), and still periods
-/// (zero speed, rate = bias, force = gravity). Driven only by the times it is given; a
+/// (zero speed, rate = bias, force = gravity), and for a phone on a box the box's level tilt.
+/// Driven only by the times it is given; a
 /// plain copyable value, so the pipeline snapshots it for rewind and replay.
 #include <cstdint>
 #include <Eigen/Dense>
@@ -97,6 +98,10 @@ class skater_ekf {
   void fuse_stroke_means(const stroke_means& m);
   /// A still period: zero speed; the device-frame means are the gyro bias and gravity.
   void fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device);
+  /// The phone rides a carrier that stays level on the ice (a pushed box): its up in the
+  /// device frame is still `up_dev`, within sigma_rad per tilt axis. False if the gate (5σ)
+  /// refused it: whatever carries the phone then is not level (a skater configured as a box).
+  bool fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad);
 
   std::int64_t time_us() const noexcept { return t_us_; }
   double station_m() const noexcept { return s_; }

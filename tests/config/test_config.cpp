@@ -37,6 +37,9 @@ TEST_CASE("The shipped Sørmarka config loads", "[config]") {
   // The mid-curve loop sits at the apex of the first curve: straight + quarter lap of the curve.
   CHECK_THAT(c->loops[3].s_m, Catch::Matchers::WithinAbs(110.43 + 3.14159265 * 26.5 / 2, 0.01));
   CHECK_THAT(config::lap_length_m(c->rink), Catch::Matchers::WithinAbs(387.36, 0.01));
+  // The demo's third skater is the study's pushed box.
+  CHECK(c->skaters[2].carrier == config::carrier::box);
+  CHECK(c->skaters[0].carrier == config::carrier::skater);
 }
 
 TEST_CASE("Config defaults and values", "[config]") {
@@ -71,6 +74,8 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
       {"decoder with nothing", [](auto& j) { j["decoders"][0].erase("host"); j["decoders"][0].erase("decoder_id"); }, "config: decoders[0]: needs \"host\" (server dials it) or \"decoder_id\" (bridged records)"},
       {"port range", [](auto& j) { j["decoders"][0]["port"] = 70000; }, "config: decoders[0].port: must be at most 65535"},
       {"calibration scale", [](auto& j) { j["skaters"][0]["imu_calibration"] = {{"acc_scale", {1, 1, 3}}}; }, "config: skaters[0].imu_calibration.acc_scale: scale must be between 0.5 and 1.5"},
+      {"unknown carrier", [](auto& j) { j["skaters"][0]["carrier"] = "sled"; }, "config: skaters[0].carrier: expected \"skater\" or \"box\" (got \"sled\")"},
+      {"carrier type", [](auto& j) { j["skaters"][0]["carrier"] = 1; }, "config: skaters[0].carrier: expected a string"},
       {"skaters not an array", [](auto& j) { j["skaters"] = 1; }, "config: skaters: expected an array"},
   };
   for (const auto& t : table) {

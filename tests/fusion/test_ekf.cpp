@@ -244,3 +244,30 @@ TEST_CASE("EKF: a filter unsure whether the skater is in a curve does not weigh 
   sure.fuse_stroke_means(no_turn);
   CHECK(sure.speed_mps() < 13.0);
 }
+
+TEST_CASE("EKF: a box's level takes out the tilt error; a leaning skater's tilt is refused", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a phone flat on a box, up along the device's z, whose estimate the gyro has tilted
+  // 1.5° about the lateral axis (on a straight: 0.26 m/s² of false acceleration)
+  fusion::skater_ekf::start st;
+  st.s_m = 30.0;
+  st.v_mps = 5.0;
+  st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(1.5 * M_PI / 180, Eigen::Vector3d::UnitY()));
+  st.sigma_tilt_rad = 0.03;
+  fusion::skater_ekf box(t);
+  box.init(st);
+  // WHEN the box's level is fused a few times (the pipeline does it at 10 Hz)
+  for (int i = 0; i < 5; ++i) CHECK(box.fuse_level(Eigen::Vector3d::UnitZ(), 0.005));
+  // THEN the device's up is the world's within 0.2°, and the heading is not touched
+  const Eigen::Vector3d up = box.attitude() * Eigen::Vector3d::UnitZ();
+  CHECK(std::acos(std::min(1.0, up.z())) < 0.2 * M_PI / 180);
+  const Eigen::Vector3d forward = box.attitude() * Eigen::Vector3d::UnitX();
+  CHECK_THAT(std::atan2(forward.y(), forward.x()), WithinAbs(0.0, 1e-3));
+  // while a phone leaning 30° into a curve (a skater configured as a box) is refused, and its
+  // attitude left as it was
+  st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(30 * M_PI / 180, Eigen::Vector3d::UnitX()));
+  fusion::skater_ekf leaning(t);
+  leaning.init(st);
+  CHECK_FALSE(leaning.fuse_level(Eigen::Vector3d::UnitZ(), 0.005));
+  CHECK(leaning.attitude().angularDistance(st.q_world_phone) < 1e-9);
+}

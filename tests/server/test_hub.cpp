@@ -36,7 +36,8 @@ struct phone_estimates final : core::outputs {
     if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
       fused.push_back(std::move(e));
   }
-  void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+  std::vector<std::string> asked;  ///< decoders sent a request (GET_TIME at connect)
+  void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
 };
 /// Feeds the simulated arena to the hub in simulated time, 10 ms a step, for `seconds` from
 /// its start: each phone its own UDP source, each decoder connected. Decoders that asked (the
@@ -176,34 +177,77 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   }
 }
 
+/// The study's pushed box at 5 m/s (up to 26 s between loops) for 240 s with the phone's
+/// errors, on one of the benchmark's seeds, fed to a hub on `cfg`: what it published and, for
+/// each fused estimate, the truth at its time.
+struct box_run {
+  phone_estimates out;
+  std::vector<sim::truth_sample> truth;
+  std::vector<std::size_t> truth_at;  ///< per out.fused: index of the truth sample at or before it
+};
+box_run push_box(const config::config& cfg, std::uint64_t seed) {
+  sim::scenario sc;
+  sc.seed = seed;
+  sc.duration_s = 240;
+  sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
+  const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000LL;
+  sim::arena arena(cfg, sc, start_us);
+  box_run run;
+  core::hub h(cfg, run.out, nullptr, true);
+  drive(h, arena, cfg, start_us, 240, run.truth, &run.out.asked);
+  std::size_t ti = 0;
+  for (const auto& e : run.out.fused) {
+    while (ti + 1 < run.truth.size() && static_cast<double>(run.truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
+    run.truth_at.push_back(ti);
+  }
+  return run;
+}
+
 TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops", "[server][hub][guard]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the study's pushed box, seed 19 of the benchmark: late in the run its EKF let the
   // speed run down over 12 s to 0 m/s, its sigmas growing with it, and held it there while
-  // the box kept going (9.2 m, against 3.3 m for the loops alone)
-  const auto cfg = sormarka();
-  sim::scenario sc;
-  sc.seed = 19;
-  sc.duration_s = 240;
-  sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
-  const std::int64_t start_us = 1'765'650'000'000'000 + 19 * 1'000'000'000LL;
-  sim::arena arena(cfg, sc, start_us);
-  phone_estimates out;
-  core::hub h(cfg, out, nullptr, true);
-  std::vector<sim::truth_sample> truth;
-  drive(h, arena, cfg, start_us, 240, truth);
+  // the box kept going (9.2 m, against 3.3 m for the loops alone). Its config does not say it
+  // is on a box: nothing holds its tilt level.
+  auto cfg = sormarka();
+  cfg.skaters[2].carrier = config::carrier::skater;
+  const auto run = push_box(cfg, 19);
   // WHEN its published speed is compared with the truth
   // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s
   // or more
-  REQUIRE(out.fused.size() > 1000);
-  std::size_t ti = 0;
-  double standing_s = 0, longest_s = 0, prev_t = out.fused.front().t;
-  for (const auto& e : out.fused) {
-    while (ti + 1 < truth.size() && static_cast<double>(truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
-    const bool wrongly_standing = e.speed < 1.0 && truth[ti].speed_mps > 2.0;
+  REQUIRE(run.out.fused.size() > 1000);
+  double standing_s = 0, longest_s = 0, prev_t = run.out.fused.front().t;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
+    const auto& e = run.out.fused[i];
+    const bool wrongly_standing = e.speed < 1.0 && run.truth[run.truth_at[i]].speed_mps > 2.0;
     standing_s = wrongly_standing ? standing_s + (e.t - prev_t) : 0.0;
     longest_s = std::max(longest_s, standing_s);
     prev_t = e.t;
   }
   CHECK(longest_s < 3.0);
+}
+
+TEST_CASE("Hub: a phone on a box the config calls a box keeps within a metre of it", "[server][hub][box]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the pushed box, seed 2, and the shipped config, which says that Cato's phone rides
+  // on a box
+  const auto cfg = sormarka();
+  REQUIRE(cfg.skaters[2].carrier == config::carrier::box);
+  const auto run = push_box(cfg, 2);
+  // WHEN its published positions are compared with the truth while it moves
+  // THEN the RMSE is under 1 m: the box's tilt is held level, so the gyro's walk does not
+  // tilt gravity into its speed between loops (without it: 1.9 m)
+  double sum_sq = 0;
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
+    const auto& e = run.out.fused[i];
+    const auto& at = run.truth[run.truth_at[i]];
+    if (at.speed_mps < 1.0) continue;
+    sum_sq += std::pow(std::hypot(e.x - at.x_m, e.y - at.y_m), 2);
+    ++n;
+  }
+  REQUIRE(n > 1000);
+  const double rmse_m = std::sqrt(sum_sq / static_cast<double>(n));
+  INFO("position RMSE " << rmse_m << " m over " << n << " estimates");
+  CHECK(rmse_m < 1.0);
 }

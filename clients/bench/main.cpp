@@ -297,7 +297,7 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
       {
         const auto on_line = track.at(e.s);  // the estimate's lateral: its distance from the line at its station
         const double l_est = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
-        std::fprintf(stderr, "%s %.1f s=%.1f l=%.2f ds=%.2f l_est=%.2f v=%.2f/%.2f err=%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
+        std::fprintf(stderr, "%s %.3f s=%.2f l=%.2f ds=%.2f l_est=%.2f v=%.2f/%.2f err=%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
                      track.wrap(at.station_m), at.lateral_m, track.circular_diff(e.s, track.wrap(at.station_m)), l_est, e.speed, at.speed_mps,
                      std::hypot(e.x - at.x_m, e.y - at.y_m), e.source.c_str());
       }

@@ -159,6 +159,24 @@ std::size_t skater_pipeline::first_within(std::int64_t span_us) const {
   return i;
 }
 
+double skater_pipeline::swing_now_mps(std::uint64_t first, std::uint64_t last) {
+  // The speed now less the window's mean, from the strokes alone: the along-track accelerations
+  // less their mean, integrated. A constant error (a tilt, a bias) drops out with the mean, so
+  // what is left is the swing of ±0.25 m/s, which the current speed has and the window's mean
+  // rate and force do not.
+  if (last <= first) return 0.0;
+  const double n = static_cast<double>(last - first + 1);
+  double mean_a = 0;
+  for (std::uint64_t i = first; i <= last; ++i) mean_a += entry(i).view.along_mps2;
+  mean_a /= n;
+  double u = 0, sum_u = 0;
+  for (std::uint64_t i = first; i <= last; ++i) {
+    if (i > first) u += (entry(i).view.along_mps2 - mean_a) * seconds(entry(i).t_us - entry(i - 1).t_us);
+    sum_u += u;
+  }
+  return u - sum_u / n;
+}
+
 void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   const double cycle_s = stroke_rate_hz_ ? std::clamp(2.0 / *stroke_rate_hz_, 0.8, 2.5) : default_cycle_s;
   const imu_entry& last = entry(seq);
@@ -196,6 +214,7 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.vertical_ba *= inv;
   m.tangent_dev *= inv;
   m.station_start_m = station_start;
+  m.swing_now_mps = swing_now_mps(seq + 1 - n, seq);
   ekf_.fuse_stroke_means(m);
 }
 
@@ -667,7 +686,9 @@ std::optional<skater_pipeline::turn_event> skater_pipeline::detect_turn(std::uin
     f_device += e.f;
     ++n;
   }
-  const double v = with_ekf ? ekf_.speed_mps() : loops_.initialized() ? loops_.speed_mps() : 0.0;
+  // The window's mean speed (the EKF's current one has the stroke swing in it).
+  const double swing = with_ekf && n >= 2 ? swing_now_mps(seq + 1 - n, seq) : 0.0;
+  const double v = with_ekf ? ekf_.speed_mps() - swing : loops_.initialized() ? loops_.speed_mps() : 0.0;
   if (static_cast<double>(n) < 25.0 * cycle_s || v < 3.0 || f_device.norm() < 1e-6) {
     turning_.reset();
     return std::nullopt;

@@ -245,9 +245,12 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     const Eigen::Vector3d t_dev = m.tangent_dev.normalized(), up_dev = m.vertical_ba.normalized();
     heading_deviation_rad_ = std::atan2(up_dev.cross(t_dev).dot(travel_axis_dev_), t_dev.dot(travel_axis_dev_));
   }
-  // The current speed stands for the window's mean (the stroke swing of ±0.25 m/s is noise
-  // here: the window means of past estimates would feed back the corrections they missed).
-  const double v_mean = v_, v_sq = v_ * v_;
+  // The window's mean speed: the current one less the stroke swing it has now. Taken as the
+  // current speed, the swing of ±0.25 m/s made stroke-synchronous innovations (±0.2 m/s² in a
+  // curve's force) that tilted the frame in step with the strokes, and the lane came out
+  // 0.2 m wide and the speed high. The window means of past estimates would feed back the
+  // corrections they missed; the swing from the accelerations, less their mean, has no tilt.
+  const double v_mean = v_ - m.swing_now_mps, v_sq = v_mean * v_mean;
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {

@@ -53,6 +53,9 @@ struct stroke_means {
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
   double station_start_m = 0;  ///< station at the window start
+  /// The current speed less the window's mean, from the stroke swing alone: the along-track
+  /// accelerations less their mean, integrated (a tilt error adds a constant, which drops out).
+  double swing_now_mps = 0;
 };
 
 /// One sample as the filter saw it, in the track frame (for the stroke-cycle means).

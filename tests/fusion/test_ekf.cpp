@@ -271,3 +271,43 @@ TEST_CASE("EKF: a box's level takes out the tilt error; a leaning skater's tilt 
   CHECK_FALSE(leaning.fuse_level(Eigen::Vector3d::UnitZ(), 0.005));
   CHECK(leaning.attitude().angularDistance(st.q_world_phone) < 1e-9);
 }
+
+TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not the swing's top", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter in the middle of a curve at 12.75 m/s, the top of a stroke's swing of
+  // ±0.25 m/s around 12.5, and a stroke cycle whose mean yaw rate and centripetal force are
+  // exactly those of 12.5 m/s in its lane
+  const fusion::skater_ekf::start st{.s_m = 152.0, .sigma_s_m = 0.5, .v_mps = 12.75, .sigma_v_mps = 0.3};
+  const double radius = t.line_radius_m() + st.l_m, v_mean = 12.5;
+  const double psi = t.at(st.s_m).heading_rad;
+  const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
+  auto cycle_with_swing = [&](const fusion::skater_ekf& ekf, double swing_mps) {
+    const auto view = ekf.view(v_mean * v_mean / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean / radius));
+    fusion::stroke_means m;
+    m.cross_mps2 = view.cross_mps2;
+    m.vertical_mps2 = view.vertical_mps2;
+    m.yaw_rate_rad_s = view.yaw_rate_rad_s;
+    m.cross_th = view.cross_th;
+    m.cross_ba = view.cross_ba;
+    m.vertical_th = view.vertical_th;
+    m.vertical_ba = view.vertical_ba;
+    m.tangent_dev = view.tangent_dev;
+    m.station_start_m = st.s_m - 12.0;
+    m.swing_now_mps = swing_mps;
+    return m;
+  };
+  fusion::skater_ekf with_swing(t), without(t);
+  with_swing.init(st);
+  without.init(st);
+  // WHEN the cycle is fused with the swing the speed has now (+0.25 m/s)
+  with_swing.fuse_stroke_means(cycle_with_swing(with_swing, 0.25));
+  // THEN the cycle agrees with the filter: its speed, lane and tilt stay
+  CHECK_THAT(with_swing.speed_mps(), WithinAbs(12.75, 0.01));
+  CHECK_THAT(with_swing.lateral_m(), WithinAbs(st.l_m, 0.01));
+  CHECK(with_swing.attitude().angularDistance(st.q_world_phone) < 1e-4);
+  // while weighed against the current speed, the same cycle pulls the speed down and turns the
+  // frame: at 10 Hz, in step with the strokes, that tilted the frame and widened the lane
+  without.fuse_stroke_means(cycle_with_swing(without, 0.0));
+  CHECK(without.speed_mps() < 12.72);
+  CHECK(without.attitude().angularDistance(st.q_world_phone) > 1e-3);
+}

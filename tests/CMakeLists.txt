@@ -44,9 +44,9 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 
 # Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
-# Measured at the time of writing (quick runs): training 0.93 m / 2.11 m / 0.33 m/s / 0.23 %,
-# race 0.93 / 1.91 / 0.30 / 0.51, joining phone 1.35 / 3.29 / 0.37 / 0.53, dead loops seed 5
-# 0.93 / 1.83 / 0.28 / 0.32.
+# Measured at the time of writing (quick runs): training 0.84 m / 1.92 m / 0.30 m/s / 0.25 %,
+# race 0.91 / 1.77 / 0.29 / 0.50, joining phone 1.35 / 3.29 / 0.37 / 0.53, dead loops seed 5
+# 0.77 / 1.55 / 0.24 / 0.25.
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the

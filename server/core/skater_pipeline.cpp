@@ -12,6 +12,7 @@ constexpr std::int64_t still_us = 1'000'000;  ///< still for a second: at rest
 constexpr int fix_every = 10;            ///< stroke-cycle fixes and snapshots at 10 Hz
 constexpr std::int64_t push_us = 1'000'000;   ///< the first second of a start gives the forward direction
 constexpr double default_cycle_s = 1.5;  ///< before a stroke rate is known
+constexpr double heading_lowpass_s = 0.35;  ///< twice: a start's strides (1.3 Hz) pass at 11 %
 /// Gyro bias uncertainty, rad/s: from a still second, or a phone's spread (within ±0.5 °/s,
 /// so σ 0.29 °/s; twice that let a joining phone's tilt wander 0.6 °/s on the first straight).
 constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
@@ -255,8 +256,15 @@ void skater_pipeline::pre_align(imu_entry& e, double dt, std::uint64_t seq) {
     q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
   }
   e.level_accel = q_level_ * e.f + fusion::skater_ekf::gravity();
-  // The body turns with the phone: forward follows the rotation about the vertical.
-  if (forward_yaw_rad_) *forward_yaw_rad_ += (q_level_ * w).z() * dt;
+  // The direction of travel turns with the phone's mean heading, twice low-passed: the body's
+  // heading swings with each stride (following it, the EKF of the simulator's starts began
+  // with the heading 12.7° off, against 0.3°). It lags 0.7 s of a turn; a start is on a straight.
+  heading_rad_ += (q_level_ * w).z() * dt;
+  const double k = std::min(1.0, dt / heading_lowpass_s);
+  heading_lp1_rad_ += k * (heading_rad_ - heading_lp1_rad_);
+  const double mean_turn = k * (heading_lp1_rad_ - heading_lp2_rad_);
+  heading_lp2_rad_ += mean_turn;
+  if (forward_yaw_rad_) *forward_yaw_rad_ += mean_turn;
   if (push_start_us_) {
     const Eigen::Vector3d a = horizontal(e.level_accel);
     if (!push_done_) {

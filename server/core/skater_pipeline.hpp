@@ -138,7 +138,9 @@ class skater_pipeline {
   bool levelled_ = false;
   Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();
   bool gyro_bias_from_rest_ = false;
-  std::optional<double> forward_yaw_rad_;  ///< body forward in the levelled frame, now
+  std::optional<double> forward_yaw_rad_;  ///< the direction of travel in the levelled frame, now
+  /// The phone's heading in the levelled frame (integrated), and twice low-passed.
+  double heading_rad_ = 0, heading_lp1_rad_ = 0, heading_lp2_rad_ = 0;
   std::optional<double> push_speed_mps_;   ///< speed integrated since a standing start
   double push_distance_m_ = 0;             ///< distance integrated since a standing start
   std::optional<passing_input> latest_passing_;

@@ -28,7 +28,10 @@ struct truth {
 /// measurement line.
 /// Moving blades vibrate (0.15 m/s² here): without it, gliding at constant speed and standing
 /// still look the same to an IMU.
-std::vector<truth> glide(const fusion::track& track, double seconds, double dt = 0.01, double lateral = lateral_m) {
+/// With `stride_yaw_rad`, the body's heading (and the phone's) swings that much either side of
+/// the direction of travel with each stride, at 1.3 Hz, as in a start's first strides.
+std::vector<truth> glide(const fusion::track& track, double seconds, double dt = 0.01, double lateral = lateral_m,
+                         double stride_yaw_rad = 0) {
   std::vector<truth> out;
   std::mt19937 rng(3);
   std::normal_distribution<double> vib(0, 0.15);
@@ -42,8 +45,15 @@ std::vector<truth> glide(const fusion::track& track, double seconds, double dt =
     const double a_cross = v * yaw_rate;  // toward the centre, i.e. to the left
     // Specific force in the phone (= body: x forward, y left, z up) frame: a − g_world.
     const double shake = v > 0.5 ? 1.0 : 0.05;
+    const double stride_w = 2 * M_PI * 1.3, moving_s = std::max(0.0, t - 3.0);
+    // The strides straighten as the speed builds: gone after 6 s.
+    const double amp = stride_yaw_rad * std::max(0.0, 1.0 - moving_s / 6.0), amp_rate = moving_s < 6.0 ? -stride_yaw_rad / 6.0 : 0.0;
+    const double yaw = amp * std::sin(stride_w * moving_s);
+    const double yaw_rate_stride = amp * stride_w * std::cos(stride_w * moving_s) + amp_rate * std::sin(stride_w * moving_s);
+    const double fx = a_along + shake * vib(rng), fy = a_cross + shake * vib(rng);  // travel frame
     out.push_back({static_cast<std::int64_t>(std::llround(t * 1e6)), s, v,
-                   {a_along + shake * vib(rng), a_cross + shake * vib(rng), g + shake * vib(rng)}, {0, 0, yaw_rate}});
+                   {std::cos(yaw) * fx + std::sin(yaw) * fy, -std::sin(yaw) * fx + std::cos(yaw) * fy, g + shake * vib(rng)},
+                   {0, 0, yaw_rate + (t > 3.0 ? yaw_rate_stride : 0.0)}});
     v = std::min(12.0, v + a_along * dt);
     s += v * (curve ? R / (R + lateral) : 1.0) * dt;
   }
@@ -310,4 +320,35 @@ TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not t
   without.fuse_stroke_means(cycle_with_swing(without, 0.0));
   CHECK(without.speed_mps() < 12.72);
   CHECK(without.attitude().angularDistance(st.q_world_phone) > 1e-3);
+}
+
+TEST_CASE("EKF: a start whose strides swing the body's heading starts from the direction of travel", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a standing start whose first strides swing the body's heading, and the phone's, ±12°
+  // either side of the direction of travel at 1.3 Hz, straightening over 6 s, and the start
+  // loop's passing delivered 0.3–1.2 s late (the EKF starts then, at whatever point of a stride)
+  const double stride_yaw_rad = 12.0 * M_PI / 180;
+  const auto tr = glide(t, 12.0, 0.01, lateral_m, stride_yaw_rad);
+  for (std::int64_t late_us : {300'000LL, 600'000LL, 900'000LL, 1'200'000LL}) {
+    INFO("the start loop's passing " << late_us / 1000 << " ms late");
+    core::skater_pipeline p(t, std::nullopt);
+    const std::int64_t crossed_us = crossing_us(tr, 0.79);
+    std::optional<double> heading_error_rad;
+    for (std::size_t i = 0; i < tr.size() && !heading_error_rad; ++i) {
+      p.add_imu(tr[i].t_us, tr[i].f, tr[i].w);
+      if (tr[i].t_us == crossed_us + late_us) p.add_passing(crossed_us, 0.79, 0.2);
+      if (!p.imu_active()) continue;
+      // WHEN its EKF starts
+      // THEN the phone's heading in it is the phone's heading at that moment (the direction
+      // of travel, the track's, plus the stride's swing then), not the one at the end of the
+      // first second of pushes carried forward by the swing since
+      const Eigen::Vector3d x_world = p.ekf().attitude() * Eigen::Vector3d::UnitX();
+      const double moving_s = static_cast<double>(tr[i].t_us) / 1e6 - 3.0;
+      const double swing = stride_yaw_rad * std::max(0.0, 1.0 - moving_s / 6.0) * std::sin(2 * M_PI * 1.3 * moving_s);
+      heading_error_rad = std::remainder(std::atan2(x_world.y(), x_world.x()) - (t.at(tr[i].s).heading_rad + swing), 2 * M_PI);
+    }
+    REQUIRE(heading_error_rad);
+    INFO("heading " << *heading_error_rad * 180 / M_PI << "° off");
+    CHECK(std::abs(*heading_error_rad) < 3.0 * M_PI / 180);
+  }
 }

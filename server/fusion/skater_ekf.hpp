@@ -12,10 +12,10 @@
 ///
 /// Measurements: a passing (the loop is a line across the track at station s_loop), the
 /// means over one stroke cycle of the world-frame rate and specific force (curve: yaw rate
-/// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero), and still periods
-/// (zero speed, rate = bias, force = gravity), and for a phone on a box the box's level tilt.
-/// Driven only by the times it is given; a
-/// plain copyable value, so the pipeline snapshots it for rewind and replay.
+/// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero), still periods (zero
+/// speed, rate = bias, force = gravity) and, for a phone on a box, the box's level tilt.
+/// Driven only by the times it is given; a plain copyable value, so the pipeline snapshots it
+/// for rewind and replay.
 #include <cstdint>
 #include <Eigen/Dense>
 #include <Eigen/Geometry>

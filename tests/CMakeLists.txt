@@ -44,8 +44,8 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 
 # Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
 # filter fails CI (the figures themselves are measured by rinknav-bench, README).
-# Measured at the time of writing (quick runs): training 0.84 m / 1.92 m / 0.30 m/s / 0.25 %,
-# race 0.91 / 1.77 / 0.29 / 0.50, joining phone 1.35 / 3.29 / 0.37 / 0.53, dead loops seed 5
+# Measured at the time of writing (quick runs): training 0.74 m / 1.60 m / 0.28 m/s / 0.07 %,
+# race 0.80 / 1.60 / 0.26 / 0.25, joining phone 1.27 / 2.70 / 0.34 / 0.53, dead loops seed 5
 # 0.77 / 1.55 / 0.24 / 0.25.
 add_test(NAME "bench: accuracy regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)

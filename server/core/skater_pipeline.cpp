@@ -216,6 +216,12 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.tangent_dev *= inv;
   m.station_start_m = station_start;
   m.swing_now_mps = swing_now_mps(seq + 1 - n, seq);
+  for (std::uint64_t i = seq + 1 - n; i <= seq; ++i) {
+    m.mean_along_mps2 += entry(i).view.along_mps2;
+    m.window_lag_s += seconds(last.t_us - entry(i).t_us);
+  }
+  m.mean_along_mps2 *= inv;
+  m.window_lag_s *= inv;
   ekf_.fuse_stroke_means(m);
 }
 

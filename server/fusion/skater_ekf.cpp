@@ -250,7 +250,14 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   // curve's force) that tilted the frame in step with the strokes, and the lane came out
   // 0.2 m wide and the speed high. The window means of past estimates would feed back the
   // corrections they missed; the swing from the accelerations, less their mean, has no tilt.
-  const double v_mean = v_ - m.swing_now_mps, v_sq = v_mean * v_mean;
+  // The speed's trend over the window counts only when the mean acceleration is beyond what
+  // the tilt's uncertainty could put there, five times over (a glide slowing at 1 m/s² leaves
+  // the window's mean 0.7 m/s above the current speed; taken always, the tilt's share of
+  // small accelerations made it worse: 0.296 m/s against 0.257).
+  const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
+  const bool real_trend = std::abs(m.mean_along_mps2) > 5.0 * 9.80665 * tilt_sigma_rad;
+  const double trend_mps = real_trend ? m.mean_along_mps2 * m.window_lag_s : 0.0;
+  const double v_mean = v_ - m.swing_now_mps - trend_mps, v_sq = v_mean * v_mean;
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {

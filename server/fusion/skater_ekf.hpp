@@ -56,6 +56,9 @@ struct stroke_means {
   /// The current speed less the window's mean, from the stroke swing alone: the along-track
   /// accelerations less their mean, integrated (a tilt error adds a constant, which drops out).
   double swing_now_mps = 0;
+  /// The mean along-track acceleration, and how far the window's samples lie behind now on
+  /// average: a real speed-up or slow-down leaves the window's mean that far behind.
+  double mean_along_mps2 = 0, window_lag_s = 0;
 };
 
 /// One sample as the filter saw it, in the track frame (for the stroke-cycle means).

@@ -282,44 +282,69 @@ TEST_CASE("EKF: a box's level takes out the tilt error; a leaning skater's tilt 
   CHECK(leaning.attitude().angularDistance(st.q_world_phone) < 1e-9);
 }
 
+/// A stroke cycle in the middle of a curve whose mean yaw rate and centripetal force are
+/// exactly those of `v_mean_mps` in the filter's lane, as the filter sees it.
+fusion::stroke_means curve_cycle(const fusion::track& t, const fusion::skater_ekf& ekf, double v_mean_mps) {
+  const double radius = t.line_radius_m() + ekf.lateral_m(), psi = t.at(ekf.station_m()).heading_rad;
+  const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
+  const auto view = ekf.view(v_mean_mps * v_mean_mps / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean_mps / radius));
+  fusion::stroke_means m;
+  m.cross_mps2 = view.cross_mps2;
+  m.vertical_mps2 = view.vertical_mps2;
+  m.yaw_rate_rad_s = view.yaw_rate_rad_s;
+  m.cross_th = view.cross_th;
+  m.cross_ba = view.cross_ba;
+  m.vertical_th = view.vertical_th;
+  m.vertical_ba = view.vertical_ba;
+  m.tangent_dev = view.tangent_dev;
+  m.station_start_m = ekf.station_m() - 12.0;
+  return m;
+}
+
 TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not the swing's top", "[fusion][ekf]") {
   const fusion::track t(rink);
   // GIVEN a filter in the middle of a curve at 12.75 m/s, the top of a stroke's swing of
   // ±0.25 m/s around 12.5, and a stroke cycle whose mean yaw rate and centripetal force are
   // exactly those of 12.5 m/s in its lane
   const fusion::skater_ekf::start st{.s_m = 152.0, .sigma_s_m = 0.5, .v_mps = 12.75, .sigma_v_mps = 0.3};
-  const double radius = t.line_radius_m() + st.l_m, v_mean = 12.5;
-  const double psi = t.at(st.s_m).heading_rad;
-  const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
-  auto cycle_with_swing = [&](const fusion::skater_ekf& ekf, double swing_mps) {
-    const auto view = ekf.view(v_mean * v_mean / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean / radius));
-    fusion::stroke_means m;
-    m.cross_mps2 = view.cross_mps2;
-    m.vertical_mps2 = view.vertical_mps2;
-    m.yaw_rate_rad_s = view.yaw_rate_rad_s;
-    m.cross_th = view.cross_th;
-    m.cross_ba = view.cross_ba;
-    m.vertical_th = view.vertical_th;
-    m.vertical_ba = view.vertical_ba;
-    m.tangent_dev = view.tangent_dev;
-    m.station_start_m = st.s_m - 12.0;
-    m.swing_now_mps = swing_mps;
-    return m;
-  };
   fusion::skater_ekf with_swing(t), without(t);
   with_swing.init(st);
   without.init(st);
   // WHEN the cycle is fused with the swing the speed has now (+0.25 m/s)
-  with_swing.fuse_stroke_means(cycle_with_swing(with_swing, 0.25));
+  auto cycle = curve_cycle(t, with_swing, 12.5);
+  cycle.swing_now_mps = 0.25;
+  with_swing.fuse_stroke_means(cycle);
   // THEN the cycle agrees with the filter: its speed, lane and tilt stay
   CHECK_THAT(with_swing.speed_mps(), WithinAbs(12.75, 0.01));
   CHECK_THAT(with_swing.lateral_m(), WithinAbs(st.l_m, 0.01));
   CHECK(with_swing.attitude().angularDistance(st.q_world_phone) < 1e-4);
   // while weighed against the current speed, the same cycle pulls the speed down and turns the
   // frame: at 10 Hz, in step with the strokes, that tilted the frame and widened the lane
-  without.fuse_stroke_means(cycle_with_swing(without, 0.0));
+  without.fuse_stroke_means(curve_cycle(t, without, 12.5));
   CHECK(without.speed_mps() < 12.72);
   CHECK(without.attitude().angularDistance(st.q_world_phone) > 1e-3);
+}
+
+TEST_CASE("EKF: a skater slowing down is weighed against the window's mean, which lies behind", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter sure of its tilt (0.3°) in a curve at 12 m/s, gliding to a stop at 1 m/s²:
+  // the cycle's samples lie 0.7 s behind on average, so its means are those of 12.7 m/s
+  const fusion::skater_ekf::start st{.s_m = 152.0, .sigma_s_m = 0.5, .v_mps = 12.0, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.005};
+  fusion::skater_ekf slowing(t), creeping(t);
+  slowing.init(st);
+  creeping.init(st);
+  auto cycle = curve_cycle(t, slowing, 12.7);
+  cycle.mean_along_mps2 = -1.0;
+  cycle.window_lag_s = 0.7;
+  // WHEN the cycle is fused
+  slowing.fuse_stroke_means(cycle);
+  // THEN it agrees with the filter: the speed stays
+  CHECK_THAT(slowing.speed_mps(), WithinAbs(12.0, 0.02));
+  // while a mean acceleration the tilt's uncertainty could explain (0.1 m/s², 5σ of 0.3° is
+  // 0.35 m/s²) is not taken as a trend: the same cycle then pulls the speed up
+  cycle.mean_along_mps2 = -0.1;
+  creeping.fuse_stroke_means(cycle);
+  CHECK(creeping.speed_mps() > 12.1);
 }
 
 TEST_CASE("EKF: a start whose strides swing the body's heading starts from the direction of travel", "[fusion][ekf]") {

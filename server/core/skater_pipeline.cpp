@@ -160,22 +160,28 @@ std::size_t skater_pipeline::first_within(std::int64_t span_us) const {
   return i;
 }
 
-double skater_pipeline::swing_now_mps(std::uint64_t first, std::uint64_t last) {
-  // The speed now less the window's mean, from the strokes alone: the along-track accelerations
-  // less their mean, integrated. A constant error (a tilt, a bias) drops out with the mean, so
-  // what is left is the swing of ±0.25 m/s, which the current speed has and the window's mean
-  // rate and force do not.
-  if (last <= first) return 0.0;
+skater_pipeline::window_speed skater_pipeline::window_speed_terms(std::uint64_t first, std::uint64_t last) {
+  // The swing: the speed now less the window's mean, from the strokes alone. The along-track
+  // accelerations less their mean, integrated: a constant error (a tilt, a bias) drops out
+  // with the mean, so what is left is the swing of ±0.25 m/s, which the current speed has and
+  // the window's mean rate and force do not. The mean itself and the window's lag behind now
+  // give the trend, which the EKF takes when the acceleration is real.
+  window_speed w;
+  if (last <= first) return w;
   const double n = static_cast<double>(last - first + 1);
-  double mean_a = 0;
-  for (std::uint64_t i = first; i <= last; ++i) mean_a += entry(i).view.along_mps2;
-  mean_a /= n;
+  for (std::uint64_t i = first; i <= last; ++i) {
+    w.mean_along_mps2 += entry(i).view.along_mps2;
+    w.lag_s += seconds(entry(last).t_us - entry(i).t_us);
+  }
+  w.mean_along_mps2 /= n;
+  w.lag_s /= n;
   double u = 0, sum_u = 0;
   for (std::uint64_t i = first; i <= last; ++i) {
-    if (i > first) u += (entry(i).view.along_mps2 - mean_a) * seconds(entry(i).t_us - entry(i - 1).t_us);
+    if (i > first) u += (entry(i).view.along_mps2 - w.mean_along_mps2) * seconds(entry(i).t_us - entry(i - 1).t_us);
     sum_u += u;
   }
-  return u - sum_u / n;
+  w.swing_now_mps = u - sum_u / n;
+  return w;
 }
 
 void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
@@ -215,13 +221,10 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.vertical_ba *= inv;
   m.tangent_dev *= inv;
   m.station_start_m = station_start;
-  m.swing_now_mps = swing_now_mps(seq + 1 - n, seq);
-  for (std::uint64_t i = seq + 1 - n; i <= seq; ++i) {
-    m.mean_along_mps2 += entry(i).view.along_mps2;
-    m.window_lag_s += seconds(last.t_us - entry(i).t_us);
-  }
-  m.mean_along_mps2 *= inv;
-  m.window_lag_s *= inv;
+  const window_speed w = window_speed_terms(seq + 1 - n, seq);
+  m.swing_now_mps = w.swing_now_mps;
+  m.mean_along_mps2 = w.mean_along_mps2;
+  m.window_lag_s = w.lag_s;
   ekf_.fuse_stroke_means(m);
 }
 
@@ -701,7 +704,7 @@ std::optional<skater_pipeline::turn_event> skater_pipeline::detect_turn(std::uin
     ++n;
   }
   // The window's mean speed (the EKF's current one has the stroke swing in it).
-  const double swing = with_ekf && n >= 2 ? swing_now_mps(seq + 1 - n, seq) : 0.0;
+  const double swing = with_ekf && n >= 2 ? window_speed_terms(seq + 1 - n, seq).swing_now_mps : 0.0;
   const double v = with_ekf ? ekf_.speed_mps() - swing : loops_.initialized() ? loops_.speed_mps() : 0.0;
   if (static_cast<double>(n) < 25.0 * cycle_s || v < 3.0 || f_device.norm() < 1e-6) {
     turning_.reset();

@@ -160,13 +160,13 @@ std::size_t skater_pipeline::first_within(std::int64_t span_us) const {
   return i;
 }
 
-skater_pipeline::window_speed skater_pipeline::window_speed_terms(std::uint64_t first, std::uint64_t last) {
+fusion::window_speed skater_pipeline::window_speed_terms(std::uint64_t first, std::uint64_t last) {
   // The swing: the speed now less the window's mean, from the strokes alone. The along-track
   // accelerations less their mean, integrated: a constant error (a tilt, a bias) drops out
   // with the mean, so what is left is the swing of ±0.25 m/s, which the current speed has and
   // the window's mean rate and force do not. The mean itself and the window's lag behind now
   // give the trend, which the EKF takes when the acceleration is real.
-  window_speed w;
+  fusion::window_speed w;
   if (last <= first) return w;
   const double n = static_cast<double>(last - first + 1);
   for (std::uint64_t i = first; i <= last; ++i) {
@@ -221,10 +221,7 @@ void skater_pipeline::stroke_cycle_fix(std::uint64_t seq) {
   m.vertical_ba *= inv;
   m.tangent_dev *= inv;
   m.station_start_m = station_start;
-  const window_speed w = window_speed_terms(seq + 1 - n, seq);
-  m.swing_now_mps = w.swing_now_mps;
-  m.mean_along_mps2 = w.mean_along_mps2;
-  m.window_lag_s = w.lag_s;
+  m.speed = window_speed_terms(seq + 1 - n, seq);
   ekf_.fuse_stroke_means(m);
 }
 

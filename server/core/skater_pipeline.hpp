@@ -90,12 +90,7 @@ class skater_pipeline {
   void ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us);
   void ekf_passing(passing_input& p);
   void stroke_cycle_fix(std::uint64_t seq);
-  struct window_speed {
-    double swing_now_mps = 0;    ///< the current speed less the window's mean, from the strokes
-    double mean_along_mps2 = 0;  ///< mean along-track acceleration
-    double lag_s = 0;            ///< how far the window's samples lie behind its last, on average
-  };
-  window_speed window_speed_terms(std::uint64_t first, std::uint64_t last);
+  fusion::window_speed window_speed_terms(std::uint64_t first, std::uint64_t last);
   void still_fix(std::uint64_t seq);
   void pre_align(imu_entry& e, double dt, std::uint64_t seq);
   void try_init(std::int64_t t_us);

@@ -255,9 +255,9 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   // the window's mean 0.7 m/s above the current speed; taken always, the tilt's share of
   // small accelerations made it worse: 0.296 m/s against 0.257).
   const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
-  const bool real_trend = std::abs(m.mean_along_mps2) > 5.0 * 9.80665 * tilt_sigma_rad;
-  const double trend_mps = real_trend ? m.mean_along_mps2 * m.window_lag_s : 0.0;
-  const double v_mean = v_ - m.swing_now_mps - trend_mps, v_sq = v_mean * v_mean;
+  const bool real_trend = std::abs(m.speed.mean_along_mps2) > 5.0 * gravity().norm() * tilt_sigma_rad;
+  const double trend_mps = real_trend ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
+  const double v_mean = v_ - m.speed.swing_now_mps - trend_mps, v_sq = v_mean * v_mean;
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {

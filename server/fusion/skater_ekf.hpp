@@ -42,6 +42,17 @@ struct ekf_params {
   double vertical_force_sigma = 0.35;
 };
 
+/// The speed over a stroke window, from its along-track accelerations.
+struct window_speed {
+  /// The current speed less the window's mean, from the stroke swing alone: the accelerations
+  /// less their mean, integrated (a tilt error adds a constant, which drops out).
+  double swing_now_mps = 0;
+  double mean_along_mps2 = 0;  ///< mean along-track acceleration
+  /// How far the window's samples lie behind its last, on average: a real speed-up or
+  /// slow-down leaves the window's mean that far behind.
+  double lag_s = 0;
+};
+
 /// Means over the last stroke cycle of what each sample showed in the track frame of its own
 /// time (the heading turns ~40° in a curve during one cycle, so world-frame means would lose
 /// the centripetal force), with the Jacobian rows averaged the same way.
@@ -53,12 +64,7 @@ struct stroke_means {
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
   double station_start_m = 0;  ///< station at the window start
-  /// The current speed less the window's mean, from the stroke swing alone: the along-track
-  /// accelerations less their mean, integrated (a tilt error adds a constant, which drops out).
-  double swing_now_mps = 0;
-  /// The mean along-track acceleration, and how far the window's samples lie behind now on
-  /// average: a real speed-up or slow-down leaves the window's mean that far behind.
-  double mean_along_mps2 = 0, window_lag_s = 0;
+  window_speed speed;  ///< the window's mean speed against the current one
 };
 
 /// One sample as the filter saw it, in the track frame (for the stroke-cycle means).

@@ -312,7 +312,7 @@ TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not t
   without.init(st);
   // WHEN the cycle is fused with the swing the speed has now (+0.25 m/s)
   auto cycle = curve_cycle(t, with_swing, 12.5);
-  cycle.swing_now_mps = 0.25;
+  cycle.speed.swing_now_mps = 0.25;
   with_swing.fuse_stroke_means(cycle);
   // THEN the cycle agrees with the filter: its speed, lane and tilt stay
   CHECK_THAT(with_swing.speed_mps(), WithinAbs(12.75, 0.01));
@@ -334,15 +334,15 @@ TEST_CASE("EKF: a skater slowing down is weighed against the window's mean, whic
   slowing.init(st);
   creeping.init(st);
   auto cycle = curve_cycle(t, slowing, 12.7);
-  cycle.mean_along_mps2 = -1.0;
-  cycle.window_lag_s = 0.7;
+  cycle.speed.mean_along_mps2 = -1.0;
+  cycle.speed.lag_s = 0.7;
   // WHEN the cycle is fused
   slowing.fuse_stroke_means(cycle);
   // THEN it agrees with the filter: the speed stays
   CHECK_THAT(slowing.speed_mps(), WithinAbs(12.0, 0.02));
   // while a mean acceleration the tilt's uncertainty could explain (0.1 m/s², 5σ of 0.3° is
   // 0.35 m/s²) is not taken as a trend: the same cycle then pulls the speed up
-  cycle.mean_along_mps2 = -0.1;
+  cycle.speed.mean_along_mps2 = -0.1;
   creeping.fuse_stroke_means(cycle);
   CHECK(creeping.speed_mps() > 12.1);
 }

@@ -40,6 +40,7 @@ void skater_ekf::init(const start& st) {
   travel_axis_dev_.setZero();
   travel_axis_windows_ = 0;
   heading_deviation_rad_ = 0;
+  straight_reference_.reset();
   P_.setZero();
   P_(S, S) = st.sigma_s_m * st.sigma_s_m;
   P_(V, V) = st.sigma_v_mps * st.sigma_v_mps;
@@ -105,19 +106,21 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   F.block<1, 3>(V, BA) = -(t_hat.transpose() * R) * dt;
   F.block<3, 3>(TH, BG) = -R * dt;
   // Lateral: the skater heads across the lanes (the crossing straight): l̇ = −v·sin δ
-  // (outward is right of the skating direction). A yaw error δθ_z turns δ by the same angle.
+  // (outward is right of the skating direction). The yaw error is in δ's reference too, so
+  // it drops out (with it in the Jacobian: 0.81 m, 0.251 m/s; without, 0.80 m, 0.250 m/s).
   double lateral_rate = 0;
-  // Only a heading clearly off the tangent moves the skater (a lane change is 4–8°): below
-  // twice the yaw's own uncertainty it is the yaw error, and over a 22 s straight at 5 m/s
-  // 1.5° of it would carry the lateral 3 m (the pushed box); the lane is held instead.
-  const double significant_rad = std::max(0.02, 2.0 * sigma(TH + 2));
+  // Only a heading clearly off the one the straight began with moves the skater (a lane
+  // change is 4–8°). The yaw error then drops out, but not what the gyro's bias has turned
+  // the yaw since: below twice that (and 1.1°) the lane is held. Over a 22 s straight at
+  // 5 m/s, 1.5° would carry the lateral 3 m (the pushed box).
+  const double since_reference_s = straight_reference_ ? static_cast<double>(t_us - straight_reference_->t_us) / 1e6 : 0.0;
+  const double significant_rad = std::max(0.02, 2.0 * sigma(BG + 2) * since_reference_s);
   const bool heading_drives_lateral =
       travel_axis_known() && v_ > 3.0 && !seg.curve && std::abs(heading_deviation_rad_) > significant_rad;
   if (heading_drives_lateral) {
     const double delta = heading_deviation_rad_;
     lateral_rate = -v_ * std::sin(delta);
     F(L, V) = -std::sin(delta) * dt;
-    F(L, TH + 2) = -v_ * std::cos(delta) * dt;
   }
 
   // Nominal state.
@@ -237,13 +240,19 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   // On a straight, the cycle's mean tangent against the direction of travel (both in the
   // device frame) is the heading that moves the lane: the sway is gone from a whole cycle
   // (smoothed over 0.5 s, ±1.4° of it was left, and a skater who never changes lanes drifted).
-  // In a curve the skater follows the tangent: the straight after it starts from 0, not from
-  // the last straight's heading.
+  // The skater leaves a curve along the tangent, so the straight's first cycle shows the
+  // yaw's error (the heading it has then), and a lane change is the heading's change since:
+  // against the tangent alone, a joining phone's yaw, 2° unsure after its first curve, hid
+  // the race's lane change on the crossing straight (4 m of lane lost, 15 % of speed in the
+  // curve after).
   if (curve) {
     heading_deviation_rad_ = 0;
+    straight_reference_.reset();
   } else if (travel_axis_known() && m.tangent_dev.norm() > 0.5) {
     const Eigen::Vector3d t_dev = m.tangent_dev.normalized(), up_dev = m.vertical_ba.normalized();
-    heading_deviation_rad_ = std::atan2(up_dev.cross(t_dev).dot(travel_axis_dev_), t_dev.dot(travel_axis_dev_));
+    const double heading_rad = std::atan2(up_dev.cross(t_dev).dot(travel_axis_dev_), t_dev.dot(travel_axis_dev_));
+    if (!straight_reference_) straight_reference_ = straight_reference{t_us_, heading_rad};
+    heading_deviation_rad_ = heading_rad - straight_reference_->heading_rad;
   }
   // The window's mean speed: the current one less the stroke swing it has now. Taken as the
   // current speed, the swing of ±0.25 m/s made stroke-synchronous innovations (±0.2 m/s² in a

@@ -17,6 +17,7 @@
 /// Driven only by the times it is given; a plain copyable value, so the pipeline snapshots it
 /// for rewind and replay.
 #include <cstdint>
+#include <optional>
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
@@ -149,10 +150,16 @@ class skater_ekf {
   ekf_params params_;
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
-  /// Heading of the direction of travel against the track tangent (left positive), rad: the
-  /// mean over the last stroke cycle on a straight (the body's yaw sways ±3–4° every second
+  /// Heading of the direction of travel against the one the straight began with (left
+  /// positive), rad: the mean over the last stroke cycle on a straight (the body's yaw sways ±3–4° every second
   /// stroke; a whole cycle's mean has none of it).
   double heading_deviation_rad_ = 0;
+  /// The heading the straight began with (its first cycle's, against the tangent).
+  struct straight_reference {
+    std::int64_t t_us;
+    double heading_rad;
+  };
+  std::optional<straight_reference> straight_reference_;
   bool initialized_ = false;
   std::int64_t t_us_ = 0;
   double s_ = 0, v_ = 0, l_ = 1.0, path_m_ = 0;

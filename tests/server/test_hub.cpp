@@ -251,3 +251,47 @@ TEST_CASE("Hub: a phone on a box the config calls a box keeps within a metre of 
   INFO("position RMSE " << rmse_m << " m over " << n << " estimates");
   CHECK(rmse_m < 1.0);
 }
+
+TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lane change", "[server][hub][join][lane]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the benchmark's joining phones, seed 1, with the phones' errors: the race skater's
+  // phone starts streaming at 30 s in the outer lane, and on the crossing straight (stations
+  // 194–304 m) at about 55 s she changes into the inner lane, 4 m across. Her EKF has seen one
+  // curve by then, so its yaw is still 2° unsure (its sigma).
+  const auto cfg = sormarka();
+  sim::scenario sc;
+  sc.seed = 1;
+  sc.duration_s = 240;
+  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+                {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
+  const std::int64_t start_us = 1'765'650'000'000'000 + 1'000'000'000LL;
+  sim::arena arena(cfg, sc, start_us);
+  phone_estimates out;
+  core::hub h(cfg, out, nullptr, true);
+  std::vector<sim::truth_sample> truth;
+  drive(h, arena, cfg, start_us, 62, truth, &out.asked);
+  // WHEN the lane she is shown in at the end of that straight (58–60 s, stations 275–300 m)
+  // is compared with the truth
+  // THEN it is within 1.5 m: the change is measured against the heading the straight began
+  // with, which carries the yaw's error too (against the tangent, that error hid the change
+  // below its threshold and the lane stayed 4.3 m out)
+  const fusion::track track(cfg.rink);
+  std::size_t n = 0, ti = 0;
+  double worst_m = 0;
+  for (const auto& e : out.fused) {
+    const double t_s = e.t - static_cast<double>(start_us) / 1e6;
+    if (e.skater != "s2" || t_s < 58.0 || t_s > 60.0) continue;
+    while (ti + 1 < truth.size() && static_cast<double>(truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
+    const sim::truth_sample* at = nullptr;
+    for (std::size_t i = ti + 1; i-- > 0 && !at;)
+      if (truth[i].skater == 1) at = &truth[i];
+    REQUIRE(at);
+    const auto on_line = track.at(e.s);
+    const double lateral_m = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
+    worst_m = std::max(worst_m, std::abs(lateral_m - at->lateral_m));
+    ++n;
+  }
+  REQUIRE(n > 10);
+  INFO("worst lane error " << worst_m << " m over " << n << " estimates");
+  CHECK(worst_m < 1.5);
+}

@@ -6,7 +6,8 @@
 // estimates taken as published (what the WebSocket shows), against the truth and against the
 // loops-only live baseline (last passing extrapolated with the last segment's mean speed).
 // A skater whose phone joins later is a skater without a phone until it streams: that part is
-// its own row ("s2<*"), scored with the skaters without a phone.
+// its own row ("s2<*"), scored with the skaters without a phone; so is its distance until the
+// phone's fused estimate begins (the whole session's is printed under the phone's row).
 // Development aids (environment): RINKNAV_BENCH_TRACE prints each scored estimate against the
 // truth, RINKNAV_BENCH_DEBUG the hub's metrics and the phones' hidden errors,
 // RINKNAV_BENCH_PERFECT removes the phones' errors, RINKNAV_BENCH_SKATERS=s1,s2 keeps only those.
@@ -140,6 +141,7 @@ struct row {
   std::string scenario, skater;
   bool phone;
   errors fused, base;
+  double session_dist_pct = NAN;  ///< a joining phone: the whole session's, the loops' part before it too
 };
 
 double interp_truth(const std::vector<sim::truth_sample>& tr, double t_s, std::int64_t start_us, sim::truth_sample& out) {
@@ -254,10 +256,10 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     std::vector<sim::truth_sample> tr;
     for (const auto& ts : truth)
       if (ts.skater == si) tr.push_back(ts);
-    row r{def.name, spec.id, spec.phone, {}, {}};
+    row r{def.name, spec.id, spec.phone, {}, {}, NAN};
     // A phone that joins later: until it streams, this is a skater without a phone (scored
     // with them, against the same baseline); the phone's figures start when it streams.
-    row before{def.name, spec.id + "<", false, {}, {}};
+    row before{def.name, spec.id + "<", false, {}, {}, NAN};
     const double phone_from_s = static_cast<double>(start_us) / 1e6 + (spec.phone ? spec.phone_join_s : 0.0);
     const auto& ps = out.passings[spec.id];
     if (ps.empty()) continue;
@@ -302,12 +304,28 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
                      std::hypot(e.x - at.x_m, e.y - at.y_m), e.source.c_str());
       }
     }
-    // Distance: the last estimate within the truth against the path travelled since the first passing.
+    // Distance: the last estimate within the truth against the path travelled since the first
+    // passing. A phone that joins: from its first fused estimate on, and the distance before
+    // it (the loops', which know no lane) goes to the row of the skater without a phone.
+    const estimate_point* fused_from = nullptr;
+    if (spec.phone && spec.phone_join_s > 0)
+      for (const auto& [grid_t, e] : shown[spec.id])
+        if (grid_t >= phone_from_s && e.source != "loops") {
+          fused_from = &e;
+          break;
+        }
+    const auto dist_pct = [](double estimated_m, double true_m) { return 100.0 * (estimated_m - true_m) / true_m; };
     for (auto it = shown[spec.id].rbegin(); it != shown[spec.id].rend(); ++it) {
-      sim::truth_sample a0, a1;
+      sim::truth_sample a0, a1, a_from;
       if (interp_truth(tr, it->second.t, start_us, a1) < 0) continue;
-      if (interp_truth(tr, first_passing_t, start_us, a0) >= 0)
-        r.fused.dist_pct = 100.0 * (it->second.distance - (a1.path_m - a0.path_m)) / (a1.path_m - a0.path_m);
+      if (interp_truth(tr, first_passing_t, start_us, a0) < 0) break;
+      if (fused_from && interp_truth(tr, fused_from->t, start_us, a_from) >= 0) {
+        before.fused.dist_pct = dist_pct(fused_from->distance, a_from.path_m - a0.path_m);
+        r.fused.dist_pct = dist_pct(it->second.distance - fused_from->distance, a1.path_m - a_from.path_m);
+        r.session_dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);
+      } else {
+        r.fused.dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);
+      }
       break;
     }
     if (!before.fused.pos.empty()) rows.push_back(std::move(before));
@@ -357,7 +375,7 @@ int accuracy(int argc, char** argv) {
   std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse", "pos_p95",
               "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
   errors all_fused, all_base, box_fused, nophone_fused, nophone_base;
-  double worst_dist = 0;
+  double worst_dist = 0, worst_session_dist = 0;
   int failures = 0;
   for (const auto& def : scenarios()) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
@@ -375,6 +393,11 @@ int accuracy(int argc, char** argv) {
         dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
         dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
         if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
+        if (std::isfinite(r.session_dist_pct)) {
+          std::printf("%-20s %-4d %-5s   whole session, the loops before the phone too: distance %.2f %%\n", r.scenario.c_str(), seed,
+                      r.skater.c_str(), r.session_dist_pct);
+          worst_session_dist = std::max(worst_session_dist, std::abs(r.session_dist_pct));
+        }
       }
     }
   }
@@ -384,6 +407,8 @@ int accuracy(int argc, char** argv) {
               pr, pp, sr, worst_dist);
   std::printf("loops-only baseline, same skaters: pos RMSE %.2f m, speed RMSE %.3f m/s  =>  %.1fx (pos), %.1fx (speed)\n", bpr, bsr,
               bpr / pr, bsr / sr);
+  if (worst_session_dist > 0)
+    std::printf("a phone that joins, its whole session with the loops' part before it: worst distance error %.2f %%\n", worst_session_dist);
   if (!box_fused.pos.empty()) std::printf("pushed box: pos RMSE %.2f m, speed RMSE %.3f m/s\n", errors::rmse(box_fused.pos), errors::rmse(box_fused.speed));
   if (!nophone_fused.pos.empty())
     std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n", errors::rmse(nophone_fused.pos),

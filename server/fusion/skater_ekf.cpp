@@ -68,6 +68,16 @@ double skater_ekf::station_back(double path_m) const noexcept {
   return station;
 }
 
+bool skater_ekf::crossing_lanes(bool curve) const noexcept {
+  // Only a heading clearly off the one the straight began with moves the skater (a lane
+  // change is 4–8°). The yaw error then drops out, but not what the gyro's bias has turned
+  // the yaw since: below twice that (and 1.1°) the lane is held. Over a 22 s straight at
+  // 5 m/s, 1.5° would carry the lateral 3 m (the pushed box).
+  const double since_reference_s = straight_reference_ ? static_cast<double>(t_us_ - straight_reference_->t_us) / 1e6 : 0.0;
+  const double significant_rad = std::max(0.02, 2.0 * sigma(BG + 2) * since_reference_s);
+  return travel_axis_known() && v_ > 3.0 && !curve && std::abs(heading_deviation_rad_) > significant_rad;
+}
+
 double skater_ekf::station_factor() const noexcept { return station_factor(track_->segment_at(s_).curve); }
 
 double skater_ekf::station_factor(bool curve) const noexcept {
@@ -109,15 +119,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   // (outward is right of the skating direction). The yaw error is in δ's reference too, so
   // it drops out (with it in the Jacobian: 0.81 m, 0.251 m/s; without, 0.80 m, 0.250 m/s).
   double lateral_rate = 0;
-  // Only a heading clearly off the one the straight began with moves the skater (a lane
-  // change is 4–8°). The yaw error then drops out, but not what the gyro's bias has turned
-  // the yaw since: below twice that (and 1.1°) the lane is held. Over a 22 s straight at
-  // 5 m/s, 1.5° would carry the lateral 3 m (the pushed box).
-  const double since_reference_s = straight_reference_ ? static_cast<double>(t_us - straight_reference_->t_us) / 1e6 : 0.0;
-  const double significant_rad = std::max(0.02, 2.0 * sigma(BG + 2) * since_reference_s);
-  const bool heading_drives_lateral =
-      travel_axis_known() && v_ > 3.0 && !seg.curve && std::abs(heading_deviation_rad_) > significant_rad;
-  if (heading_drives_lateral) {
+  if (crossing_lanes(seg.curve)) {
     const double delta = heading_deviation_rad_;
     lateral_rate = -v_ * std::sin(delta);
     F(L, V) = -std::sin(delta) * dt;
@@ -267,6 +269,10 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   const bool real_trend = std::abs(m.speed.mean_along_mps2) > 5.0 * gravity().norm() * tilt_sigma_rad;
   const double trend_mps = real_trend ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
   const double v_mean = v_ - m.speed.swing_now_mps - trend_mps, v_sq = v_mean * v_mean;
+  // A skater crossing the lanes turns out and back: the straight's model (no turn, no force
+  // across) does not hold, and its yaw rate would go into the gyro's bias (seeds 1-3: 0.250
+  // -> 0.248 m/s without them).
+  const bool straight_model_holds = curve || !crossing_lanes(false);
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {
@@ -281,7 +287,7 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
       // A straight that turns is a curve the station has not reached yet (or left): the
       // landmark detector deals with it; here it must not become a gyro bias.
-      update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
+      if (straight_model_holds) update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
   }
   // Cross-track force: the centripetal acceleration toward the centre in a curve.
   {
@@ -295,7 +301,7 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     h.segment<3>(TH) = m.cross_th.transpose();
     h.segment<3>(BA) = m.cross_ba.transpose();
     const double sigma = curve ? params_.curve_force_sigma : params_.straight_force_sigma;
-    update(m.cross_mps2 - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
+    if (straight_model_holds) update(m.cross_mps2 - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
   }
   // Vertical force: the body does not rise or sink over a stroke cycle.
   {

@@ -135,6 +135,8 @@ class skater_ekf {
   static Eigen::Vector3d gravity() { return {0, 0, -9.80665}; }
 
  private:
+  /// On a straight, heading across the lanes: clearly off the heading the straight began with.
+  bool crossing_lanes(bool curve) const noexcept;
   double station_factor() const noexcept;  ///< here: R/(R+l) in curves, 1 on straights
   double station_factor(bool curve) const noexcept;
   /// The station path_m back along the skater's path from the current one (lateral held).

@@ -70,11 +70,13 @@ double skater_ekf::station_back(double path_m) const noexcept {
 
 bool skater_ekf::crossing_lanes(bool curve) const noexcept {
   // Only a heading clearly off the one the straight began with moves the skater (a lane
-  // change is 4–8°). The yaw error then drops out, but not what the gyro's bias has turned
-  // the yaw since: below twice that (and 1.1°) the lane is held. Over a 22 s straight at
-  // 5 m/s, 1.5° would carry the lateral 3 m (the pushed box).
-  const double since_reference_s = straight_reference_ ? static_cast<double>(t_us_ - straight_reference_->t_us) / 1e6 : 0.0;
-  const double significant_rad = std::max(0.02, 2.0 * sigma(BG + 2) * since_reference_s);
+  // change is 4–8°). The yaw's error then drops out, but not what the yaw has wandered since
+  // (the gyro's noise and bias, as its variance grew): below twice that (and 1.1°) the lane
+  // is held. With the bias alone in it, a box's yaw wandered 1.7° over a 22 s straight and
+  // moved its lane 1 m (seed 6: 0.79 m against 0.60 m).
+  const double wandered_rad =
+      straight_reference_ ? std::sqrt(std::max(0.0, P_(TH + 2, TH + 2) - straight_reference_->yaw_variance_rad2)) : 0.0;
+  const double significant_rad = std::max(0.02, 2.0 * wandered_rad);
   return travel_axis_known() && v_ > 3.0 && !curve && std::abs(heading_deviation_rad_) > significant_rad;
 }
 
@@ -253,7 +255,7 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   } else if (travel_axis_known() && m.tangent_dev.norm() > 0.5) {
     const Eigen::Vector3d t_dev = m.tangent_dev.normalized(), up_dev = m.vertical_ba.normalized();
     const double heading_rad = std::atan2(up_dev.cross(t_dev).dot(travel_axis_dev_), t_dev.dot(travel_axis_dev_));
-    if (!straight_reference_) straight_reference_ = straight_reference{t_us_, heading_rad};
+    if (!straight_reference_) straight_reference_ = straight_reference{heading_rad, P_(TH + 2, TH + 2)};
     heading_deviation_rad_ = heading_rad - straight_reference_->heading_rad;
   }
   // The window's mean speed: the current one less the stroke swing it has now. Taken as the

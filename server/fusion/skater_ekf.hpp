@@ -158,8 +158,8 @@ class skater_ekf {
   double heading_deviation_rad_ = 0;
   /// The heading the straight began with (its first cycle's, against the tangent).
   struct straight_reference {
-    std::int64_t t_us;
     double heading_rad;
+    double yaw_variance_rad2;  ///< the yaw's then: what it wanders after is the growth
   };
   std::optional<straight_reference> straight_reference_;
   bool initialized_ = false;

@@ -295,3 +295,30 @@ TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lan
   INFO("worst lane error " << worst_m << " m over " << n << " estimates");
   CHECK(worst_m < 1.5);
 }
+
+TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wander", "[server][hub][box][lane]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the pushed box, seed 6: 22 s straights at 5 m/s, its yaw 2.3° unsure and wandering
+  // 1.7° over a straight against the heading the straight began with
+  const auto cfg = sormarka();
+  const auto run = push_box(cfg, 6);
+  // WHEN the lane it is shown in is compared with the truth while it moves
+  // THEN it is within 0.6 m rms (0.51 m): the lane moves only for a heading beyond twice what
+  // the yaw has wandered since the straight began (with the gyro's bias alone counted: 0.66 m,
+  // 1.0–1.3 m late in the run)
+  const fusion::track track(cfg.rink);
+  double sum_sq = 0;
+  std::size_t n = 0;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
+    const auto& e = run.out.fused[i];
+    const auto& at = run.truth[run.truth_at[i]];
+    if (at.speed_mps < 1.0) continue;
+    const auto on_line = track.at(e.s);
+    sum_sq += std::pow(std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m, 2);
+    ++n;
+  }
+  REQUIRE(n > 1000);
+  const double lane_rms_m = std::sqrt(sum_sq / static_cast<double>(n));
+  INFO("lane RMS error " << lane_rms_m << " m over " << n << " estimates");
+  CHECK(lane_rms_m < 0.6);
+}

@@ -377,3 +377,71 @@ TEST_CASE("EKF: a start whose strides swing the body's heading starts from the d
     CHECK(std::abs(*heading_error_rad) < 3.0 * M_PI / 180);
   }
 }
+
+namespace {
+/// A stroke cycle whose means are the world-frame force and rate given, as the filter sees
+/// them now (device frame from its attitude), starting 12 m back.
+fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector3d& f_world, const Eigen::Vector3d& w_world) {
+  const auto view = ekf.view(ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
+  fusion::stroke_means m;
+  m.cross_mps2 = view.cross_mps2;
+  m.vertical_mps2 = view.vertical_mps2;
+  m.yaw_rate_rad_s = view.yaw_rate_rad_s;
+  m.cross_th = view.cross_th;
+  m.cross_ba = view.cross_ba;
+  m.vertical_th = view.vertical_th;
+  m.vertical_ba = view.vertical_ba;
+  m.tangent_dev = view.tangent_dev;
+  m.station_start_m = ekf.station_m() - 12.0;
+  return m;
+}
+/// Samples at 100 Hz for `seconds` of a skater at the filter's speed and lane who follows the
+/// track and, on a straight, also turns at `turn_rad_s` (the crossing); the filter's own
+/// attitude gives the device frame, so what it predicts is what the samples show.
+void skate(fusion::skater_ekf& ekf, const fusion::track& t, double seconds, double turn_rad_s = 0) {
+  for (int k = 0; k < static_cast<int>(seconds * 100); ++k) {
+    const auto seg = t.segment_at(ekf.station_m());
+    const double psi = t.at(ekf.station_m()).heading_rad, v = ekf.speed_mps();
+    const double rate = seg.curve ? v / (t.line_radius_m() + ekf.lateral_m()) : turn_rad_s;
+    const Eigen::Vector3d left(-std::sin(psi), std::cos(psi), 0);
+    const Eigen::Vector3d f_world = v * rate * left + Eigen::Vector3d(0, 0, g), w_world(0, 0, rate);
+    ekf.predict(ekf.time_us() + 10'000, ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
+  }
+}
+}  // namespace
+
+TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter that has learned the direction of travel in a curve (45 cycles, 4.5 s at
+  // 10 Hz), then skated onto the crossing straight at 12 m/s and taken its first cycle there
+  const double psi0 = t.at(150.0).heading_rad;
+  fusion::skater_ekf::start st{.s_m = 150.0, .sigma_s_m = 0.5, .v_mps = 12.0, .sigma_v_mps = 0.3};
+  st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(psi0, Eigen::Vector3d::UnitZ()));
+  fusion::skater_ekf ekf(t);
+  ekf.init(st);
+  const double rate_curve = 12.0 / (t.line_radius_m() + ekf.lateral_m());
+  const Eigen::Vector3d left0(-std::sin(psi0), std::cos(psi0), 0);
+  for (int i = 0; i < 45; ++i) ekf.fuse_stroke_means(cycle_of(ekf, 12.0 * rate_curve * left0 + Eigen::Vector3d(0, 0, g), {0, 0, rate_curve}));
+  REQUIRE(ekf.travel_axis_known());
+  skate(ekf, t, 6.0);
+  REQUIRE(ekf.station_m() - 12.0 > t.lap_m() / 2 + 3.0);  // the window clear of the curve's end
+  REQUIRE(ekf.fuse_passing(ekf.time_us(), t.wrap(ekf.station_m()), 0.3));  // a loop: the station is sure
+  REQUIRE(ekf.sigma(fusion::skater_ekf::S) < 1.0);  // (cycles are weighed only well inside a segment)
+  fusion::skater_ekf control = ekf;
+  ekf.fuse_stroke_means(cycle_of(ekf, {0, 0, g}, {0, 0, 0}));  // the straight's first cycle: its heading
+  // WHEN she turns 4.8° across the lanes over 1.2 s (0.07 rad/s) and the cycle of that turn
+  // is fused
+  const double turn = 0.07;
+  skate(ekf, t, 1.2, turn);
+  const double psi = t.at(ekf.station_m()).heading_rad;
+  const Eigen::Vector3d crossing_force = 12.0 * turn * Eigen::Vector3d(-std::sin(psi), std::cos(psi), 0) + Eigen::Vector3d(0, 0, g);
+  ekf.fuse_stroke_means(cycle_of(ekf, crossing_force, {0, 0, turn}));
+  // THEN the straight's model (no turn) is not fused: the gyro's bias stays 0
+  CHECK(ekf.gyro_bias().norm() < 1e-6);
+  // while a skater whose straight began with that heading, not crossing, takes the same turn
+  // as the gyro's bias (the straight's yaw rate passes its gate: 1.4σ)
+  skate(control, t, 1.2, turn);
+  control.fuse_stroke_means(cycle_of(control, {0, 0, g}, {0, 0, 0}));
+  control.fuse_stroke_means(cycle_of(control, crossing_force, {0, 0, turn}));
+  CHECK(control.gyro_bias().norm() > 1e-3);
+}

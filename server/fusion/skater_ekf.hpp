@@ -153,8 +153,8 @@ class skater_ekf {
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
   /// Heading of the direction of travel against the one the straight began with (left
-  /// positive), rad: the mean over the last stroke cycle on a straight (the body's yaw sways ±3–4° every second
-  /// stroke; a whole cycle's mean has none of it).
+  /// positive), rad: the mean over the last stroke cycle on a straight (the body's yaw sways
+  /// ±3–4° every second stroke; a whole cycle's mean has none of it).
   double heading_deviation_rad_ = 0;
   /// The heading the straight began with (its first cycle's, against the tangent).
   struct straight_reference {

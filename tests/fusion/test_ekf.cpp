@@ -282,12 +282,10 @@ TEST_CASE("EKF: a box's level takes out the tilt error; a leaning skater's tilt 
   CHECK(leaning.attitude().angularDistance(st.q_world_phone) < 1e-9);
 }
 
-/// A stroke cycle in the middle of a curve whose mean yaw rate and centripetal force are
-/// exactly those of `v_mean_mps` in the filter's lane, as the filter sees it.
-fusion::stroke_means curve_cycle(const fusion::track& t, const fusion::skater_ekf& ekf, double v_mean_mps) {
-  const double radius = t.line_radius_m() + ekf.lateral_m(), psi = t.at(ekf.station_m()).heading_rad;
-  const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
-  const auto view = ekf.view(v_mean_mps * v_mean_mps / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean_mps / radius));
+/// A stroke cycle whose means are the world-frame force and rate given, as the filter sees
+/// them now (device frame from its attitude), starting 12 m back.
+fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector3d& f_world, const Eigen::Vector3d& w_world) {
+  const auto view = ekf.view(ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
   fusion::stroke_means m;
   m.cross_mps2 = view.cross_mps2;
   m.vertical_mps2 = view.vertical_mps2;
@@ -299,6 +297,13 @@ fusion::stroke_means curve_cycle(const fusion::track& t, const fusion::skater_ek
   m.tangent_dev = view.tangent_dev;
   m.station_start_m = ekf.station_m() - 12.0;
   return m;
+}
+/// A stroke cycle in the middle of a curve whose mean yaw rate and centripetal force are
+/// exactly those of `v_mean_mps` in the filter's lane, as the filter sees it.
+fusion::stroke_means curve_cycle(const fusion::track& t, const fusion::skater_ekf& ekf, double v_mean_mps) {
+  const double radius = t.line_radius_m() + ekf.lateral_m(), psi = t.at(ekf.station_m()).heading_rad;
+  const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
+  return cycle_of(ekf, v_mean_mps * v_mean_mps / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean_mps / radius));
 }
 
 TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not the swing's top", "[fusion][ekf]") {
@@ -379,22 +384,6 @@ TEST_CASE("EKF: a start whose strides swing the body's heading starts from the d
 }
 
 namespace {
-/// A stroke cycle whose means are the world-frame force and rate given, as the filter sees
-/// them now (device frame from its attitude), starting 12 m back.
-fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector3d& f_world, const Eigen::Vector3d& w_world) {
-  const auto view = ekf.view(ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
-  fusion::stroke_means m;
-  m.cross_mps2 = view.cross_mps2;
-  m.vertical_mps2 = view.vertical_mps2;
-  m.yaw_rate_rad_s = view.yaw_rate_rad_s;
-  m.cross_th = view.cross_th;
-  m.cross_ba = view.cross_ba;
-  m.vertical_th = view.vertical_th;
-  m.vertical_ba = view.vertical_ba;
-  m.tangent_dev = view.tangent_dev;
-  m.station_start_m = ekf.station_m() - 12.0;
-  return m;
-}
 /// Samples at 100 Hz for `seconds` of a skater at the filter's speed and lane who follows the
 /// track and, on a straight, also turns at `turn_rad_s` (the crossing); the filter's own
 /// attitude gives the device frame, so what it predicts is what the samples show.

@@ -184,6 +184,20 @@ struct box_run {
   phone_estimates out;
   std::vector<sim::truth_sample> truth;
   std::vector<std::size_t> truth_at;  ///< per out.fused: index of the truth sample at or before it
+  /// RMS of error(estimate, truth) over the estimates while the box moves (1 m/s or more), and
+  /// how many there were.
+  template <class Error>
+  std::pair<double, std::size_t> moving_rms(Error error) const {
+    double sum_sq = 0;
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < out.fused.size(); ++i) {
+      const auto& at = truth[truth_at[i]];
+      if (at.speed_mps < 1.0) continue;
+      sum_sq += std::pow(error(out.fused[i], at), 2);
+      ++n;
+    }
+    return {n ? std::sqrt(sum_sq / static_cast<double>(n)) : NAN, n};
+  }
 };
 box_run push_box(const config::config& cfg, std::uint64_t seed) {
   sim::scenario sc;
@@ -237,17 +251,8 @@ TEST_CASE("Hub: a phone on a box the config calls a box keeps within a metre of 
   // WHEN its published positions are compared with the truth while it moves
   // THEN the RMSE is under 1 m: the box's tilt is held level, so the gyro's walk does not
   // tilt gravity into its speed between loops (without it: 1.9 m)
-  double sum_sq = 0;
-  std::size_t n = 0;
-  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
-    const auto& e = run.out.fused[i];
-    const auto& at = run.truth[run.truth_at[i]];
-    if (at.speed_mps < 1.0) continue;
-    sum_sq += std::pow(std::hypot(e.x - at.x_m, e.y - at.y_m), 2);
-    ++n;
-  }
+  const auto [rmse_m, n] = run.moving_rms([](const auto& e, const auto& at) { return std::hypot(e.x - at.x_m, e.y - at.y_m); });
   REQUIRE(n > 1000);
-  const double rmse_m = std::sqrt(sum_sq / static_cast<double>(n));
   INFO("position RMSE " << rmse_m << " m over " << n << " estimates");
   CHECK(rmse_m < 1.0);
 }
@@ -307,18 +312,11 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   // the yaw has wandered since the straight began (with the gyro's bias alone counted: 0.66 m,
   // 1.0–1.3 m late in the run)
   const fusion::track track(cfg.rink);
-  double sum_sq = 0;
-  std::size_t n = 0;
-  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
-    const auto& e = run.out.fused[i];
-    const auto& at = run.truth[run.truth_at[i]];
-    if (at.speed_mps < 1.0) continue;
+  const auto [lane_rms_m, n] = run.moving_rms([&](const auto& e, const auto& at) {
     const auto on_line = track.at(e.s);
-    sum_sq += std::pow(std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m, 2);
-    ++n;
-  }
+    return std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m;
+  });
   REQUIRE(n > 1000);
-  const double lane_rms_m = std::sqrt(sum_sq / static_cast<double>(n));
   INFO("lane RMS error " << lane_rms_m << " m over " << n << " estimates");
   CHECK(lane_rms_m < 0.6);
 }

@@ -140,7 +140,9 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   P_(S, S) += params_.station_walk * params_.station_walk * T;
   P_(V, V) += (params_.acc_noise_density * params_.acc_noise_density + params_.speed_model_noise * params_.speed_model_noise) * T;
   if (coast > 0) P_(V, V) += 0.5 * coast * coast;  // no accelerometer over the gap
-  const double lateral_walk = travel_axis_known() && !seg.curve ? params_.lateral_walk_heading : params_.lateral_walk;
+  const double lateral_walk = seg.curve                ? params_.lateral_walk_curve
+                              : travel_axis_known() ? params_.lateral_walk_heading
+                                                    : params_.lateral_walk;
   P_(L, L) += lateral_walk * lateral_walk * T;
   for (int i = 0; i < 3; ++i) {
     P_(TH + i, TH + i) += params_.gyro_noise_density * params_.gyro_noise_density * T;

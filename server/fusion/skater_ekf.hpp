@@ -31,8 +31,11 @@ struct ekf_params {
   double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
   double gyro_bias_walk = 5e-5;        ///< rad/s/√s (MEMS bias instability at a steady temperature)
   double acc_bias_walk = 1e-3;         ///< m/s²/√s
-  double lateral_walk = 0.35;          ///< m/√s: lane changes, in curves and until the heading is known …
-  double lateral_walk_heading = 0.08;  ///< … on straights once it is (it moves the skater across)
+  double lateral_walk = 0.35;          ///< m/√s: lane changes on a straight until the heading is known …
+  double lateral_walk_heading = 0.08;  ///< … and once it is (it moves the skater across)
+  /// In a curve the skater holds the line (0.4 m over a curve); every cycle's rate and force
+  /// then add to one lane (at 0.35, as on a straight without a heading: 0.248 against 0.240 m/s).
+  double lateral_walk_curve = 0.15;
   double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model
   double gate_sigma = 5.0;             ///< passing innovation gate, in σ …
   double gate_min_m = 3.0;             ///< … but never closer than this

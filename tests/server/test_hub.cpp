@@ -177,15 +177,14 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   }
 }
 
-/// The study's pushed box at 5 m/s (up to 26 s between loops) for 240 s with the phone's
-/// errors, on one of the benchmark's seeds, fed to a hub on `cfg`: what it published and, for
-/// each fused estimate, the truth at its time.
-struct box_run {
+/// A simulated session fed to a hub on `cfg` in simulated time: what it published and, for
+/// each fused estimate, the truth of its skater at its time.
+struct sim_run {
   phone_estimates out;
   std::vector<sim::truth_sample> truth;
-  std::vector<std::size_t> truth_at;  ///< per out.fused: index of the truth sample at or before it
-  /// RMS of error(estimate, truth) over the estimates while the box moves (1 m/s or more), and
-  /// how many there were.
+  std::vector<std::size_t> truth_at;  ///< per out.fused: index of its skater's truth sample at or before it
+  /// RMS of error(estimate, truth) over the estimates while their skater moves (1 m/s or
+  /// more) and the error is a number (NaN leaves an estimate out), and how many there were.
   template <class Error>
   std::pair<double, std::size_t> moving_rms(Error error) const {
     double sum_sq = 0;
@@ -193,28 +192,40 @@ struct box_run {
     for (std::size_t i = 0; i < out.fused.size(); ++i) {
       const auto& at = truth[truth_at[i]];
       if (at.speed_mps < 1.0) continue;
-      sum_sq += std::pow(error(out.fused[i], at), 2);
+      const double e = error(out.fused[i], at);
+      if (std::isnan(e)) continue;
+      sum_sq += e * e;
       ++n;
     }
     return {n ? std::sqrt(sum_sq / static_cast<double>(n)) : NAN, n};
   }
 };
-box_run push_box(const config::config& cfg, std::uint64_t seed) {
+/// The scenario on one of the benchmark's seeds (its start time too), for its whole duration.
+sim_run simulate(const config::config& cfg, const sim::scenario& sc) {
+  const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(sc.seed) * 1'000'000'000LL;
+  sim::arena arena(cfg, sc, start_us);
+  sim_run run;
+  core::hub h(cfg, run.out, nullptr, true);
+  drive(h, arena, cfg, start_us, sc.duration_s, run.truth, &run.out.asked);
+  std::size_t ti = 0;
+  for (const auto& e : run.out.fused) {
+    while (ti + 1 < run.truth.size() && static_cast<double>(run.truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
+    const std::size_t who = arena.skater_index(e.skater);
+    std::size_t at = ti;
+    while (at > 0 && run.truth[at].skater != who) --at;
+    REQUIRE(run.truth[at].skater == who);
+    run.truth_at.push_back(at);
+  }
+  return run;
+}
+/// The study's pushed box at 5 m/s (up to 26 s between loops) for 240 s with the phone's
+/// errors, on one of the benchmark's seeds.
+sim_run push_box(const config::config& cfg, std::uint64_t seed) {
   sim::scenario sc;
   sc.seed = seed;
   sc.duration_s = 240;
   sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
-  const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000LL;
-  sim::arena arena(cfg, sc, start_us);
-  box_run run;
-  core::hub h(cfg, run.out, nullptr, true);
-  drive(h, arena, cfg, start_us, 240, run.truth, &run.out.asked);
-  std::size_t ti = 0;
-  for (const auto& e : run.out.fused) {
-    while (ti + 1 < run.truth.size() && static_cast<double>(run.truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
-    run.truth_at.push_back(ti);
-  }
-  return run;
+  return simulate(cfg, sc);
 }
 
 TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops", "[server][hub][guard]") {
@@ -301,6 +312,35 @@ TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lan
   CHECK(worst_m < 1.5);
 }
 
+TEST_CASE("Hub: skaters who hold their line through the curves are shown in it", "[server][hub][lane]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the benchmark's training session, seed 1, with the phones' errors: two skaters with
+  // phones in the inner lane, 0.8 m off the measurement line, holding it through the curves
+  const auto cfg = sormarka();
+  sim::scenario sc;
+  sc.seed = 1;
+  sc.duration_s = 240;
+  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.4, 1.45, 3, 0.2, true, 0},
+                {"s2", sim::pattern::training, sim::mounting::armband, 11.6, 1.7, 4, 0.2, true, 0}};
+  const auto run = simulate(cfg, sc);
+  // WHEN the lane they are shown in within the curves (3 m clear of their ends) is compared
+  // with the truth
+  // THEN it is within 0.2 m rms (0.18 m): in a curve the lane walks 0.15 m/√s, so every
+  // stroke cycle's rate and force add to one lane (walking 0.35 m/√s, as on a straight
+  // without a heading, each curve read its own: 0.23 m)
+  const fusion::track track(cfg.rink);
+  const auto [lane_rms_m, n] = run.moving_rms([&](const auto& e, const auto& at) {
+    const auto seg = track.segment_at(e.s);
+    const double w = track.wrap(e.s);
+    if (!seg.curve || w < seg.start_m + 3 || w > seg.end_m - 3) return double(NAN);
+    const auto on_line = track.at(e.s);
+    return std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m;
+  });
+  REQUIRE(n > 1000);
+  INFO("lane RMS error in the curves " << lane_rms_m << " m over " << n << " estimates");
+  CHECK(lane_rms_m < 0.2);
+}
+
 TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wander", "[server][hub][box][lane]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the pushed box, seed 6: 22 s straights at 5 m/s, its yaw 2.3° unsure and wandering
@@ -308,7 +348,7 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   const auto cfg = sormarka();
   const auto run = push_box(cfg, 6);
   // WHEN the lane it is shown in is compared with the truth while it moves
-  // THEN it is within 0.6 m rms (0.51 m): the lane moves only for a heading beyond twice what
+  // THEN it is within 0.6 m rms (0.47 m): the lane moves only for a heading beyond twice what
   // the yaw has wandered since the straight began (with the gyro's bias alone counted: 0.66 m,
   // 1.0–1.3 m late in the run)
   const fusion::track track(cfg.rink);

@@ -345,8 +345,16 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   std::int64_t end_us = now_us;
   if (curve_exit_us_ && now_us - *curve_exit_us_ < 2'000'000) {
     how = anchor::exit;
-    end_us = *curve_exit_us_ - 300'000;
-    if (last_entry_us_ && end_us - window_us < *last_entry_us_ + 1'000'000) return;
+    // The window as early in the curve as the history keeps (a second after its start, which
+    // was at least the curve's length at the loops' speed before its end): the EKF starts
+    // there and runs through the rest of the curve, whose turn shows it the tilt and the gyro's
+    // bias. Started at the curve's end, it met the straight with both unknown (0.5 °/s about
+    // the lateral axis is 1.9 m/s of speed after 7 s).
+    const double curve_m = track_->lap_m() / 2 - track_->straight_m();
+    const std::int64_t entry_us = last_entry_us_ ? *last_entry_us_ : *curve_exit_us_ - static_cast<std::int64_t>(0.9e6 * curve_m / lf.speed_mps());
+    const std::int64_t earliest_us = std::max(entry_us + 1'000'000, imu_.front().t_us);
+    end_us = std::min(*curve_exit_us_ - 300'000, earliest_us + window_us);
+    if (end_us - window_us < entry_us + 1'000'000) return;
   } else if (turning_.value_or(false) && curve_entry_us_ && now_us - window_us > *curve_entry_us_ + 1'000'000) {
     how = anchor::entry;
   } else if (turning_.value_or(false) && lf.sigma_pos_m() <= 4.0) {
@@ -407,9 +415,10 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   if (centripetal < 2.0 || v < 3.0 || v > 20.0 || std::abs(v - lf.speed_mps()) > 3.0) return;
   const double curve_rate_mps = v * r_line / radius;  // station rate in the curve
 
-  // The station at the window's middle (for the heading there) and now.
+  // The station at the window's middle (for the heading there) and at its last sample, where
+  // the EKF starts.
   const double mid_to_end_s = seconds(imu_[end - 1].t_us - imu_[mid].t_us);
-  double s_mid = 0, s_now = 0, sigma_s = 0;
+  double s_mid = 0, s_start = 0, sigma_s = 0;
   const double straight = track_->straight_m(), curve = track_->lap_m() / 2 - straight;
   // The curve start or end nearest to where the loops had the skater at time t (curve starts
   // lie half a lap apart): the loops' station then plus how far it is off.
@@ -426,23 +435,23 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
     const auto exit_m = nearest(false, *curve_exit_us_);
     if (!exit_m) return;
     s_mid = *exit_m - curve_rate_mps * seconds(*curve_exit_us_ - imu_[mid].t_us);
-    s_now = *exit_m + v * seconds(now_us - *curve_exit_us_);
+    s_start = *exit_m - curve_rate_mps * seconds(*curve_exit_us_ - imu_[end - 1].t_us);
     sigma_s = 1.5;
   } else if (how == anchor::entry) {
     const auto entry_m = nearest(true, *curve_entry_us_);
     if (!entry_m) return;
     const double along_m = curve_rate_mps * seconds(now_us - *curve_entry_us_);
     if (along_m > curve - 5.0) return;  // past the curve's end by now
-    s_now = *entry_m + along_m;
-    s_mid = s_now - curve_rate_mps * mid_to_end_s;
+    s_start = *entry_m + along_m;
+    s_mid = s_start - curve_rate_mps * mid_to_end_s;
     sigma_s = 1.0 + 0.05 * along_m;
   } else {
-    s_now = lf.distance_m();
-    s_mid = s_now - curve_rate_mps * mid_to_end_s;
+    s_start = lf.distance_m();
+    s_mid = s_start - curve_rate_mps * mid_to_end_s;
     sigma_s = lf.sigma_pos_m();
   }
-  // The attitude at the window's middle, then the gyro from there to now, which carries the
-  // sway of the body too.
+  // The attitude at the window's middle, then the gyro from there to the window's last
+  // sample, which carries the sway of the body too.
   const Eigen::Vector3d centre_dev = across / centripetal, tangent_dev = centre_dev.cross(up_dev);
   const double psi = track_->at(s_mid).heading_rad;
   Eigen::Matrix3d world, device;
@@ -451,10 +460,10 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   device.col(1) = centre_dev;
   device.col(2) = up_dev;
   Eigen::Quaterniond q(world * device.transpose());
-  for (std::size_t i = mid + 1; i < imu_.size(); ++i) q = (q * gyro_turn(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us))).normalized();
+  for (std::size_t i = mid + 1; i < end; ++i) q = (q * gyro_turn(imu_[i].w - gyro_bias_, seconds(imu_[i].t_us - imu_[i - 1].t_us))).normalized();
   fusion::skater_ekf::start st;
-  st.t_us = now_us;
-  st.s_m = s_now;
+  st.t_us = imu_[end - 1].t_us;
+  st.s_m = s_start;
   st.sigma_s_m = std::max(0.5, sigma_s);
   st.v_mps = v;
   st.sigma_v_mps = 0.5;
@@ -465,7 +474,7 @@ void skater_pipeline::init_moving(const fusion::track_filter& lf) {
   st.sigma_yaw_rad = 0.06;
   st.gyro_bias = gyro_bias_;
   st.sigma_gyro_bias = gyro_bias_from_rest_ ? gyro_bias_sigma_rest : gyro_bias_sigma_phone;
-  start_ekf(st);
+  start_ekf(st, first_seq_ + (end - 1));
 }
 
 void skater_pipeline::add_gyro_station_step(std::int64_t t_us, double m) {
@@ -481,7 +490,7 @@ void skater_pipeline::drop_gyro_station_steps(std::int64_t before_us) {
   if (gyro_station_steps_.empty()) gyro_station_m_ = 0;  // no rounding left over
 }
 
-void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
+void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st, std::optional<std::uint64_t> at_seq) {
   ekf_.init(st);
   // A box's level is its first attitude's (levelled at rest, or from a curve's mean force);
   // restarts keep it.
@@ -490,10 +499,19 @@ void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st) {
   gyro_station_m_ = 0;
   path_offset_m_ = st.s_m;
   gated_in_row_ = 0;
-  const std::uint64_t seq = seq_ - 1;
+  const std::uint64_t seq = at_seq.value_or(seq_ - 1);
   entry(seq).after_init = true;
   entry(seq).station_m = st.s_m;
   snapshots_.push_back({seq, ekf_, 0});
+  // Started at an earlier sample: the ones since, and the passings among them, are replayed.
+  if (seq + 1 < seq_) {
+    for (const auto& p : loops_inputs_)
+      if (p.t_us > st.t_us)
+        passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), p.t_us,
+                                          [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
+                         passing_input{p.t_us, p.s_m, p.sigma_m});
+    for (std::uint64_t i = seq + 1; i < seq_; ++i) ekf_step(entry(i), i, entry(i - 1).t_us);
+  }
 }
 
 void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
@@ -542,7 +560,7 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
 void skater_pipeline::update_stroke_rate() {
   // Strokes swing the speed once per push: the force repeats with the stroke period.
   // Autocorrelation over the last 2.5 s at 50 Hz.
-  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 4 s of samples kept)
+  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 10 s of samples kept)
   if (imu_.size() < 2 * n) {
     stroke_rate_hz_.reset();
     return;

@@ -35,10 +35,10 @@ struct skater_state {
 
 class skater_pipeline {
  public:
-  /// Passings arrive up to 1.5 s late: the loops filter keeps 5 s, the EKF 4 s of samples
-  /// (a joining phone's first window of whole strokes ends before a curve's end seen 1 s later).
+  /// Passings arrive up to 1.5 s late: the loops filter keeps 5 s, the EKF 10 s of samples
+  /// (a joining phone that first sees a curve's end starts its EKF early in that curve).
   static constexpr std::int64_t history_us = 5'000'000;
-  static constexpr std::int64_t imu_history_us = 4'000'000;
+  static constexpr std::int64_t imu_history_us = 10'000'000;
 
   skater_pipeline(const fusion::track& t, std::optional<config::imu_calibration> cal,
                   config::carrier carrier = config::carrier::skater, fusion::ekf_params p = {});
@@ -95,7 +95,8 @@ class skater_pipeline {
   void pre_align(imu_entry& e, double dt, std::uint64_t seq);
   void try_init(std::int64_t t_us);
   void init_moving(const fusion::track_filter& lf);
-  void start_ekf(const fusion::skater_ekf::start& st);
+  /// Starts the EKF at the sample at_seq (the newest if none) and replays the samples since.
+  void start_ekf(const fusion::skater_ekf::start& st, std::optional<std::uint64_t> at_seq = std::nullopt);
   void update_stroke_rate();
   void guard_against_divergence(std::int64_t t_us);
   passing_result ekf_insert(const passing_input& in);

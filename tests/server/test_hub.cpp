@@ -341,6 +341,37 @@ TEST_CASE("Hub: skaters who hold their line through the curves are shown in it",
   CHECK(lane_rms_m < 0.2);
 }
 
+TEST_CASE("Hub: a joining phone that first sees a curve's end starts its EKF in that curve", "[server][hub][join]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the benchmark's joining phones, seeds 1-4, with the phones' errors: the race
+  // skater's phone starts streaming at 30 s just before a curve, too late to see its start,
+  // so the first landmark it sees is the curve's end; its gyro bias is unknown (no still
+  // period), up to 0.5 °/s on each axis
+  const auto cfg = sormarka();
+  double sum_sq = 0;
+  std::size_t n = 0;
+  for (std::uint64_t seed = 1; seed <= 4; ++seed) {
+    sim::scenario sc;
+    sc.seed = seed;
+    sc.duration_s = 240;
+    sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+                  {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
+    const auto run = simulate(cfg, sc);
+    const auto [rms_mps, count] = run.moving_rms([](const auto& e, const auto& at) { return e.skater == "s2" ? e.speed - at.speed_mps : double(NAN); });
+    INFO("seed " << seed << ": speed RMS error " << rms_mps << " m/s over " << count << " estimates");
+    CHECK(count > 1000);
+    sum_sq += rms_mps * rms_mps * static_cast<double>(count);
+    n += count;
+  }
+  // WHEN her published speed is compared with the truth while she moves
+  // THEN it is within 0.33 m/s rms over the four runs (0.29 m/s): the EKF starts early in
+  // that curve, from the samples kept, and its turn shows it the tilt and the gyro's bias
+  // (started at the curve's end: 0.41 m/s, 0.36-0.50 on each seed)
+  const double rms_mps = std::sqrt(sum_sq / static_cast<double>(n));
+  INFO("speed RMS error " << rms_mps << " m/s over " << n << " estimates");
+  CHECK(rms_mps < 0.33);
+}
+
 TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wander", "[server][hub][box][lane]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the pushed box, seed 6: 22 s straights at 5 m/s, its yaw 2.3° unsure and wandering

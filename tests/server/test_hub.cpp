@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <utility>
 
 #include "clients/sim/arena.hpp"
@@ -180,6 +181,7 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
 /// A simulated session fed to a hub on `cfg` in simulated time: what it published and, for
 /// each fused estimate, the truth of its skater at its time.
 struct sim_run {
+  std::int64_t start_us = 0;  ///< the session's start
   phone_estimates out;
   std::vector<sim::truth_sample> truth;
   std::vector<std::size_t> truth_at;  ///< per out.fused: index of its skater's truth sample at or before it
@@ -200,13 +202,14 @@ struct sim_run {
     return {n ? std::sqrt(sum_sq / static_cast<double>(n)) : NAN, n};
   }
 };
-/// The scenario on one of the benchmark's seeds (its start time too), for its whole duration.
-sim_run simulate(const config::config& cfg, const sim::scenario& sc) {
-  const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(sc.seed) * 1'000'000'000LL;
-  sim::arena arena(cfg, sc, start_us);
+/// The scenario on one of the benchmark's seeds (its start time too), for `seconds` of it or
+/// its whole duration.
+sim_run simulate(const config::config& cfg, const sim::scenario& sc, std::optional<double> seconds = std::nullopt) {
   sim_run run;
+  run.start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(sc.seed) * 1'000'000'000LL;
+  sim::arena arena(cfg, sc, run.start_us);
   core::hub h(cfg, run.out, nullptr, true);
-  drive(h, arena, cfg, start_us, sc.duration_s, run.truth, &run.out.asked);
+  drive(h, arena, cfg, run.start_us, seconds.value_or(sc.duration_s), run.truth, &run.out.asked);
   std::size_t ti = 0;
   for (const auto& e : run.out.fused) {
     while (ti + 1 < run.truth.size() && static_cast<double>(run.truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
@@ -280,31 +283,22 @@ TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lan
   sc.duration_s = 240;
   sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
                 {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
-  const std::int64_t start_us = 1'765'650'000'000'000 + 1'000'000'000LL;
-  sim::arena arena(cfg, sc, start_us);
-  phone_estimates out;
-  core::hub h(cfg, out, nullptr, true);
-  std::vector<sim::truth_sample> truth;
-  drive(h, arena, cfg, start_us, 62, truth, &out.asked);
+  const auto run = simulate(cfg, sc, 62);
   // WHEN the lane she is shown in at the end of that straight (58–60 s, stations 275–300 m)
   // is compared with the truth
   // THEN it is within 1.5 m: the change is measured against the heading the straight began
   // with, which carries the yaw's error too (against the tangent, that error hid the change
   // below its threshold and the lane stayed 4.3 m out)
   const fusion::track track(cfg.rink);
-  std::size_t n = 0, ti = 0;
+  std::size_t n = 0;
   double worst_m = 0;
-  for (const auto& e : out.fused) {
-    const double t_s = e.t - static_cast<double>(start_us) / 1e6;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
+    const auto& e = run.out.fused[i];
+    const double t_s = e.t - static_cast<double>(run.start_us) / 1e6;
     if (e.skater != "s2" || t_s < 58.0 || t_s > 60.0) continue;
-    while (ti + 1 < truth.size() && static_cast<double>(truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
-    const sim::truth_sample* at = nullptr;
-    for (std::size_t i = ti + 1; i-- > 0 && !at;)
-      if (truth[i].skater == 1) at = &truth[i];
-    REQUIRE(at);
     const auto on_line = track.at(e.s);
     const double lateral_m = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
-    worst_m = std::max(worst_m, std::abs(lateral_m - at->lateral_m));
+    worst_m = std::max(worst_m, std::abs(lateral_m - run.truth[run.truth_at[i]].lateral_m));
     ++n;
   }
   REQUIRE(n > 10);

@@ -506,12 +506,19 @@ void skater_pipeline::start_ekf(const fusion::skater_ekf::start& st, std::option
   // Started at an earlier sample: the ones since, and the passings among them, are replayed.
   if (seq + 1 < seq_) {
     for (const auto& p : loops_inputs_)
-      if (p.t_us > st.t_us)
-        passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), p.t_us,
-                                          [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
-                         passing_input{p.t_us, p.s_m, p.sigma_m});
-    for (std::uint64_t i = seq + 1; i < seq_; ++i) ekf_step(entry(i), i, entry(i - 1).t_us);
+      if (p.t_us > st.t_us) insert_passing({p.t_us, p.s_m, p.sigma_m});
+    replay_after(seq);
   }
+}
+
+void skater_pipeline::insert_passing(const passing_input& in) {
+  passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), in.t_us,
+                                    [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
+                   in);
+}
+
+void skater_pipeline::replay_after(std::uint64_t seq) {
+  for (std::uint64_t i = seq + 1; i < seq_; ++i) ekf_step(entry(i), i, entry(i - 1).t_us);
 }
 
 void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
@@ -682,17 +689,15 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
 skater_pipeline::passing_result skater_pipeline::ekf_insert(const passing_input& in) {
   const std::int64_t t_us = in.t_us;
   if (snapshots_.empty() || t_us <= snapshots_.front().ekf.time_us()) return passing_result::too_old;
-  passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), t_us,
-                                    [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
-                   in);
+  insert_passing(in);
   if (t_us > ekf_.time_us()) return passing_result::accepted;  // fused when the samples reach it
   // Rewind to the last snapshot before the passing and replay the samples after it.
   auto snap = std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
   ekf_ = snap->ekf;
   gated_in_row_ = snap->gated_in_row;
-  const std::uint64_t from = snap->seq + 1;
+  const std::uint64_t snapshot_seq = snap->seq;
   snapshots_.erase(snap.base(), snapshots_.end());
-  for (std::uint64_t seq = from; seq < seq_; ++seq) ekf_step(entry(seq), seq, entry(seq - 1).t_us);
+  replay_after(snapshot_seq);
   for (const auto& p : passings_)
     if (p.t_us == t_us && p.s_m == in.s_m) return p.used ? passing_result::accepted : passing_result::gated;
   return passing_result::gated;

@@ -100,6 +100,8 @@ class skater_pipeline {
   void update_stroke_rate();
   void guard_against_divergence(std::int64_t t_us);
   passing_result ekf_insert(const passing_input& in);
+  void insert_passing(const passing_input& in);  ///< into passings_, in time order
+  void replay_after(std::uint64_t seq);          ///< the EKF through the samples after seq
   struct turn_event {
     std::int64_t t_us;  ///< when the curve began or ended
     bool entry;         ///< began (else ended)

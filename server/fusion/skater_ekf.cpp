@@ -289,9 +289,9 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     }
     h.segment<3>(BG) = m.vertical_ba.transpose();
     const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
-      // A straight that turns is a curve the station has not reached yet (or left): the
-      // landmark detector deals with it; here it must not become a gyro bias.
-      if (straight_model_holds) update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
+    // A straight that turns is a curve the station has not reached yet (or left): the
+    // landmark detector deals with it; here it must not become a gyro bias.
+    if (straight_model_holds) update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
   }
   // Cross-track force: the centripetal acceleration toward the centre in a curve.
   {

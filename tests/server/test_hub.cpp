@@ -29,6 +29,21 @@ config::config sormarka() {
   REQUIRE(cfg);
   return *cfg;
 }
+/// The benchmark's "phone joins moving" session: a training skater in the inner lane whose
+/// phone streams from 45 s, and a race skater (outer lane first) whose phone streams from 30 s.
+sim::scenario joining_phones(std::uint64_t seed, double duration_s = 240) {
+  sim::scenario sc;
+  sc.seed = seed;
+  sc.duration_s = duration_s;
+  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+                {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
+  return sc;
+}
+/// The lane an estimate shows: its distance from the measurement line at its station.
+double shown_lateral_m(const fusion::track& track, const protocol::msg::estimate& e) {
+  const auto on_line = track.at(e.s);
+  return std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
+}
 /// The estimates a dashboard is shown that rest on a phone (not the loops alone), read back.
 struct phone_estimates final : core::outputs {
   std::vector<protocol::msg::estimate> fused;
@@ -146,12 +161,8 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   // who is in the outer lane when the phone joins. Their bodies lean with each stroke's
   // lateral push and sway every second stroke: a curve's device-frame means lean with them.
   const auto cfg = sormarka();
-  sim::scenario sc;
-  sc.seed = 11;
-  sc.duration_s = 120;  // the glide at the end is not in the 60 s run
+  auto sc = joining_phones(11, 120);  // the glide at the end is not in the 60 s run
   sc.perfect_phones = true;
-  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
-                {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
   const std::int64_t start_us = 1'765'650'000'000'000;
   sim::arena arena(cfg, sc, start_us);
   phone_estimates out;
@@ -278,12 +289,7 @@ TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lan
   // 194–304 m) at about 55 s she changes into the inner lane, 4 m across. Her EKF has seen one
   // curve by then, so its yaw is still 2° unsure (its sigma).
   const auto cfg = sormarka();
-  sim::scenario sc;
-  sc.seed = 1;
-  sc.duration_s = 240;
-  sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
-                {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
-  const auto run = simulate(cfg, sc, 62);
+  const auto run = simulate(cfg, joining_phones(1), 62);
   // WHEN the lane she is shown in at the end of that straight (58–60 s, stations 275–300 m)
   // is compared with the truth
   // THEN it is within 1.5 m: the change is measured against the heading the straight began
@@ -296,9 +302,7 @@ TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lan
     const auto& e = run.out.fused[i];
     const double t_s = e.t - static_cast<double>(run.start_us) / 1e6;
     if (e.skater != "s2" || t_s < 58.0 || t_s > 60.0) continue;
-    const auto on_line = track.at(e.s);
-    const double lateral_m = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
-    worst_m = std::max(worst_m, std::abs(lateral_m - run.truth[run.truth_at[i]].lateral_m));
+    worst_m = std::max(worst_m, std::abs(shown_lateral_m(track, e) - run.truth[run.truth_at[i]].lateral_m));
     ++n;
   }
   REQUIRE(n > 10);
@@ -327,8 +331,7 @@ TEST_CASE("Hub: skaters who hold their line through the curves are shown in it",
     const auto seg = track.segment_at(e.s);
     const double w = track.wrap(e.s);
     if (!seg.curve || w < seg.start_m + 3 || w > seg.end_m - 3) return double(NAN);
-    const auto on_line = track.at(e.s);
-    return std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m;
+    return shown_lateral_m(track, e) - at.lateral_m;
   });
   REQUIRE(n > 1000);
   INFO("lane RMS error in the curves " << lane_rms_m << " m over " << n << " estimates");
@@ -345,12 +348,7 @@ TEST_CASE("Hub: a joining phone that first sees a curve's end starts its EKF in 
   double sum_sq = 0;
   std::size_t n = 0;
   for (std::uint64_t seed = 1; seed <= 4; ++seed) {
-    sim::scenario sc;
-    sc.seed = seed;
-    sc.duration_s = 240;
-    sc.skaters = {{"s1", sim::pattern::training, sim::mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
-                  {"s2", sim::pattern::race, sim::mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}};
-    const auto run = simulate(cfg, sc);
+    const auto run = simulate(cfg, joining_phones(seed));
     const auto [rms_mps, count] = run.moving_rms([](const auto& e, const auto& at) { return e.skater == "s2" ? e.speed - at.speed_mps : double(NAN); });
     INFO("seed " << seed << ": speed RMS error " << rms_mps << " m/s over " << count << " estimates");
     CHECK(count > 1000);
@@ -378,8 +376,7 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   // 1.0–1.3 m late in the run)
   const fusion::track track(cfg.rink);
   const auto [lane_rms_m, n] = run.moving_rms([&](const auto& e, const auto& at) {
-    const auto on_line = track.at(e.s);
-    return std::hypot(e.x - on_line.x_m, e.y - on_line.y_m) - at.lateral_m;
+    return shown_lateral_m(track, e) - at.lateral_m;
   });
   REQUIRE(n > 1000);
   INFO("lane RMS error " << lane_rms_m << " m over " << n << " estimates");

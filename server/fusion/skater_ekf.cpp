@@ -109,6 +109,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   // Error dynamics, first order: F = I + A·dt.
   mat F = mat::Identity();
   F(S, V) = k * dt;
+  F(D, V) = dt;
   if (seg.curve) {
     const double r = track_->line_radius_m();
     F(S, L) = -v_ * r / ((r + l_) * (r + l_)) * dt;
@@ -152,9 +153,8 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
 }
 
 void skater_ekf::inject(const vec& dx) {
-  const double k = station_factor();
   s_ += dx(S);
-  path_m_ += dx(S) / k;  // the path length follows station corrections
+  path_m_ += dx(D);
   v_ = std::clamp(v_ + dx(V), 0.0, max_speed_mps);
   l_ = std::clamp(l_ + dx(L), min_lateral_m, max_lateral_m);
   q_ = (exp_quat(dx.segment<3>(TH)) * q_).normalized();

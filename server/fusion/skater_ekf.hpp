@@ -6,9 +6,12 @@
 ///
 /// Nominal state: station s along the measurement line (unwrapped), path speed v, lateral
 /// offset l outward from the measurement line, attitude q (world ← phone, a quaternion; no
-/// Euler angles anywhere), gyro bias b_g, accelerometer bias b_a. Error state (12):
-/// [δs δv δl δθ(3) δb_g(3) δb_a(3)], attitude error global: R_true = Exp(δθ)·R̂ (PX4 EKF2,
-/// Solà's "Quaternion kinematics for the error-state Kalman filter" §7).
+/// Euler angles anywhere), gyro bias b_g, accelerometer bias b_a, and the distance d along
+/// the skater's own path. Error state (13): [δs δv δl δθ(3) δb_g(3) δb_a(3) δd], attitude
+/// error global: R_true = Exp(δθ)·R̂ (PX4 EKF2, Solà's "Quaternion kinematics for the
+/// error-state Kalman filter" §7). Nothing measures d; it is a state so that a lane found
+/// later corrects the path already skated on the wrong one (its error is the speed's, which
+/// in a curve is the lane's).
 ///
 /// Measurements: a passing (the loop is a line across the track at station s_loop), the
 /// means over one stroke cycle of the world-frame rate and specific force (curve: yaw rate
@@ -81,8 +84,8 @@ struct sample_view {
 
 class skater_ekf {
  public:
-  static constexpr int N = 12;
-  static constexpr int S = 0, V = 1, L = 2, TH = 3, BG = 6, BA = 9;
+  static constexpr int N = 13;
+  static constexpr int S = 0, V = 1, L = 2, TH = 3, BG = 6, BA = 9, D = 12;
   using vec = Eigen::Matrix<double, N, 1>;
   using mat = Eigen::Matrix<double, N, N>;
 

@@ -364,6 +364,35 @@ TEST_CASE("Hub: a joining phone that first sees a curve's end starts its EKF in 
   CHECK(rms_mps < 0.33);
 }
 
+TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the lane found", "[server][hub][join][distance]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the benchmark's joining phones, seed 5, with the phones' errors: the training
+  // skater's phone starts streaming at 45 s in a curve, and the radius it first reads there
+  // (force / rate², the accelerometer's bias in it) puts her lane 1.7 m out; it takes 20-50 s
+  // of curves to come in
+  const auto cfg = sormarka();
+  const auto run = simulate(cfg, joining_phones(5));
+  // WHEN the distance she is shown from her first fused estimate to her last is compared with
+  // the path she skated between them
+  const protocol::msg::estimate *first = nullptr, *last = nullptr;
+  std::size_t first_i = 0, last_i = 0;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i)
+    if (run.out.fused[i].skater == "s1") {
+      if (!first) first = &run.out.fused[i], first_i = i;
+      last = &run.out.fused[i], last_i = i;
+    }
+  REQUIRE(first);
+  const double shown_m = last->distance_m - first->distance_m;
+  const double skated_m = run.truth[run.truth_at[last_i]].path_m - run.truth[run.truth_at[first_i]].path_m;
+  REQUIRE(skated_m > 1500);
+  // THEN it is within 0.4 % (0.25 %): the distance is a state of the EKF, so the lane found
+  // later corrects the path already counted on the wrong one (counted from the speed alone:
+  // +0.56 %)
+  const double error_pct = 100.0 * (shown_m - skated_m) / skated_m;
+  INFO("shown " << shown_m << " m, skated " << skated_m << " m: " << error_pct << " %");
+  CHECK(std::abs(error_pct) < 0.4);
+}
+
 TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wander", "[server][hub][box][lane]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the pushed box, seed 6: 22 s straights at 5 m/s, its yaw 2.3° unsure and wandering

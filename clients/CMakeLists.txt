@@ -7,7 +7,7 @@ target_include_directories(rinknav_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_sim PUBLIC rinknav_fusion rinknav_protocol rinknav_config)
 
 add_executable(rinknav-bench bench/main.cpp)
-target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim nlohmann_json::nlohmann_json)
+target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim rinknav_calibration nlohmann_json::nlohmann_json)
 
 add_executable(rinknav-sim sim/main.cpp)
 target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -19,8 +19,13 @@ target_link_libraries(rinknav-bridge PRIVATE rinknav_core Boost::headers Threads
 add_executable(rinknav-watch watch/main.cpp)
 target_link_libraries(rinknav-watch PRIVATE rinknav_protocol nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
+# The study's six-position calibration: no I/O, shared by rinknav-calibrate and the bench.
+add_library(rinknav_calibration STATIC calibrate/six_position.cpp)
+target_include_directories(rinknav_calibration PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(rinknav_calibration PUBLIC rinknav_protocol rinknav_config)
+
 add_executable(rinknav-calibrate calibrate/main.cpp)
-target_link_libraries(rinknav-calibrate PRIVATE rinknav_protocol rinknav_config nlohmann_json::nlohmann_json)
+target_link_libraries(rinknav-calibrate PRIVATE rinknav_calibration nlohmann_json::nlohmann_json)
 
 add_executable(rinknav-analyze analyze/main.cpp)
 target_link_libraries(rinknav-analyze PRIVATE rinknav_core)

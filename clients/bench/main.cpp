@@ -24,6 +24,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
@@ -115,6 +116,9 @@ struct scenario_def {
   std::vector<sim::skater_spec> skaters;
   std::vector<std::string> dead;
   double straight_m = 110.43, inner_radius_m = 26.0;
+  /// The phones were calibrated before the session (rinknav-calibrate's six positions, from
+  /// the simulated phone's own recording), as the study did before pushing its box.
+  bool calibrated_phones = false;
 };
 
 std::vector<scenario_def> scenarios() {
@@ -126,7 +130,8 @@ std::vector<scenario_def> scenarios() {
                     {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}}, {}},
       {"race", {{"s1", pattern::race, mounting::back_pouch, 14.0, 1.35, 3, 0.2, true, 0},
                 {"s2", pattern::race, mounting::armband, 13.4, 1.4, 3.5, 0.2, true, 0}}, {}},
-      {"box (the study)", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}},
+      {"box (the study)", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}, 110.43, 26.0, true},
+      {"box uncalibrated", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}},
       {"phone joins moving", {{"s1", pattern::training, mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
                               {"s2", pattern::race, mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}}, {}},
       {"dead loops d3 d4", {{"s1", pattern::training, mounting::armband, 12.2, 1.6, 3, 0.2, true, 0},
@@ -183,6 +188,19 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
   sc.perfect_phones = std::getenv("RINKNAV_BENCH_PERFECT") != nullptr;
   const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000;
   sim::arena arena(*cfg, sc, start_us);
+  if (def.calibrated_phones)
+    for (const auto& spec : sc.skaters) {
+      if (!spec.phone) continue;
+      std::size_t skipped = 0;
+      const auto samples = calibrate::read_sensorlog(arena.calibration_recording(arena.skater_index(spec.id)), skipped);
+      const auto cal = calibrate::six_position(calibrate::still_phases(samples), err);
+      if (!cal) {
+        std::fprintf(stderr, "rinknav-bench: calibrating %s: %s\n", spec.id.c_str(), err.c_str());
+        std::exit(2);
+      }
+      for (auto& c : cfg->skaters)
+        if (c.id == spec.id) c.calibration = cal;
+    }
   capture out;
   for (const auto& l : cfg->loops) out.loop_station[l.name] = l.s_m;
   core::hub hub(*cfg, out, nullptr, true);
@@ -374,8 +392,13 @@ int accuracy(int argc, char** argv) {
   spdlog::set_level(spdlog::level::err);
   std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse", "pos_p95",
               "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
-  errors all_fused, all_base, box_fused, nophone_fused, nophone_base;
+  errors all_fused, all_base, nophone_fused, nophone_base;
   double worst_dist = 0, worst_session_dist = 0;
+  struct box_summary {
+    errors fused;
+    double worst_dist = 0;
+  };
+  std::map<std::string, box_summary> boxes;  // per box scenario: calibrated as the study's, and not
   int failures = 0;
   for (const auto& def : scenarios()) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
@@ -385,11 +408,13 @@ int accuracy(int argc, char** argv) {
         const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);
         std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(), seed,
                     (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr, bpr / pr, bsr / sr);
-        auto& dst_f = r.phone ? (r.scenario.rfind("box", 0) == 0 ? box_fused : all_fused) : nophone_fused;
+        const bool box = r.phone && r.scenario.rfind("box", 0) == 0;
+        auto& dst_f = box ? boxes[r.scenario].fused : r.phone ? all_fused : nophone_fused;
         dst_f.pos.insert(dst_f.pos.end(), r.fused.pos.begin(), r.fused.pos.end());
         dst_f.speed.insert(dst_f.speed.end(), r.fused.speed.begin(), r.fused.speed.end());
+        if (box && std::isfinite(r.fused.dist_pct)) boxes[r.scenario].worst_dist = std::max(boxes[r.scenario].worst_dist, std::abs(r.fused.dist_pct));
+        if (box) continue;
         auto& dst_b = r.phone ? all_base : nophone_base;
-        if (r.phone && r.scenario.rfind("box", 0) == 0) continue;
         dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
         dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
         if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
@@ -409,7 +434,9 @@ int accuracy(int argc, char** argv) {
               bpr / pr, bsr / sr);
   if (worst_session_dist > 0)
     std::printf("a phone that joins, its whole session with the loops' part before it: worst distance error %.2f %%\n", worst_session_dist);
-  if (!box_fused.pos.empty()) std::printf("pushed box: pos RMSE %.2f m, speed RMSE %.3f m/s\n", errors::rmse(box_fused.pos), errors::rmse(box_fused.speed));
+  for (const auto& [name, b] : boxes)
+    std::printf("pushed %s: pos RMSE %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n", name.c_str(), errors::rmse(b.fused.pos),
+                errors::rmse(b.fused.speed), b.worst_dist);
   if (!nophone_fused.pos.empty())
     std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n", errors::rmse(nophone_fused.pos),
                 errors::rmse(nophone_base.pos), errors::rmse(nophone_fused.speed), errors::rmse(nophone_base.speed));

@@ -162,6 +162,11 @@ std::size_t arena::skater_index(std::string_view id) const {
   return skaters_.size();
 }
 
+arena::phone_errors arena::hidden_errors(std::size_t i) const {
+  const auto& k = skaters_.at(i);
+  return {k.acc_bias, k.acc_scale, k.gyro_bias, k.gyro_scale};
+}
+
 std::string arena::describe_phone(std::size_t i) const {
   const auto& k = skaters_.at(i);
   char buf[300];
@@ -169,6 +174,46 @@ std::string arena::describe_phone(std::size_t i) const {
                 k.acc_bias.x(), k.acc_bias.y(), k.acc_bias.z(), k.acc_scale.x(), k.acc_scale.y(), k.acc_scale.z(), k.gyro_bias.x(),
                 k.gyro_bias.y(), k.gyro_bias.z());
   return buf;
+}
+
+std::string arena::calibration_recording(std::size_t skater, double seconds_each) const {
+  const auto& k = skaters_.at(skater);
+  std::mt19937_64 rng(sc_.seed * 1'000'003 + skater);
+  std::normal_distribution<double> n01(0, 1);
+  Eigen::Vector3d bias = k.acc_bias, scale = k.acc_scale;
+  if (!sc_.perfect_phones)
+    for (int i = 0; i < 3; ++i) {
+      bias(i) += 0.005 * n01(rng);
+      scale(i) *= 1 + 0.0005 * n01(rng);
+    }
+  const double noise_acc = sc_.perfect_phones ? 0.0 : 0.02, noise_gyro = sc_.perfect_phones ? 0.0 : 0.003;
+  std::string out =
+      "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
+      "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n";
+  double t_s = k.boot_s - 10 * (seconds_each + 2);  // minutes before the session starts
+  const auto sample = [&](const Eigen::Vector3d& f_true, const Eigen::Vector3d& w_true) {
+    Eigen::Vector3d f, w;
+    for (int i = 0; i < 3; ++i) {
+      f(i) = scale(i) * f_true(i) + bias(i) + noise_acc * n01(rng);
+      w(i) = k.gyro_scale(i) * w_true(i) + k.gyro_bias(i) + noise_gyro * n01(rng);
+    }
+    // SensorLog's iOS convention, as the phone streams it: acceleration in G, the negative of
+    // the specific force.
+    out += format_number(t_s, 6) + "," + format_number(-f(0) / g_mps2, 6) + "," + format_number(-f(1) / g_mps2, 6) + "," +
+           format_number(-f(2) / g_mps2, 6) + "," + format_number(t_s + 0.0004, 6) + "," + format_number(w(0), 6) + "," +
+           format_number(w(1), 6) + "," + format_number(w(2), 6) + "\n";
+    t_s += dt;
+  };
+  for (int axis = 0; axis < 3; ++axis)
+    for (const double sign : {1.0, -1.0}) {
+      const Eigen::Vector3d up = sign * Eigen::Vector3d::Unit(axis);
+      for (double s = 0; s < seconds_each; s += dt) sample(g_mps2 * up, Eigen::Vector3d::Zero());
+      // Turned by hand to the next side: 1 s at 1.6 rad/s (a quarter or half turn).
+      const Eigen::Vector3d turn_axis = Eigen::Vector3d::Unit((axis + 1) % 3);
+      for (double s = 0; s < 1.0; s += dt)
+        sample(g_mps2 * (Eigen::AngleAxisd(1.6 * s, turn_axis).toRotationMatrix().transpose() * up), 1.6 * turn_axis);
+    }
+  return out;
 }
 
 std::uint64_t arena::rtc_us(const decoder_sim& d, std::int64_t utc_us) const {

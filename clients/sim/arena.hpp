@@ -87,8 +87,19 @@ class arena {
   /// Device id (SensorLog deviceID) of a skater, or empty without phone.
   const std::string& device(std::size_t skater) const { return skaters_[skater].device; }
   std::size_t skater_index(std::string_view id) const;
-  /// The phone's hidden errors, for reports: biases and scales.
+  /// The phone's hidden errors (measured = scale · true + bias, per device axis, in the
+  /// specific force's sign and m/s², rad/s), for reports and tests.
+  struct phone_errors {
+    Eigen::Vector3d acc_bias, acc_scale, gyro_bias, gyro_scale;
+  };
+  phone_errors hidden_errors(std::size_t skater) const;
   std::string describe_phone(std::size_t skater) const;
+  /// A SensorLog CSV recording (header and rows) of the skater's phone lying still on each
+  /// side in turn, each axis up and then down, `seconds_each` each, turned by hand in between:
+  /// the study's six positions, made at the rink before the session (what rinknav-calibrate
+  /// reads). Its errors are the session's, moved a little by the minutes between: σ 0.005 m/s²
+  /// of bias and 0.05 % of scale per axis. Its own random stream: the session's is unchanged.
+  std::string calibration_recording(std::size_t skater, double seconds_each = 15) const;
 
  private:
   struct decoder_sim {

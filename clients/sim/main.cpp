@@ -36,11 +36,13 @@ void usage() {
   std::fprintf(stderr,
                "usage: rinknav-sim [--config FILE] [--server HOST] [--imu-port PORT] [--seed N] [--duration S]\n"
                "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone]]... [--dead DECODER]...\n"
-               "                   [--truth FILE.csv] [--session FILE.jsonl]\n"
+               "                   [--truth FILE.csv] [--session FILE.jsonl] [--calibration-recording ID=FILE.csv]\n"
                "  PATTERN training|race|box, MOUNT back|arm|flat. Without --skater: the config's first four\n"
                "  skaters as race, training, the pushed box and a skater without phone; a skater is the box\n"
                "  if and only if its config says \"carrier\": \"box\".\n"
-               "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n");
+               "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n"
+               "  --calibration-recording writes ID's phone (the one this seed simulates) lying still in\n"
+               "  the study's six positions, for rinknav-calibrate, and exits.\n");
 }
 
 /// One decoder's P3 server: accepts the daemon (or a bridge), sends what the arena produces,
@@ -140,6 +142,7 @@ int main(int argc, char** argv) {
   std::uint64_t seed = 1;
   double duration_s = 1e7;  // the demo runs until stopped
   std::vector<std::string> skater_args, dead;
+  std::string calibration_arg;  // ID=FILE
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -158,6 +161,7 @@ int main(int argc, char** argv) {
     else if (a == "--dead") dead.push_back(value());
     else if (a == "--truth") truth_path = value();
     else if (a == "--session") session_path = value();
+    else if (a == "--calibration-recording") calibration_arg = value();
     else if (a == "--help" || a == "-h") { usage(); return 0; }
     else { usage(); return 2; }
   }
@@ -212,6 +216,26 @@ int main(int argc, char** argv) {
     }
   }
   sc.dead_decoders = dead;
+
+  if (!calibration_arg.empty()) {
+    const auto eq = calibration_arg.find('=');
+    const std::string id = calibration_arg.substr(0, eq);
+    const sim::arena arena(*cfg, sc, 1'765'650'000'000'000);
+    const std::size_t index = arena.skater_index(id);
+    if (eq == std::string::npos || index == sc.skaters.size() || arena.device(index).empty()) {
+      std::fprintf(stderr, "rinknav-sim: --calibration-recording %s: expected ID=FILE with the ID of a simulated skater with a phone\n",
+                   calibration_arg.c_str());
+      return 2;
+    }
+    std::ofstream out(calibration_arg.substr(eq + 1));
+    out << arena.calibration_recording(index);
+    if (!out) {
+      std::fprintf(stderr, "rinknav-sim: cannot write %s\n", calibration_arg.substr(eq + 1).c_str());
+      return 1;
+    }
+    std::fprintf(stderr, "rinknav-sim: %s's phone, six still positions, written to %s\n", id.c_str(), calibration_arg.substr(eq + 1).c_str());
+    return 0;
+  }
 
   std::ofstream truth;
   if (!truth_path.empty()) {

@@ -89,6 +89,41 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   fs::remove_all(dir);
 }
 
+TEST_CASE("rinknav-sim's six still positions of a phone, calibrated by rinknav-calibrate, give that phone's errors", "[tools]") {
+  // GIVEN the recording rinknav-sim writes of the pushed box's phone (the demo's arena, seed 7)
+  // lying still on each face, turned by hand in between
+  const auto dir = temp_dir("rinknav-sim-calibration");
+  const std::string config_src = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";
+  const auto csv = dir / "cato-six.csv", cfg_path = dir / "config.json";
+  std::ifstream src(config_src);
+  std::ofstream(cfg_path) << src.rdbuf();
+  std::string o, e;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-sim", "--config", config_src, "--seed", "7", "--calibration-recording",
+                       "s3=" + csv.string()}, o, e) == 0);
+  // WHEN rinknav-calibrate reads it into the config for s3
+  INFO(e);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(), "--skater", "s3"}, o, e) == 0);
+  std::string err;
+  const auto cfg = rinknav::config::load(cfg_path.string(), err);
+  INFO(err);
+  REQUIRE(cfg);
+  REQUIRE(cfg->skaters[2].calibration);
+  // THEN the offsets are the phone's biases and the scales undo its scale errors, within what
+  // moves in the minutes before the session (σ 0.005 m/s² and 0.05 %: 4σ here), and the gyro
+  // offset is its bias
+  const auto base = rinknav::config::load(config_src, err);
+  REQUIRE(base);
+  const rinknav::sim::arena phone(*base, rinknav::sim::default_scenario(*base, 7, 60), 0);
+  const auto truth = phone.hidden_errors(phone.skater_index("s3"));
+  const auto& c = *cfg->skaters[2].calibration;
+  for (int a = 0; a < 3; ++a) {
+    CHECK_THAT(c.acc_offset_mps2[a], WithinAbs(truth.acc_bias(a), 0.02));
+    CHECK_THAT(c.acc_scale[a] * truth.acc_scale(a), WithinAbs(1.0, 0.002));
+    CHECK_THAT(c.gyro_offset_rad_s[a], WithinAbs(truth.gyro_bias(a), 0.0005));
+  }
+  fs::remove_all(dir);
+}
+
 TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's truth", "[tools]") {
   const auto dir = temp_dir("rinknav-analyze");
   const std::string bin = RINKNAV_BIN_DIR, cfg = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";

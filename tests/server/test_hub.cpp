@@ -9,6 +9,7 @@
 #include <optional>
 #include <utility>
 
+#include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
 #include "protocol/messages.hpp"
 #include "server/fusion/track.hpp"
@@ -234,13 +235,14 @@ sim_run simulate(const config::config& cfg, const sim::scenario& sc, std::option
 }
 /// The study's pushed box at 5 m/s (up to 26 s between loops) for 240 s with the phone's
 /// errors, on one of the benchmark's seeds.
-sim_run push_box(const config::config& cfg, std::uint64_t seed) {
+sim::scenario box_session(std::uint64_t seed) {
   sim::scenario sc;
   sc.seed = seed;
   sc.duration_s = 240;
   sc.skaters = {{"s3", sim::pattern::box, sim::mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}};
-  return simulate(cfg, sc);
+  return sc;
 }
+sim_run push_box(const config::config& cfg, std::uint64_t seed) { return simulate(cfg, box_session(seed)); }
 
 TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops", "[server][hub][guard]") {
   spdlog::set_level(spdlog::level::warn);
@@ -388,6 +390,37 @@ TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the 
   // THEN it is within 0.4 % (0.25 %): the distance is a state of the EKF, so the lane found
   // later corrects the path already counted on the wrong one (counted from the speed alone:
   // +0.56 %)
+  const double error_pct = 100.0 * (shown_m - skated_m) / skated_m;
+  INFO("shown " << shown_m << " m, skated " << skated_m << " m: " << error_pct << " %");
+  CHECK(std::abs(error_pct) < 0.4);
+}
+
+TEST_CASE("Hub: a box whose phone was calibrated in the six positions counts its path within 0.4 %", "[server][hub][box][distance]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN the pushed box, seed 7: its accelerometer reads 0.22 m/s² off and 1.4 % short across
+  // the track. At 5 m/s the curve's centripetal force is 0.9 m/s², so 0.01 m/s² of it is 0.3 m
+  // of lane, and 0.3 m of lane is 0.5 % of the path. Uncalibrated, its distance is −0.84 %.
+  auto cfg = sormarka();
+  const auto sc = box_session(7);
+  // WHEN its phone was first laid still in the six positions (the recording the simulated
+  // phone makes, read as rinknav-calibrate reads it) and the calibration is in the config
+  const sim::arena phone(cfg, sc, 0);
+  std::size_t skipped = 0;
+  const auto samples = calibrate::read_sensorlog(phone.calibration_recording(0), skipped);
+  CHECK(skipped == 0);
+  std::string error;
+  const auto cal = calibrate::six_position(calibrate::still_phases(samples), error);
+  REQUIRE(cal);
+  REQUIRE(cfg.skaters[2].id == "s3");
+  cfg.skaters[2].calibration = cal;
+  const auto run = simulate(cfg, sc);
+  // THEN the distance it is shown from its first fused estimate to its last is within 0.4 %
+  // of the path it was pushed between them (−0.20 %)
+  REQUIRE(run.out.fused.size() > 1000);
+  const auto &first = run.out.fused.front(), &last = run.out.fused.back();
+  const double shown_m = last.distance_m - first.distance_m;
+  const double skated_m = run.truth[run.truth_at.back()].path_m - run.truth[run.truth_at.front()].path_m;
+  REQUIRE(skated_m > 1000);
   const double error_pct = 100.0 * (shown_m - skated_m) / skated_m;
   INFO("shown " << shown_m << " m, skated " << skated_m << " m: " << error_pct << " %");
   CHECK(std::abs(error_pct) < 0.4);

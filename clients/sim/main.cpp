@@ -220,6 +220,7 @@ int main(int argc, char** argv) {
   if (!calibration_arg.empty()) {
     const auto eq = calibration_arg.find('=');
     const std::string id = calibration_arg.substr(0, eq);
+    const std::string path = eq == std::string::npos ? "" : calibration_arg.substr(eq + 1);
     const sim::arena arena(*cfg, sc, 1'765'650'000'000'000);
     const std::size_t index = arena.skater_index(id);
     if (eq == std::string::npos || index == sc.skaters.size() || arena.device(index).empty()) {
@@ -227,13 +228,13 @@ int main(int argc, char** argv) {
                    calibration_arg.c_str());
       return 2;
     }
-    std::ofstream out(calibration_arg.substr(eq + 1));
+    std::ofstream out(path);
     out << arena.calibration_recording(index);
     if (!out) {
-      std::fprintf(stderr, "rinknav-sim: cannot write %s\n", calibration_arg.substr(eq + 1).c_str());
+      std::fprintf(stderr, "rinknav-sim: cannot write %s\n", path.c_str());
       return 1;
     }
-    std::fprintf(stderr, "rinknav-sim: %s's phone, six still positions, written to %s\n", id.c_str(), calibration_arg.substr(eq + 1).c_str());
+    std::fprintf(stderr, "rinknav-sim: %s's phone, six still positions, written to %s\n", id.c_str(), path.c_str());
     return 0;
   }
 

@@ -213,6 +213,19 @@ struct sim_run {
     }
     return {n ? std::sqrt(sum_sq / static_cast<double>(n)) : NAN, n};
   }
+  /// The distance a skater is shown from her first fused estimate to her last against the path
+  /// she skated between them: (shown m, skated m), or nothing without two estimates.
+  std::optional<std::pair<double, double>> shown_and_skated_m(const std::string& skater) const {
+    std::optional<std::size_t> first, last;
+    for (std::size_t i = 0; i < out.fused.size(); ++i)
+      if (out.fused[i].skater == skater) {
+        if (!first) first = i;
+        last = i;
+      }
+    if (!first || *first == *last) return std::nullopt;
+    return std::pair{out.fused[*last].distance_m - out.fused[*first].distance_m,
+                     truth[truth_at[*last]].path_m - truth[truth_at[*first]].path_m};
+  }
 };
 /// The scenario on one of the benchmark's seeds (its start time too), for `seconds` of it or
 /// its whole duration.
@@ -376,16 +389,9 @@ TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the 
   const auto run = simulate(cfg, joining_phones(5));
   // WHEN the distance she is shown from her first fused estimate to her last is compared with
   // the path she skated between them
-  const protocol::msg::estimate *first = nullptr, *last = nullptr;
-  std::size_t first_i = 0, last_i = 0;
-  for (std::size_t i = 0; i < run.out.fused.size(); ++i)
-    if (run.out.fused[i].skater == "s1") {
-      if (!first) first = &run.out.fused[i], first_i = i;
-      last = &run.out.fused[i], last_i = i;
-    }
-  REQUIRE(first);
-  const double shown_m = last->distance_m - first->distance_m;
-  const double skated_m = run.truth[run.truth_at[last_i]].path_m - run.truth[run.truth_at[first_i]].path_m;
+  const auto distances = run.shown_and_skated_m("s1");
+  REQUIRE(distances);
+  const auto [shown_m, skated_m] = *distances;
   REQUIRE(skated_m > 1500);
   // THEN it is within 0.4 % (0.25 %): the distance is a state of the EKF, so the lane found
   // later corrects the path already counted on the wrong one (counted from the speed alone:
@@ -417,9 +423,9 @@ TEST_CASE("Hub: a box whose phone was calibrated in the six positions counts its
   // THEN the distance it is shown from its first fused estimate to its last is within 0.4 %
   // of the path it was pushed between them (−0.20 %)
   REQUIRE(run.out.fused.size() > 1000);
-  const auto &first = run.out.fused.front(), &last = run.out.fused.back();
-  const double shown_m = last.distance_m - first.distance_m;
-  const double skated_m = run.truth[run.truth_at.back()].path_m - run.truth[run.truth_at.front()].path_m;
+  const auto distances = run.shown_and_skated_m("s3");
+  REQUIRE(distances);
+  const auto [shown_m, skated_m] = *distances;
   REQUIRE(skated_m > 1000);
   const double error_pct = 100.0 * (shown_m - skated_m) / skated_m;
   INFO("shown " << shown_m << " m, skated " << skated_m << " m: " << error_pct << " %");

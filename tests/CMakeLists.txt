@@ -3,8 +3,11 @@ include(Catch)
 
 # One Catch2 executable per area (STYLE.md §15); data and schema folders passed as defines so
 # the tests run from any working directory and never need ../shared.
+# REALTIME: the tests run on the wall clock (real daemons, sockets, paced streams), so they
+# run alone (RUN_SERIAL), never beside the CPU-heavy benches. `--warn NoTests`: a test whose
+# name the discovery mangles (a ';' splits it) matches nothing and fails instead of passing.
 function(rinknav_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "REALTIME" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE
@@ -13,7 +16,11 @@ function(rinknav_test name)
     RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     RINKNAV_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   target_link_libraries(${name} PRIVATE ${T_LIBS} nlohmann_json::nlohmann_json Catch2::Catch2WithMain)
-  catch_discover_tests(${name} TEST_PREFIX "${name}: ")
+  set(props "")
+  if(T_REALTIME)
+    set(props PROPERTIES RUN_SERIAL TRUE)
+  endif()
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " EXTRA_ARGS --warn NoTests ${props})
 endfunction()
 
 rinknav_test(test_protocol
@@ -29,9 +36,9 @@ foreach(golden ambp3client/amb-short.out AMB_RC_Lap_Timer/session-2026-05-05.bin
       -P ${CMAKE_CURRENT_SOURCE_DIR}/support/golden.cmake)
 endforeach()
 
-# Integration tests: the real daemon on loopback. RUN_SERIAL: each starts processes and sockets.
-rinknav_test(test_hub SOURCES server/test_hub.cpp LIBS rinknav_core rinknav_sim rinknav_calibration)
-rinknav_test(test_daemon SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
+# Integration tests: the real daemon on loopback, on the wall clock (REALTIME: run serially).
+rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp LIBS rinknav_core rinknav_sim rinknav_calibration)
+rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_daemon rinknavd)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_core)
 
@@ -63,7 +70,7 @@ add_test(NAME "bench: joining phone accuracy regression (loose bounds)"
 add_test(NAME "bench: dead loops after a missed passing regression (loose bounds)"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 1.6,3.0,0.6,1.2)
 
-rinknav_test(test_bridge SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
+rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)
 
 rinknav_test(test_tools SOURCES clients/test_tools.cpp server/daemon_harness.cpp LIBS rinknav_config rinknav_protocol rinknav_sim Boost::headers Threads::Threads)

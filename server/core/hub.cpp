@@ -25,8 +25,8 @@ constexpr std::size_t max_csv_sources = 1024;      ///< same bound for per-sende
 constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete"};
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
-constexpr std::int64_t phone_silent_us = 500'000;
-constexpr double split_step_m = 100.0;  ///< fused splits every 100 m of the lap  ///< after this, ticks predict the skater
+constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
+constexpr double split_step_m = 100.0;              ///< fused splits every 100 m of the lap
 constexpr double min_lap_s = 5.0;                   ///< below: a double read, not a lap
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 }  // namespace
@@ -381,16 +381,18 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
 
   // Laps and splits from decoder-time differences.
   if (loop == 0) {
-    if (sk.finish_rtc_us && rtc_us > *sk.finish_rtc_us) {
+    // A second read of the same crossing (within min_lap_s) is neither a lap nor the start of
+    // the next: the lap runs from the first read.
+    const bool double_read = sk.finish_rtc_us && rtc_us > *sk.finish_rtc_us &&
+                             static_cast<double>(rtc_us - *sk.finish_rtc_us) / 1e6 < min_lap_s;
+    if (sk.finish_rtc_us && rtc_us > *sk.finish_rtc_us && !double_read) {
       const double lap_s = static_cast<double>(rtc_us - *sk.finish_rtc_us) / 1e6;
-      if (lap_s >= min_lap_s) {
-        ++sk.laps;
-        scratch_.clear();
-        protocol::msg::write(scratch_, protocol::msg::lap{sk.cfg->id, sk.laps, lap_s, seconds(utc_us)});
-        out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
-      }
+      ++sk.laps;
+      scratch_.clear();
+      protocol::msg::write(scratch_, protocol::msg::lap{sk.cfg->id, sk.laps, lap_s, seconds(utc_us)});
+      out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
     }
-    if (!sk.finish_rtc_us || rtc_us > *sk.finish_rtc_us) sk.finish_rtc_us = rtc_us;
+    if (!double_read && (!sk.finish_rtc_us || rtc_us > *sk.finish_rtc_us)) sk.finish_rtc_us = rtc_us;
   }
   if (sk.last_loop && sk.last_loop_utc_us && *sk.last_loop != loop && utc_us > *sk.last_loop_utc_us) {
     scratch_.clear();
@@ -398,7 +400,9 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
                                                          seconds(utc_us - *sk.last_loop_utc_us), seconds(utc_us)});
     out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
   }
-  if (!sk.last_loop_utc_us || utc_us > *sk.last_loop_utc_us) {
+  const bool same_crossing_again = sk.last_loop == loop && sk.last_loop_utc_us && utc_us > *sk.last_loop_utc_us &&
+                                   seconds(utc_us - *sk.last_loop_utc_us) < min_lap_s;
+  if (!same_crossing_again && (!sk.last_loop_utc_us || utc_us > *sk.last_loop_utc_us)) {
     sk.last_loop = loop;
     sk.last_loop_utc_us = utc_us;
   }

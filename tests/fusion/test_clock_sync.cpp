@@ -49,8 +49,10 @@ TEST_CASE("Decoder clock: GET_TIME with the smallest round trip wins, fallbacks 
   CHECK_THAT(*c.offset_s(), WithinAbs(7200.0, 0.001));
   CHECK(c.sigma_s() <= 0.0021);
   // Config offset beats arrival times; arrival is the last resort, and less certain.
-  decoder_clock cfg(-3600.0);
+  decoder_clock cfg(-3600.0);  // the RTC is 1 h behind UTC
   CHECK(cfg.current_source() == decoder_clock::source::config);
+  CHECK(cfg.to_utc_us(1'000'000'000'000) == 1'000'000'000'000 + 3'600'000'000LL);
+  CHECK_THAT(*cfg.offset_s(), WithinAbs(-3600.0, 1e-9));
   decoder_clock arr;
   arr.observe_arrival(10'900'000, 10'000'000 + 5'000'000);  // 0.9 s late
   arr.observe_arrival(20'200'000, 20'000'000 + 5'000'000);  // 0.2 s late (the minimum)
@@ -97,4 +99,26 @@ TEST_CASE("Loops filter: after a standing start and a long gap the next loop is 
   // and the next passing of the start loop is a lap on from the first
   REQUIRE(f.fuse_passing(35'000'000, 0.79, 0.35));
   CHECK_THAT(f.distance_m(), WithinAbs(0.79 + t.lap_m(), 1.0));
+}
+
+TEST_CASE("Phone clock: a clock stepped forward starts a new epoch, a slow datagram does not", "[fusion][clock]") {
+  // GIVEN a phone streaming at 100 Hz for 20 s, each datagram 5-25 ms late
+  phone_clock clock;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> delay_s(0.005, 0.025);
+  const double offset_s = 1.765e9;
+  double sensor_s = 500;
+  for (int k = 0; k < 2000; ++k, sensor_s += 0.01)
+    CHECK_FALSE(clock.observe(sensor_s, static_cast<std::int64_t>((sensor_s + offset_s + delay_s(rng)) * 1e6)));
+  // WHEN one datagram is held back 1.5 s by the Wi-Fi (its offset 1.5 s above the envelope)
+  CHECK_FALSE(clock.observe(sensor_s, static_cast<std::int64_t>((sensor_s + offset_s + 1.5) * 1e6)));
+  // THEN nothing changes: delay only ever makes a datagram later
+  CHECK_THAT(*clock.to_utc_us(sensor_s) / 1e6 - (sensor_s + offset_s), WithinAbs(0.0, 0.01));
+  // WHEN the phone's clock steps 100 s forward (sensor time jumps ahead, arrivals do not)
+  const double stepped_s = sensor_s + 100;
+  CHECK(clock.observe(stepped_s, static_cast<std::int64_t>((sensor_s + offset_s + 0.01) * 1e6)));
+  // THEN the new epoch maps the stepped clock to the arrival times
+  for (int k = 1; k < 300; ++k)
+    clock.observe(stepped_s + k * 0.01, static_cast<std::int64_t>((sensor_s + offset_s + 0.01 + k * 0.01 + delay_s(rng)) * 1e6));
+  CHECK_THAT(*clock.to_utc_us(stepped_s + 2.0) / 1e6 - (sensor_s + offset_s + 2.0), WithinAbs(0.0, 0.03));
 }

@@ -255,7 +255,7 @@ TEST_CASE("EKF: a filter unsure whether the skater is in a curve does not weigh 
   CHECK(sure.speed_mps() < 13.0);
 }
 
-TEST_CASE("EKF: a box's level takes out the tilt error; a leaning skater's tilt is refused", "[fusion][ekf]") {
+TEST_CASE("EKF: a box's level takes out the tilt error, a leaning skater's tilt is refused", "[fusion][ekf]") {
   const fusion::track t(rink);
   // GIVEN a phone flat on a box, up along the device's z, whose estimate the gyro has tilted
   // 1.5° about the lateral axis (on a straight: 0.26 m/s² of false acceleration)

@@ -237,27 +237,90 @@ TEST_CASE("P3 encoder escapes exactly 0x8D..0x8F and round-trips", "[protocol][p
   CHECK(r.records[0].decoder_id == 0x8E8E8E8Eu);
 }
 
-TEST_CASE("P3 requests the server sends", "[protocol][p3]") {
-  auto gt = p3::encode_get_time_request();
+// The frames below are written out by hand from the protocol description
+// (../shared/research/mylaps.md §1.1-1.4, §1.8-1.9): header 8E | ver | len16 LE | crc16 LE |
+// flags16 | tor16, TLVs, 8F; 8D/8E/8F escaped as 8D, b+0x20; the CRC (poly 0x1021, init
+// 0xFFFF, byte XORed after the table step) computed by a separate script over the unescaped
+// record with its CRC field zeroed; its two check values from §1.4 are in the CRC test above.
+// They are not the project's encoder run backwards: a wrong length, tag, field order, escape or
+// CRC in the encoder fails here.
+TEST_CASE("P3 requests the server sends are the bytes the protocol describes", "[protocol][p3]") {
+  // GET_TIME request, version 2, length 17: TLVs 01, 04, 05 empty (what ambp3client sends,
+  // with the true version and length).
+  CHECK(p3::encode_get_time_request() == from_hex("8e0211004e4e000024000100040005008f"));
+  // RESEND 100..142 (TOR 0x0004, 0x01 FROM u32, 0x02 UNTIL u32), length 23, CRC 0x3823;
+  // 142 = 0x8E travels as 8D AE.
+  CHECK(p3::encode_resend(100, 142) == from_hex("8e02170023380000040001046400000002048dae0000008f"));
+}
+
+TEST_CASE("P3 GET_TIME reply written from the description decodes to its fields", "[protocol][p3]") {
+  // 0x01 RTC_TIME u64 = 1700000000123456 µs, 0x04 FLAGS u16 = 0, 0x81 DECODER_ID u32 = 42;
+  // length 31, CRC 0x285E.
+  const auto reply = from_hex("8e021f005e2800002400010840222018240a06000402000081042a0000008f");
   p3::record rec;
-  REQUIRE(p3::decode(gt, rec) == errc::ok);
-  CHECK(rec.tor == 0x0024);
-  CHECK(rec.version == 2);
-  CHECK(std::get<p3::get_time>(rec.body).is_request());
-  // Body: the three empty TLVs 01, 04, 05 in that order.
-  CHECK(std::vector<std::uint8_t>(gt.begin() + 10, gt.end() - 1) == std::vector<std::uint8_t>{1, 0, 4, 0, 5, 0});
-
-  // 142 = 0x8E travels escaped, so read it back through the splitter.
-  auto rs = feed(p3::encode_resend(100, 142), 4, 4);
-  REQUIRE(rs.records.size() == 1);
-  CHECK(rs.records[0].tor == 0x0004);
-  CHECK(std::get<p3::resend>(rs.records[0].body).from_passing == 100u);
-  CHECK(std::get<p3::resend>(rs.records[0].body).until_passing == 142u);
-
-  auto reply = p3::encode_get_time_reply(1700000000123456ull, 42);
   REQUIRE(p3::decode(reply, rec) == errc::ok);
-  CHECK(std::get<p3::get_time>(rec.body).rtc_time_us == 1700000000123456ull);
-  CHECK_FALSE(std::get<p3::get_time>(rec.body).is_request());
+  CHECK(rec.tor == 0x0024);
+  CHECK(rec.decoder_id == 42u);
+  const auto& gt = std::get<p3::get_time>(rec.body);
+  CHECK(gt.rtc_time_us == 1700000000123456ull);
+  CHECK(gt.flags == 0u);
+  CHECK_FALSE(gt.is_request());
+  // The project's reply encoder (the simulator's decoders) gives the same bytes.
+  CHECK(p3::encode_get_time_reply(1700000000123456ull, 42) == reply);
+}
+
+TEST_CASE("P3 real PASSING and STATUS records decoded field by field by hand", "[protocol][p3][capture]") {
+  // From tests/data/ambp3client/amb-short.out (an AMB RC decoder, 2019), its third line, read
+  // by hand against the tag table (mylaps.md §1.6):
+  //   8e 02 3300 53c8 0000 0100    v2, length 51, CRC 0xC853, flags 0, TOR PASSING
+  //   01 04 51680200               passing_number 0x00026851 = 157777
+  //   03 04 73d75600               transponder    0x0056D773 = 5691251
+  //   04 08 88f2fab51e830500       rtc_time       0x0005831EB5FAF288 = 1551542808933000 µs
+  //                                               (2019-03-02 16:06:48.933 on the decoder's clock)
+  //   05 02 b200                   strength 178
+  //   06 02 3400                   hits 52
+  //   08 02 0000                   flags 0
+  //   81 04 13180400               decoder_id 0x00041813 = 268307
+  //   8f
+  const auto passing_wire =
+      from_hex("8e02330053c800000100010451680200030473d75600040888f2fab51e8305000502b20006023400080200008104131804008f");
+  auto r = feed(passing_wire, 5, 3);
+  REQUIRE(r.records.size() == 1);
+  const auto& rec = r.records[0];
+  CHECK(rec.version == 2);
+  CHECK(rec.tor == 0x0001);
+  CHECK(rec.decoder_id == 268307u);
+  CHECK(rec.unknown.empty());
+  const auto& p = std::get<p3::passing>(rec.body);
+  CHECK(p.passing_number == 157777u);
+  CHECK(p.transponder == 5691251u);
+  CHECK(p.rtc_time_us == 1551542808933000ull);
+  CHECK(p.strength == 178u);
+  CHECK(p.hits == 52u);
+  CHECK(p.flags == 0u);
+  CHECK_FALSE(p.tran_code);
+  // Its first line, a STATUS:
+  //   8e 02 1f00 f389 0000 0200    v2, length 31, CRC 0x89F3, TOR STATUS
+  //   01 02 2800                   noise 40
+  //   07 02 1600                   temperature 22
+  //   0c 01 76                     input voltage 118 dV = 11.8 V
+  //   06 01 00                     gps 0
+  //   81 04 13180400               decoder_id 268307
+  const auto status_wire = from_hex("8e021f00f3890000020001022800070216000c01760601008104131804008f");
+  auto s = feed(status_wire, status_wire.size());
+  REQUIRE(s.records.size() == 1);
+  CHECK(s.records[0].tor == 0x0002);
+  CHECK(s.records[0].decoder_id == 268307u);
+  const auto& st = std::get<p3::status>(s.records[0].body);
+  CHECK(st.noise == 40u);
+  CHECK(st.temperature == 22);
+  CHECK(st.input_voltage_dv == 118u);
+  CHECK(st.gps == 0u);
+  // One bit flipped in the rtc field: the CRC no longer holds, and nothing is decoded.
+  auto broken = passing_wire;
+  broken[30] ^= 0x01;
+  p3::record rec2;
+  CHECK(p3::decode(broken, rec2) == errc::bad_crc);
 }
 
 TEST_CASE("P3 unknown tags and record types are kept, not errors", "[protocol][p3]") {

@@ -276,4 +276,10 @@ std::pair<int, std::string> http_get(int port, const std::string& target) {
   return {status, body == std::string::npos ? "" : resp.substr(body + 4)};
 }
 
+double metric(int http_port, const std::string& name) {
+  const auto body = "\n" + http_get(http_port, "/metrics").second;
+  const auto at = body.find("\n" + name + " ");  // a sample line, not the HELP text naming it
+  return at == std::string::npos ? -1 : std::stod(body.substr(at + name.size() + 2));
+}
+
 }  // namespace rinknav::test

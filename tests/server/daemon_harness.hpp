@@ -108,5 +108,7 @@ class ws_client {
 void send_udp(int port, const std::string& payload);
 /// Plain HTTP GET over loopback; returns "STATUS\n\nBODY".
 std::pair<int, std::string> http_get(int port, const std::string& target);
+/// One sample of /metrics ("name{labels}" exactly as exported), or -1 if it is not there.
+double metric(int http_port, const std::string& name);
 
 }  // namespace rinknav::test

@@ -18,11 +18,17 @@ extern char** environ;
 
 namespace {
 
-int free_tcp_port() {
+/// A loopback port that refuses connections for as long as this lives: bound by the kernel's
+/// choice (port 0, read back) and never listening, so nothing else can take it meanwhile.
+struct refusing_port {
   asio::io_context io;
-  tcp::acceptor a(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
-  return a.local_endpoint().port();
-}
+  tcp::socket socket{io};
+  refusing_port() {
+    socket.open(tcp::v4());
+    socket.bind(tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+  }
+  int port() const { return socket.local_endpoint().port(); }
+};
 
 /// A long-running child (the bridge), stopped with SIGTERM at the end of the test.
 struct child {
@@ -40,18 +46,11 @@ struct child {
   pid_t pid = -1;
 };
 
-double metric(int http_port, const std::string& name) {
-  const auto body = http_get(http_port, "/metrics").second;
-  const auto at = body.find(name + " ");
-  return at == std::string::npos ? -1 : std::stod(body.substr(at + name.size() + 1));
-}
-
 }  // namespace
 
 TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server restart", "[bridge]") {
   // GIVEN a decoder that only the bridge can reach, and rinknavd expecting it through a bridge
   fake_decoder dec(7200LL * 1'000'000, 786641);
-  const int bridge_port = free_tcp_port();
   json cfg = json::parse(R"({
     "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
     "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
@@ -59,8 +58,10 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
     "decoders": [{"id": "d1", "decoder_id": 786641}],
     "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
   })");
-  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
   auto server = std::make_unique<daemon_process>(cfg);
+  // The kernel's port, read back; the restarted server binds the same one, as a real one does.
+  const int bridge_port = server->bridge_port();
+  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
   ws_client ws(server->http_port());
   const auto spool_dir = std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
   child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(bridge_port), "--decoder",
@@ -81,16 +82,20 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   server.reset();
   dec.send_passing(3, 1234, dec.rtc_now_us());
   dec.send_passing(4, 1234, dec.rtc_now_us());
-  std::this_thread::sleep_for(300ms);  // the bridge has them (in its spool) while nobody listens
+  const auto spooled_passings = [&] {
+    std::ifstream spool(spool_dir / "passings.spool");
+    int lines = 0;
+    for (std::string line; std::getline(spool, line);)
+      lines += line.find(R"("ev":"p3")") != std::string::npos && line.find(R"("hex":"8e)") != std::string::npos;
+    return lines;
+  };
+  // The bridge has them (in its spool) while nobody listens.
+  REQUIRE(wait_until([&] { return spooled_passings() == 4; }, 5s));
   server = std::make_unique<daemon_process>(cfg);
   // THEN the new server gets every passing: 3 and 4 from the spool (and 1, 2 again, which a
   // server that had them would drop by number)
   CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 4; }, 20s));
-  std::ifstream spool(spool_dir / "passings.spool");
-  std::string line;
-  int lines = 0;
-  while (std::getline(spool, line)) lines += line.find(R"("ev":"p3")") != std::string::npos && line.find(R"("hex":"8e)") != std::string::npos;
-  CHECK(lines == 4);
+  CHECK(spooled_passings() == 4);
   std::filesystem::remove_all(spool_dir);
 }
 
@@ -108,8 +113,9 @@ TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one sta
   }
   // WHEN the bridge starts on it (no server, no decoder reachable)
   {
-    child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(free_tcp_port()),
-                  "--decoder", "d1=127.0.0.1:" + std::to_string(free_tcp_port()), "--spool", spool_dir.string()});
+    const refusing_port no_server, no_decoder;
+    child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(no_server.port()),
+                  "--decoder", "d1=127.0.0.1:" + std::to_string(no_decoder.port()), "--spool", spool_dir.string()});
     REQUIRE(wait_until([&] {
       for (const auto& f : std::filesystem::directory_iterator(spool_dir))
         if (f.path().filename().string().rfind("passings-", 0) == 0) return true;
@@ -147,11 +153,11 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   daemon_process server(cfg);
   REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));
   const std::string url = "ws://127.0.0.1:" + std::to_string(server.http_port()) + "/ws";
+  // The passings are sent once the watch is subscribed (it is the server's one client).
+  const auto watch_connected = [&] { return metric(server.http_port(), "rinknav_websocket_clients") == 1; };
   std::thread passings([&] {
-    for (std::uint32_t n = 1; n <= 3; ++n) {
-      std::this_thread::sleep_for(700ms);
-      dec.send_passing(n, n == 2 ? 99 : 1234, dec.rtc_now_us());
-    }
+    if (!wait_until(watch_connected, 3s)) return;
+    for (std::uint32_t n = 1; n <= 3; ++n) dec.send_passing(n, n == 2 ? 99 : 1234, dec.rtc_now_us());
   });
   std::string out, err;
   // GIVEN the watch in JSON mode for skater s1 — THEN hello, status and only s1's passings
@@ -173,9 +179,9 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(s2 == 0);
   // AND in table mode (not a terminal: plain lines) the skater is listed by name, and the
   // estimates that follow Bo's passing fill the row (their source, from the loops)
+  REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; }, 3s));  // the first watch has gone
   std::thread bo_passing([&] {
-    std::this_thread::sleep_for(700ms);
-    dec.send_passing(4, 99, dec.rtc_now_us());
+    if (wait_until(watch_connected, 2500ms)) dec.send_passing(4, 99, dec.rtc_now_us());
   });
   run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out, err);
   bo_passing.join();

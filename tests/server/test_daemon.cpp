@@ -63,7 +63,7 @@ auto is_type(const char* t) {
 
 }  // namespace
 
-TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps, splits", "[server][daemon]") {
+TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps", "[server][daemon]") {
   // GIVEN a decoder whose RTC is 2 hours ahead of UTC and a running daemon dialling it
   fake_decoder dec(two_hours_us, 786640);
   daemon_process d(base_config(dec.port()));
@@ -185,16 +185,16 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 3);
 }
 
-TEST_CASE("rinknavd: junk is counted, a slow subscriber does not slow others", "[server][daemon]") {
+TEST_CASE("rinknavd: junk is counted, a subscriber gets its skaters at its rate", "[server][daemon]") {
   fake_decoder dec(0, 786640);
   daemon_process d(base_config(dec.port()));
-  // GIVEN a client that connects and never reads, and a normal client at 50 Hz
-  asio::io_context ioc;
-  const auto slow = silent_subscriber(ioc, d.http_port());
+  // GIVEN a client subscribed to s1 at 50 Hz
   ws_client fast(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":50})");
   REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  // AND both skaters seen at the finish loop, so both have estimates (s2 from the loops)
   dec.send_passing(1, ada_transponder, dec.rtc_now_us());
-  // WHEN phones stream (with junk datagrams mixed in) for 2 s
+  dec.send_passing(2, 5, dec.rtc_now_us());
+  // WHEN s1's phone streams at 200 Hz (with junk datagrams mixed in) for 2 s
   const auto start_us = utc_now_us();
   for (int k = 0; k < 400; ++k) {
     send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + k * 0.005, 0.3));
@@ -202,11 +202,23 @@ TEST_CASE("rinknavd: junk is counted, a slow subscriber does not slow others", "
     if (k % 50 == 0) send_udp(d.udp_port(), R"({"accelerometerTimestamp_sinceReboot":"1",)");
     wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 5000; }, 50ms);
   }
-  // THEN the fast client received estimates close to its rate, the junk was counted
-  const auto estimates = fast.count([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; });
-  // 50 Hz over ~2 s is ~100; unthrottled would be 400. Wide bounds: CI machines are busy.
-  CHECK(estimates >= 30);
-  CHECK(estimates <= 160);
+  REQUIRE(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 400") != std::string::npos; }, 5s));
+  // THEN it received s1's estimates at 50 Hz of their own time (one in four of the phone's
+  // 200), and none of s2's although s2's were published
+  std::vector<double> t_s;
+  for (const auto& m : fast.messages())
+    if (m.value("type", "") == "estimate") {
+      CHECK(m["skater"] == "s1");
+      if (m["t"].get<double>() >= start_us / 1e6) t_s.push_back(m["t"].get<double>());  // the phone's, not the ticks' before
+    }
+  REQUIRE(t_s.size() >= 30);
+  const double rate_hz = static_cast<double>(t_s.size() - 1) / (t_s.back() - t_s.front());
+  INFO(t_s.size() << " estimates at " << rate_hz << " Hz of estimate time");
+  CHECK(rate_hz <= 50.0 * 1.15);
+  CHECK(rate_hz >= 50.0 * 0.6);
+  ws_client everyone(d.http_port(), R"({"type":"subscribe","skaters":["s2"],"rate_hz":0})");
+  CHECK(everyone.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s2"; }, 5s).is_object());
+  // AND the junk was counted, by reason
   const auto metrics = http_get(d.http_port(), "/metrics").second;
   CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"unknown_format\"} 8") != std::string::npos);
   CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"json\"} 8") != std::string::npos);
@@ -231,15 +243,29 @@ TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the ot
   // buffers within two seconds) until the server gives up on that client, for at most 25 s
   const auto start_us = utc_now_us();
   std::int64_t closed_after_us = -1;
+  std::size_t awake_at_7s = 0;
+  double drops_at_7s = -1;
   for (int k = 0; k < 2500 && closed_after_us < 0; ++k) {
     for (int i = 0; i < 3; ++i) send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + (3 * k + i) / 300.0, 0.3));
     wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 10'000; }, 50ms);
     if (k % 50 == 49 && clients(1)) closed_after_us = utc_now_us() - start_us;
+    if (k == 700) {
+      // Seven seconds in, the sleeping client's queue is full: newer estimates replace older
+      // ones there (counted), while the awake client has had its 10 Hz all along
+      awake_at_7s = awake.count(is_type("estimate"));
+      drops_at_7s = metric(d.http_port(), "rinknav_queue_drops_total");
+    }
   }
-  // THEN it was closed, not before it had been stalled for 10 s, and the log says why; the
-  // other client still receives estimates
+  INFO("awake client: " << awake_at_7s << " estimates in 7 s; queue drops " << drops_at_7s);
+  CHECK(drops_at_7s > 0);
+  CHECK(awake_at_7s >= 45);
+  CHECK(awake_at_7s <= 85);
+  // THEN it was closed, not before it had been stalled for 10 s and not long after (its
+  // buffers are full within 2-3 s of the stream's start), and the log says why
   REQUIRE(closed_after_us > 0);
+  INFO("closed after " << closed_after_us / 1e6 << " s");
   CHECK(closed_after_us >= 10'000'000);
+  CHECK(closed_after_us <= 16'000'000);
   CHECK(d.log().find("stalled") != std::string::npos);
   const auto before = awake.count(is_type("estimate"));
   for (int k = 0; k < 100; ++k) {

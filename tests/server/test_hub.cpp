@@ -450,3 +450,68 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   INFO("lane RMS error " << lane_rms_m << " m over " << n << " estimates");
   CHECK(lane_rms_m < 0.6);
 }
+
+TEST_CASE("Hub: every field of a fused estimate agrees with the simulator's truth", "[server][hub][fields]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN a training skater with an armband phone, 1.7 strokes a second at cruise, seed 1,
+  // 90 s of the session
+  const auto cfg = sormarka();
+  sim::scenario sc;
+  sc.seed = 1;
+  sc.duration_s = 240;
+  sc.skaters = {{"s2", sim::pattern::training, sim::mounting::armband, 11.6, 1.7, 3.0, 0.2, true, 0}};
+  const auto run = simulate(cfg, sc, 90);
+  const fusion::track track(cfg.rink);
+  // WHEN each published field is compared with the truth at the estimate's time
+  const auto truth_heading = [&](const sim::truth_sample& at) { return track.at(at.station_m, at.lateral_m).heading_rad; };
+  const auto [velocity_rms, n] = run.moving_rms([&](const auto& e, const auto& at) {
+    return std::hypot(e.vx - at.speed_mps * std::cos(truth_heading(at)), e.vy - at.speed_mps * std::sin(truth_heading(at)));
+  });
+  const auto [heading_rms, n_heading] = run.moving_rms([&](const auto& e, const auto& at) {
+    return std::remainder(e.heading - truth_heading(at), 2 * M_PI);
+  });
+  const auto [station_rms, n_station] = run.moving_rms([&](const auto& e, const auto& at) { return track.circular_diff(e.s, track.wrap(at.station_m)); });
+  // The stroke rate once the start's quick strokes have settled (the simulator's rate decays
+  // from 2.6 Hz to the cruise rate with 4 s: within 1 % after 20 s)
+  const auto [stroke_rms, n_stroke] = run.moving_rms([&](const auto& e, const auto& at) {
+    if (static_cast<double>(at.t_us - run.start_us) / 1e6 < sc.skaters[0].start_s + 20 || !e.stroke_rate_hz) return std::nan("");
+    return *e.stroke_rate_hz - sc.skaters[0].stroke_hz;
+  });
+  // The published sigmas against the errors they claim to bound: the share of estimates whose
+  // error is within 2 sigma, and the RMS error over the RMS sigma
+  double pos_err_sq = 0, pos_sigma_sq = 0, speed_err_sq = 0, speed_sigma_sq = 0;
+  std::size_t within_2sigma = 0, counted = 0;
+  for (std::size_t i = 0; i < run.out.fused.size(); ++i) {
+    const auto& e = run.out.fused[i];
+    const auto& at = run.truth[run.truth_at[i]];
+    if (at.speed_mps < 1.0) continue;
+    const double pos_err = std::hypot(e.x - at.x_m, e.y - at.y_m);
+    pos_err_sq += pos_err * pos_err;
+    pos_sigma_sq += e.sigma_pos * e.sigma_pos;
+    speed_err_sq += (e.speed - at.speed_mps) * (e.speed - at.speed_mps);
+    speed_sigma_sq += e.sigma_speed * e.sigma_speed;
+    within_2sigma += pos_err <= 2 * e.sigma_pos;
+    ++counted;
+  }
+  REQUIRE(n > 3000);
+  REQUIRE(n_stroke > 2000);
+  const double pos_ratio = std::sqrt(pos_err_sq / pos_sigma_sq), speed_ratio = std::sqrt(speed_err_sq / speed_sigma_sq);
+  const double share_2sigma = static_cast<double>(within_2sigma) / static_cast<double>(counted);
+  INFO("velocity " << velocity_rms << " m/s, heading " << heading_rms << " rad, station " << station_rms << " m, stroke rate "
+                   << stroke_rms << " Hz; position error / sigma " << pos_ratio << ", within 2 sigma " << share_2sigma
+                   << ", speed error / sigma " << speed_ratio << " (" << counted << " estimates)");
+  // THEN the velocity points along the truth's path, the heading is the path's, the station
+  // the truth's and the stroke rate the skater's (measured: 0.23 m/s, 0.008 rad, 0.69 m,
+  // 0.015 Hz). The sigmas bound the errors: on this simulator they are about 4.5 times the
+  // RMS error (0.22 and 0.24; conservative, every error within 2 sigma); the bounds fail a
+  // sigma that claims more certainty than the errors allow, or one grown tenfold.
+  CHECK(velocity_rms < 0.4);
+  CHECK(heading_rms < 0.03);
+  CHECK(station_rms < 1.0);
+  CHECK(stroke_rms < 0.1);
+  CHECK(pos_ratio > 0.1);
+  CHECK(pos_ratio < 1.0);
+  CHECK(share_2sigma > 0.95);
+  CHECK(speed_ratio > 0.1);
+  CHECK(speed_ratio < 1.0);
+}

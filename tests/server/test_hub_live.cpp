@@ -1,0 +1,229 @@
+// The hub in simulated time, fed the bytes a decoder and a phone send: what it publishes and
+// what it asks of the decoders, each checked against values worked out by hand (decoder-time
+// differences, the clock offset the config gives, the P3 frames of the protocol description).
+#include "server/core/hub.hpp"
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "protocol/p3.hpp"
+#include "server/core/recorder.hpp"
+
+using namespace rinknav;
+using json = nlohmann::json;
+using Catch::Matchers::WithinAbs;
+
+namespace {
+
+constexpr std::int64_t t0_us = 1'765'000'000'000'000;  ///< 2025-12-06, the session's start
+constexpr std::int64_t rtc_ahead_us = 3'600'000'000;    ///< the decoders' RTC runs 1 h ahead of UTC
+
+/// Two loops on two decoders whose clocks the config gives (1 h ahead), one skater with a
+/// transponder and a phone, one with a transponder only.
+config::config two_loop_rink() {
+  std::string err;
+  auto cfg = config::parse(R"({
+    "rink": {"name": "T", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}, {"name": "curve", "s_m": 152.06, "decoder": "d2"}],
+    "decoders": [{"id": "d1", "host": "127.0.0.1", "port": 5403, "decoder_id": 11, "clock_offset_s": 3600},
+                 {"id": "d2", "host": "127.0.0.1", "port": 5404, "decoder_id": 12, "clock_offset_s": 3600}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 7, "imu_device": "ada-phone"},
+                {"id": "s2", "name": "Bo", "transponder": 8}]
+  })", err);
+  INFO(err);
+  REQUIRE(cfg);
+  return *cfg;
+}
+
+struct message {
+  core::message_kind kind;
+  json body;
+};
+
+/// Everything the hub publishes, parsed, and every request it sends, by link.
+struct recorded_outputs final : core::outputs {
+  std::vector<message> published;
+  std::vector<std::pair<std::string, std::vector<std::uint8_t>>> sent;
+  void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> j) override {
+    published.push_back({kind, json::parse(*j)});
+  }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
+  std::vector<json> of(core::message_kind kind) const {
+    std::vector<json> out;
+    for (const auto& m : published)
+      if (m.kind == kind) out.push_back(m.body);
+    return out;
+  }
+};
+
+std::span<const std::uint8_t> bytes_of(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
+
+std::vector<std::uint8_t> from_hex(std::string_view hex) {
+  std::vector<std::uint8_t> out;
+  for (std::size_t i = 0; i + 1 < hex.size(); i += 2) out.push_back(static_cast<std::uint8_t>(std::stoi(std::string(hex.substr(i, 2)), nullptr, 16)));
+  return out;
+}
+
+/// A passing as decoder `decoder_id` sends it, crossing at UTC `crossing_us` (RTC 1 h ahead).
+std::vector<std::uint8_t> passing_frame(std::uint32_t number, std::uint32_t transponder, std::int64_t crossing_us, std::uint32_t decoder_id) {
+  protocol::p3::passing p;
+  p.passing_number = number;
+  p.transponder = transponder;
+  p.rtc_time_us = static_cast<std::uint64_t>(crossing_us + rtc_ahead_us);
+  return protocol::p3::encode_passing(p, decoder_id);
+}
+
+std::string sensorlog(double sensor_s) {
+  char buf[512];
+  std::snprintf(buf, sizeof buf,
+                R"({"deviceID":"ada-phone","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
+                R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
+                R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"0.0"})",
+                sensor_s, sensor_s);
+  return buf;
+}
+
+}  // namespace
+
+TEST_CASE("Hub: laps and loop splits are decoder-time differences, a double read is neither", "[server][hub][laps]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, false);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  h.on_tcp_open(t0_us, "decoder:d2");
+  // GIVEN Ada crossing the finish at 10 s, read a second time 0.3 s later (a double read),
+  // the curve loop at 22.5 s and the finish again at 41.234 s; each passing delivered 0.4 s
+  // after its crossing
+  const std::int64_t finish1_us = t0_us + 10'000'000;
+  const std::int64_t curve_us = finish1_us + 12'500'000, finish2_us = finish1_us + 31'234'000;
+  h.on_tcp_data(finish1_us + 400'000, "decoder:d1", passing_frame(1, 7, finish1_us, 11));
+  h.on_tcp_data(finish1_us + 700'000, "decoder:d1", passing_frame(2, 7, finish1_us + 300'000, 11));
+  h.on_tcp_data(curve_us + 400'000, "decoder:d2", passing_frame(1, 7, curve_us, 12));
+  h.on_tcp_data(finish2_us + 400'000, "decoder:d1", passing_frame(3, 7, finish2_us, 11));
+  h.advance_to(finish2_us + 1'000'000);
+
+  // THEN each passing is published at its crossing's UTC: its RTC less the configured 1 h
+  const auto passings = out.of(core::message_kind::passing);
+  REQUIRE(passings.size() == 4);
+  CHECK(passings[0]["loop"] == "finish");
+  CHECK(passings[0]["skater"] == "s1");
+  CHECK(passings[0]["rtc_time_us"].get<std::int64_t>() == finish1_us + rtc_ahead_us);
+  CHECK_THAT(passings[0]["t"].get<double>(), WithinAbs(static_cast<double>(finish1_us) / 1e6, 1e-6));
+  CHECK_THAT(passings[2]["t"].get<double>(), WithinAbs(static_cast<double>(curve_us) / 1e6, 1e-6));
+  // AND one lap, from the first read of the finish to the next crossing, to the microsecond
+  const auto laps = out.of(core::message_kind::lap);
+  REQUIRE(laps.size() == 1);
+  CHECK(laps[0]["skater"] == "s1");
+  CHECK(laps[0]["lap"] == 1);
+  CHECK(laps[0]["lap_time"].get<double>() == 31.234);
+  CHECK_THAT(laps[0]["t"].get<double>(), WithinAbs(static_cast<double>(finish2_us) / 1e6, 1e-6));
+  // AND the loop-to-loop splits finish → curve (12.5 s) and curve → finish (18.734 s)
+  std::vector<json> loop_splits;
+  for (const auto& s : out.of(core::message_kind::split))
+    if (s["source"] == "loops") loop_splits.push_back(s);
+  REQUIRE(loop_splits.size() == 2);
+  CHECK(loop_splits[0]["skater"] == "s1");
+  CHECK(loop_splits[0]["from_loop"] == "finish");
+  CHECK(loop_splits[0]["loop"] == "curve");
+  CHECK_THAT(loop_splits[0]["split_time"].get<double>(), WithinAbs(12.5, 1e-6));
+  CHECK(loop_splits[1]["from_loop"] == "curve");
+  CHECK(loop_splits[1]["loop"] == "finish");
+  CHECK_THAT(loop_splits[1]["split_time"].get<double>(), WithinAbs(18.734, 1e-6));
+  // AND the estimates after the lap say lap 1 (before it, lap 0)
+  const auto estimates = out.of(core::message_kind::estimate);
+  REQUIRE_FALSE(estimates.empty());
+  for (const auto& e : estimates) {
+    INFO(e.dump());
+    CHECK(e["lap"] == (e["t"].get<double>() >= static_cast<double>(finish2_us + 400'000) / 1e6 ? 1 : 0));
+  }
+  CHECK(estimates.back()["lap"] == 1);
+}
+
+TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s, and RESEND for a gap", "[server][hub][p3]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, true);
+  // GIVEN decoder d1's link opened at the session's start
+  h.on_tcp_open(t0_us, "decoder:d1");
+  // WHEN 25 s pass
+  for (std::int64_t t = t0_us; t <= t0_us + 25'000'000; t += 100'000) h.advance_to(t);
+  // THEN it was sent three GET_TIME requests (0, 10 and 20 s), each the frame the protocol
+  // describes (tests/protocol/test_p3.cpp has its derivation)
+  const auto get_time = from_hex("8e0211004e4e000024000100040005008f");
+  REQUIRE(out.sent.size() == 3);
+  for (const auto& [link, frame] : out.sent) {
+    CHECK(link == "decoder:d1");
+    CHECK(frame == get_time);
+  }
+  // WHEN passings 1 and 4 arrive (2 and 3 were missed)
+  out.sent.clear();
+  h.on_tcp_data(t0_us + 25'100'000, "decoder:d1", passing_frame(1, 7, t0_us + 24'900'000, 11));
+  h.on_tcp_data(t0_us + 25'200'000, "decoder:d1", passing_frame(4, 8, t0_us + 25'000'000, 11));
+  // THEN RESEND 2..3 goes to that link: TOR 0x0004, FROM 2, UNTIL 3, length 23
+  REQUIRE(out.sent.size() == 1);
+  CHECK(out.sent[0].first == "decoder:d1");
+  CHECK(out.sent[0].second == from_hex("8e02170085e3000004000104020000000204030000008f"));  // CRC 0xE385
+}
+
+TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from half a second on", "[server][hub][silent]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, false);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  // GIVEN Ada's phone streaming at 100 Hz for 3 s and her passing of the finish at 1 s
+  const std::int64_t last_imu_us = t0_us + 3'000'000;
+  for (int k = 0; t0_us + k * 10'000 <= last_imu_us; ++k) {
+    const std::int64_t t = t0_us + k * 10'000;
+    h.on_udp(t, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0 + k * 0.01)));
+    if (t == t0_us + 1'200'000) h.on_tcp_data(t, "decoder:d1", passing_frame(1, 7, t0_us + 1'000'000, 11));
+  }
+  REQUIRE_FALSE(out.of(core::message_kind::estimate).empty());
+  out.published.clear();
+  // WHEN the phone falls silent for 2 s
+  for (std::int64_t t = last_imu_us + 10'000; t <= last_imu_us + 2'000'000; t += 10'000) h.advance_to(t);
+  // THEN from 0.5 s after its last sample, her estimate is published on each 100 ms tick
+  std::vector<double> times;
+  for (const auto& e : out.of(core::message_kind::estimate))
+    if (e["skater"] == "s1") times.push_back(e["t"].get<double>());
+  REQUIRE(times.size() >= 14);
+  CHECK(times.size() <= 16);
+  CHECK(times.front() >= static_cast<double>(last_imu_us + 500'000) / 1e6 - 1e-6);
+  CHECK(times.front() <= static_cast<double>(last_imu_us + 600'000) / 1e6 + 1e-6);
+  for (std::size_t i = 1; i < times.size(); ++i) CHECK_THAT(times[i] - times[i - 1], WithinAbs(0.1, 1e-6));
+}
+
+TEST_CASE("Hub: the recording reaches the disk within a second of each input, not only at exit", "[server][hub][recording]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  const auto path = std::filesystem::temp_directory_path() / ("rinknav-flush-" + std::to_string(std::random_device{}()) + ".jsonl");
+  {
+    core::recorder rec(path.string());
+    recorded_outputs out;
+    core::hub h(cfg, out, &rec, false);
+    // GIVEN one datagram recorded at the start
+    h.on_udp(t0_us, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0)));
+    const auto file_size = [&] { return std::filesystem::file_size(path); };
+    // WHEN 1.1 s pass with nothing else arriving (the recorder stays open)
+    for (std::int64_t t = t0_us; t <= t0_us + 1'100'000; t += 100'000) h.advance_to(t);
+    // THEN the line is in the file already: a crash now loses nothing before this second
+    REQUIRE(file_size() > 0);
+    std::ifstream in(path);
+    std::string line;
+    REQUIRE(std::getline(in, line));
+    const auto j = json::parse(line);
+    CHECK(j["t_us"] == t0_us);
+    CHECK(j["ev"] == "udp");
+    CHECK(j["src"] == "udp:10.0.0.5:50000");
+  }
+  std::filesystem::remove(path);
+}

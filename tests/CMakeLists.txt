@@ -49,26 +49,28 @@ add_test(NAME "browser: dashboard with rinknavd and rinknav-sim"
   COMMAND ${NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.mjs ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
-# Accuracy regression: the benchmark's quick scenarios with loose bounds, so that a broken
-# filter fails CI (the figures themselves are measured by rinknav-bench, README).
-# Measured at the time of writing (quick runs): training 0.74 m / 1.60 m / 0.28 m/s / 0.07 %,
-# race 0.80 / 1.60 / 0.26 / 0.25, joining phone 1.27 / 2.70 / 0.34 / 0.53, dead loops seed 5
-# 0.77 / 1.55 / 0.24 / 0.25.
-add_test(NAME "bench: accuracy regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 1.8,3.6,0.6,1.2)
+# Accuracy regression: the benchmark's quick scenarios (deterministic: seeded, simulated time),
+# each bound about 20 % over the figure measured when it was last set, so that losing a fifth
+# of the accuracy fails CI (the figures themselves are measured by rinknav-bench, README).
+# Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-18:
+#   training 0.69 / 1.52 / 0.265 / 0.07   race 0.74 / 1.42 / 0.262 / 0.18
+#   joining phone 1.31 / 2.82 / 0.325 / 0.14   dead loops seed 5 0.71 / 1.37 / 0.229 / 0.28
+# An estimator change that moves them re-measures them here, in the same commit.
+add_test(NAME "bench: accuracy regression"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.83,1.82,0.32,0.10)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the
 # heading-driven lane off: 2.08 m, p95 4.31 m).
-add_test(NAME "bench: race accuracy regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 1.6,3.0,0.6,1.2)
+add_test(NAME "bench: race accuracy regression"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 0.89,1.70,0.31,0.22)
 # A phone that joins a moving skater, placed by the curve's start or end in the gyro (without
 # that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
-add_test(NAME "bench: joining phone accuracy regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 2.2,5.0,0.7,1.2)
+add_test(NAME "bench: joining phone accuracy regression"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 1.57,3.38,0.39,0.17)
 # Dead loops, seed 5: a missed passing after the standing start leaves 23 s and 256 m without
 # a loop (the loops filter took the next one to be half a lap back, and the EKF, 20 m unsure,
 # weighed the straight against the curve's model: 6.35 m, a skater at 20.5 m and 14.5 %).
-add_test(NAME "bench: dead loops after a missed passing regression (loose bounds)"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 1.6,3.0,0.6,1.2)
+add_test(NAME "bench: dead loops after a missed passing regression"
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.85,1.64,0.27,0.34)
 
 rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

@@ -13,6 +13,7 @@
 #include <iostream>
 #include <map>
 #include <memory>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -37,12 +38,16 @@ void usage() {
                "usage: rinknav-sim [--config FILE] [--server HOST] [--imu-port PORT] [--seed N] [--duration S]\n"
                "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone]]... [--dead DECODER]...\n"
                "                   [--truth FILE.csv] [--session FILE.jsonl] [--calibration-recording ID=FILE.csv]\n"
+               "                   [--port-file FILE] [--imu-port-file FILE]\n"
                "  PATTERN training|race|box, MOUNT back|arm|flat. Without --skater: the config's first four\n"
                "  skaters as race, training, the pushed box and a skater without phone; a skater is the box\n"
                "  if and only if its config says \"carrier\": \"box\".\n"
                "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n"
                "  --calibration-recording writes ID's phone (the one this seed simulates) lying still in\n"
-               "  the study's six positions, for rinknav-calibrate, and exits.\n");
+               "  the study's six positions, for rinknav-calibrate, and exits.\n"
+               "  --port-file writes the decoders' ports as {\"decoders\":{\"ID\":PORT}} (port 0 in the config:\n"
+               "  the kernel's choice); --imu-port-file sends the phones to the imu_udp port of a rinknavd\n"
+               "  --port-file, read once it exists (phones stay silent until then).\n");
 }
 
 /// One decoder's P3 server: accepts the daemon (or a bridge), sends what the arena produces,
@@ -64,6 +69,7 @@ class decoder_server {
     }
   }
   std::size_t clients() const { return clients_.size(); }
+  std::uint16_t port() const { return acceptor_.local_endpoint().port(); }
 
  private:
   struct client : std::enable_shared_from_this<client> {
@@ -143,6 +149,7 @@ int main(int argc, char** argv) {
   double duration_s = 1e7;  // the demo runs until stopped
   std::vector<std::string> skater_args, dead;
   std::string calibration_arg;  // ID=FILE
+  std::string port_file, imu_port_file;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
@@ -162,6 +169,8 @@ int main(int argc, char** argv) {
     else if (a == "--truth") truth_path = value();
     else if (a == "--session") session_path = value();
     else if (a == "--calibration-recording") calibration_arg = value();
+    else if (a == "--port-file") port_file = value();
+    else if (a == "--imu-port-file") imu_port_file = value();
     else if (a == "--help" || a == "-h") { usage(); return 0; }
     else { usage(); return 2; }
   }
@@ -309,8 +318,28 @@ int main(int argc, char** argv) {
   std::vector<decoder_server*> server_of(cfg->decoders.size(), nullptr);
   for (std::size_t i = 0, k = 0; i < cfg->decoders.size(); ++i)
     if (cfg->decoders[i].host) server_of[i] = servers[k++].get();
+  if (!port_file.empty()) {
+    std::string ports = "{\"decoders\":{";
+    for (std::size_t i = 0; i < cfg->decoders.size(); ++i)
+      if (server_of[i]) ports += (ports.back() == '{' ? "\"" : ",\"") + cfg->decoders[i].id + "\":" + std::to_string(server_of[i]->port());
+    ports += "}}\n";
+    std::ofstream(port_file + ".tmp") << ports;
+    std::rename((port_file + ".tmp").c_str(), port_file.c_str());  // readers never see half a file
+  }
   udp::socket udp_socket(io, udp::v4());
-  const udp::endpoint imu_ep(asio::ip::make_address(server_host), imu_port.value_or(cfg->listen.imu_udp.port));
+  udp::endpoint imu_ep(asio::ip::make_address(server_host), imu_port.value_or(cfg->listen.imu_udp.port));
+  bool imu_port_known = imu_port_file.empty();
+  // The daemon's port file, once it is there: {"http":N,"imu_udp":N,...} (rinknavd --port-file).
+  const auto read_imu_port = [&] {
+    std::ifstream in(imu_port_file);
+    std::stringstream text;
+    text << in.rdbuf();
+    const auto at = text.str().find("\"imu_udp\":");
+    if (at == std::string::npos) return;
+    imu_ep.port(static_cast<std::uint16_t>(std::stoi(text.str().substr(at + 10))));
+    imu_port_known = true;
+    std::fprintf(stderr, "rinknav-sim: phones -> udp %s:%u (from %s)\n", server_host.c_str(), imu_ep.port(), imu_port_file.c_str());
+  };
   std::fprintf(stderr, "rinknav-sim: %zu skaters, phones -> udp %s:%u, %zu decoders listening (seed %llu)\n", sc.skaters.size(),
                server_host.c_str(), imu_ep.port(), servers.size(), static_cast<unsigned long long>(seed));
 
@@ -323,8 +352,10 @@ int main(int argc, char** argv) {
     ts.clear();
     arena.run_until(utc_now_us(), events, truth.is_open() ? &ts : nullptr);
     write_truth(ts);
+    if (!imu_port_known) read_imu_port();
     for (const auto& e : events) {
       if (e.type == sim::event::kind::udp) {
+        if (!imu_port_known) continue;
         boost::system::error_code ec;
         udp_socket.send_to(asio::buffer(e.bytes), imu_ep, 0, ec);  // loopback; a refused send is not fatal
         ++sent;

@@ -5,7 +5,6 @@
 //   node dashboard.mjs BIN_DIR SOURCE_DIR OUT_DIR
 import { spawn } from 'node:child_process';
 import { mkdtempSync, readFileSync, writeFileSync, existsSync } from 'node:fs';
-import { createServer } from 'node:net';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 
@@ -23,13 +22,6 @@ if (!existsSync(chromiumPath)) {
   process.exit(1);
 }
 
-function freePort() {
-  return new Promise((resolve, reject) => {
-    const s = createServer();
-    s.once('error', reject);
-    s.listen(0, '127.0.0.1', () => { const p = s.address().port; s.close(() => resolve(p)); });
-  });
-}
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 async function until(what, fn, timeoutMs) {
   const end = Date.now() + timeoutMs;
@@ -43,13 +35,16 @@ async function until(what, fn, timeoutMs) {
 
 const dir = mkdtempSync(join(tmpdir(), 'rinknav-browser-'));
 const cfg = JSON.parse(readFileSync(join(sourceDir, 'config/sormarka.json'), 'utf8'));
-const httpPort = await freePort(), imuPort = await freePort(), bridgePort = await freePort();
-cfg.listen = { http: `127.0.0.1:${httpPort}`, imu_udp: `127.0.0.1:${imuPort}`, bridge_tcp: `127.0.0.1:${bridgePort}` };
-for (const d of cfg.decoders) d.port = await freePort();
+// Every port is the kernel's choice (0), read back from the programs' port files: the
+// simulator's decoders first, then the daemon, which dials them and whose UDP port the
+// simulator reads from the daemon's port file.
+cfg.listen = { http: '127.0.0.1:0', imu_udp: '127.0.0.1:0', bridge_tcp: '127.0.0.1:0' };
+for (const d of cfg.decoders) d.port = 0;
 cfg.record_dir = join(dir, 'sessions');
-const cfgPath = join(dir, 'config.json');
-writeFileSync(cfgPath, JSON.stringify(cfg, null, 2));
-
+const simCfgPath = join(dir, 'sim-config.json'), cfgPath = join(dir, 'config.json');
+const simPorts = join(dir, 'sim-ports.json'), daemonPorts = join(dir, 'daemon-ports.json');
+writeFileSync(simCfgPath, JSON.stringify(cfg, null, 2));
+const readJson = (path) => (existsSync(path) ? JSON.parse(readFileSync(path, 'utf8')) : null);
 const children = [];
 function start(name, args) {
   const p = spawn(join(binDir, name), args, { stdio: ['ignore', 'ignore', 'pipe'] });
@@ -60,11 +55,20 @@ function start(name, args) {
   return p;
 }
 const www = join(sourceDir, 'clients/dashboard');
-let daemon = start('rinknavd', ['--config', cfgPath, '--www', www]);
-const sim = start('rinknav-sim', ['--config', cfgPath, '--imu-port', String(imuPort)]);
+let daemon, httpPort;
 let browser;
 let failed = false;
 try {
+  start('rinknav-sim', ['--config', simCfgPath, '--port-file', simPorts, '--imu-port-file', daemonPorts]);
+  const decoderPorts = (await until('the simulator\'s decoders', async () => readJson(simPorts), 10000)).decoders;
+  for (const d of cfg.decoders) d.port = decoderPorts[d.id];
+  writeFileSync(cfgPath, JSON.stringify(cfg, null, 2));
+  daemon = start('rinknavd', ['--config', cfgPath, '--www', www, '--port-file', daemonPorts]);
+  const ports = await until('the daemon\'s ports', async () => readJson(daemonPorts), 10000);
+  httpPort = ports.http;
+  // The restarted daemon binds the same ports, as a restarted server at a rink does.
+  cfg.listen = { http: `127.0.0.1:${ports.http}`, imu_udp: `127.0.0.1:${ports.imu_udp}`, bridge_tcp: `127.0.0.1:${ports.bridge_tcp}` };
+  writeFileSync(cfgPath, JSON.stringify(cfg, null, 2));
   browser = await chromium.launch({
     executablePath: chromiumPath,
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
@@ -76,6 +80,20 @@ try {
   await until('the page to load', async () => {
     try { await page.goto(`http://127.0.0.1:${httpPort}/`, { timeout: 2000 }); return true; } catch { return false; }
   }, 20000);
+
+  // Beside the page, the test's own subscriber: every estimate the server sends, to compare
+  // what the page shows with (a second page, so that it is the browser's WebSocket too).
+  const probe = await (await browser.newContext()).newPage();
+  await probe.goto(`http://127.0.0.1:${httpPort}/healthz`);
+  await probe.evaluate((url) => {
+    window.sent = [];
+    const ws = new WebSocket(url);
+    ws.onopen = () => ws.send(JSON.stringify({ type: 'subscribe', skaters: '*', rate_hz: 0 }));
+    ws.onmessage = (ev) => {
+      const m = JSON.parse(ev.data);
+      if (m.type === 'estimate') { window.sent.push(m); if (window.sent.length > 5000) window.sent.splice(0, 1000); }
+    };
+  }, `ws://127.0.0.1:${httpPort}/ws`);
 
   // Skaters named from hello, live, and the uPlot chart drawn.
   await until('the connection', async () => (await page.textContent('#conn')) === 'live', 10000);
@@ -94,6 +112,20 @@ try {
   const sources = await page.$$eval('#skaters tbody tr .src', (els) => els.map((e) => e.textContent));
   if (!sources.includes('fused')) throw new Error(`no skater fused: ${sources}`);
 
+  // Each skater's speed in the table is one the server sent for her in the last seconds (the
+  // page subscribes at 10 Hz: a subset of what the probe gets), to the table's 2 decimals.
+  for (const id of ['s1', 's2', 's4']) {
+    await until(`${id}'s table speed to be one the server sent`, async () => {
+      const shown = await page.textContent(`#skater-${id} .mps`);
+      const sent = await probe.evaluate((who) => window.sent.filter((m) => m.skater === who).slice(-200).map((m) => m.speed.toFixed(2)), id);
+      return sent.includes(shown);
+    }, 5000);
+  }
+  // The speed chart has points: its time axis and a skater's series hold data.
+  const chartPoints = await page.evaluate(() => ({ t: state.chart.data[0].length,
+    values: state.chart.data.slice(1).map((series) => series.filter((v) => v !== null && v !== undefined).length) }));
+  if (!(chartPoints.t > 20 && chartPoints.values.some((n) => n > 20))) throw new Error(`speed chart: ${JSON.stringify(chartPoints)}`);
+
   // Status bar: the five decoders with their clock offsets, the three phones with their rate.
   const decoders = await page.textContent('#status-decoders');
   if ((decoders.match(/connected \(clock/g) || []).length !== 5) throw new Error(`status bar decoders: ${decoders}`);
@@ -110,6 +142,8 @@ try {
   // Follow one skater: the table filters to them; the CSV export holds the lap.
   await page.click('#skater-s1');
   if ((await page.textContent('#table-skater')) !== 'Ada') throw new Error('selection did not apply');
+  const rowsShown = await page.$$eval('#splits tbody tr', (rows) => rows.map((r) => r.cells[1].textContent));
+  if (!rowsShown.length || rowsShown.some((who) => who !== 'Ada')) throw new Error(`the laps table shows others: ${rowsShown}`);
   const [download] = await Promise.all([page.waitForEvent('download'), page.click('#export')]);
   const csv = readFileSync(await download.path(), 'utf8');
   if (!csv.startsWith('utc_time,skater_id,skater,kind,from,to,time_s\n') || !/,"s1","Ada",(lap|loops|100 m),/.test(csv))
@@ -120,8 +154,11 @@ try {
   // The daemon goes away: the page says so; it comes back: the page is live again by itself.
   daemon.kill('SIGTERM');
   await until('the page to notice the lost connection', async () => /lost/.test(await page.textContent('#conn')), 10000);
+  const lastBefore = await page.evaluate(() => state.skaters.get('s1').est.at(-1).t);
   daemon = start('rinknavd', ['--config', cfgPath, '--www', www]);
   await until('the page to reconnect', async () => (await page.textContent('#conn')) === 'live', 20000);
+  // AND estimates flow again: newer than the last before the restart, and shown
+  await until('estimates after the reconnect', async () => page.evaluate((t) => state.skaters.get('s1').est.at(-1).t > t + 1, lastBefore), 20000);
   if (errors.length) throw new Error(`page errors: ${errors.join('; ')}`);
   console.log(`dashboard ok: lap ${lapTime.toFixed(2)} s, screenshot ${join(outDir, 'dashboard.png')}`);
 } catch (e) {

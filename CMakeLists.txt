@@ -12,6 +12,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 option(RINKNAV_FUZZ "Build the libFuzzer targets (needs clang)" OFF)
 option(RINKNAV_TESTS "Build the tests" ON)
+option(RINKNAV_SANITIZE "Build everything with ASan and UBSan, both fatal (the sanitized ctest run)" OFF)
 
 find_package(Boost 1.74 REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -29,11 +30,17 @@ add_compile_definitions(RINKNAV_VERSION="${PROJECT_VERSION}")
 
 if(RINKNAV_FUZZ)
   # Fuzz build: only the pure codecs, instrumented; nothing with Asio/Beast (slow under ASan).
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -g)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
   add_link_options(-fsanitize=address,undefined)
   add_subdirectory(protocol)
   add_subdirectory(tests/fuzz)
   return()
+endif()
+
+if(RINKNAV_SANITIZE)
+  # Every program and test, so that the daemon the loopback tests start is checked too.
+  add_compile_options(-O1 -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 
 add_subdirectory(protocol)

@@ -106,9 +106,7 @@ try {
   await until('skaters skating', async () => (await speeds()).filter((v) => v > 15).length >= 4, 60000);
   const dist = async () => page.$$eval('#skaters tbody tr .dist', (els) => els.map((e) => parseFloat(e.textContent) || 0));
   const d0 = await dist();
-  await sleep(2000);
-  const d1 = await dist();
-  if (!d1.every((v, i) => v > d0[i] + 5)) throw new Error(`distances did not grow: ${d0} -> ${d1}`);
+  await until(`every distance to grow from ${d0}`, async () => (await dist()).every((v, i) => v > d0[i] + 5), 5000);
   const sources = await page.$$eval('#skaters tbody tr .src', (els) => els.map((e) => e.textContent));
   if (!sources.includes('fused')) throw new Error(`no skater fused: ${sources}`);
 
@@ -139,6 +137,42 @@ try {
   if (!(lapTime > 20 && lapTime < 60)) throw new Error(`implausible lap: ${lapRow}`);
   await until('a fused 100 m split', async () => (await page.$$('#splits tr.kind-100m')).length > 0, 30000);
 
+  // The dot is where the server's x, y say: with the daemon paused, the page keeps its last
+  // estimates on screen, and the canvas pixel at one of the server's last positions of each
+  // skater (the rink frame mapped as README "Rink frame" and the page's fit-to-canvas scale
+  // say) has that skater's colour.
+  process.kill(daemon.pid, 'SIGSTOP');
+  try {
+    const lastShown = () => page.evaluate(() => state.order.map((id) => state.skaters.get(id).est.at(-1)?.t));
+    let before = await lastShown();
+    await until('the page to have its last estimates', async () => {
+      const now = await lastShown();
+      const settled = JSON.stringify(now) === JSON.stringify(before);
+      before = now;
+      return settled;
+    }, 5000);
+    await sleep(400);  // the page draws 150 ms behind its clock: let it reach the last estimate
+    for (const id of ['s1', 's2', 's4']) {
+      const positions = await probe.evaluate((who) => window.sent.filter((m) => m.skater === who).slice(-12).map((m) => [m.x, m.y]), id);
+      const hit = await page.evaluate(({ who, positions }) => {
+        const canvas = document.getElementById('rink');
+        const r = state.rink;  // the hello's rink
+        const outer = r.inner_radius_m + 2 * r.lane_width_m + 1;
+        const scale = Math.min(canvas.width / (r.straight_m + 2 * outer + 4), canvas.height / (2 * outer + 4));
+        const colour = state.skaters.get(who).color;
+        const want = [1, 3, 5].map((k) => parseInt(colour.slice(k, k + 2), 16));
+        const g = canvas.getContext('2d');
+        const pixels = positions.map(([x, y]) =>
+          [...g.getImageData(Math.round(canvas.width / 2 + x * scale), Math.round(canvas.height / 2 - y * scale), 1, 1).data]);
+        // The dot is opaque; the trail through the same points is drawn at half alpha.
+        return pixels.some((px) => px[3] >= 250 && want.every((v, k) => Math.abs(px[k] - v) <= 12));
+      }, { who: id, positions });
+      if (!hit) throw new Error(`no dot of ${id} at the server's last positions ${JSON.stringify(positions.slice(-3))}`);
+    }
+  } finally {
+    process.kill(daemon.pid, 'SIGCONT');
+  }
+
   // Follow one skater: the table filters to them; the CSV export holds the lap.
   await page.click('#skater-s1');
   if ((await page.textContent('#table-skater')) !== 'Ada') throw new Error('selection did not apply');
@@ -148,7 +182,7 @@ try {
   const csv = readFileSync(await download.path(), 'utf8');
   if (!csv.startsWith('utc_time,skater_id,skater,kind,from,to,time_s\n') || !/,"s1","Ada",(lap|loops|100 m),/.test(csv))
     throw new Error(`CSV export: ${csv.slice(0, 300)}`);
-  await sleep(1500);
+  await sleep(1500);  // not a wait for anything: the lap trace and chart get a few more points for the picture
   await page.screenshot({ path: join(outDir, 'dashboard.png') });
 
   // The daemon goes away: the page says so; it comes back: the page is live again by itself.

@@ -181,6 +181,8 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   const auto metrics = http_get(d.http_port(), "/metrics").second;
   CHECK(metrics.find("rinknav_passing_outcomes_total{outcome=\"accepted\"}") != std::string::npos);
   CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 150") != std::string::npos);
+  CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_count") == 150);  // one filter step per sample
+  CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_sum") > 0);
   CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"unknown_device\"} 15") != std::string::npos);
   CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 3);
 }
@@ -307,6 +309,8 @@ TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", 
     // Keep the files past the daemon's directory cleanup.
     recording = (std::filesystem::temp_directory_path() / "rinknav-replay-test.jsonl").string();
     config_path = (std::filesystem::temp_directory_path() / "rinknav-replay-test.json").string();
+    // The recording is in the config's record_dir (the harness sets it to DIR/sessions).
+    CHECK(std::filesystem::path(d.recording()).parent_path() == d.dir() / "sessions");
     std::filesystem::copy_file(d.recording(), recording, std::filesystem::copy_options::overwrite_existing);
     std::filesystem::copy_file(d.dir() / "config.json", config_path, std::filesystem::copy_options::overwrite_existing);
   }

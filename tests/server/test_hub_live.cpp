@@ -227,3 +227,33 @@ TEST_CASE("Hub: the recording reaches the disk within a second of each input, no
   }
   std::filesystem::remove(path);
 }
+
+TEST_CASE("Hub: the status says when each decoder last reported, and a repeated phone sample is counted, not fused", "[server][hub][status]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, false);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  // GIVEN decoder d1's STATUS record arriving at 0.7 s
+  protocol::p3::status st;
+  st.noise = 40;
+  h.on_tcp_data(t0_us + 700'000, "decoder:d1", protocol::p3::encode_status(st, 11));
+  // AND a phone datagram that arrives twice (the Wi-Fi repeats it)
+  h.on_udp(t0_us + 800'000, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0)));
+  h.on_udp(t0_us + 810'000, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0)));
+  h.advance_to(t0_us + 2'100'000);
+  // THEN the status at 2 s gives d1's last report at 0.7 s, and none for d2
+  const auto status = out.of(core::message_kind::status);
+  REQUIRE_FALSE(status.empty());
+  const auto& decoders = status.back()["decoders"];
+  REQUIRE(decoders.size() == 2);
+  CHECK(decoders[0]["id"] == "d1");
+  CHECK_THAT(decoders[0]["last_status"].get<double>(), WithinAbs(static_cast<double>(t0_us + 700'000) / 1e6, 1e-6));
+  CHECK_FALSE(decoders[1].contains("last_status"));
+  CHECK(decoders[0]["clock_source"] == "config");
+  CHECK_THAT(decoders[0]["clock_offset_s"].get<double>(), WithinAbs(3600.0, 1e-9));
+  // AND the repeat is counted as a duplicate, the first sample as accepted
+  const auto metrics = h.metrics_text();
+  CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"duplicate\"} 1\n") != std::string::npos);
+  CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-phone\"} 1\n") != std::string::npos);
+}

@@ -659,8 +659,11 @@ bool skater_pipeline::loops_insert(const passing_input& in) {
     if (i == index) used = ok;
     loops_after_.push_back(loops_);
   }
+  // Keep every passing of the last history_us and the one before them: the state after it is
+  // where a late passing within the history rewinds to (without it, passings 5-8 s apart left
+  // one entry, and a late one restarted the filter from nothing).
   const std::int64_t newest = loops_inputs_.back().t_us;
-  while (loops_inputs_.size() > 1 && loops_inputs_.front().t_us < newest - history_us) {
+  while (loops_inputs_.size() > 2 && loops_inputs_[1].t_us < newest - history_us) {
     loops_inputs_.pop_front();
     loops_after_.pop_front();
   }

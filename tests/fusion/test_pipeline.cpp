@@ -56,3 +56,32 @@ TEST_CASE("Pipeline: a passing older than the history is refused, not fused", "[
   CHECK(after.station_m == before.station_m);
   CHECK(after.sigma_pos_m == before.sigma_pos_m);
 }
+
+TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time order (the loops' rewind replays)", "[fusion][pipeline]") {
+  const fusion::track t(rink);
+  // GIVEN a skater at 12 m/s seen at three loops, at 1 s, 5.6 s and 9 s
+  // WHEN one pipeline gets them in order, and another gets the one at 5.6 s only after the
+  // one at 9 s (a decoder whose link was slow)
+  core::skater_pipeline in_order(t, std::nullopt), shuffled(t, std::nullopt);
+  std::int64_t t1 = 0, t2 = 0;
+  imu_until(in_order, t1, 1'000'000);
+  imu_until(shuffled, t2, 1'000'000);
+  in_order.add_passing(1'000'000, 0.79, 0.35);
+  shuffled.add_passing(1'000'000, 0.79, 0.35);
+  imu_until(in_order, t1, 9'500'000);
+  imu_until(shuffled, t2, 9'500'000);
+  CHECK(in_order.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+  CHECK(in_order.add_passing(9'000'000, 96.79, 0.35) == core::skater_pipeline::passing_result::accepted);
+  CHECK(shuffled.add_passing(9'000'000, 96.79, 0.35) == core::skater_pipeline::passing_result::accepted);
+  const auto before_late = shuffled.state_at(10'000'000);
+  CHECK(shuffled.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+  // THEN both describe the same skater, and the late passing changed the shuffled one's
+  // state (it was applied before the 9 s one, whose correction was then replayed)
+  const auto a = in_order.state_at(10'000'000), b = shuffled.state_at(10'000'000);
+  CHECK_THAT(b.station_m, WithinAbs(a.station_m, 1e-6));
+  CHECK_THAT(b.speed_mps, WithinAbs(a.speed_mps, 1e-6));
+  CHECK_THAT(b.sigma_pos_m, WithinAbs(a.sigma_pos_m, 1e-6));
+  CHECK(b.sigma_speed_mps < before_late.sigma_speed_mps);
+  CHECK_THAT(a.station_m, WithinAbs(96.79 + 12.0, 1.0));
+  CHECK_THAT(a.speed_mps, WithinAbs(12.0, 0.3));
+}

@@ -26,20 +26,16 @@ constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_c
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
 constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
-constexpr double split_step_m = 100.0;              ///< fused splits every 100 m of the lap
-constexpr double min_lap_s = 5.0;                   ///< below: a double read, not a lap
 double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 }  // namespace
 
 hub::hub(const config::config& cfg, outputs& out, recorder* rec, bool live)
     : cfg_(cfg), out_(out), rec_(rec), live_(live), track_(cfg.rink) {
+  skaters_.reserve(cfg_.skaters.size());
   for (const auto& s : cfg_.skaters) {
-    skater sk;
-    sk.cfg = &s;
-    sk.pipeline = std::make_unique<skater_pipeline>(track_, s.calibration, s.carrier);
     if (s.imu_device) skater_by_device_[*s.imu_device] = skaters_.size();
     if (s.transponder) skater_by_transponder_[*s.transponder] = skaters_.size();
-    skaters_.push_back(std::move(sk));
+    skaters_.emplace_back(s, track_, cfg_.loops);
   }
   decoders_.reserve(cfg_.decoders.size());
   for (const auto& d : cfg_.decoders) {
@@ -379,33 +375,14 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
   }
   if (result == skater_pipeline::passing_result::initialised) sk.origin_distance_m = cfg_.loops[loop].s_m;
 
-  // Laps and splits from decoder-time differences.
-  if (loop == 0) {
-    // A second read of the same crossing (within min_lap_s) is neither a lap nor the start of
-    // the next: the lap runs from the first read.
-    const bool double_read = sk.finish_rtc_us && rtc_us > *sk.finish_rtc_us &&
-                             static_cast<double>(rtc_us - *sk.finish_rtc_us) / 1e6 < min_lap_s;
-    if (sk.finish_rtc_us && rtc_us > *sk.finish_rtc_us && !double_read) {
-      const double lap_s = static_cast<double>(rtc_us - *sk.finish_rtc_us) / 1e6;
-      ++sk.laps;
-      scratch_.clear();
-      protocol::msg::write(scratch_, protocol::msg::lap{sk.cfg->id, sk.laps, lap_s, seconds(utc_us)});
-      out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
-    }
-    if (!double_read && (!sk.finish_rtc_us || rtc_us > *sk.finish_rtc_us)) sk.finish_rtc_us = rtc_us;
-  }
-  if (sk.last_loop && sk.last_loop_utc_us && *sk.last_loop != loop && utc_us > *sk.last_loop_utc_us) {
+  // Laps (decoder-time differences) and the split from her previous loop.
+  const auto done = sk.splits.on_passing(loop, rtc_us, utc_us);
+  if (done.lap) {
     scratch_.clear();
-    protocol::msg::write(scratch_, protocol::msg::split{sk.cfg->id, loop_name, cfg_.loops[*sk.last_loop].name,
-                                                         seconds(utc_us - *sk.last_loop_utc_us), seconds(utc_us)});
-    out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
+    protocol::msg::write(scratch_, *done.lap);
+    out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
   }
-  const bool same_crossing_again = sk.last_loop == loop && sk.last_loop_utc_us && utc_us > *sk.last_loop_utc_us &&
-                                   seconds(utc_us - *sk.last_loop_utc_us) < min_lap_s;
-  if (!same_crossing_again && (!sk.last_loop_utc_us || utc_us > *sk.last_loop_utc_us)) {
-    sk.last_loop = loop;
-    sk.last_loop_utc_us = utc_us;
-  }
+  if (done.split) publish_split(*done.split);
 }
 
 // ---- outputs --------------------------------------------------------------------------------
@@ -419,7 +396,7 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   e.x = pt.x_m;
   e.y = pt.y_m;
   e.s = track_.wrap(st.station_m);
-  e.lap = sk.laps;
+  e.lap = sk.splits.laps();
   e.distance_m = std::max(0.0, st.path_m - sk.origin_distance_m);
   e.speed = st.speed_mps;
   e.heading = pt.heading_rad;
@@ -434,43 +411,13 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   scratch_.clear();
   protocol::msg::write(scratch_, e);
   out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
-  publish_fused_splits(sk, st);
+  for (const auto& split : sk.splits.on_state(st)) publish_split(split);
 }
 
-void hub::publish_fused_splits(skater& sk, const skater_state& st) {
-  // 100 m marks of the lap crossed by the fused track (stations 0, 100, 200, 300 …), the
-  // crossing time interpolated between two estimates.
-  if (!st.imu) {  // splits resume from the next mark after the EKF comes back
-    sk.last_mark_station_m.reset();
-    sk.last_mark_name.reset();
-    sk.last_mark_cross_us.reset();
-    sk.last_mark_at_m.reset();
-    return;
-  }
-  if (sk.last_mark_station_m && st.station_m > *sk.last_mark_station_m && st.t_us > sk.last_mark_t_us) {
-    const double prev = *sk.last_mark_station_m, lap = track_.lap_m();
-    for (double k = std::floor(prev / lap); k <= std::floor(st.station_m / lap); k += 1) {
-      for (double mark = 0; mark < lap; mark += split_step_m) {
-        const double at = k * lap + mark;
-        // Each mark once: after the station was corrected backwards it is not crossed again.
-        if (at <= prev || at > st.station_m || (sk.last_mark_at_m && at <= *sk.last_mark_at_m)) continue;
-        const double frac = (at - prev) / (st.station_m - prev);
-        const auto t_cross = sk.last_mark_t_us + static_cast<std::int64_t>(frac * static_cast<double>(st.t_us - sk.last_mark_t_us));
-        const std::string name = std::to_string(static_cast<int>(mark)) + " m";
-        if (sk.last_mark_name && sk.last_mark_cross_us) {
-          scratch_.clear();
-          protocol::msg::write(scratch_, protocol::msg::split{sk.cfg->id, name, *sk.last_mark_name,
-                                                               seconds(t_cross - *sk.last_mark_cross_us), seconds(t_cross), true});
-          out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
-        }
-        sk.last_mark_name = name;
-        sk.last_mark_cross_us = t_cross;
-        sk.last_mark_at_m = at;
-      }
-    }
-  }
-  sk.last_mark_station_m = st.station_m;
-  sk.last_mark_t_us = st.t_us;
+void hub::publish_split(const protocol::msg::split& m) {
+  scratch_.clear();
+  protocol::msg::write(scratch_, m);
+  out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
 }
 
 void hub::publish_status(std::int64_t now_us) {

@@ -20,6 +20,7 @@
 #include "protocol/p3.hpp"
 #include "server/core/recorder.hpp"
 #include "server/core/skater_pipeline.hpp"
+#include "server/core/splits.hpp"
 #include "server/fusion/clock_sync.hpp"
 #include "server/fusion/track.hpp"
 
@@ -60,16 +61,15 @@ class hub {
 
  private:
   struct skater {
+    skater(const config::skater_config& c, const fusion::track& track, const std::vector<config::loop_config>& loops)
+        : cfg(&c), pipeline(std::make_unique<skater_pipeline>(track, c.calibration, c.carrier)), splits(track, loops, c.id) {}
     const config::skater_config* cfg;
     std::unique_ptr<skater_pipeline> pipeline;
+    skater_splits splits;  ///< laps, loop splits, fused 100 m splits
     protocol::imu_dedup dedup;
     std::optional<fusion::phone_clock> clock;
     std::array<double, 3> last_rate_rad_s{0, 0, 0};
     bool has_rate = false;
-    std::int64_t laps = 0;
-    std::optional<std::uint64_t> finish_rtc_us;  ///< last passing at the finish loop (decoder time)
-    std::optional<std::size_t> last_loop;
-    std::optional<std::int64_t> last_loop_utc_us;
     double origin_distance_m = 0;  ///< station of the first passing: distance_m counts from it
     std::uint64_t imu_samples = 0;  ///< accepted into the pipeline (metric)
     // device stats
@@ -78,12 +78,6 @@ class hub {
     std::int64_t rate_window_start_us = 0;
     std::uint32_t rate_window_count = 0;
     bool arrival_clock_only = false;
-    // fused 100 m splits
-    std::optional<double> last_mark_station_m;
-    std::int64_t last_mark_t_us = 0;
-    std::optional<std::string> last_mark_name;
-    std::optional<std::int64_t> last_mark_cross_us;
-    std::optional<double> last_mark_at_m;  ///< unwrapped station of the last mark crossed
   };
   struct decoder {
     explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}
@@ -126,7 +120,7 @@ class hub {
   void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
   void publish_estimate(skater& sk, std::int64_t t_us);
-  void publish_fused_splits(skater& sk, const skater_state& st);
+  void publish_split(const protocol::msg::split& m);
   void publish_status(std::int64_t now_us);
   void count_rejected(const std::string& port, std::string_view reason);
   void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);

@@ -257,3 +257,27 @@ TEST_CASE("Hub: the status says when each decoder last reported, and a repeated 
   CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"duplicate\"} 1\n") != std::string::npos);
   CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-phone\"} 1\n") != std::string::npos);
 }
+
+TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", "[server][hub][distance]") {
+  spdlog::set_level(spdlog::level::warn);
+  const auto cfg = two_loop_rink();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, false);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  h.on_tcp_open(t0_us, "decoder:d2");
+  // GIVEN Bo (no phone) first seen at the curve loop (152.06 m), then at the finish 20 s later:
+  // 387.36 − 152.06 + 0.79 = 236.09 m on
+  h.on_tcp_data(t0_us + 400'000, "decoder:d2", passing_frame(1, 8, t0_us, 12));
+  h.advance_to(t0_us + 1'000'000);
+  const auto first = out.of(core::message_kind::estimate);
+  REQUIRE_FALSE(first.empty());
+  h.on_tcp_data(t0_us + 20'400'000, "decoder:d1", passing_frame(1, 8, t0_us + 20'000'000, 11));
+  h.advance_to(t0_us + 20'500'000);
+  // THEN his first estimates show (almost) no distance, and the one 0.5 s after the finish the
+  // path between the two loops and 0.5 s more at his 11.8 m/s
+  CHECK(first.front()["skater"] == "s2");
+  CHECK(first.front()["distance_m"].get<double>() < 1.0);
+  const auto last = out.of(core::message_kind::estimate).back();
+  CHECK(last["skater"] == "s2");
+  CHECK_THAT(last["distance_m"].get<double>(), WithinAbs(236.09 * 20.5 / 20, 2.0));
+}

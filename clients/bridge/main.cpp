@@ -95,7 +95,9 @@ class spool {
 
  private:
   std::string path() const { return (*dir_ / "passings.spool").string(); }
-  /// The current file is renamed for the record; the new one starts with the last hour.
+  /// The current file is renamed for the record; the new one starts with the last hour. The
+  /// new file is written whole first and renamed in right after the old one is kept, so a
+  /// bridge stopped meanwhile finds either the old spool or the new one, never an empty one.
   void rotate(std::int64_t now_us) {
     file_.reset();
     const std::time_t secs = static_cast<std::time_t>(now_us / 1'000'000);
@@ -103,21 +105,31 @@ class spool {
     gmtime_r(&secs, &tm);
     char name[64];
     std::strftime(name, sizeof name, "passings-%Y%m%d-%H%M%S.spool", &tm);
+    const std::string fresh = path() + ".new";
     std::error_code ec;
+    std::filesystem::remove(fresh, ec);
+    std::int64_t fresh_started_us = now_us;
+    {
+      core::recorder out(fresh);
+      for (const auto& i : items_)
+        if (i.t_us >= now_us - replay_us) {
+          if (fresh_started_us == now_us) fresh_started_us = i.t_us;
+          out.append(i.t_us, i.kind, i.source, i.bytes);
+        }
+      out.flush();
+    }
     std::filesystem::rename(path(), *dir_ / name, ec);
-    file_.emplace(path());
-    file_started_us_ = now_us;
     if (ec) {  // it keeps growing, but nothing is written twice
       spdlog::warn("spool: cannot rename {} to {}: {}", path(), name, ec.message());
+      std::filesystem::remove(fresh, ec);
+      file_.emplace(path());
+      file_started_us_ = now_us;
       return;
     }
+    std::filesystem::rename(fresh, path(), ec);
+    file_.emplace(path());
+    file_started_us_ = fresh_started_us;
     spdlog::info("spool: {} kept as {}, a new spool begins", path(), name);
-    for (const auto& i : items_)
-      if (i.t_us >= now_us - replay_us) {
-        if (file_started_us_ == now_us) file_started_us_ = i.t_us;
-        file_->append(i.t_us, i.kind, i.source, i.bytes);
-      }
-    file_->flush();
   }
 
   std::optional<std::filesystem::path> dir_;

@@ -116,10 +116,11 @@ TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one sta
     const refusing_port no_server, no_decoder;
     child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(no_server.port()),
                   "--decoder", "d1=127.0.0.1:" + std::to_string(no_decoder.port()), "--spool", spool_dir.string()});
+    // (the new spool is in place once it holds the last hour's passing)
     REQUIRE(wait_until([&] {
-      for (const auto& f : std::filesystem::directory_iterator(spool_dir))
-        if (f.path().filename().string().rfind("passings-", 0) == 0) return true;
-      return false;
+      std::ifstream fresh(spool_dir / "passings.spool");
+      std::string line;
+      return std::getline(fresh, line) && line.find(std::to_string(recent_us)) != std::string::npos;
     }, 10s));
   }
   // THEN the old file is kept whole under a dated name, and the new spool holds only the

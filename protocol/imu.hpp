@@ -8,11 +8,11 @@
 #include <vector>
 
 #include "protocol/errc.hpp"
+#include "protocol/units.hpp"
 
 namespace rinknav::protocol {
 
-/// Standard gravity, the factor SensorLog's G units are defined by.
-inline constexpr double standard_gravity_mps2 = 9.80665;
+using rinknav::standard_gravity_mps2;
 
 /// A short identifier held inline (no heap per datagram). Longer ids are truncated.
 class device_id {

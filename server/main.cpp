@@ -2,7 +2,10 @@
 #include <spdlog/spdlog.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 
+#include <chrono>
 #include <cstdio>
+#include <optional>
+#include <thread>
 #include <iostream>
 #include <string>
 
@@ -62,7 +65,17 @@ int main(int argc, char** argv) {
     stdout_outputs out;
     rinknav::core::hub h(*cfg, out, nullptr, false);
     std::size_t bad = 0;
-    if (!h.replay(replay, speed, bad)) {
+    // Paced by the recorded times (X times as fast), or as fast as it goes.
+    std::optional<std::int64_t> first_t_us;
+    const auto wall_start = std::chrono::steady_clock::now();
+    const bool read = rinknav::core::read_session(replay, [&](const rinknav::core::recorded_event& e) {
+      if (speed > 0) {
+        if (!first_t_us) first_t_us = e.t_us;
+        std::this_thread::sleep_until(wall_start + std::chrono::microseconds(static_cast<std::int64_t>((e.t_us - *first_t_us) / speed)));
+      }
+      h.replay(e);
+    }, bad);
+    if (!read) {
       std::cerr << "rinknavd: cannot read " << replay << "\n";
       return 1;
     }

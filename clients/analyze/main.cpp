@@ -183,7 +183,7 @@ int main(int argc, char** argv) {
   for (const auto& l : cfg->loops) cap.loop_station[l.name] = l.s_m;
   core::hub hub(*cfg, cap, nullptr, false);
   std::size_t bad = 0;
-  if (!hub.replay(session, 0, bad)) {
+  if (!hub.replay(session, bad)) {
     std::fprintf(stderr, "rinknav-analyze: cannot read %s\n", session.c_str());
     return 1;
   }

@@ -28,6 +28,7 @@
 #include "clients/bridge/ammc_ws.hpp"
 #include "config/config.hpp"
 #include "protocol/p3.hpp"
+#include "server/net/utc_clock.hpp"
 #include "server/core/recorder.hpp"
 
 namespace asio = boost::asio;
@@ -36,9 +37,6 @@ using namespace rinknav;
 
 namespace {
 
-std::int64_t utc_now_us() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 /// Passings kept for the server: in memory and, with --spool, appended to
 /// DIR/passings.spool in the daemon's recording format (core::recorder: receive time, kind

@@ -6,12 +6,13 @@
 #include <numbers>
 
 #include "protocol/p3.hpp"
+#include "protocol/units.hpp"
 
 namespace rinknav::sim {
 
 namespace {
 
-constexpr double g_mps2 = 9.80665;
+constexpr double g_mps2 = standard_gravity_mps2;
 constexpr std::int64_t step_us = 10'000;  // 100 Hz truth, the phones' sensor rate
 constexpr double dt = 1e-2;
 constexpr double pi = std::numbers::pi;

@@ -20,6 +20,7 @@
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
 #include "protocol/p3.hpp"
+#include "server/net/utc_clock.hpp"
 #include "server/core/recorder.hpp"
 
 namespace asio = boost::asio;
@@ -29,9 +30,6 @@ using namespace rinknav;
 
 namespace {
 
-std::int64_t utc_now_us() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 void usage() {
   std::fprintf(stderr,

@@ -2,12 +2,11 @@
 
 #include <spdlog/spdlog.h>
 
-#include <chrono>
 #include <cmath>
-#include <thread>
 
 #include "protocol/ammc.hpp"
 #include "protocol/messages.hpp"
+#include "protocol/units.hpp"
 
 namespace rinknav::core {
 
@@ -26,7 +25,6 @@ constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_c
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
 constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
-double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 }  // namespace
 
 hub::hub(const config::config& cfg, outputs& out, recorder* rec, bool live)
@@ -544,28 +542,24 @@ std::string hub::metrics_text() const {
   return o;
 }
 
-bool hub::replay(const std::string& path, double speed, std::size_t& bad_lines) {
-  std::optional<std::int64_t> first_t;
-  const auto wall_start = std::chrono::steady_clock::now();
-  return read_session(path, [&](const recorded_event& e) {
-    if (speed > 0) {
-      if (!first_t) first_t = e.t_us;
-      std::this_thread::sleep_until(wall_start + std::chrono::microseconds(static_cast<std::int64_t>((e.t_us - *first_t) / speed)));
-    }
-    std::span<const std::uint8_t> b(reinterpret_cast<const std::uint8_t*>(e.bytes.data()), e.bytes.size());
-    if (e.ev == "udp") on_udp(e.t_us, e.src, b);
-    else if (e.ev == "open") on_tcp_open(e.t_us, e.src);
-    else if (e.ev == "data") on_tcp_data(e.t_us, e.src, b);
-    else if (e.ev == "close") on_tcp_close(e.t_us, e.src);
-    else if (e.ev == "tx") {
-      advance_to(e.t_us);
-      // A GET_TIME request went out at this time: its reply is matched against it.
-      p3::record r;
-      auto it = tcp_.find(e.src);
-      if (it != tcp_.end() && p3::decode(b, r) == errc::ok && r.tor == static_cast<std::uint16_t>(p3::tor::get_time))
-        it->second.get_time_sent_us = e.t_us;
-    }
-  }, bad_lines);
+void hub::replay(const recorded_event& e) {
+  std::span<const std::uint8_t> b(reinterpret_cast<const std::uint8_t*>(e.bytes.data()), e.bytes.size());
+  if (e.ev == "udp") on_udp(e.t_us, e.src, b);
+  else if (e.ev == "open") on_tcp_open(e.t_us, e.src);
+  else if (e.ev == "data") on_tcp_data(e.t_us, e.src, b);
+  else if (e.ev == "close") on_tcp_close(e.t_us, e.src);
+  else if (e.ev == "tx") {
+    advance_to(e.t_us);
+    // A GET_TIME request went out at this time: its reply is matched against it.
+    p3::record r;
+    auto it = tcp_.find(e.src);
+    if (it != tcp_.end() && p3::decode(b, r) == errc::ok && r.tor == static_cast<std::uint16_t>(p3::tor::get_time))
+      it->second.get_time_sent_us = e.t_us;
+  }
+}
+
+bool hub::replay(const std::string& path, std::size_t& bad_lines) {
+  return read_session(path, [&](const recorded_event& e) { replay(e); }, bad_lines);
 }
 
 }  // namespace rinknav::core

@@ -56,8 +56,11 @@ class hub {
   std::string metrics_text() const;
   void set_ws_clients(std::size_t n) noexcept { ws_clients_ = n; }
   void add_queue_drops(std::uint64_t n) noexcept { queue_drops_ += n; }
-  /// Replays a session file through this hub; returns false if it cannot be read.
-  bool replay(const std::string& path, double speed, std::size_t& bad_lines);
+  /// One recorded input, as it was received (the session file's events in order give the
+  /// same output as the live run; pacing them in time is the caller's).
+  void replay(const recorded_event& e);
+  /// Replays a session file through this hub as fast as it goes; false if it cannot be read.
+  bool replay(const std::string& path, std::size_t& bad_lines);
 
  private:
   struct skater {

@@ -4,10 +4,12 @@
 #include <cmath>
 #include <utility>
 
+#include "protocol/units.hpp"
+
 namespace rinknav::core {
 
 namespace {
-constexpr double gravity_mps2 = 9.80665;
+constexpr double gravity_mps2 = standard_gravity_mps2;
 constexpr std::int64_t still_us = 1'000'000;  ///< still for a second: at rest
 constexpr int fix_every = 10;            ///< stroke-cycle fixes and snapshots at 10 Hz
 constexpr std::int64_t push_us = 1'000'000;   ///< the first second of a start gives the forward direction
@@ -20,7 +22,6 @@ constexpr double gyro_bias_sigma_rest = 0.0015, gyro_bias_sigma_phone = 0.005;
 /// pushes rock it a little).
 constexpr double box_level_sigma_rad = 0.005;
 
-double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
 Eigen::Vector3d horizontal(const Eigen::Vector3d& v) { return {v.x(), v.y(), 0}; }
 /// The rotation a gyro sample makes over dt (device frame before ← after).
 Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {

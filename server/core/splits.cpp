@@ -2,11 +2,9 @@
 
 #include <cmath>
 
-namespace rinknav::core {
+#include "protocol/units.hpp"
 
-namespace {
-double seconds(std::int64_t us) { return static_cast<double>(us) / 1e6; }
-}  // namespace
+namespace rinknav::core {
 
 skater_splits::skater_splits(const fusion::track& track, const std::vector<config::loop_config>& loops, std::string skater_id)
     : track_(&track), loops_(&loops), skater_id_(std::move(skater_id)) {}

@@ -24,6 +24,7 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
+#include "protocol/units.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::fusion {
@@ -138,7 +139,7 @@ class skater_ekf {
   bool travel_axis_known() const noexcept { return travel_axis_windows_ >= travel_axis_min_windows; }
   /// A sample in the track frame under the current estimate (for the pipeline's windows).
   sample_view view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const;
-  static Eigen::Vector3d gravity() { return {0, 0, -9.80665}; }
+  static Eigen::Vector3d gravity() { return {0, 0, -standard_gravity_mps2}; }
 
  private:
   /// On a straight, heading across the lanes: clearly off the heading the straight began with.

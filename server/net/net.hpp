@@ -6,6 +6,8 @@
 #include <chrono>
 #include <cstdint>
 
+#include "server/net/utc_clock.hpp"
+
 namespace rinknav::net {
 namespace asio = boost::asio;
 using asio::awaitable;
@@ -13,8 +15,5 @@ using asio::use_awaitable;
 using asio::ip::tcp;
 using asio::ip::udp;
 
-/// Server UTC time, µs since 1970: the receive time stamped once on every input.
-inline std::int64_t utc_now_us() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
+using rinknav::utc_now_us;  ///< server/net/utc_clock.hpp
 }  // namespace rinknav::net

@@ -8,6 +8,8 @@
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
 
+#include "server/net/utc_clock.hpp"
+
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -24,7 +26,7 @@ namespace asio = boost::asio;
 using asio::ip::tcp;
 using json = nlohmann::json;
 
-std::int64_t utc_now_us();
+using rinknav::utc_now_us;  ///< server/net/utc_clock.hpp
 
 /// Polls `pred` until true or the timeout; returns pred's last value.
 bool wait_until(const std::function<bool()>& pred, std::chrono::milliseconds timeout);

@@ -172,6 +172,15 @@ TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s,
   REQUIRE(out.sent.size() == 1);
   CHECK(out.sent[0].first == "decoder:d1");
   CHECK(out.sent[0].second == from_hex("8e02170085e3000004000104020000000204030000008f"));  // CRC 0xE385
+  // WHEN the decoder answers with 2 and 3, and sends 1 and 4 again (a resend that overlaps)
+  out.published.clear();
+  for (std::uint32_t n : {1u, 2u, 3u, 4u})
+    h.on_tcp_data(t0_us + 25'300'000, "decoder:d1", passing_frame(n, 8, t0_us + 24'000'000 + n * 100'000, 11));
+  // THEN only 2 and 3 are published: each passing once, the repeats counted
+  std::vector<int> numbers;
+  for (const auto& p : out.of(core::message_kind::passing)) numbers.push_back(p["passing_number"].get<int>());
+  CHECK(numbers == std::vector<int>{2, 3});
+  CHECK(h.metrics_text().find("rinknav_passing_outcomes_total{outcome=\"duplicate\"} 2\n") != std::string::npos);
 }
 
 TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from half a second on", "[server][hub][silent]") {

@@ -12,7 +12,7 @@ namespace rinknav::protocol {
 
 void device_id::assign(std::string_view s) noexcept {
   size_ = static_cast<std::uint8_t>(std::min(s.size(), capacity));
-  std::memcpy(data_.data(), s.data(), size_);
+  if (size_) std::memcpy(data_.data(), s.data(), size_);  // an empty view may have a null data()
   data_[size_] = '\0';
 }
 

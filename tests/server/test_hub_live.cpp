@@ -265,6 +265,16 @@ TEST_CASE("Hub: the status says when each decoder last reported, and a repeated 
   const auto metrics = h.metrics_text();
   CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"duplicate\"} 1\n") != std::string::npos);
   CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-phone\"} 1\n") != std::string::npos);
+  // AND d1's link is up, d2's was never: so say the metrics and the status; when d1's link
+  // closes, both say it is down
+  CHECK(metrics.find("rinknav_decoder_connected{decoder=\"d1\"} 1\n") != std::string::npos);
+  CHECK(metrics.find("rinknav_decoder_connected{decoder=\"d2\"} 0\n") != std::string::npos);
+  CHECK(decoders[0]["connected"] == true);
+  CHECK(decoders[1]["connected"] == false);
+  h.on_tcp_close(t0_us + 2'200'000, "decoder:d1");
+  h.advance_to(t0_us + 4'100'000);
+  CHECK(h.metrics_text().find("rinknav_decoder_connected{decoder=\"d1\"} 0\n") != std::string::npos);
+  CHECK(out.of(core::message_kind::status).back()["decoders"][0]["connected"] == false);
 }
 
 TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", "[server][hub][distance]") {

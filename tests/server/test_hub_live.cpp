@@ -63,6 +63,19 @@ struct recorded_outputs final : core::outputs {
   }
 };
 
+/// The two-loop rink's hub (replay mode unless `live`), its outputs recorded, the named
+/// decoders' links open at the session's start.
+struct rink_hub {
+  explicit rink_hub(std::initializer_list<const char*> open_decoders, bool live = false, core::recorder* rec = nullptr)
+      : cfg(two_loop_rink()), h(cfg, out, rec, live) {
+    spdlog::set_level(spdlog::level::warn);
+    for (const char* d : open_decoders) h.on_tcp_open(t0_us, std::string("decoder:") + d);
+  }
+  config::config cfg;
+  recorded_outputs out;
+  core::hub h;
+};
+
 std::span<const std::uint8_t> bytes_of(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
 
 std::vector<std::uint8_t> from_hex(std::string_view hex) {
@@ -93,12 +106,8 @@ std::string sensorlog(double sensor_s) {
 }  // namespace
 
 TEST_CASE("Hub: laps and loop splits are decoder-time differences, a double read is neither", "[server][hub][laps]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, false);
-  h.on_tcp_open(t0_us, "decoder:d1");
-  h.on_tcp_open(t0_us, "decoder:d2");
+  rink_hub r({"d1", "d2"});
+  auto& [cfg, out, h] = r;
   // GIVEN Ada crossing the finish at 10 s, read a second time 0.3 s later (a double read),
   // the curve loop at 22.5 s and the finish again at 41.234 s; each passing delivered 0.4 s
   // after its crossing
@@ -148,12 +157,9 @@ TEST_CASE("Hub: laps and loop splits are decoder-time differences, a double read
 }
 
 TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s, and RESEND for a gap", "[server][hub][p3]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, true);
-  // GIVEN decoder d1's link opened at the session's start
-  h.on_tcp_open(t0_us, "decoder:d1");
+  // GIVEN a live hub, decoder d1's link opened at the session's start
+  rink_hub r({"d1"}, true);
+  auto& [cfg, out, h] = r;
   // WHEN 25 s pass
   for (std::int64_t t = t0_us; t <= t0_us + 25'000'000; t += 100'000) h.advance_to(t);
   // THEN it was sent three GET_TIME requests (0, 10 and 20 s), each the frame the protocol
@@ -184,11 +190,8 @@ TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s,
 }
 
 TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from half a second on", "[server][hub][silent]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, false);
-  h.on_tcp_open(t0_us, "decoder:d1");
+  rink_hub r({"d1"});
+  auto& [cfg, out, h] = r;
   // GIVEN Ada's phone streaming at 100 Hz for 3 s and her passing of the finish at 1 s
   const std::int64_t last_imu_us = t0_us + 3'000'000;
   for (int k = 0; t0_us + k * 10'000 <= last_imu_us; ++k) {
@@ -212,13 +215,11 @@ TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from ha
 }
 
 TEST_CASE("Hub: the recording reaches the disk within a second of each input, not only at exit", "[server][hub][recording]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
   const auto path = std::filesystem::temp_directory_path() / ("rinknav-flush-" + std::to_string(std::random_device{}()) + ".jsonl");
   {
     core::recorder rec(path.string());
-    recorded_outputs out;
-    core::hub h(cfg, out, &rec, false);
+    rink_hub r({}, false, &rec);
+    auto& h = r.h;
     // GIVEN one datagram recorded at the start
     h.on_udp(t0_us, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0)));
     const auto file_size = [&] { return std::filesystem::file_size(path); };
@@ -238,11 +239,8 @@ TEST_CASE("Hub: the recording reaches the disk within a second of each input, no
 }
 
 TEST_CASE("Hub: the status says when each decoder last reported, and a repeated phone sample is counted, not fused", "[server][hub][status]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, false);
-  h.on_tcp_open(t0_us, "decoder:d1");
+  rink_hub r({"d1"});
+  auto& [cfg, out, h] = r;
   // GIVEN decoder d1's STATUS record arriving at 0.7 s
   protocol::p3::status st;
   st.noise = 40;
@@ -278,12 +276,8 @@ TEST_CASE("Hub: the status says when each decoder last reported, and a repeated 
 }
 
 TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", "[server][hub][distance]") {
-  spdlog::set_level(spdlog::level::warn);
-  const auto cfg = two_loop_rink();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, false);
-  h.on_tcp_open(t0_us, "decoder:d1");
-  h.on_tcp_open(t0_us, "decoder:d2");
+  rink_hub r({"d1", "d2"});
+  auto& [cfg, out, h] = r;
   // GIVEN Bo (no phone) first seen at the curve loop (152.06 m), then at the finish 20 s later:
   // 387.36 − 152.06 + 0.79 = 236.09 m on
   h.on_tcp_data(t0_us + 400'000, "decoder:d2", passing_frame(1, 8, t0_us, 12));

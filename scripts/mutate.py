@@ -77,7 +77,7 @@ def copy_tree():
             continue
         os.makedirs(os.path.dirname(dst), exist_ok=True)
         if not os.path.exists(dst) or open(src, "rb").read() != open(dst, "rb").read():
-            shutil.copy2(src, dst)
+            shutil.copyfile(src, dst)  # a new mtime: the scratch build must see the change
     # The browser test's playwright-core, installed by scripts/test, is not copied but linked.
     modules = os.path.join(ROOT, "tests", "browser", "node_modules")
     link = os.path.join(SCRATCH, "tests", "browser", "node_modules")

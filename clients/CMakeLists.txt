@@ -11,7 +11,7 @@ target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim rinknav_cal
 
 add_executable(rinknav-sim sim/main.cpp)
 target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(rinknav-sim PRIVATE rinknav_sim rinknav_core Boost::headers Threads::Threads)
+target_link_libraries(rinknav-sim PRIVATE rinknav_sim rinknav_core nlohmann_json::nlohmann_json Boost::headers Threads::Threads)
 
 add_executable(rinknav-bridge bridge/main.cpp bridge/ammc_ws.cpp)
 target_link_libraries(rinknav-bridge PRIVATE rinknav_core Boost::headers Threads::Threads)

@@ -28,15 +28,14 @@
 #include "clients/bridge/ammc_ws.hpp"
 #include "config/config.hpp"
 #include "protocol/p3.hpp"
-#include "server/net/utc_clock.hpp"
 #include "server/core/recorder.hpp"
+#include "server/net/utc_clock.hpp"
 
 namespace asio = boost::asio;
 using asio::ip::tcp;
 using namespace rinknav;
 
 namespace {
-
 
 /// Passings kept for the server: in memory and, with --spool, appended to
 /// DIR/passings.spool in the daemon's recording format (core::recorder: receive time, kind

@@ -6,6 +6,7 @@
 #include <utility>  // before Asio (STYLE.md, Boost 1.74 pitfall)
 
 #include <boost/asio.hpp>
+#include <nlohmann/json.hpp>
 
 #include <chrono>
 #include <cstdio>
@@ -13,15 +14,14 @@
 #include <iostream>
 #include <map>
 #include <memory>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
 #include "protocol/p3.hpp"
-#include "server/net/utc_clock.hpp"
 #include "server/core/recorder.hpp"
+#include "server/net/utc_clock.hpp"
 
 namespace asio = boost::asio;
 using asio::ip::tcp;
@@ -29,7 +29,6 @@ using asio::ip::udp;
 using namespace rinknav;
 
 namespace {
-
 
 void usage() {
   std::fprintf(stderr,
@@ -317,11 +316,11 @@ int main(int argc, char** argv) {
   for (std::size_t i = 0, k = 0; i < cfg->decoders.size(); ++i)
     if (cfg->decoders[i].host) server_of[i] = servers[k++].get();
   if (!port_file.empty()) {
-    std::string ports = "{\"decoders\":{";
+    nlohmann::json ports;
+    ports["decoders"] = nlohmann::json::object();
     for (std::size_t i = 0; i < cfg->decoders.size(); ++i)
-      if (server_of[i]) ports += (ports.back() == '{' ? "\"" : ",\"") + cfg->decoders[i].id + "\":" + std::to_string(server_of[i]->port());
-    ports += "}}\n";
-    std::ofstream(port_file + ".tmp") << ports;
+      if (server_of[i]) ports["decoders"][cfg->decoders[i].id] = server_of[i]->port();
+    std::ofstream(port_file + ".tmp") << ports.dump() << "\n";
     std::rename((port_file + ".tmp").c_str(), port_file.c_str());  // readers never see half a file
   }
   udp::socket udp_socket(io, udp::v4());
@@ -330,11 +329,9 @@ int main(int argc, char** argv) {
   // The daemon's port file, once it is there: {"http":N,"imu_udp":N,...} (rinknavd --port-file).
   const auto read_imu_port = [&] {
     std::ifstream in(imu_port_file);
-    std::stringstream text;
-    text << in.rdbuf();
-    const auto at = text.str().find("\"imu_udp\":");
-    if (at == std::string::npos) return;
-    imu_ep.port(static_cast<std::uint16_t>(std::stoi(text.str().substr(at + 10))));
+    const auto ports = nlohmann::json::parse(in, nullptr, false);  // absent or unreadable: not yet
+    if (ports.is_discarded() || !ports.is_object() || !ports.contains("imu_udp") || !ports["imu_udp"].is_number_unsigned()) return;
+    imu_ep.port(ports["imu_udp"].get<std::uint16_t>());
     imu_port_known = true;
     std::fprintf(stderr, "rinknav-sim: phones -> udp %s:%u (from %s)\n", server_host.c_str(), imu_ep.port(), imu_port_file.c_str());
   };

@@ -52,25 +52,26 @@ set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTI
 # Accuracy regression: the benchmark's quick scenarios (deterministic: seeded, simulated time),
 # each bound about 20 % over the figure measured when it was last set, so that losing a fifth
 # of the accuracy fails CI (the figures themselves are measured by rinknav-bench, README).
-# Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-18:
-#   training 0.69 / 1.52 / 0.265 / 0.07   race 0.74 / 1.42 / 0.262 / 0.18
-#   joining phone 1.31 / 2.82 / 0.325 / 0.14   dead loops seed 5 0.71 / 1.37 / 0.229 / 0.28
+# Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-18
+# (the stroke rate resampled in time):
+#   training 0.71 / 1.52 / 0.272 / 0.07   race 0.79 / 1.60 / 0.275 / 0.22
+#   joining phone 1.27 / 2.69 / 0.307 / 0.13   dead loops seed 5 0.77 / 1.49 / 0.245 / 0.32
 # An estimator change that moves them re-measures them here, in the same commit.
 add_test(NAME "bench: accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.83,1.82,0.32,0.10)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.85,1.82,0.33,0.10)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the
 # heading-driven lane off: 2.08 m, p95 4.31 m).
 add_test(NAME "bench: race accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 0.89,1.70,0.31,0.22)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 0.95,1.92,0.33,0.26)
 # A phone that joins a moving skater, placed by the curve's start or end in the gyro (without
 # that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
 add_test(NAME "bench: joining phone accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 1.57,3.38,0.39,0.17)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 1.52,3.23,0.37,0.16)
 # Dead loops, seed 5: a missed passing after the standing start leaves 23 s and 256 m without
 # a loop (the loops filter took the next one to be half a lap back, and the EKF, 20 m unsure,
 # weighed the straight against the curve's model: 6.35 m, a skater at 20.5 m and 14.5 %).
 add_test(NAME "bench: dead loops after a missed passing regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.85,1.64,0.27,0.34)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.92,1.79,0.29,0.38)
 
 rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)

@@ -110,7 +110,10 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
     detect_curve_landmarks(seq);
     guard_against_divergence(t_us);
   }
-  if (seq % 50 == 0) update_stroke_rate();
+  if (!stroke_rate_updated_us_ || t_us - *stroke_rate_updated_us_ >= 500'000) {  // twice a second
+    stroke_rate_updated_us_ = t_us;
+    update_stroke_rate();
+  }
 }
 
 void skater_pipeline::ekf_step(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us) {
@@ -567,9 +570,13 @@ void skater_pipeline::guard_against_divergence(std::int64_t t_us) {
 
 void skater_pipeline::update_stroke_rate() {
   // Strokes swing the speed once per push: the force repeats with the stroke period.
-  // Autocorrelation over the last 2.5 s at 50 Hz.
-  constexpr std::size_t n = 125;  // 2.5 s at 50 Hz (within the 10 s of samples kept)
-  if (imu_.size() < 2 * n) {
+  // Autocorrelation over the last 2.5 s, resampled in time at 50 Hz (the sample at or before
+  // each 20 ms step back from the newest), whatever rate the phone streams at (every second
+  // sample was 50 Hz only for a 100 Hz phone).
+  constexpr std::size_t n = 125;                  // 2.5 s at 50 Hz (within the 10 s of samples kept)
+  constexpr std::int64_t step_us = 20'000;        // 50 Hz
+  const std::int64_t newest_us = imu_.back().t_us;
+  if (imu_.size() < 2 || imu_.front().t_us > newest_us - static_cast<std::int64_t>(n - 1) * step_us) {
     stroke_rate_hz_.reset();
     return;
   }
@@ -582,12 +589,15 @@ void skater_pipeline::update_stroke_rate() {
   // turns it by 6 m/s²), and at each lag the direction that repeats best (a generalised
   // eigenproblem): the lateral zig-zag of the strokes repeats every second stroke, and in a
   // sum over the axes it cancels the along-track swing.
-  std::array<Eigen::Vector3d, n> x{};
-  const bool along = imu_[imu_.size() - 2 * n].after_init;
-  for (std::size_t i = 0; i < n; ++i) {
-    const imu_entry& e = imu_[imu_.size() - 2 * n + 2 * i];
-    x[i] = along ? Eigen::Vector3d(e.view.along_mps2, 0, 0) : e.f;
+  std::array<const imu_entry*, n> at{};
+  for (std::size_t k = imu_.size() - 1, i = n; i-- > 0;) {
+    const std::int64_t t_us = newest_us - static_cast<std::int64_t>(n - i) * step_us + step_us / 2;
+    while (k > 0 && imu_[k].t_us > t_us) --k;
+    at[i] = &imu_[k];
   }
+  std::array<Eigen::Vector3d, n> x{};
+  const bool along = at[0]->after_init;
+  for (std::size_t i = 0; i < n; ++i) x[i] = along ? Eigen::Vector3d(at[i]->view.along_mps2, 0, 0) : at[i]->f;
   if (!along) {
     constexpr std::size_t half = 25;  // 0.5 s at 50 Hz
     std::array<Eigen::Vector3d, n> trend{};

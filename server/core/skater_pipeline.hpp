@@ -151,6 +151,7 @@ class skater_pipeline {
   bool push_done_ = false;                     ///< its first second is over
   Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
   std::optional<double> stroke_rate_hz_;
+  std::optional<std::int64_t> stroke_rate_updated_us_;
   std::uint64_t seq_ = 0;  ///< next sample's sequence number
   std::uint64_t ekf_restarts_ = 0;
   std::optional<std::int64_t> ekf_standing_since_us_;  ///< the EKF's speed under 1 m/s, the phone moving

@@ -85,3 +85,23 @@ TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time o
   CHECK_THAT(a.station_m, WithinAbs(96.79 + 12.0, 1.0));
   CHECK_THAT(a.speed_mps, WithinAbs(12.0, 0.3));
 }
+
+TEST_CASE("Pipeline: the stroke rate is found in time, from a 100 Hz or a 30 Hz phone", "[fusion][pipeline][strokes]") {
+  const fusion::track t(rink);
+  // GIVEN a skater pushing 1.5 times a second: the force along her path swings 2 m/s² with
+  // each push, across it 1 m/s² with every second push (the zig-zag), gravity on the phone's z
+  for (const int rate_hz : {100, 30}) {
+    INFO(rate_hz << " Hz");
+    core::skater_pipeline p(t, std::nullopt);
+    const double stroke_hz = 1.5;
+    const std::int64_t step_us = 1'000'000 / rate_hz;
+    // WHEN 6 s of samples arrive at the phone's rate
+    for (std::int64_t t_us = 0; t_us <= 6'000'000; t_us += step_us) {
+      const double ts = static_cast<double>(t_us) / 1e6;
+      p.add_imu(t_us, {2.0 * std::sin(2 * M_PI * stroke_hz * ts), 1.0 * std::sin(M_PI * stroke_hz * ts), 9.80665}, {0, 0, 0});
+    }
+    // THEN the stroke rate is the pushes' (a 30 Hz phone read as 50 Hz would give 5 Hz, or none)
+    REQUIRE(p.stroke_rate_hz());
+    CHECK_THAT(*p.stroke_rate_hz(), WithinAbs(stroke_hz, 0.05));
+  }
+}

@@ -495,6 +495,11 @@ TEST_CASE("Hub: every field of a fused estimate agrees with the simulator's trut
   }
   REQUIRE(n > 3000);
   REQUIRE(n_stroke > 2000);
+  // The station is given within the lap, [0, lap) (the skater has gone round twice and more).
+  std::size_t outside_lap = 0;
+  for (const auto& e : run.out.fused) outside_lap += !(e.s >= 0 && e.s < track.lap_m());
+  CHECK(outside_lap == 0);
+  CHECK(run.out.fused.back().lap >= 2);
   const double pos_ratio = std::sqrt(pos_err_sq / pos_sigma_sq), speed_ratio = std::sqrt(speed_err_sq / speed_sigma_sq);
   const double share_2sigma = static_cast<double>(within_2sigma) / static_cast<double>(counted);
   INFO("velocity " << velocity_rms << " m/s, heading " << heading_rms << " rad, station " << station_rms << " m, stroke rate "

@@ -110,14 +110,17 @@ try {
   const sources = await page.$$eval('#skaters tbody tr .src', (els) => els.map((e) => e.textContent));
   if (!sources.includes('fused')) throw new Error(`no skater fused: ${sources}`);
 
-  // Each skater's speed in the table is one the server sent for her in the last seconds (the
-  // page subscribes at 10 Hz: a subset of what the probe gets), to the table's 2 decimals.
+  // Each skater's speed in the table is the speed of the estimate the server sent for her at
+  // the time the page last heard of her (the page subscribes at 10 Hz, the probe gets every
+  // estimate), to the table's 2 decimals.
   for (const id of ['s1', 's2', 's4']) {
-    await until(`${id}'s table speed to be one the server sent`, async () => {
-      const shown = await page.textContent(`#skater-${id} .mps`);
-      const sent = await probe.evaluate((who) => window.sent.filter((m) => m.skater === who).slice(-200).map((m) => m.speed.toFixed(2)), id);
-      return sent.includes(shown);
-    }, 5000);
+    let seen = null;
+    await until(`${id}'s table speed to be the one the server sent`, async () => {
+      seen = await page.evaluate((who) => ({ shown: document.querySelector(`#skater-${who} .mps`).textContent,
+                                              t: state.skaters.get(who).est.at(-1).t }), id);
+      const sent = await probe.evaluate(({ who, t }) => window.sent.find((m) => m.skater === who && m.t === t), { who: id, t: seen.t });
+      return sent && sent.speed.toFixed(2) === seen.shown;
+    }, 5000).catch((e) => { throw new Error(`${e.message}: shown ${JSON.stringify(seen)}`); });
   }
   // The speed chart has points: its time axis and a skater's series hold data.
   const chartPoints = await page.evaluate(() => ({ t: state.chart.data[0].length,

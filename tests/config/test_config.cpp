@@ -51,6 +51,15 @@ TEST_CASE("Config defaults and values", "[config]") {
   CHECK(c->decoders[0].decoder_id == 786640u);
   CHECK(c->skaters[1].name == "Bo");
   CHECK_FALSE(c->skaters[1].imu_device);
+  // The rink's dimensions as given (not the defaults): an ISU rink with 3.5 m lanes
+  auto rink = base();
+  rink["rink"] = {{"name", "Ice"}, {"straight_m", 111.94}, {"inner_radius_m", 25.0}, {"lane_width_m", 3.5}};
+  auto r = config::parse(rink.dump(), err);
+  REQUIRE(r);
+  CHECK(r->rink.name == "Ice");
+  CHECK(r->rink.straight_m == 111.94);
+  CHECK(r->rink.inner_radius_m == 25.0);
+  CHECK(r->rink.lane_width_m == 3.5);
   auto minimal = config::parse(R"({})", err);
   REQUIRE(minimal);
   CHECK(minimal->listen.imu_udp.port == 56204);

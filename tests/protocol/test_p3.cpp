@@ -237,11 +237,11 @@ TEST_CASE("P3 encoder escapes exactly 0x8D..0x8F and round-trips", "[protocol][p
   CHECK(r.records[0].decoder_id == 0x8E8E8E8Eu);
 }
 
-// The frames below are written out by hand from the protocol description
-// (../shared/research/mylaps.md §1.1-1.4, §1.8-1.9): header 8E | ver | len16 LE | crc16 LE |
+// The frames below are written out by hand from the P3 framing as the public decoders
+// document it (vmindru/ambp3client, hama-jp/AMB_RC_Lap_Timer): header 8E | ver | len16 LE | crc16 LE |
 // flags16 | tor16, TLVs, 8F; 8D/8E/8F escaped as 8D, b+0x20; the CRC (poly 0x1021, init
 // 0xFFFF, byte XORed after the table step) computed by a separate script over the unescaped
-// record with its CRC field zeroed; its two check values from §1.4 are in the CRC test above.
+// record with its CRC field zeroed (its two published check values are in the CRC test above).
 // They are not the project's encoder run backwards: a wrong length, tag, field order, escape or
 // CRC in the encoder fails here.
 TEST_CASE("P3 requests the server sends are the bytes the protocol describes", "[protocol][p3]") {
@@ -271,7 +271,7 @@ TEST_CASE("P3 GET_TIME reply written from the description decodes to its fields"
 
 TEST_CASE("P3 real PASSING and STATUS records decoded field by field by hand", "[protocol][p3][capture]") {
   // From tests/data/ambp3client/amb-short.out (an AMB RC decoder, 2019), its third line, read
-  // by hand against the tag table (mylaps.md §1.6):
+  // by hand against the PASSING tag table of those decoders:
   //   8e 02 3300 53c8 0000 0100    v2, length 51, CRC 0xC853, flags 0, TOR PASSING
   //   01 04 51680200               passing_number 0x00026851 = 157777
   //   03 04 73d75600               transponder    0x0056D773 = 5691251

@@ -6,8 +6,12 @@ add_library(rinknav_sim STATIC sim/arena.cpp)
 target_include_directories(rinknav_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_sim PUBLIC rinknav_fusion rinknav_protocol rinknav_config)
 
+# The one driver of a hub by the simulated arena in simulated time (the bench, the hub's tests).
+add_library(rinknav_sim_hub STATIC sim/hub_driver.cpp)
+target_link_libraries(rinknav_sim_hub PUBLIC rinknav_sim rinknav_core)
+
 add_executable(rinknav-bench bench/main.cpp)
-target_link_libraries(rinknav-bench PRIVATE rinknav_core rinknav_sim rinknav_calibration nlohmann_json::nlohmann_json)
+target_link_libraries(rinknav-bench PRIVATE rinknav_sim_hub rinknav_calibration nlohmann_json::nlohmann_json)
 
 add_executable(rinknav-sim sim/main.cpp)
 target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -6,6 +6,7 @@
 #include <numbers>
 #include <set>
 #include <sstream>
+#include <type_traits>
 #include <nlohmann/json.hpp>
 
 namespace rinknav::config {
@@ -124,6 +125,31 @@ endpoint read_endpoint(object_reader& r, const std::string& key, const endpoint&
   return *ep;
 }
 
+/// The `fusion` section: sections of numbers, each one of params.hpp's names.
+void read_fusion(const json& j, fusion::params& p) {
+  object_reader top(j, "fusion");
+  std::set<std::string> sections;
+  fusion::visit_params(p, [&](const char* section, const char*, auto&, auto, auto) { sections.insert(section); });
+  for (const auto& name : sections) {
+    const json* sj = top.get(name);
+    if (!sj) continue;
+    object_reader r(*sj, top.path(name));
+    fusion::visit_params(p, [&](const char* section, const char* key, auto& value, auto min, auto max) {
+      if (name != section) return;
+      using T = std::remove_reference_t<decltype(value)>;
+      const json* v = r.get(key);
+      if (!v) return;
+      if constexpr (std::is_integral_v<T>) {
+        if (!v->is_number_integer()) fail(r.path(key), "expected an integer");
+      }
+      const double d = r.number(key, std::nullopt, static_cast<double>(min), static_cast<double>(max));
+      value = static_cast<T>(d);
+    });
+    r.finish();
+  }
+  top.finish();
+}
+
 config read_config(const json& root) {
   config c;
   object_reader top(root, "");
@@ -215,6 +241,7 @@ config read_config(const json& root) {
     c.skaters.push_back(std::move(s));
   }
   c.record_dir = top.str("record_dir", c.record_dir);
+  if (const json* f = top.get("fusion")) read_fusion(*f, c.fusion);
   top.finish();
   return c;
 }

@@ -9,6 +9,8 @@
 #include <string_view>
 #include <vector>
 
+#include "server/fusion/params.hpp"
+
 namespace rinknav::config {
 
 struct endpoint {
@@ -78,6 +80,9 @@ struct config {
   std::vector<decoder_config> decoders;
   std::vector<skater_config> skaters;
   std::string record_dir = "sessions";
+  /// The estimator's tuning (optional section `fusion`: `{"still": {"max_rate_rad_s": 0.1}}`,
+  /// every name as in server/fusion/params.hpp); what is not given keeps its default.
+  fusion::params fusion;
 };
 
 /// Parses and validates; on failure returns nullopt and sets `error` to one line

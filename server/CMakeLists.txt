@@ -1,7 +1,7 @@
 add_subdirectory(fusion)
 
 # Daemon logic without network I/O: routing, alignment, laps, recording (testable, replayable).
-add_library(rinknav_core STATIC core/hub.cpp core/skater_pipeline.cpp core/splits.cpp core/recorder.cpp)
+add_library(rinknav_core STATIC core/hub.cpp core/hub_decoders.cpp core/hub_outputs.cpp core/splits.cpp core/recorder.cpp)
 target_include_directories(rinknav_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_core PUBLIC rinknav_fusion rinknav_protocol rinknav_config spdlog::spdlog)
 

@@ -1,6 +1,6 @@
 // rinknav-bench: what the estimator and the daemon achieve, measured, not asserted.
-//   rinknav-bench accuracy [--config F] [--quick] [--seeds N] [--duration S] [--only NAME]
-//                          [--check POS_RMSE,POS_P95,SPEED_RMSE,DIST_PCT]
+//   rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME]
+//                          [--set SECTION.NAME=VALUE]... [--check POS_RMSE,POS_P95,SPEED_RMSE,DIST_PCT]
 //   rinknav-bench load [--phones N] [--seconds S]
 // accuracy: simulated sessions (rinknav_sim) through the daemon's hub in simulated time, the
 // estimates taken as published (what the WebSocket shows), against the truth and against the
@@ -19,6 +19,7 @@
 #include <ctime>
 #include <map>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -26,6 +27,7 @@
 
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
+#include "clients/sim/hub_driver.hpp"
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
@@ -162,13 +164,14 @@ double interp_truth(const std::vector<sim::truth_sample>& tr, double t_s, std::i
   return f;
 }
 
-std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double duration_s) {
+std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double duration_s, const fusion::params& tuning) {
   std::string err;
   auto cfg = config::parse(embedded_config, err);
   if (!cfg) {
     std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
     std::exit(2);
   }
+  cfg->fusion = tuning;
   cfg->rink.straight_m = def.straight_m;
   cfg->rink.inner_radius_m = def.inner_radius_m;
   if (def.inner_radius_m != 26.0 || def.straight_m != 110.43) {  // loops at the same fractions of the lap
@@ -205,58 +208,15 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
   for (const auto& l : cfg->loops) out.loop_station[l.name] = l.s_m;
   core::hub hub(*cfg, out, nullptr, true);
   const fusion::track track(cfg->rink);
-  for (const auto& d : cfg->decoders) hub.on_tcp_open(start_us, "decoder:" + d.id);
+  sim::hub_driver driver(hub, arena, *cfg, start_us, &out.requests);
 
-  std::vector<sim::event> events;
   std::vector<sim::truth_sample> truth;
-  struct delayed {
-    std::int64_t at;
-    std::size_t decoder;
-    std::vector<std::uint8_t> bytes;
-  };
-  std::vector<delayed> replies;
   std::map<std::string, std::vector<passing_point>> delivered;  // for the baseline
   const std::int64_t end_us = start_us + static_cast<std::int64_t>(duration_s * 1e6);
   std::map<std::string, std::vector<std::pair<double, estimate_point>>> shown;  // (grid time, latest estimate)
-  std::map<std::string, std::size_t> seen;
   for (std::int64_t t = start_us; t <= end_us; t += 10'000) {
-    events.clear();
-    arena.run_until(t, events, &truth);
     out.now_s = static_cast<double>(t) / 1e6;
-    for (auto& e : events) {
-      if (e.type == sim::event::kind::udp) {
-        hub.on_udp(e.deliver_us, "udp:127.0.0.1:" + std::to_string(40000 + e.index), e.bytes);
-      } else {
-        hub.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
-      }
-    }
-    for (auto it = replies.begin(); it != replies.end();) {
-      if (it->at <= t) {
-        hub.on_tcp_data(it->at, "decoder:" + cfg->decoders[it->decoder].id, it->bytes);
-        it = replies.erase(it);
-      } else {
-        ++it;
-      }
-    }
-    hub.advance_to(t);
-    for (auto& [source, bytes] : out.requests) {  // the decoders answer GET_TIME and RESEND
-      std::size_t di = 0;
-      while (di < cfg->decoders.size() && "decoder:" + cfg->decoders[di].id != source) ++di;
-      if (di == cfg->decoders.size()) continue;
-      protocol::p3::stream_splitter split;
-      protocol::errc st;
-      for (std::span<const std::uint8_t> rest(bytes); !rest.empty();) {
-        rest = rest.subspan(split.put(rest, st));
-        if (st != protocol::errc::ok) continue;
-        protocol::p3::record rec;
-        if (protocol::p3::decode(split.record(), rec) != protocol::errc::ok) continue;
-        if (std::holds_alternative<protocol::p3::get_time>(rec.body))
-          replies.push_back({t + 2000, di, arena.get_time_reply(di, t + 1000)});
-        else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body))
-          replies.push_back({t + 5000, di, arena.resend(di, r->from_passing.value_or(0), r->until_passing.value_or(0))});
-      }
-    }
-    out.requests.clear();
+    driver.step(t, &truth);
     if ((t - start_us) % 100'000 == 0) {  // what a dashboard shows, sampled at 10 Hz
       for (auto& [id, v] : out.estimates)
         if (!v.empty()) shown[id].emplace_back(static_cast<double>(t) / 1e6, v.back());
@@ -356,12 +316,35 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
   return rows;
 }
 
+/// "SECTION.NAME=VALUE" into the estimator's parameters (the config's `fusion` names); an
+/// error message if it is not one of them or out of its range.
+std::optional<std::string> set_param(fusion::params& p, const std::string& arg) {
+  const auto eq = arg.find('=');
+  if (eq == std::string::npos) return "expected SECTION.NAME=VALUE";
+  const std::string name = arg.substr(0, eq);
+  char* end = nullptr;
+  const double v = std::strtod(arg.c_str() + eq + 1, &end);
+  if (end == arg.c_str() + eq + 1 || *end != '\0') return "not a number";
+  std::optional<std::string> error = "no such parameter (see server/fusion/params.hpp)";
+  fusion::visit_params(p, [&](const char* section, const char* key, auto& value, auto min, auto max) {
+    if (name != std::string(section) + "." + key) return;
+    if (!(v >= static_cast<double>(min) && v <= static_cast<double>(max))) {
+      error = "out of its range";
+      return;
+    }
+    value = static_cast<std::remove_reference_t<decltype(value)>>(v);
+    error.reset();
+  });
+  return error;
+}
+
 int accuracy(int argc, char** argv) {
   bool quick = false;
   int seeds = 3, first_seed = 1;
   double duration_s = 240;
   std::string only;
   std::optional<std::array<double, 4>> check;
+  fusion::params tuning;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--quick") {
@@ -377,6 +360,11 @@ int accuracy(int argc, char** argv) {
       seeds = first_seed;
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
+    } else if (a == "--set" && i + 1 < argc) {
+      if (const auto e = set_param(tuning, argv[++i])) {
+        std::fprintf(stderr, "rinknav-bench: --set %s: %s\n", argv[i], e->c_str());
+        return 2;
+      }
     } else if (a == "--check" && i + 1 < argc) {
       std::array<double, 4> c{};
       if (std::sscanf(argv[++i], "%lf,%lf,%lf,%lf", &c[0], &c[1], &c[2], &c[3]) != 4) {
@@ -403,7 +391,7 @@ int accuracy(int argc, char** argv) {
   for (const auto& def : scenarios()) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
     for (int seed = first_seed; seed <= seeds; ++seed) {
-      for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s)) {
+      for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s, tuning)) {
         const double pr = errors::rmse(r.fused.pos), pp = errors::p95(r.fused.pos), sr = errors::rmse(r.fused.speed);
         const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);
         std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(), seed,
@@ -560,7 +548,7 @@ int main(int argc, char** argv) {
   const std::string mode = argc > 1 ? argv[1] : "";
   if (mode == "accuracy") return accuracy(argc, argv);
   if (mode == "load") return load(argc, argv);
-  std::fprintf(stderr, "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--check A,B,C,D]\n"
+  std::fprintf(stderr, "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... [--check A,B,C,D]\n"
                        "       rinknav-bench load [--phones N] [--seconds S]\n");
   return 2;
 }

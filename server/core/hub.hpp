@@ -19,9 +19,9 @@
 #include "protocol/imu.hpp"
 #include "protocol/p3.hpp"
 #include "server/core/recorder.hpp"
-#include "server/core/skater_pipeline.hpp"
 #include "server/core/splits.hpp"
 #include "server/fusion/clock_sync.hpp"
+#include "server/fusion/skater_pipeline.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::core {
@@ -64,10 +64,12 @@ class hub {
 
  private:
   struct skater {
-    skater(const config::skater_config& c, const fusion::track& track, const std::vector<config::loop_config>& loops)
-        : cfg(&c), pipeline(std::make_unique<skater_pipeline>(track, c.calibration, c.carrier)), splits(track, loops, c.id) {}
+    skater(const config::skater_config& c, const fusion::track& track, const config::config& all)
+        : cfg(&c),
+          pipeline(std::make_unique<fusion::skater_pipeline>(track, c.calibration, c.carrier, all.fusion)),
+          splits(track, all.loops, c.id) {}
     const config::skater_config* cfg;
-    std::unique_ptr<skater_pipeline> pipeline;
+    std::unique_ptr<fusion::skater_pipeline> pipeline;
     skater_splits splits;  ///< laps, loop splits, fused 100 m splits
     protocol::imu_dedup dedup;
     std::optional<fusion::phone_clock> clock;
@@ -122,6 +124,11 @@ class hub {
   void handle_ammc_line(std::int64_t now_us, const std::string& source, std::string_view line);
   void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
+  /// False for a passing number already delivered; asks RESEND for a gap before it.
+  bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link);
+  /// A passing of her transponder at d's loop: to her pipeline, laps and splits.
+  void fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::uint64_t rtc_us, std::int64_t utc_us);
+  void append_skater_metrics(std::string& out) const;
   void publish_estimate(skater& sk, std::int64_t t_us);
   void publish_split(const protocol::msg::split& m);
   void publish_status(std::int64_t now_us);

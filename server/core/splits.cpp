@@ -34,7 +34,7 @@ skater_splits::passing_messages skater_splits::on_passing(std::size_t loop, std:
   return out;
 }
 
-std::vector<protocol::msg::split> skater_splits::on_state(const skater_state& st) {
+std::vector<protocol::msg::split> skater_splits::on_state(const fusion::skater_state& st) {
   std::vector<protocol::msg::split> out;
   if (!st.imu) {  // splits resume from the next mark after the EKF comes back
     last_station_m_.reset();

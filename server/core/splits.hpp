@@ -9,7 +9,7 @@
 
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
-#include "server/core/skater_pipeline.hpp"
+#include "server/fusion/skater_pipeline.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::core {
@@ -33,7 +33,7 @@ class skater_splits {
 
   /// The fused 100 m splits a new state completes, their crossing times interpolated between
   /// two states; a state from the loops alone ends the run (splits resume at the next mark).
-  std::vector<protocol::msg::split> on_state(const skater_state& st);
+  std::vector<protocol::msg::split> on_state(const fusion::skater_state& st);
 
   /// Laps completed.
   std::int64_t laps() const noexcept { return laps_; }

@@ -20,11 +20,6 @@ Eigen::Quaterniond exp_quat(const Eigen::Vector3d& theta) {
   return Eigen::Quaterniond(Eigen::AngleAxisd(angle, theta / angle));
 }
 
-constexpr double min_lateral_m = -0.5, max_lateral_m = 8.0;  // inner edge … outer lane edge
-constexpr double max_gyro_bias = 0.02;  // rad/s
-constexpr double max_acc_bias = 0.5;    // m/s²
-constexpr double max_speed_mps = 20.0;  // no skater is faster (the 500 m record averages 15 m/s)
-
 }  // namespace
 
 void skater_ekf::init(const start& st) {
@@ -76,8 +71,8 @@ bool skater_ekf::crossing_lanes(bool curve) const noexcept {
   // moved its lane 1 m (seed 6: 0.79 m against 0.60 m).
   const double wandered_rad =
       straight_reference_ ? std::sqrt(std::max(0.0, P_(TH + 2, TH + 2) - straight_reference_->yaw_variance_rad2)) : 0.0;
-  const double significant_rad = std::max(0.02, 2.0 * wandered_rad);
-  return travel_axis_known() && v_ > 3.0 && !curve && std::abs(heading_deviation_rad_) > significant_rad;
+  const double significant_rad = std::max(params_.lane_change_min_rad, params_.lane_change_wander_sigmas * wandered_rad);
+  return travel_axis_known() && v_ > params_.moving_speed_mps && !curve && std::abs(heading_deviation_rad_) > significant_rad;
 }
 
 double skater_ekf::station_factor() const noexcept { return station_factor(track_->segment_at(s_).curve); }
@@ -92,13 +87,13 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   const double dt_total = static_cast<double>(t_us - t_us_) / 1e6;
   // After a gap (lost datagrams, a stall the clock could not place) this sample stands for
   // at most 50 ms of motion; the rest is coasting at the current speed.
-  const double dt = std::min(dt_total, 0.05);
+  const double dt = std::min(dt_total, params_.max_sample_dt_s);
   const double coast = dt_total - dt;
   t_us_ = t_us;
 
   const Eigen::Matrix3d R = q_.toRotationMatrix();
-  const Eigen::Vector3d w = R * (f_mps2 - ba_);  // specific force, world
-  const Eigen::Vector3d a = w + gravity();
+  const Eigen::Vector3d f_world = R * (f_mps2 - ba_);  // specific force, world
+  const Eigen::Vector3d a = f_world + gravity();
   const double psi = track_->at(s_).heading_rad;
   const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0), n_hat(-std::sin(psi), std::cos(psi), 0);
   const auto seg = track_->segment_at(s_);
@@ -115,7 +110,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
     F(S, L) = -v_ * r / ((r + l_) * (r + l_)) * dt;
   }
   F(V, S) = kappa * n_hat.dot(a) * dt;  // the tangent turns with the station in a curve
-  F.block<1, 3>(V, TH) = -(t_hat.transpose() * skew(w)) * dt;
+  F.block<1, 3>(V, TH) = -(t_hat.transpose() * skew(f_world)) * dt;
   F.block<1, 3>(V, BA) = -(t_hat.transpose() * R) * dt;
   F.block<3, 3>(TH, BG) = -R * dt;
   // Lateral: the skater heads across the lanes (the crossing straight): l̇ = −v·sin δ
@@ -132,43 +127,50 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   const double ds = (v_ + 0.5 * a_t * dt) * k * dt + v_ * k * coast;
   s_ += ds;
   path_m_ += ds / k;
-  v_ = std::clamp(v_ + a_t * dt, 0.0, max_speed_mps);
-  l_ = std::clamp(l_ + lateral_rate * dt, min_lateral_m, max_lateral_m);
+  v_ = std::clamp(v_ + a_t * dt, 0.0, params_.max_speed_mps);
+  l_ = std::clamp(l_ + lateral_rate * dt, params_.min_lateral_m, params_.max_lateral_m);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
 
   P_ = F * P_ * F.transpose();
-  const double T = dt_total;
-  P_(S, S) += params_.station_walk * params_.station_walk * T;
-  P_(V, V) += (params_.acc_noise_density * params_.acc_noise_density + params_.speed_model_noise * params_.speed_model_noise) * T;
-  if (coast > 0) P_(V, V) += 0.5 * coast * coast;  // no accelerometer over the gap
-  const double lateral_walk = seg.curve                ? params_.lateral_walk_curve
-                              : travel_axis_known() ? params_.lateral_walk_heading
-                                                    : params_.lateral_walk;
+  add_process_noise(dt_total, coast, seg.curve);
+}
+
+void skater_ekf::add_process_noise(double T, double coast, bool curve) {
+  const ekf_params& p = params_;
+  P_(S, S) += p.station_walk_m_per_rts * p.station_walk_m_per_rts * T;
+  P_(V, V) += (p.acc_noise_mps2_per_rthz * p.acc_noise_mps2_per_rthz + p.speed_walk_mps_per_rts * p.speed_walk_mps_per_rts) * T;
+  if (coast > 0) P_(V, V) += p.coast_speed_var_m2_per_s4 * coast * coast;  // no accelerometer over the gap
+  const double lateral_walk = curve                ? p.lateral_walk_curve_m_per_rts
+                              : travel_axis_known() ? p.lateral_walk_heading_m_per_rts
+                                                    : p.lateral_walk_m_per_rts;
   P_(L, L) += lateral_walk * lateral_walk * T;
   for (int i = 0; i < 3; ++i) {
-    P_(TH + i, TH + i) += params_.gyro_noise_density * params_.gyro_noise_density * T;
-    P_(BG + i, BG + i) += params_.gyro_bias_walk * params_.gyro_bias_walk * T;
-    P_(BA + i, BA + i) += params_.acc_bias_walk * params_.acc_bias_walk * T;
+    P_(TH + i, TH + i) += p.gyro_noise_rad_s_per_rthz * p.gyro_noise_rad_s_per_rthz * T;
+    P_(BG + i, BG + i) += p.gyro_bias_walk_rad_s_per_rts * p.gyro_bias_walk_rad_s_per_rts * T;
+    P_(BA + i, BA + i) += p.acc_bias_walk_mps2_per_rts * p.acc_bias_walk_mps2_per_rts * T;
   }
 }
 
 void skater_ekf::inject(const vec& dx) {
   s_ += dx(S);
   path_m_ += dx(D);
-  v_ = std::clamp(v_ + dx(V), 0.0, max_speed_mps);
-  l_ = std::clamp(l_ + dx(L), min_lateral_m, max_lateral_m);
+  v_ = std::clamp(v_ + dx(V), 0.0, params_.max_speed_mps);
+  l_ = std::clamp(l_ + dx(L), params_.min_lateral_m, params_.max_lateral_m);
   q_ = (exp_quat(dx.segment<3>(TH)) * q_).normalized();
   // Biases stay within what phones have (0.025 g, 0.5 °/s, twice over): beyond that the
   // filter would be explaining a wrong speed or lane with a bias.
-  bg_ = (bg_ + dx.segment<3>(BG)).cwiseMax(-max_gyro_bias).cwiseMin(max_gyro_bias);
-  ba_ = (ba_ + dx.segment<3>(BA)).cwiseMax(-max_acc_bias).cwiseMin(max_acc_bias);
+  bg_ = (bg_ + dx.segment<3>(BG)).cwiseMax(-params_.max_gyro_bias_rad_s).cwiseMin(params_.max_gyro_bias_rad_s);
+  ba_ = (ba_ + dx.segment<3>(BA)).cwiseMax(-params_.max_acc_bias_mps2).cwiseMin(params_.max_acc_bias_mps2);
 }
 
-bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma) {
+bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma,
+                        std::optional<measurement> kind) {
   const Eigen::Matrix<double, N, 1> PHt = P_ * h.transpose();
   const double s = h.dot(PHt) + r;
   if (!(s > 0)) return false;
-  if (gate_sigma > 0 && y * y > gate_sigma * gate_sigma * s) return false;  // the model does not hold here
+  const bool passed = !(gate_sigma > 0 && y * y > gate_sigma * gate_sigma * s);  // else the model does not hold here
+  if (kind) gates_.count(*kind, passed);
+  if (!passed) return false;
   const vec K = PHt / s;
   inject(K * y);
   P_ -= K * PHt.transpose();
@@ -176,7 +178,8 @@ bool skater_ekf::update(double y, const Eigen::Matrix<double, 1, N>& h, double r
   return true;
 }
 
-bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force, bool soft) {
+bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, outlier beyond_gate,
+                              measurement kind) {
   if (!initialized_) return false;
   // The state at the crossing, from the state now: s(t_pass) = s − v·k·Δt.
   const double lag = std::max(0.0, static_cast<double>(t_us_ - t_pass_us) / 1e6);
@@ -190,13 +193,14 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   h(V) = -k * lag;
   const double r = sigma_m * sigma_m;
   const double var = h * P_ * h.transpose() + r;
-  const bool outlier = std::abs(y) > params_.gate_min_m && std::abs(y) > params_.gate_sigma * std::sqrt(var);
-  if (outlier && !force) return false;
-  if (outlier && soft) {
+  const bool beyond = std::abs(y) > params_.passing_gate_min_m && std::abs(y) > params_.passing_gate_sigma * std::sqrt(var);
+  gates_.count(kind, !beyond);
+  if (beyond && beyond_gate == outlier::refuse) return false;
+  if (beyond && beyond_gate == outlier::soften) {
     update(y, h, std::max(r, 0.25 * y * y));
     return true;
   }
-  if (outlier) {
+  if (beyond) {
     // The filter lost the skater, not the loop: restart the station from the loop, keep the
     // speed and attitude (a Kalman step with this innovation would spread it into them).
     s_ += y;
@@ -229,20 +233,43 @@ sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w)
 }
 
 void skater_ekf::fuse_stroke_means(const stroke_means& m) {
-  if (!initialized_) return;
+  if (!initialized_ || !window_on_one_segment(m)) return;
+  const bool curve = track_->segment_at(s_).curve;
+  follow_heading_on_straight(m, curve);
+  const double v_mean = window_mean_speed(m);
+  // A skater crossing the lanes turns out and back: the straight's model (no turn, no force
+  // across) does not hold, and its yaw rate would go into the gyro's bias (seeds 1-3: 0.250
+  // -> 0.248 m/s without them).
+  if (curve || !crossing_lanes(false)) fuse_turn(m, curve, v_mean);
+  // Vertical force: the body does not rise or sink over a stroke cycle.
+  Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  h.segment<3>(TH) = m.vertical_th.transpose();
+  h.segment<3>(BA) = m.vertical_ba.transpose();
+  update(m.vertical_mps2, h, params_.vertical_force_sigma_mps2 * params_.vertical_force_sigma_mps2,
+         params_.stroke_gate_sigma, measurement::vertical_force);
+  // In a curve the skater follows the tangent: its mean direction in the device frame is the
+  // direction of travel (the lean is a roll about it, so it holds through the curve).
+  if (curve && v_ > params_.moving_speed_mps && m.tangent_dev.norm() > 0.5) {
+    const double gain = 1.0 / std::min(static_cast<double>(travel_axis_windows_ + 1), params_.travel_axis_max_windows);
+    travel_axis_dev_ = (travel_axis_dev_ + gain * (m.tangent_dev.normalized() - travel_axis_dev_)).normalized();
+    ++travel_axis_windows_;
+  }
+}
+
+bool skater_ekf::window_on_one_segment(const stroke_means& m) const {
   const auto seg_now = track_->segment_at(s_);
   const auto seg_start = track_->segment_at(m.station_start_m);
   // The whole window on one segment, clear of its ends (the curvature steps there) by twice
   // the station's uncertainty: a filter that is 20 m unsure whether the skater is in the curve
   // must not weigh the yaw rate against v/(R+l) (it took a skater entering the curve to be
   // standing, at 15 m/s, and moved the station back 70 m).
-  const double margin_m = std::max(2.0, 2.0 * sigma(S));
+  const double margin_m = std::max(params_.segment_margin_min_m, params_.segment_margin_station_sigmas * sigma(S));
   const double w_now = track_->wrap(s_), w_start = track_->wrap(m.station_start_m);
-  if (seg_now.index != seg_start.index || w_start > w_now) return;
-  if (w_start < seg_now.start_m + margin_m || w_now > seg_now.end_m - margin_m) return;
+  if (seg_now.index != seg_start.index || w_start > w_now) return false;
+  return !(w_start < seg_now.start_m + margin_m || w_now > seg_now.end_m - margin_m);
+}
 
-  const double radius = track_->line_radius_m() + l_;
-  const bool curve = seg_now.curve;
+void skater_ekf::follow_heading_on_straight(const stroke_means& m, bool curve) {
   // On a straight, the cycle's mean tangent against the direction of travel (both in the
   // device frame) is the heading that moves the lane: the sway is gone from a whole cycle
   // (smoothed over 0.5 s, ±1.4° of it was left, and a skater who never changes lanes drifted).
@@ -260,6 +287,9 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     if (!straight_reference_) straight_reference_ = straight_reference{heading_rad, P_(TH + 2, TH + 2)};
     heading_deviation_rad_ = heading_rad - straight_reference_->heading_rad;
   }
+}
+
+double skater_ekf::window_mean_speed(const stroke_means& m) const {
   // The window's mean speed: the current one less the stroke swing it has now. Taken as the
   // current speed, the swing of ±0.25 m/s made stroke-synchronous innovations (±0.2 m/s² in a
   // curve's force) that tilted the frame in step with the strokes, and the lane came out
@@ -270,13 +300,13 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   // the window's mean 0.7 m/s above the current speed; taken always, the tilt's share of
   // small accelerations made it worse: 0.296 m/s against 0.257).
   const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
-  const bool real_trend = std::abs(m.speed.mean_along_mps2) > 5.0 * gravity().norm() * tilt_sigma_rad;
+  const bool real_trend = std::abs(m.speed.mean_along_mps2) > params_.trend_tilt_sigmas * gravity().norm() * tilt_sigma_rad;
   const double trend_mps = real_trend ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
-  const double v_mean = v_ - m.speed.swing_now_mps - trend_mps, v_sq = v_mean * v_mean;
-  // A skater crossing the lanes turns out and back: the straight's model (no turn, no force
-  // across) does not hold, and its yaw rate would go into the gyro's bias (seeds 1-3: 0.250
-  // -> 0.248 m/s without them).
-  const bool straight_model_holds = curve || !crossing_lanes(false);
+  return v_ - m.speed.swing_now_mps - trend_mps;
+}
+
+void skater_ekf::fuse_turn(const stroke_means& m, bool curve, double v_mean) {
+  const double radius = track_->line_radius_m() + l_, v_sq = v_mean * v_mean;
   // Yaw rate: v/(R+l) in a curve, 0 on a straight. The bias row is the vertical in the device
   // frame, which is the same as the vertical-force bias row.
   {
@@ -288,10 +318,11 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
       h(L) = -v_mean / (radius * radius);
     }
     h.segment<3>(BG) = m.vertical_ba.transpose();
-    const double sigma = curve ? params_.curve_rate_sigma : params_.straight_rate_sigma;
+    const double sigma = curve ? params_.curve_rate_sigma_rad_s : params_.straight_rate_sigma_rad_s;
     // A straight that turns is a curve the station has not reached yet (or left): the
     // landmark detector deals with it; here it must not become a gyro bias.
-    if (straight_model_holds) update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
+    update(m.yaw_rate_rad_s - expected, h, sigma * sigma, curve ? 0.0 : params_.stroke_gate_sigma,
+           curve ? measurement::curve_rate : measurement::straight_rate);
   }
   // Cross-track force: the centripetal acceleration toward the centre in a curve.
   {
@@ -304,44 +335,33 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
     }
     h.segment<3>(TH) = m.cross_th.transpose();
     h.segment<3>(BA) = m.cross_ba.transpose();
-    const double sigma = curve ? params_.curve_force_sigma : params_.straight_force_sigma;
-    if (straight_model_holds) update(m.cross_mps2 - expected, h, sigma * sigma, curve ? 0.0 : 4.0);
-  }
-  // Vertical force: the body does not rise or sink over a stroke cycle.
-  {
-    Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
-    h.segment<3>(TH) = m.vertical_th.transpose();
-    h.segment<3>(BA) = m.vertical_ba.transpose();
-    update(m.vertical_mps2, h, params_.vertical_force_sigma * params_.vertical_force_sigma, 4.0);
-  }
-  // In a curve the skater follows the tangent: its mean direction in the device frame is the
-  // direction of travel (the lean is a roll about it, so it holds through the curve).
-  if (curve && v_ > 3.0 && m.tangent_dev.norm() > 0.5) {
-    const double gain = 1.0 / std::min(travel_axis_windows_ + 1, 100);
-    travel_axis_dev_ = (travel_axis_dev_ + gain * (m.tangent_dev.normalized() - travel_axis_dev_)).normalized();
-    ++travel_axis_windows_;
+    const double sigma = curve ? params_.curve_force_sigma_mps2 : params_.straight_force_sigma_mps2;
+    update(m.cross_mps2 - expected, h, sigma * sigma, curve ? 0.0 : params_.stroke_gate_sigma,
+           curve ? measurement::curve_force : measurement::straight_force);
   }
 }
 
 void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device) {
   if (!initialized_) return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  gates_.count(measurement::still, true);
+  const double sv = params_.still_speed_sigma_mps, sg = params_.still_gyro_sigma_rad_s, sf = params_.still_force_sigma_mps2;
   h(V) = 1;
-  update(-v_, h, 0.03 * 0.03);
+  update(-v_, h, sv * sv);
   for (int i = 0; i < 3; ++i) {
     h.setZero();
     h(BG + i) = 1;
-    update(mean_w_device(i) - bg_(i), h, 0.002 * 0.002);
+    update(mean_w_device(i) - bg_(i), h, sg * sg);
   }
   const Eigen::Matrix3d R = q_.toRotationMatrix();
-  const Eigen::Vector3d w = R * (mean_f_device - ba_);
-  const Eigen::Vector3d a = w + gravity();
+  const Eigen::Vector3d f_world = R * (mean_f_device - ba_);
+  const Eigen::Vector3d a = f_world + gravity();
   for (int i = 0; i < 3; ++i) {
     h.setZero();
     const Eigen::Vector3d e = Eigen::Vector3d::Unit(i);
-    h.segment<3>(TH) = e.transpose() * skew(w);
+    h.segment<3>(TH) = e.transpose() * skew(f_world);
     h.segment<3>(BA) = e.transpose() * R;
-    update(a(i), h, 0.05 * 0.05);
+    update(a(i), h, sf * sf);
   }
 }
 
@@ -355,9 +375,32 @@ bool skater_ekf::fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad) {
   for (int i = 0; i < 2; ++i) {
     Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
     h.segment<3>(TH) = minus_u_cross.row(i);
-    all = update(-u(i), h, sigma_rad * sigma_rad, 5.0) && all;
+    all = update(-u(i), h, sigma_rad * sigma_rad, params_.level_gate_sigma) && all;
   }
+  gates_.count(measurement::level, all);
   return all;
+}
+
+void stroke_means::add(const sample_view& v) {
+  cross_mps2 += v.cross_mps2;
+  vertical_mps2 += v.vertical_mps2;
+  yaw_rate_rad_s += v.yaw_rate_rad_s;
+  cross_th += v.cross_th;
+  cross_ba += v.cross_ba;
+  vertical_th += v.vertical_th;
+  vertical_ba += v.vertical_ba;
+  tangent_dev += v.tangent_dev;
+}
+
+void stroke_means::scale(double k) {
+  cross_mps2 *= k;
+  vertical_mps2 *= k;
+  yaw_rate_rad_s *= k;
+  cross_th *= k;
+  cross_ba *= k;
+  vertical_th *= k;
+  vertical_ba *= k;
+  tangent_dev *= k;
 }
 
 }  // namespace rinknav::fusion

@@ -19,36 +19,40 @@
 /// speed, rate = bias, force = gravity) and, for a phone on a box, the box's level tilt.
 /// Driven only by the times it is given; a plain copyable value, so the pipeline snapshots it
 /// for rewind and replay.
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 
 #include "protocol/units.hpp"
+#include "server/fusion/params.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::fusion {
 
-struct ekf_params {
-  double acc_noise_density = 0.08;     ///< m/s²/√Hz: accelerometer noise and skating vibration
-  double speed_model_noise = 0.06;     ///< m/s/√s: what the accelerometer does not see
-  double gyro_noise_density = 0.0015;  ///< rad/s/√Hz (0.013 rad/s per sample at 100 Hz)
-  double gyro_bias_walk = 5e-5;        ///< rad/s/√s (MEMS bias instability at a steady temperature)
-  double acc_bias_walk = 1e-3;         ///< m/s²/√s
-  double lateral_walk = 0.35;          ///< m/√s: lane changes on a straight until the heading is known …
-  double lateral_walk_heading = 0.08;  ///< … and once it is (it moves the skater across)
-  /// In a curve the skater holds the line (0.4 m over a curve); every cycle's rate and force
-  /// then add to one lane (at 0.35, as on a straight without a heading: 0.248 against 0.240 m/s).
-  double lateral_walk_curve = 0.15;
-  double station_walk = 0.03;          ///< m/√s: zig-zag and lateral motion not in the model
-  double gate_sigma = 5.0;             ///< passing innovation gate, in σ …
-  double gate_min_m = 3.0;             ///< … but never closer than this
-  double curve_rate_sigma = 0.015;     ///< rad/s: stroke-cycle mean yaw rate vs v/(R+l)
-  double straight_rate_sigma = 0.05;   ///< rad/s: includes the crossing
-  double curve_force_sigma = 0.45;     ///< m/s²: stroke-cycle mean cross-track force
-  double straight_force_sigma = 0.8;
-  double vertical_force_sigma = 0.35;
+/// What the EKF fuses, each with its gate's results counted (ECL's innovation-test status).
+enum class measurement : std::uint8_t {
+  passing,         ///< a loop
+  landmark,        ///< a curve's start or end seen in the yaw rate
+  curve_rate,      ///< stroke-cycle mean yaw rate in a curve (not gated)
+  straight_rate,   ///< … on a straight
+  curve_force,     ///< stroke-cycle mean cross-track force in a curve (not gated)
+  straight_force,  ///< … on a straight
+  vertical_force,  ///< stroke-cycle mean vertical force
+  still,           ///< a still second (not gated)
+  level,           ///< a box's level tilt
 };
+inline constexpr std::array<const char*, 9> measurement_names{
+    "passing", "landmark", "curve_rate", "straight_rate", "curve_force", "straight_force", "vertical_force", "still", "level"};
+
+/// Per measurement kind: fused, and refused by its innovation gate (a passing fused anyway
+/// after a run of refusals, or a landmark fused softly, counts as refused: the gate said no).
+struct gate_counts {
+  std::array<std::uint64_t, measurement_names.size()> accepted{}, rejected{};
+  void count(measurement m, bool passed) noexcept { ++(passed ? accepted : rejected)[static_cast<std::size_t>(m)]; }
+};
+
 
 /// The speed over a stroke window, from its along-track accelerations.
 struct window_speed {
@@ -59,6 +63,14 @@ struct window_speed {
   /// How far the window's samples lie behind its last, on average: a real speed-up or
   /// slow-down leaves the window's mean that far behind.
   double lag_s = 0;
+};
+
+/// One sample as the filter saw it, in the track frame (for the stroke-cycle means).
+struct sample_view {
+  double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
+  Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
+  Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();
 };
 
 /// Means over the last stroke cycle of what each sample showed in the track frame of its own
@@ -73,15 +85,12 @@ struct stroke_means {
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
   double station_start_m = 0;  ///< station at the window start
   window_speed speed;  ///< the window's mean speed against the current one
+
+  /// Sums a sample's view into the means (then `scale` by 1/n).
+  void add(const sample_view& v);
+  void scale(double k);
 };
 
-/// One sample as the filter saw it, in the track frame (for the stroke-cycle means).
-struct sample_view {
-  double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
-  Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
-  Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
-  Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();
-};
 
 class skater_ekf {
  public:
@@ -109,17 +118,19 @@ class skater_ekf {
   /// One IMU sample at t (device frame, calibrated): strapdown attitude, speed along the
   /// track from the along-track acceleration, station from the speed, covariance.
   void predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s);
+  /// Beyond the passing gate: refuse, restart the station from the line (the filter lost
+  /// the skater, not the loop), or fuse with a variance as large as the innovation.
+  enum class outlier { refuse, restart, soften };
   /// "Crossed the line at station s_loop at time t_pass" (t_pass ≤ the filter time). False
-  /// if the gate rejected it.
-  /// `force`: fuse even beyond the gate, by restarting the station from the loop or, with
-  /// `soft`, with a variance as large as the innovation.
-  bool fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, bool force = false, bool soft = false);
+  /// if the gate refused it.
+  bool fuse_passing(std::int64_t t_pass_us, double s_loop_m, double sigma_m, outlier beyond_gate = outlier::refuse,
+                    measurement kind = measurement::passing);
   /// Stroke-cycle means: the track model predicts the mean of what strokes swing.
   void fuse_stroke_means(const stroke_means& m);
   /// A still period: zero speed; the device-frame means are the gyro bias and gravity.
   void fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device);
   /// The phone rides a carrier that stays level on the ice (a pushed box): its up in the
-  /// device frame is still `up_dev`, within sigma_rad per tilt axis. False if the gate (5σ)
+  /// device frame is still `up_dev`, within sigma_rad per tilt axis. False if the gate
   /// refused it: whatever carries the phone then is not level (a skater configured as a box).
   bool fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad);
 
@@ -134,29 +145,44 @@ class skater_ekf {
   const Eigen::Vector3d& gyro_bias() const noexcept { return bg_; }
   const Eigen::Vector3d& acc_bias() const noexcept { return ba_; }
   double sigma(int i) const noexcept { return std::sqrt(std::max(0.0, P_(i, i))); }
+  /// Gate results since the filter was made (restarts keep them; a rewind takes them back
+  /// with the state, and the replay counts again: they follow the estimate as it stands).
+  const gate_counts& gates() const noexcept { return gates_; }
   /// The direction of travel in the device frame, once curves have shown it (the skater
   /// follows the tangent there): away from it, the heading moves the skater across the lanes.
-  bool travel_axis_known() const noexcept { return travel_axis_windows_ >= travel_axis_min_windows; }
+  bool travel_axis_known() const noexcept { return travel_axis_windows_ >= params_.travel_axis_min_windows; }
   /// A sample in the track frame under the current estimate (for the pipeline's windows).
   sample_view view(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const;
   static Eigen::Vector3d gravity() { return {0, 0, -standard_gravity_mps2}; }
+  const ekf_params& params() const noexcept { return params_; }
 
  private:
   /// On a straight, heading across the lanes: clearly off the heading the straight began with.
   bool crossing_lanes(bool curve) const noexcept;
+  /// A stroke window wholly on the segment the filter is on now, clear of its ends.
+  bool window_on_one_segment(const stroke_means& m) const;
+  /// On a straight, the heading against the one the straight began with (a lane change).
+  void follow_heading_on_straight(const stroke_means& m, bool curve);
+  /// The window's mean speed: the current one less the stroke swing and any real trend.
+  double window_mean_speed(const stroke_means& m) const;
+  /// The window's mean yaw rate and cross-track force against the track model.
+  void fuse_turn(const stroke_means& m, bool curve, double v_mean);
   double station_factor() const noexcept;  ///< here: R/(R+l) in curves, 1 on straights
   double station_factor(bool curve) const noexcept;
   /// The station path_m back along the skater's path from the current one (lateral held).
   double station_back(double path_m) const noexcept;
   /// Scalar update with innovation y, Jacobian row h and variance r; with gate_sigma > 0 an
-  /// innovation beyond that many σ is refused (returns false).
-  bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0);
+  /// innovation beyond that many σ is refused (returns false). With a kind, the gate's
+  /// result is counted.
+  bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0,
+              std::optional<measurement> kind = std::nullopt);
   void inject(const vec& dx);
-
-  static constexpr int travel_axis_min_windows = 40;  ///< 4 s of curve at 10 Hz
+  /// Over T seconds, of which `coast` without an accelerometer sample.
+  void add_process_noise(double T, double coast, bool curve);
 
   const track* track_;
   ekf_params params_;
+  gate_counts gates_;
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
   /// Heading of the direction of travel against the one the straight began with (left
@@ -171,9 +197,13 @@ class skater_ekf {
   std::optional<straight_reference> straight_reference_;
   bool initialized_ = false;
   std::int64_t t_us_ = 0;
-  double s_ = 0, v_ = 0, l_ = 1.0, path_m_ = 0;
-  Eigen::Quaterniond q_ = Eigen::Quaterniond::Identity();
-  Eigen::Vector3d bg_ = Eigen::Vector3d::Zero(), ba_ = Eigen::Vector3d::Zero();
+  double s_ = 0;       ///< station, m (unwrapped)
+  double v_ = 0;       ///< path speed, m/s
+  double l_ = 1.0;     ///< lateral offset outward, m
+  double path_m_ = 0;  ///< distance along the skater's path since the start
+  Eigen::Quaterniond q_ = Eigen::Quaterniond::Identity();  ///< world ← phone
+  Eigen::Vector3d bg_ = Eigen::Vector3d::Zero();  ///< gyro bias, rad/s
+  Eigen::Vector3d ba_ = Eigen::Vector3d::Zero();  ///< accelerometer bias, m/s²
   mat P_ = mat::Identity();
 };
 

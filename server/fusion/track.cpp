@@ -38,6 +38,16 @@ track::segment track::segment_at(double s) const noexcept {
   return {3, b3, lap_m_, true};
 }
 
+track::boundary track::nearest_curve_boundary(bool curve_start, double s_m) const noexcept {
+  const double w = wrap(s_m);
+  const double marks[2] = {curve_start ? straight_m_ : straight_m_ + curve_m_,
+                           curve_start ? 2 * straight_m_ + curve_m_ : 0.0};
+  boundary best{marks[0], circular_diff(marks[0], w)};
+  const double d = circular_diff(marks[1], w);
+  if (std::abs(d) < std::abs(best.ahead_m)) best = {marks[1], d};
+  return best;
+}
+
 track_point track::at(double s, double lateral_m) const noexcept {
   const double w = wrap(s);
   const double half = straight_m_ / 2;

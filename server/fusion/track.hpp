@@ -17,6 +17,8 @@ class track {
   double lap_m() const noexcept { return lap_m_; }
   double line_radius_m() const noexcept { return line_radius_m_; }
   double straight_m() const noexcept { return straight_m_; }
+  /// Length of each curve along the measurement line.
+  double curve_m() const noexcept { return curve_m_; }
   /// Wraps any station (unwrapped distance) into [0, lap).
   double wrap(double s_m) const noexcept;
   /// Point on the measurement line, moved `lateral_m` outward (toward the outer lane).
@@ -32,6 +34,13 @@ class track {
     bool curve;
   };
   segment segment_at(double s_m) const noexcept;
+  /// The curve start (or end) nearest to station s: its wrapped station, and how far it is
+  /// ahead of s (signed, on the lap circle). Curves start at the straights' ends.
+  struct boundary {
+    double station_m;
+    double ahead_m;
+  };
+  boundary nearest_curve_boundary(bool curve_start, double s_m) const noexcept;
   /// Curvature of the measurement line at s: 1/line_radius in curves, 0 on straights.
   double curvature(double s_m) const noexcept { return segment_at(s_m).curve ? 1.0 / line_radius_m_ : 0.0; }
 

@@ -7,17 +7,11 @@
 #include <cstdint>
 #include <Eigen/Dense>
 
+#include "server/fusion/params.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::fusion {
 
-struct track_filter_params {
-  double accel_noise_mps2 = 1.2;       ///< process noise: how fast speed may change (skating strokes, starts)
-  double passing_sigma_m = 0.35;       ///< ankle ±0.3 m from the body along the track
-  double gate_sigma = 4.0;             ///< innovation gate in σ
-  double gate_min_m = 10.0;            ///< never reject a passing closer than this
-  double initial_speed_sigma_mps = 8;  ///< speed unknown at the first passing
-};
 
 class track_filter {
  public:

@@ -86,6 +86,11 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
       {"unknown carrier", [](auto& j) { j["skaters"][0]["carrier"] = "sled"; }, "config: skaters[0].carrier: expected \"skater\" or \"box\" (got \"sled\")"},
       {"carrier type", [](auto& j) { j["skaters"][0]["carrier"] = 1; }, "config: skaters[0].carrier: expected a string"},
       {"skaters not an array", [](auto& j) { j["skaters"] = 1; }, "config: skaters: expected an array"},
+      {"fusion section typo", [](auto& j) { j["fusion"] = {{"stil", {{"rest_us", 1}}}}; }, "config: fusion.stil: unknown key"},
+      {"fusion key typo", [](auto& j) { j["fusion"] = {{"still", {{"rest_s", 1}}}}; }, "config: fusion.still.rest_s: unknown key"},
+      {"fusion out of range", [](auto& j) { j["fusion"] = {{"ekf", {{"passing_gate_sigma", 0.5}}}}; }, "config: fusion.ekf.passing_gate_sigma: must be between 1 and 100 (got 0.5)"},
+      {"fusion integer", [](auto& j) { j["fusion"] = {{"still", {{"rest_us", 1.5e6}}}}; }, "config: fusion.still.rest_us: expected an integer"},
+      {"fusion type", [](auto& j) { j["fusion"] = {{"turn", {{"landmark_sigma_m", "0.7"}}}}; }, "config: fusion.turn.landmark_sigma_m: expected a number"},
   };
   for (const auto& t : table) {
     INFO(t.change);
@@ -98,4 +103,34 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
   CHECK(err.rfind("config: (syntax): invalid JSON at byte", 0) == 0);
   CHECK_FALSE(config::load("/nonexistent/rinknav.json", err));
   CHECK(err == "config: /nonexistent/rinknav.json: cannot be read");
+}
+
+TEST_CASE("Config: the fusion section sets the estimator's parameters by name", "[config]") {
+  // GIVEN every parameter of params.hpp set in the config to a value of its own range
+  // (its minimum), which no default has
+  nlohmann::json j = base();
+  fusion::params defaults;
+  std::size_t differing = 0;
+  fusion::visit_params(defaults, [&](const char* section, const char* key, auto& value, auto min, auto) {
+    j["fusion"][section][key] = min;
+    if (value != min) ++differing;
+  });
+  std::string err;
+  const auto c = config::parse(j.dump(), err);
+  REQUIRE(c);
+  // THEN each one reaches the estimator's parameters under its own name
+  std::size_t set = 0, total = 0;
+  fusion::params loaded = c->fusion;
+  fusion::visit_params(loaded, [&](const char* section, const char* key, auto& value, auto min, auto) {
+    ++total;
+    if (value == min) ++set;
+    else UNSCOPED_INFO(section << "." << key << " not set");
+  });
+  CHECK(set == total);
+  CHECK(differing > 100);
+  // AND a config without the section keeps the defaults
+  const auto plain = config::parse(base().dump(), err);
+  REQUIRE(plain);
+  CHECK(plain->fusion.ekf.passing_gate_sigma == defaults.ekf.passing_gate_sigma);
+  CHECK(plain->fusion.still.rest_us == defaults.still.rest_us);
 }

@@ -8,7 +8,7 @@
 #include <random>
 #include <vector>
 
-#include "server/core/skater_pipeline.hpp"
+#include "server/fusion/skater_pipeline.hpp"
 
 using namespace rinknav;
 using Catch::Matchers::WithinAbs;
@@ -75,7 +75,7 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
   const double loops[] = {0.79, 56.0, 100.79, 152.06};
   for (std::int64_t late_us : {0LL, 1'200'000LL}) {
     INFO("the 100.79 m passing " << late_us / 1000 << " ms late");
-    core::skater_pipeline p(t, std::nullopt);
+    fusion::skater_pipeline p(t, std::nullopt);
     std::vector<std::pair<std::int64_t, double>> pending;  // (deliver at, loop)
     for (double loop : loops) {
       const auto at = crossing_us(tr, loop);
@@ -112,7 +112,7 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
 TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 1.0 / 30);
-  core::skater_pipeline p(t, std::nullopt);
+  fusion::skater_pipeline p(t, std::nullopt);
   std::vector<std::pair<std::int64_t, double>> pending;
   for (double loop : {0.79, 56.0, 100.79, 152.06}) pending.emplace_back(crossing_us(tr, loop), loop);
   for (const auto& x : tr) {
@@ -138,7 +138,7 @@ TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in 
   const auto tr = glide(t, 26.0, dt);
   const Eigen::Matrix3d mount =
       (Eigen::AngleAxisd(1.745, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.61, Eigen::Vector3d::UnitX())).toRotationMatrix();
-  core::skater_pipeline p(t, std::nullopt);
+  fusion::skater_pipeline p(t, std::nullopt);
   std::vector<std::pair<std::int64_t, double>> pending;
   for (double loop : {0.79, 56.0, 100.79, 152.06}) pending.emplace_back(crossing_us(tr, loop), loop);
   bool imu_before_curve_middle = false;
@@ -174,7 +174,7 @@ TEST_CASE("EKF: a phone that joins far from the last loop takes the station from
   const double outer_m = 4.4;
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 0.01, outer_m);
-  core::skater_pipeline p(t, std::nullopt);
+  fusion::skater_pipeline p(t, std::nullopt);
   std::vector<std::pair<std::int64_t, double>> pending;
   for (double loop : {0.79, 56.0}) pending.emplace_back(crossing_us(tr, loop), loop);
   std::optional<double> start_station_error_m;
@@ -204,7 +204,7 @@ TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops t
   const double outer_m = 4.4;
   const fusion::track t(rink);
   const auto tr = glide(t, 22.0, 0.01, outer_m);
-  core::skater_pipeline with_phone(t, std::nullopt), loops_only(t, std::nullopt);
+  fusion::skater_pipeline with_phone(t, std::nullopt), loops_only(t, std::nullopt);
   std::vector<std::pair<std::int64_t, double>> pending;
   for (double loop : {0.79, 56.0, 100.79}) pending.emplace_back(crossing_us(tr, loop), loop);
   for (const auto& x : tr) {
@@ -361,7 +361,7 @@ TEST_CASE("EKF: a start whose strides swing the body's heading starts from the d
   const auto tr = glide(t, 12.0, 0.01, lateral_m, stride_yaw_rad);
   for (std::int64_t late_us : {300'000LL, 600'000LL, 900'000LL, 1'200'000LL}) {
     INFO("the start loop's passing " << late_us / 1000 << " ms late");
-    core::skater_pipeline p(t, std::nullopt);
+    fusion::skater_pipeline p(t, std::nullopt);
     const std::int64_t crossed_us = crossing_us(tr, 0.79);
     std::optional<double> heading_error_rad;
     for (std::size_t i = 0; i < tr.size() && !heading_error_rad; ++i) {

@@ -1,4 +1,4 @@
-#include "server/core/skater_pipeline.hpp"
+#include "server/fusion/skater_pipeline.hpp"
 
 #include <catch2/catch.hpp>
 #include <cmath>
@@ -11,7 +11,7 @@ const config::rink_config rink{"T", 110.43, 26.0, 4.0};
 
 /// A phone lying still on a skater moving along a straight (no curve rate): only the
 /// passings carry information, so in-order and late delivery must give the same state.
-void imu_until(core::skater_pipeline& p, std::int64_t& t_us, std::int64_t until_us) {
+void imu_until(fusion::skater_pipeline& p, std::int64_t& t_us, std::int64_t until_us) {
   for (; t_us <= until_us; t_us += 10'000) p.add_imu(t_us, {0, 0, 9.80665}, {0, 0, 0});
 }
 }  // namespace
@@ -23,17 +23,17 @@ TEST_CASE("Pipeline: a late passing is applied at its own time (rewind and repla
   // after 1.2 s of further IMU samples (the delays real decoders have)
   for (std::int64_t late_us : {50'000, 1'200'000}) {
     INFO("late by " << late_us << " us");
-    core::skater_pipeline on_time(t, std::nullopt), late(t, std::nullopt);
+    fusion::skater_pipeline on_time(t, std::nullopt), late(t, std::nullopt);
     std::int64_t t1 = 0, t2 = 0;
     imu_until(on_time, t1, 1'000'000);
     imu_until(late, t2, 1'000'000);
-    CHECK(on_time.add_passing(1'000'000, 0.79, 0.35) == core::skater_pipeline::passing_result::initialised);
-    CHECK(late.add_passing(1'000'000, 0.79, 0.35) == core::skater_pipeline::passing_result::initialised);
+    CHECK(on_time.add_passing(1'000'000, 0.79, 0.35) == fusion::skater_pipeline::passing_result::initialised);
+    CHECK(late.add_passing(1'000'000, 0.79, 0.35) == fusion::skater_pipeline::passing_result::initialised);
     imu_until(on_time, t1, 5'600'000);
-    CHECK(on_time.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+    CHECK(on_time.add_passing(5'600'000, 56.0, 0.35) == fusion::skater_pipeline::passing_result::accepted);
     imu_until(on_time, t1, 5'600'000 + late_us);
     imu_until(late, t2, 5'600'000 + late_us);
-    CHECK(late.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+    CHECK(late.add_passing(5'600'000, 56.0, 0.35) == fusion::skater_pipeline::passing_result::accepted);
     // THEN both describe the same skater afterwards
     const auto a = on_time.state_at(7'000'000), b = late.state_at(7'000'000);
     CHECK_THAT(b.station_m, WithinAbs(a.station_m, 1e-6));
@@ -45,13 +45,13 @@ TEST_CASE("Pipeline: a late passing is applied at its own time (rewind and repla
 
 TEST_CASE("Pipeline: a passing older than the history is refused, not fused", "[fusion][pipeline]") {
   const fusion::track t(rink);
-  core::skater_pipeline p(t, std::nullopt);
+  fusion::skater_pipeline p(t, std::nullopt);
   std::int64_t tu = 0;
   imu_until(p, tu, 1'000'000);
   p.add_passing(1'000'000, 0.79, 0.35);
   imu_until(p, tu, 12'000'000);
   const auto before = p.state_at(12'000'000);
-  CHECK(p.add_passing(2'000'000, 20.0, 0.35) == core::skater_pipeline::passing_result::too_old);
+  CHECK(p.add_passing(2'000'000, 20.0, 0.35) == fusion::skater_pipeline::passing_result::too_old);
   const auto after = p.state_at(12'000'000);
   CHECK(after.station_m == before.station_m);
   CHECK(after.sigma_pos_m == before.sigma_pos_m);
@@ -62,7 +62,7 @@ TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time o
   // GIVEN a skater at 12 m/s seen at three loops, at 1 s, 5.6 s and 9 s
   // WHEN one pipeline gets them in order, and another gets the one at 5.6 s only after the
   // one at 9 s (a decoder whose link was slow)
-  core::skater_pipeline in_order(t, std::nullopt), shuffled(t, std::nullopt);
+  fusion::skater_pipeline in_order(t, std::nullopt), shuffled(t, std::nullopt);
   std::int64_t t1 = 0, t2 = 0;
   imu_until(in_order, t1, 1'000'000);
   imu_until(shuffled, t2, 1'000'000);
@@ -70,11 +70,11 @@ TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time o
   shuffled.add_passing(1'000'000, 0.79, 0.35);
   imu_until(in_order, t1, 9'500'000);
   imu_until(shuffled, t2, 9'500'000);
-  CHECK(in_order.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
-  CHECK(in_order.add_passing(9'000'000, 96.79, 0.35) == core::skater_pipeline::passing_result::accepted);
-  CHECK(shuffled.add_passing(9'000'000, 96.79, 0.35) == core::skater_pipeline::passing_result::accepted);
+  CHECK(in_order.add_passing(5'600'000, 56.0, 0.35) == fusion::skater_pipeline::passing_result::accepted);
+  CHECK(in_order.add_passing(9'000'000, 96.79, 0.35) == fusion::skater_pipeline::passing_result::accepted);
+  CHECK(shuffled.add_passing(9'000'000, 96.79, 0.35) == fusion::skater_pipeline::passing_result::accepted);
   const auto before_late = shuffled.state_at(10'000'000);
-  CHECK(shuffled.add_passing(5'600'000, 56.0, 0.35) == core::skater_pipeline::passing_result::accepted);
+  CHECK(shuffled.add_passing(5'600'000, 56.0, 0.35) == fusion::skater_pipeline::passing_result::accepted);
   // THEN both describe the same skater, and the late passing changed the shuffled one's
   // state (it was applied before the 9 s one, whose correction was then replayed)
   const auto a = in_order.state_at(10'000'000), b = shuffled.state_at(10'000'000);
@@ -92,7 +92,7 @@ TEST_CASE("Pipeline: the stroke rate is found in time, from a 100 Hz or a 30 Hz 
   // each push, across it 1 m/s² with every second push (the zig-zag), gravity on the phone's z
   for (const int rate_hz : {100, 30}) {
     INFO(rate_hz << " Hz");
-    core::skater_pipeline p(t, std::nullopt);
+    fusion::skater_pipeline p(t, std::nullopt);
     const double stroke_hz = 1.5;
     const std::int64_t step_us = 1'000'000 / rate_hz;
     // WHEN 6 s of samples arrive at the phone's rate

@@ -11,6 +11,7 @@
 
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
+#include "clients/sim/hub_driver.hpp"
 #include "protocol/messages.hpp"
 #include "server/fusion/track.hpp"
 
@@ -53,28 +54,16 @@ struct phone_estimates final : core::outputs {
     if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
       fused.push_back(std::move(e));
   }
-  std::vector<std::string> asked;  ///< decoders sent a request (GET_TIME at connect)
-  void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
+  sim::hub_driver::requests sent;  ///< what the hub sent the decoders
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
 };
-/// Feeds the simulated arena to the hub in simulated time, 10 ms a step, for `seconds` from
-/// its start: each phone its own UDP source, each decoder connected. Decoders that asked (the
-/// test's outputs collect `asked`) get the arena's GET_TIME reply.
+/// Feeds the simulated arena to the hub in simulated time for `seconds` from its start, its
+/// decoders answering what the hub sends them (`sent`, filled by the test's outputs), or
+/// answering nothing without it.
 void drive(core::hub& h, sim::arena& arena, const config::config& cfg, std::int64_t start_us, double seconds,
-           std::vector<sim::truth_sample>& truth, std::vector<std::string>* asked = nullptr) {
-  for (const auto& d : cfg.decoders) h.on_tcp_open(start_us, "decoder:" + d.id);
-  std::vector<sim::event> events;
-  for (std::int64_t t = start_us; t <= start_us + static_cast<std::int64_t>(seconds * 1e6); t += 10'000) {
-    events.clear();
-    arena.run_until(t, events, &truth);
-    for (const auto& e : events)
-      if (e.type == sim::event::kind::udp) h.on_udp(e.deliver_us, "udp:127.0.0.1:" + std::to_string(40000 + e.index), e.bytes);
-      else h.on_tcp_data(e.deliver_us, "decoder:" + cfg.decoders[e.index].id, e.bytes);
-    if (asked)
-      for (const auto& source : std::exchange(*asked, {}))  // any request: answer the time
-        for (std::size_t di = 0; di < cfg.decoders.size(); ++di)
-          if (source == "decoder:" + cfg.decoders[di].id) h.on_tcp_data(t, source, arena.get_time_reply(di, t));
-    h.advance_to(t);
-  }
+           std::vector<sim::truth_sample>& truth, sim::hub_driver::requests* sent) {
+  sim::hub_driver driver(h, arena, cfg, start_us, sent);
+  driver.run_until(start_us + static_cast<std::int64_t>(seconds * 1e6), &truth);
 }
 }  // namespace
 
@@ -117,16 +106,16 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
   sim::arena arena(cfg, sc, start_us);
   struct split_capture final : core::outputs {
     std::vector<nlohmann::json> fused_splits;
-    std::vector<std::string> asked;  ///< decoders sent a request (GET_TIME at connect)
+    sim::hub_driver::requests sent;  ///< what the hub sent the decoders
     void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
       auto j = nlohmann::json::parse(*json);
       if (kind == core::message_kind::split && j["source"] == "fused") fused_splits.push_back(j);
     }
-    void send_to(const std::string& source, std::vector<std::uint8_t>) override { asked.push_back(source); }
+    void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
   } out;
   core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
-  drive(h, arena, cfg, start_us, 100, truth, &out.asked);
+  drive(h, arena, cfg, start_us, 100, truth, &out.sent);
   // WHEN each split's crossing time is compared with the truth's crossing of that mark
   const fusion::track track(cfg.rink);
   const auto truth_crossing_s = [&](double mark_m, double near_s) {
@@ -169,7 +158,7 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
   phone_estimates out;
   core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
-  drive(h, arena, cfg, start_us, 60, truth);
+  drive(h, arena, cfg, start_us, 60, truth, nullptr);  // clocks from the arrival
   // WHEN the first estimate from each phone's EKF is compared with the truth at its time
   // THEN its speed is within 2.5 % and it is within 1.5 m of the skater (the device-frame
   // means gave the speed and the radius 6–7 % low: 1.8 m and 2.6 m off)
@@ -213,6 +202,13 @@ struct sim_run {
     }
     return {n ? std::sqrt(sum_sq / static_cast<double>(n)) : NAN, n};
   }
+  std::string metrics;  ///< the hub's /metrics at the end
+  /// A sample's value in `metrics` ("name{labels}" exactly), or none.
+  std::optional<double> metric(const std::string& name_and_labels) const {
+    const auto at = metrics.find("\n" + name_and_labels + " ");
+    if (at == std::string::npos) return std::nullopt;
+    return std::stod(metrics.substr(at + name_and_labels.size() + 2));
+  }
   /// The distance a skater is shown from her first fused estimate to her last against the path
   /// she skated between them: (shown m, skated m), or nothing without two estimates.
   std::optional<std::pair<double, double>> shown_and_skated_m(const std::string& skater) const {
@@ -234,7 +230,8 @@ sim_run simulate(const config::config& cfg, const sim::scenario& sc, std::option
   run.start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(sc.seed) * 1'000'000'000LL;
   sim::arena arena(cfg, sc, run.start_us);
   core::hub h(cfg, run.out, nullptr, true);
-  drive(h, arena, cfg, run.start_us, seconds.value_or(sc.duration_s), run.truth, &run.out.asked);
+  drive(h, arena, cfg, run.start_us, seconds.value_or(sc.duration_s), run.truth, &run.out.sent);
+  run.metrics = h.metrics_text();
   std::size_t ti = 0;
   for (const auto& e : run.out.fused) {
     while (ti + 1 < run.truth.size() && static_cast<double>(run.truth[ti + 1].t_us) / 1e6 <= e.t) ++ti;
@@ -279,6 +276,36 @@ TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops
     prev_t = e.t;
   }
   CHECK(longest_s < 3.0);
+  // AND /metrics says the guard restarted it
+  CHECK(run.metric("rinknav_ekf_restarts_total{skater=\"s3\"}").value_or(0) >= 1);
+}
+
+TEST_CASE("Hub: /metrics counts each skater's gate results and curve landmarks", "[server][hub][metrics]") {
+  spdlog::set_level(spdlog::level::warn);
+  // GIVEN two skaters whose phones join them under way, for 150 s (about four laps with phones)
+  const auto run = simulate(sormarka(), joining_phones(5, 150));
+  for (const std::string who : {"s1", "s2"}) {
+    INFO("skater " << who);
+    const auto gate = [&](const char* kind, const char* result) {
+      return run.metric("rinknav_ekf_gate_total{skater=\"" + who + "\",measurement=\"" + kind + "\",result=\"" + result + "\"}");
+    };
+    // THEN every kind is exported, accepted and rejected
+    for (const char* kind : fusion::measurement_names) {
+      CHECK(gate(kind, "accepted").has_value());
+      CHECK(gate(kind, "rejected").has_value());
+    }
+    // AND loops, curve windows and landmarks were fused (five loops a lap, four boundaries)
+    CHECK(gate("passing", "accepted").value_or(0) >= 10);
+    CHECK(gate("curve_rate", "accepted").value_or(0) >= 50);
+    CHECK(gate("straight_force", "accepted").value_or(0) >= 50);
+    CHECK(gate("landmark", "accepted").value_or(0) + gate("landmark", "rejected").value_or(0) >= 8);
+    CHECK(run.metric("rinknav_curve_landmarks_total{skater=\"" + who + "\"}").value_or(0) >= 8);
+    // AND nearly every passing passed the gate (a skater the filter follows)
+    CHECK(gate("passing", "rejected").value_or(99) <= gate("passing", "accepted").value_or(0) / 5);
+    CHECK(run.metric("rinknav_ekf_restarts_total{skater=\"" + who + "\"}").has_value());
+  }
+  // AND a skater without a phone has none of them
+  CHECK_FALSE(run.metric("rinknav_curve_landmarks_total{skater=\"s4\"}").has_value());
 }
 
 TEST_CASE("Hub: a phone on a box the config calls a box keeps within a metre of it", "[server][hub][box]") {

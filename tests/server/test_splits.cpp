@@ -13,8 +13,8 @@ const std::vector<config::loop_config> loops{{"finish", 0.79, "d1"}, {"curve", 1
 constexpr std::int64_t t0_us = 1'765'000'000'000'000;
 constexpr std::uint64_t rtc0_us = 1'000'000'000;  ///< the decoders' clock at t0 (unrelated to UTC)
 
-core::skater_state fused_at(std::int64_t t_us, double station_m) {
-  core::skater_state st;
+fusion::skater_state fused_at(std::int64_t t_us, double station_m) {
+  fusion::skater_state st;
   st.t_us = t_us;
   st.station_m = station_m;
   st.imu = true;
@@ -104,7 +104,7 @@ TEST_CASE("Splits: fused 100 m marks, crossing times interpolated, each mark onc
   CHECK(later[0].from_loop == "0 m");
   CHECK(later[0].loop == "100 m");
   // AND a state from the loops alone ends the run: the first mark after it starts a new one
-  core::skater_state loops_only = fused_at(t0_us + 60'000'000, 500.0);
+  fusion::skater_state loops_only = fused_at(t0_us + 60'000'000, 500.0);
   loops_only.imu = false;
   CHECK(sp.on_state(loops_only).empty());
   std::vector<protocol::msg::split> resumed;

@@ -1,0 +1,260 @@
+// The hub's decoder side: P3 and AMMC links, their clocks (GET_TIME), RESEND of missed
+// passings, and each passing to its skater's pipeline, laps and splits.
+#include "server/core/hub.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+
+#include "protocol/ammc.hpp"
+#include "protocol/messages.hpp"
+#include "protocol/units.hpp"
+
+namespace rinknav::core {
+
+namespace p3 = protocol::p3;
+using protocol::errc;
+using protocol::errc_name;
+
+namespace {
+constexpr std::int64_t get_time_every_us = 10'000'000;
+constexpr std::size_t max_ammc_line = 64 * 1024;
+constexpr std::size_t recent_passings_kept = 4096;
+}  // namespace
+
+hub::decoder* hub::decoder_by_p3_id(std::uint32_t id) {
+  for (auto& d : decoders_)
+    if (d.cfg->decoder_id == id) return &d;
+  return nullptr;
+}
+
+// ---- decoders -------------------------------------------------------------------------------
+
+void hub::on_tcp_open(std::int64_t now_us, const std::string& source) {
+  advance_to(now_us);
+  record(now_us, "open", source, {});
+  auto& ts = tcp_[source];
+  ts = tcp_source{};
+  if (source.rfind("decoder:", 0) == 0) {
+    for (auto& d : decoders_)
+      if (source == "decoder:" + d.cfg->id) ts.dialed = &d;
+    if (ts.dialed) {
+      ts.dialed->connected = true;
+      ts.dialed->link = source;
+      ts.kind = tcp_source::mode::p3;
+    }
+    spdlog::info("decoder {} connected", source.substr(8));
+  } else {
+    ts.is_bridge = true;
+    spdlog::info("bridge connected from {}", source.substr(7));
+  }
+  if (live_ && ts.kind == tcp_source::mode::p3) send_get_time(now_us, source, ts);
+}
+
+void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
+  advance_to(now_us);
+  record(now_us, "close", source, {});
+  auto it = tcp_.find(source);
+  if (it == tcp_.end()) return;
+  if (it->second.splitter.in_record()) count_rejected(it->second.is_bridge ? "bridge" : "decoder", errc_name(errc::truncated));
+  if (it->second.dialed) {
+    it->second.dialed->connected = false;
+    spdlog::warn("decoder {} lost", it->second.dialed->cfg->id);
+  } else {
+    for (auto& d : decoders_)
+      if (d.link == source) d.connected = false;
+    spdlog::warn("bridge {} lost", source.substr(7));
+  }
+  tcp_.erase(it);
+}
+
+void hub::send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts) {
+  auto bytes = p3::encode_get_time_request();
+  record(now_us, "tx", source, bytes);
+  ts.get_time_sent_us = now_us;
+  ts.next_get_time_us = now_us + get_time_every_us;
+  out_.send_to(source, std::move(bytes));
+}
+
+void hub::on_tcp_data(std::int64_t now_us, const std::string& source, std::span<const std::uint8_t> bytes) {
+  advance_to(now_us);
+  record(now_us, "data", source, bytes);
+  auto it = tcp_.find(source);
+  if (it == tcp_.end()) it = tcp_.emplace(source, tcp_source{}).first;  // replay of a file cut at start
+  tcp_source& ts = it->second;
+  const std::string port = ts.is_bridge ? "bridge" : "decoder";
+  if (ts.kind == tcp_source::mode::unknown && !bytes.empty()) {
+    // A bridge relays raw P3 (first byte 0x8E) or AMMC JSON lines.
+    const auto first = bytes[0];
+    ts.kind = first == p3::start_of_record ? tcp_source::mode::p3 : tcp_source::mode::ammc;
+    spdlog::info("{}: {} stream", source, ts.kind == tcp_source::mode::p3 ? "raw P3" : "AMMC JSON");
+    if (live_ && ts.kind == tcp_source::mode::p3) send_get_time(now_us, source, ts);
+  }
+  if (ts.kind == tcp_source::mode::ammc) {
+    for (auto b : bytes) {
+      if (b == '\n') {
+        handle_ammc_line(now_us, source, ts.line);
+        ts.line.clear();
+      } else if (ts.line.size() < max_ammc_line) {
+        ts.line.push_back(static_cast<char>(b));
+      } else {
+        count_rejected(port, errc_name(errc::too_long));
+        ts.line.clear();
+      }
+    }
+    return;
+  }
+  while (!bytes.empty()) {
+    errc st;
+    bytes = bytes.subspan(ts.splitter.put(bytes, st));
+    if (st == errc::need_more) break;
+    if (st != errc::ok) {
+      count_rejected(port, errc_name(st));
+      spdlog::debug("{}: rejected P3 fragment: {}", source, errc_name(st));
+      continue;
+    }
+    p3::record rec;
+    const errc e = p3::decode(ts.splitter.record(), rec);
+    if (e != errc::ok) {
+      count_rejected(port, errc_name(e));
+      spdlog::debug("{}: rejected P3 record: {}", source, errc_name(e));
+      continue;
+    }
+    handle_p3(now_us, source, ts, rec);
+  }
+}
+
+void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& ts, const p3::record& r) {
+  decoder* d = ts.dialed;
+  if (!d && r.decoder_id) d = decoder_by_p3_id(*r.decoder_id);
+  if (std::holds_alternative<p3::unlock>(r.body) || std::holds_alternative<p3::other>(r.body)) return;
+  if (!d) {
+    count_rejected(ts.is_bridge ? "bridge" : "decoder", "unknown_decoder");
+    return;
+  }
+  if (ts.is_bridge && !d->connected) {
+    d->connected = true;
+    spdlog::info("decoder {} seen through bridge {}", d->cfg->id, source.substr(7));
+  }
+  if (ts.is_bridge) d->link = source;
+  if (auto* gt = std::get_if<p3::get_time>(&r.body)) {
+    // One reply per decoder per request (a bridge carries several decoders' replies to one
+    // request); a late or repeated one would skew the midpoint.
+    if (gt->rtc_time_us && ts.get_time_sent_us && d->answered_request_us != ts.get_time_sent_us &&
+        now_us - *ts.get_time_sent_us < 5'000'000) {
+      d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us);
+      d->answered_request_us = ts.get_time_sent_us;
+    }
+    return;
+  }
+  if (std::holds_alternative<p3::status>(r.body)) {
+    d->last_status_us = now_us;
+    return;
+  }
+  if (auto* p = std::get_if<p3::passing>(&r.body)) {
+    if (!p->transponder || !p->rtc_time_us) {
+      count_rejected(ts.is_bridge ? "bridge" : "decoder", errc_name(errc::missing_field));
+      return;
+    }
+    handle_passing(now_us, *d, p->passing_number, *p->transponder, *p->rtc_time_us, source);
+  }
+}
+
+void hub::handle_ammc_line(std::int64_t now_us, const std::string& source, std::string_view line) {
+  if (line.find_first_not_of(" \t\r") == std::string_view::npos) return;
+  std::vector<protocol::ammc::message> msgs;
+  const errc e = protocol::ammc::parse(line, msgs);
+  if (e != errc::ok) count_rejected("bridge", errc_name(e));
+  for (const auto& m : msgs) {
+    if (m.kind != protocol::ammc::message_kind::passing || !m.transponder || !m.rtc_time_us) continue;
+    decoder* d = m.decoder_id_value ? decoder_by_p3_id(*m.decoder_id_value) : nullptr;
+    if (!d) {
+      count_rejected("bridge", "unknown_decoder");
+      continue;
+    }
+    if (!d->connected) spdlog::info("decoder {} seen through AMMC bridge {}", d->cfg->id, source.substr(7));
+    d->connected = true;
+    d->link = source;
+    handle_passing(now_us, *d, m.passing_number, *m.transponder, static_cast<std::uint64_t>(*m.rtc_time_us), source);
+  }
+}
+
+bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link) {
+  // Once per passing: RESEND and reconnects deliver some again.
+  if (d.recent_set.count(number)) {
+    ++passing_outcomes_["duplicate"];
+    return false;
+  }
+  d.recent_set.insert(number);
+  d.recent_numbers.push_back(number);
+  if (d.recent_numbers.size() > recent_passings_kept) {
+    d.recent_set.erase(d.recent_numbers.front());
+    d.recent_numbers.pop_front();
+  }
+  // Passing numbers are decoder-global and consecutive: a gap is passings we missed.
+  if (d.last_passing_number && number > *d.last_passing_number + 1 && number - *d.last_passing_number < 10000 && live_) {
+    const std::uint32_t from = *d.last_passing_number + 1, until = number - 1;
+    spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
+    auto bytes = p3::encode_resend(from, until);
+    record(now_us, "tx", link, bytes);
+    out_.send_to(link, std::move(bytes));
+  }
+  if (!d.last_passing_number || number > *d.last_passing_number) d.last_passing_number = number;
+  return true;
+}
+
+void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number, std::uint32_t transponder,
+                         std::uint64_t rtc_us, const std::string& link) {
+  if (number && !first_delivery(now_us, d, *number, link)) return;
+  ++passings_[d.cfg->id];
+  if (d.clock.current_source() == fusion::decoder_clock::source::none ||
+      d.clock.current_source() == fusion::decoder_clock::source::arrival)
+    d.clock.observe_arrival(now_us, rtc_us);
+  const auto utc_us = d.clock.to_utc_us(rtc_us).value_or(now_us);
+  const std::string loop_name = d.loop ? cfg_.loops[*d.loop].name : std::string();
+
+  auto sit = skater_by_transponder_.find(transponder);
+  protocol::msg::passing pm{std::nullopt, transponder, loop_name, d.cfg->id, seconds(utc_us), rtc_us, number};
+  if (sit != skater_by_transponder_.end()) pm.skater = skaters_[sit->second].cfg->id;
+  scratch_.clear();
+  protocol::msg::write(scratch_, pm);
+  out_.publish(message_kind::passing, "", std::make_shared<const std::string>(scratch_));
+  if (sit == skater_by_transponder_.end() || !d.loop) return;
+
+  fuse_passing(now_us, skaters_[sit->second], d, rtc_us, utc_us);
+}
+
+void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::uint64_t rtc_us, std::int64_t utc_us) {
+  const std::size_t loop = *d.loop;
+  const std::string& loop_name = cfg_.loops[loop].name;
+  sk.arrival_clock_only = d.clock.current_source() == fusion::decoder_clock::source::arrival;
+  // Position: the loop is a line across the track; alignment uncertainty adds along-track error.
+  const double speed_guess = sk.pipeline->has_state() ? sk.pipeline->state_at(now_us).speed_mps : 10.0;
+  const double sigma_m = std::hypot(0.35, d.clock.sigma_s() * speed_guess);
+  const auto result = sk.pipeline->add_passing(utc_us, cfg_.loops[loop].s_m, sigma_m);
+  switch (result) {
+    case fusion::skater_pipeline::passing_result::accepted: ++passing_outcomes_["accepted"]; break;
+    case fusion::skater_pipeline::passing_result::initialised: ++passing_outcomes_["initialised"]; break;
+    case fusion::skater_pipeline::passing_result::gated:
+      ++passing_outcomes_["gated"];
+      spdlog::warn("skater {}: passing at {} rejected by the gate (far from the estimate)", sk.cfg->id, loop_name);
+      break;
+    case fusion::skater_pipeline::passing_result::too_old:
+      ++passing_outcomes_["too_old"];
+      spdlog::warn("skater {}: passing at {} older than the {} s history, not fused", sk.cfg->id, loop_name,
+                   seconds(sk.pipeline->loops_history_us()));
+      break;
+  }
+  if (result == fusion::skater_pipeline::passing_result::initialised) sk.origin_distance_m = cfg_.loops[loop].s_m;
+
+  // Laps (decoder-time differences) and the split from her previous loop.
+  const auto done = sk.splits.on_passing(loop, rtc_us, utc_us);
+  if (done.lap) {
+    scratch_.clear();
+    protocol::msg::write(scratch_, *done.lap);
+    out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
+  }
+  if (done.split) publish_split(*done.split);
+}
+
+}  // namespace rinknav::core

@@ -1,0 +1,176 @@
+// The hub's outputs: estimates, splits and status to the subscribers, the hello, /metrics.
+#include "server/core/hub.hpp"
+
+#include <cmath>
+
+#include "protocol/messages.hpp"
+#include "protocol/units.hpp"
+
+namespace rinknav::core {
+
+namespace p3 = protocol::p3;
+using protocol::errc;
+using protocol::errc_name;
+
+namespace {
+constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete"};
+
+/// A Prometheus label value, escaped.
+std::string label(std::string_view v) {
+  std::string s;
+  for (char c : v) {
+    if (c == '"' || c == '\\') s.push_back('\\');
+    if (c == '\n') {
+      s += "\\n";
+      continue;
+    }
+    s.push_back(c);
+  }
+  return s;
+}
+
+void metric_line(std::string& o, const std::string& name_and_labels, double v) {
+  o += name_and_labels;
+  o.push_back(' ');
+  protocol::msg::append_json_number(o, v);
+  o.push_back('\n');
+}
+}  // namespace
+
+// ---- outputs --------------------------------------------------------------------------------
+
+void hub::publish_estimate(skater& sk, std::int64_t t_us) {
+  const auto st = sk.pipeline->state_at(t_us);
+  const auto pt = track_.at(st.station_m, st.lateral_m);
+  protocol::msg::estimate e;
+  e.skater = sk.cfg->id;
+  e.t = seconds(st.t_us);
+  e.x = pt.x_m;
+  e.y = pt.y_m;
+  e.s = track_.wrap(st.station_m);
+  e.lap = sk.splits.laps();
+  e.distance_m = std::max(0.0, st.path_m - sk.origin_distance_m);
+  e.speed = st.speed_mps;
+  e.heading = pt.heading_rad;
+  e.vx = st.speed_mps * std::cos(pt.heading_rad);
+  e.vy = st.speed_mps * std::sin(pt.heading_rad);
+  e.sigma_pos = st.sigma_pos_m;
+  e.sigma_speed = st.sigma_speed_mps;
+  const bool recent_loop = sk.pipeline->last_passing_us() && st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
+  e.src = st.imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
+  if (st.imu) e.stroke_rate_hz = sk.pipeline->stroke_rate_hz();
+  if (sk.arrival_clock_only) e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
+  scratch_.clear();
+  protocol::msg::write(scratch_, e);
+  out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
+  for (const auto& split : sk.splits.on_state(st)) publish_split(split);
+}
+
+void hub::publish_split(const protocol::msg::split& m) {
+  scratch_.clear();
+  protocol::msg::write(scratch_, m);
+  out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
+}
+
+void hub::publish_status(std::int64_t now_us) {
+  protocol::msg::status st;
+  st.t = seconds(now_us);
+  for (const auto& d : decoders_) {
+    protocol::msg::decoder_status ds;
+    ds.id = d.cfg->id;
+    ds.connected = d.connected;
+    ds.clock_offset_s = d.clock.offset_s();
+    if (d.last_status_us) ds.last_status = seconds(*d.last_status_us);
+    switch (d.clock.current_source()) {
+      case fusion::decoder_clock::source::get_time: ds.clock_source = "get_time"; break;
+      case fusion::decoder_clock::source::config: ds.clock_source = "config"; break;
+      case fusion::decoder_clock::source::arrival: ds.clock_source = "arrival"; break;
+      case fusion::decoder_clock::source::none: ds.clock_source = "none"; break;
+    }
+    st.decoders.push_back(std::move(ds));
+  }
+  for (const auto& sk : skaters_) {
+    if (!sk.cfg->imu_device || sk.last_seen_us == 0) continue;
+    const bool silent = now_us - sk.last_seen_us > 2'000'000;
+    st.devices.push_back({*sk.cfg->imu_device, sk.cfg->id, silent ? 0.0 : sk.rate_hz, seconds(sk.last_seen_us),
+                          sk.clock ? sk.clock->offset_s() : std::nullopt});
+  }
+  for (const auto& [name, u] : unknown_devices_) st.unknown_devices.push_back({name, seconds(u.last_seen_us), u.datagrams});
+  scratch_.clear();
+  protocol::msg::write(scratch_, st);
+  out_.publish(message_kind::status, "", std::make_shared<const std::string>(scratch_));
+}
+
+std::string hub::hello_json() const {
+  protocol::msg::hello h;
+  h.server = std::string("rinknavd ") + RINKNAV_VERSION;
+  h.rink = {cfg_.rink.name, cfg_.rink.straight_m, cfg_.rink.inner_radius_m, cfg_.rink.lane_width_m, track_.lap_m()};
+  for (const auto& l : cfg_.loops) h.loops.push_back({l.name, l.s_m});
+  for (const auto& s : cfg_.skaters) h.skaters.push_back({s.id, s.name});
+  std::string out;
+  protocol::msg::write(out, h);
+  return out;
+}
+
+std::string hub::metrics_text() const {
+  std::string o;
+  const auto line = [&o](const std::string& name_and_labels, double v) { metric_line(o, name_and_labels, v); };
+  o += "# HELP rinknav_imu_samples_total IMU samples accepted into a pipeline.\n# TYPE rinknav_imu_samples_total counter\n";
+  for (const auto& sk : skaters_)
+    if (sk.cfg->imu_device) line("rinknav_imu_samples_total{device=\"" + label(*sk.cfg->imu_device) + "\"}", static_cast<double>(sk.imu_samples));
+  o += "# HELP rinknav_imu_samples_dropped_total IMU samples not fused, by reason.\n# TYPE rinknav_imu_samples_dropped_total counter\n";
+  static_assert(std::size(drop_reason_names) == drop_reason_count, "one name per drop_reason");
+  for (std::size_t r = 0; r < drop_reason_count; ++r)
+    line(std::string("rinknav_imu_samples_dropped_total{reason=\"") + drop_reason_names[r] + "\"}", static_cast<double>(imu_dropped_[r]));
+  o += "# HELP rinknav_passings_total Passings received, by decoder.\n# TYPE rinknav_passings_total counter\n";
+  for (const auto& d : decoders_) {
+    auto it = passings_.find(d.cfg->id);
+    line("rinknav_passings_total{decoder=\"" + label(d.cfg->id) + "\"}", it == passings_.end() ? 0.0 : static_cast<double>(it->second));
+  }
+  o += "# HELP rinknav_passing_outcomes_total What the filter did with passings.\n# TYPE rinknav_passing_outcomes_total counter\n";
+  for (const auto& [r, n] : passing_outcomes_) line("rinknav_passing_outcomes_total{outcome=\"" + label(r) + "\"}", static_cast<double>(n));
+  o += "# HELP rinknav_rejected_total Malformed input, counted and skipped.\n# TYPE rinknav_rejected_total counter\n";
+  for (const auto& [k, n] : rejected_) line("rinknav_rejected_total{port=\"" + label(k.first) + "\",reason=\"" + label(k.second) + "\"}", static_cast<double>(n));
+  o += "# HELP rinknav_decoder_connected 1 while the decoder's link is up.\n# TYPE rinknav_decoder_connected gauge\n";
+  for (const auto& d : decoders_) line("rinknav_decoder_connected{decoder=\"" + label(d.cfg->id) + "\"}", d.connected ? 1 : 0);
+  o += "# HELP rinknav_decoder_clock_offset_seconds Decoder RTC minus UTC.\n# TYPE rinknav_decoder_clock_offset_seconds gauge\n";
+  for (const auto& d : decoders_)
+    if (auto off = d.clock.offset_s()) line("rinknav_decoder_clock_offset_seconds{decoder=\"" + label(d.cfg->id) + "\"}", *off);
+  o += "# HELP rinknav_unknown_devices IMU devices seen that no skater has.\n# TYPE rinknav_unknown_devices gauge\n";
+  line("rinknav_unknown_devices", static_cast<double>(unknown_devices_.size()));
+  o += "# HELP rinknav_websocket_clients Connected dashboard clients.\n# TYPE rinknav_websocket_clients gauge\n";
+  line("rinknav_websocket_clients", static_cast<double>(ws_clients_));
+  o += "# HELP rinknav_queue_drops_total Estimates dropped or replaced in slow clients' queues.\n# TYPE rinknav_queue_drops_total counter\n";
+  line("rinknav_queue_drops_total", static_cast<double>(queue_drops_));
+  o += "# HELP rinknav_filter_step_seconds Time spent in the per-skater filter per IMU sample.\n# TYPE rinknav_filter_step_seconds summary\n";
+  line("rinknav_filter_step_seconds_sum", filter_step_seconds_sum_);
+  line("rinknav_filter_step_seconds_count", static_cast<double>(filter_steps_));
+  append_skater_metrics(o);
+  return o;
+}
+
+void hub::append_skater_metrics(std::string& o) const {
+  o += "# HELP rinknav_ekf_restarts_total Times a skater's EKF disagreed with the loops and restarted from them.\n"
+       "# TYPE rinknav_ekf_restarts_total counter\n";
+  for (const auto& sk : skaters_)
+    if (sk.cfg->imu_device)
+      metric_line(o, "rinknav_ekf_restarts_total{skater=\"" + label(sk.cfg->id) + "\"}", static_cast<double>(sk.pipeline->metrics().ekf_restarts));
+  o += "# HELP rinknav_curve_landmarks_total Curve starts and ends found in a skater's yaw rate and fused as lines.\n"
+       "# TYPE rinknav_curve_landmarks_total counter\n";
+  for (const auto& sk : skaters_)
+    if (sk.cfg->imu_device)
+      metric_line(o, "rinknav_curve_landmarks_total{skater=\"" + label(sk.cfg->id) + "\"}", static_cast<double>(sk.pipeline->metrics().curve_landmarks));
+  o += "# HELP rinknav_ekf_gate_total A skater's EKF measurements by kind, passed or refused by their innovation gate.\n"
+       "# TYPE rinknav_ekf_gate_total counter\n";
+  for (const auto& sk : skaters_) {
+    if (!sk.cfg->imu_device) continue;
+    const auto gates = sk.pipeline->metrics().gates;
+    for (std::size_t k = 0; k < fusion::measurement_names.size(); ++k)
+      for (const bool passed : {true, false})
+        metric_line(o, "rinknav_ekf_gate_total{skater=\"" + label(sk.cfg->id) + "\",measurement=\"" + fusion::measurement_names[k] +
+                 "\",result=\"" + (passed ? "accepted" : "rejected") + "\"}",
+             static_cast<double>((passed ? gates.accepted : gates.rejected)[k]));
+  }
+}
+
+}  // namespace rinknav::core

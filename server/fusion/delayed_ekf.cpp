@@ -1,0 +1,117 @@
+#include "server/fusion/delayed_ekf.hpp"
+
+#include <algorithm>
+
+#include "server/fusion/stroke_cycle.hpp"
+
+namespace rinknav::fusion {
+
+delayed_ekf::delayed_ekf(const track& t, const params& p, bool box) : params_(p), box_(box), ekf_(t, p.ekf) {}
+
+void delayed_ekf::start(const skater_ekf::start& st, std::uint64_t seq, imu_history& h,
+                        const std::deque<passing_input>& loops_passings, double cycle_s) {
+  ekf_.init(st);
+  // A box's level is its first attitude's (levelled at rest, or from a curve's mean force);
+  // restarts keep it.
+  if (box_ && !level_up_dev_) level_up_dev_ = st.q_world_phone.conjugate() * Eigen::Vector3d::UnitZ();
+  path_offset_m_ = st.s_m;
+  gated_in_row_ = 0;
+  h.at(seq).after_init = true;
+  h.at(seq).station_m = st.s_m;
+  snapshots_.push_back({seq, ekf_, 0});
+  // Started at an earlier sample: the ones since, and the passings among them, are replayed.
+  if (seq + 1 < h.end_seq()) {
+    for (const auto& p : loops_passings)
+      if (p.t_us > st.t_us) insert_passing({p.t_us, p.s_m, p.sigma_m});
+    replay_after(h, seq, cycle_s);
+  }
+}
+
+void delayed_ekf::restart(const skater_ekf::start& st, double station_error_m, std::uint64_t newest_seq) {
+  path_offset_m_ += ekf_.path_m() - station_error_m;
+  ekf_.init(st);
+  ++restarts_;
+  snapshots_.push_back({newest_seq, ekf_, 0});
+}
+
+void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us, double cycle_s) {
+  imu_entry& e = h.at(seq);
+  ekf_.predict(e.t_us, e.f, e.w);
+  for (auto& p : passings_)
+    if (p.t_us > prev_t_us && p.t_us <= e.t_us) fuse(p);
+  e.view = ekf_.view(e.f, e.w);
+  e.station_m = ekf_.station_m();
+  e.after_init = true;
+  if (seq % fix_every != 0) return;
+  if (e.still_fix) {
+    still_fix(h, seq);
+  } else if (const auto m = stroke_cycle_means(h, seq, cycle_s, params_.stroke)) {
+    ekf_.fuse_stroke_means(*m);
+  }
+  // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
+  // walk about the lateral axis, which tilts gravity into the along-track acceleration.
+  if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, params_.start.box_level_sigma_rad);
+  snapshots_.push_back({seq, ekf_, gated_in_row_});
+}
+
+void delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {
+  // The second up to this sample (a replay near the start of the history may have less).
+  const std::uint64_t first = h.window_back(seq, params_.still.rest_us);
+  Eigen::Vector3d f = Eigen::Vector3d::Zero(), w = Eigen::Vector3d::Zero();
+  for (std::uint64_t i = seq + 1; i-- > first;) {
+    f += h.at(i).f;
+    w += h.at(i).w;
+  }
+  const auto n = static_cast<std::int64_t>(seq + 1 - first);
+  if (n < params_.still.min_samples) return;
+  ekf_.fuse_still(f / static_cast<double>(n), w / static_cast<double>(n));
+}
+
+void delayed_ekf::fuse(passing_input& p) {
+  if (p.landmark) {
+    // A curve's start or end: the yaw rate steps only there, and the detector took the one
+    // within 25 m, so a filter that disagrees more than its gate has lost the station (it
+    // was still "on the straight" while the skater turned): it is fused with a variance as
+    // large as the disagreement, which moves the station most of the way.
+    p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, skater_ekf::outlier::soften, measurement::landmark);
+    return;
+  }
+  // Gated passings in a row mean the filter, not the loops, is wrong: the next is obeyed.
+  const bool obey = gated_in_row_ >= params_.guard.gated_in_row;
+  p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, obey ? skater_ekf::outlier::restart : skater_ekf::outlier::refuse);
+  gated_in_row_ = p.used ? 0 : gated_in_row_ + 1;
+}
+
+void delayed_ekf::insert_passing(const passing_input& in) {
+  passings_.insert(std::upper_bound(passings_.begin(), passings_.end(), in.t_us,
+                                    [](std::int64_t t, const passing_input& x) { return t < x.t_us; }),
+                   in);
+}
+
+void delayed_ekf::replay_after(imu_history& h, std::uint64_t seq, double cycle_s) {
+  for (std::uint64_t i = seq + 1; i < h.end_seq(); ++i) step(h, i, h.at(i - 1).t_us, cycle_s);
+}
+
+delayed_ekf::result delayed_ekf::insert(imu_history& h, const passing_input& in, double cycle_s) {
+  const std::int64_t t_us = in.t_us;
+  if (snapshots_.empty() || t_us <= snapshots_.front().ekf.time_us()) return result::too_old;
+  insert_passing(in);
+  if (t_us > ekf_.time_us()) return result::accepted;  // fused when the samples reach it
+  // Rewind to the last snapshot before the passing and replay the samples after it.
+  auto snap = std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
+  ekf_ = snap->ekf;
+  gated_in_row_ = snap->gated_in_row;
+  const std::uint64_t snapshot_seq = snap->seq;
+  snapshots_.erase(snap.base(), snapshots_.end());
+  replay_after(h, snapshot_seq, cycle_s);
+  for (const auto& p : passings_)
+    if (p.t_us == t_us && p.s_m == in.s_m) return p.used ? result::accepted : result::gated;
+  return result::gated;
+}
+
+void delayed_ekf::forget(std::uint64_t first_seq, std::int64_t before_us) {
+  while (!snapshots_.empty() && snapshots_.front().seq < first_seq) snapshots_.pop_front();
+  while (!passings_.empty() && passings_.front().t_us < before_us) passings_.pop_front();
+}
+
+}  // namespace rinknav::fusion

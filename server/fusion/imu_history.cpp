@@ -1,0 +1,15 @@
+#include "server/fusion/imu_history.hpp"
+
+namespace rinknav::fusion {
+
+std::uint64_t imu_history::push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w) {
+  const std::uint64_t seq = end_seq();
+  entries_.push_back({t_us, f, w});
+  while (entries_.size() > 1 && entries_.front().t_us < t_us - span_us_) {
+    entries_.pop_front();
+    ++first_seq_;
+  }
+  return seq;
+}
+
+}  // namespace rinknav::fusion

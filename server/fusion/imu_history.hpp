@@ -1,0 +1,70 @@
+#pragma once
+/// The last seconds of one phone's samples, each with a sequence number that stays its own
+/// while older samples are dropped (the EKF's snapshots name the sample they follow), and one
+/// way to walk back from a sample over a time window. The samples carry what the filters made
+/// of them, so that a late passing can replay them and the windows can be summed.
+#include <cstdint>
+#include <deque>
+#include <optional>
+
+#include <Eigen/Dense>
+
+#include "server/fusion/skater_ekf.hpp"
+
+namespace rinknav::fusion {
+
+struct imu_entry {
+  std::int64_t t_us;
+  Eigen::Vector3d f, w;                  ///< calibrated, device frame (m/s², rad/s)
+  Eigen::Vector3d level_accel{0, 0, 0};  ///< before the EKF: acceleration in the levelled frame
+  sample_view view{};                    ///< after: the sample in the track frame of its time
+  double station_m = 0;                  ///< EKF station after the sample (before: push distance)
+  bool after_init = false;               ///< the EKF ran through this sample
+  bool still_fix = false;                ///< the second up to here was still (decided on raw data)
+};
+
+class imu_history {
+ public:
+  explicit imu_history(std::int64_t span_us) : span_us_(span_us) {}
+
+  /// Appends a sample and drops those more than the span older than it (keeping one at
+  /// least). Returns its sequence number.
+  std::uint64_t push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w);
+
+  bool empty() const noexcept { return entries_.empty(); }
+  std::size_t size() const noexcept { return entries_.size(); }
+  std::uint64_t first_seq() const noexcept { return first_seq_; }
+  std::uint64_t end_seq() const noexcept { return first_seq_ + entries_.size(); }  ///< the next sample's
+  std::uint64_t newest_seq() const noexcept { return end_seq() - 1; }
+  imu_entry& at(std::uint64_t seq) { return entries_[static_cast<std::size_t>(seq - first_seq_)]; }
+  const imu_entry& at(std::uint64_t seq) const { return entries_[static_cast<std::size_t>(seq - first_seq_)]; }
+  const imu_entry& oldest() const { return entries_.front(); }
+  const imu_entry& newest() const { return entries_.back(); }
+
+  /// Walking back from `seq`: the oldest sample of the unbroken run up to it whose samples
+  /// all satisfy `keep` (seq + 1 when `seq` itself does not: an empty window).
+  template <class Keep>
+  std::uint64_t run_back(std::uint64_t seq, Keep&& keep) const {
+    std::uint64_t first = seq + 1;
+    while (first > first_seq_ && keep(at(first - 1))) --first;
+    return first;
+  }
+  /// The oldest sample of the window of `span_us` up to `seq` (later than t(seq) − span).
+  std::uint64_t window_back(std::uint64_t seq, std::int64_t span_us) const {
+    const std::int64_t after_us = at(seq).t_us - span_us;
+    return run_back(seq, [after_us](const imu_entry& e) { return e.t_us > after_us; });
+  }
+  /// The newest sample at or before t, looking back from `seq`; none if all are later.
+  std::optional<std::uint64_t> at_or_before(std::uint64_t seq, std::int64_t t_us) const {
+    const std::uint64_t first = run_back(seq, [t_us](const imu_entry& e) { return e.t_us > t_us; });
+    if (first == first_seq_) return std::nullopt;
+    return first - 1;
+  }
+
+ private:
+  std::int64_t span_us_;
+  std::deque<imu_entry> entries_;
+  std::uint64_t first_seq_ = 0;  ///< sequence number of entries_.front()
+};
+
+}  // namespace rinknav::fusion

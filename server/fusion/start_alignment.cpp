@@ -1,0 +1,101 @@
+#include "server/fusion/start_alignment.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace rinknav::fusion {
+
+Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
+  const Eigen::Vector3d turn = w_rad_s * dt;
+  return turn.norm() > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized())) : Eigen::Quaterniond::Identity();
+}
+
+void start_alignment::begin_start(std::int64_t t_us) {
+  push_start_us_ = t_us;
+  push_done_ = false;
+  push_dv_.setZero();
+  push_speed_mps_.reset();
+  push_distance_m_ = 0;
+  forward_yaw_rad_.reset();
+}
+
+void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_history& h) {
+  dt = std::clamp(dt, 0.0, params_.max_dt_s);
+  if (!levelled_) {
+    q_level_ = Eigen::Quaterniond::FromTwoVectors(e.f, Eigen::Vector3d::UnitZ());
+    levelled_ = true;
+  }
+  const Eigen::Vector3d w = e.w - gyro_bias_;
+  q_level_ = (q_level_ * gyro_turn(w, dt)).normalized();
+  if (rest_fix) {
+    // At rest: the gyro shows its bias and the accelerometer shows up (level the frame).
+    Eigen::Vector3d f = Eigen::Vector3d::Zero(), wm = Eigen::Vector3d::Zero();
+    const std::uint64_t from = h.window_back(h.newest_seq(), rest_us_);
+    for (std::uint64_t i = from; i < h.end_seq(); ++i) {
+      f += h.at(i).f;
+      wm += h.at(i).w;
+    }
+    gyro_bias_ = wm / static_cast<double>(h.end_seq() - from);
+    gyro_bias_from_rest_ = true;
+    q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
+  }
+  e.level_accel = q_level_ * e.f + skater_ekf::gravity();
+  // The direction of travel turns with the phone's mean heading, twice low-passed: the body's
+  // heading swings with each stride (following it, the EKF of the simulator's starts began
+  // with the heading 12.7° off, against 0.3°). It lags 0.7 s of a turn; a start is on a straight.
+  heading_rad_ += (q_level_ * w).z() * dt;
+  const double k = std::min(1.0, dt / params_.heading_lowpass_s);
+  heading_lp1_rad_ += k * (heading_rad_ - heading_lp1_rad_);
+  const double mean_turn = k * (heading_lp1_rad_ - heading_lp2_rad_);
+  heading_lp2_rad_ += mean_turn;
+  if (forward_yaw_rad_) *forward_yaw_rad_ += mean_turn;
+  if (push_start_us_) {
+    const Eigen::Vector3d a(e.level_accel.x(), e.level_accel.y(), 0);  // horizontal
+    if (!push_done_) {
+      push_dv_ += a * dt;
+      push_distance_m_ += push_dv_.norm() * dt;
+      if (e.t_us - *push_start_us_ >= params_.push_us) push_done_ = true;
+      if (push_done_ && push_dv_.norm() > params_.min_push_dv_mps) {
+        forward_yaw_rad_ = std::atan2(push_dv_.y(), push_dv_.x());  // the first pushes go forward
+        push_speed_mps_ = push_dv_.norm();
+      }
+    } else if (push_speed_mps_ && forward_yaw_rad_) {
+      const Eigen::Vector3d fwd(std::cos(*forward_yaw_rad_), std::sin(*forward_yaw_rad_), 0);
+      push_speed_mps_ = std::max(0.0, *push_speed_mps_ + fwd.dot(a) * dt);
+      push_distance_m_ += *push_speed_mps_ * dt;
+    }
+  }
+  e.station_m = push_distance_m_;
+}
+
+std::optional<skater_ekf::start> start_alignment::standing_start(std::int64_t t_us, const track_filter& lf,
+                                                                 const std::optional<passing_input>& latest_passing,
+                                                                 const imu_history& h, const track& trk) const {
+  double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
+  // After a standing start the pushes were integrated: the station is the last passing's plus
+  // the distance since it (the loops filter knows no speed yet after one passing).
+  if (push_speed_mps_ && latest_passing && push_done_) {
+    const auto at_passing = h.at_or_before(h.newest_seq(), latest_passing->t_us);
+    if (at_passing && *at_passing != h.newest_seq()) {
+      const double since_m = push_distance_m_ - h.at(*at_passing).station_m;
+      s = s - trk.circular_diff(trk.wrap(s), latest_passing->s_m + since_m);
+      sigma_s = params_.station_sigma_m + params_.station_sigma_per_m * since_m;
+    }
+  }
+  if (!push_speed_mps_ || !forward_yaw_rad_ || sigma_s > params_.max_station_sigma_m) return std::nullopt;
+  skater_ekf::start st;
+  st.t_us = t_us;
+  st.s_m = s;
+  st.sigma_s_m = std::max(params_.min_station_sigma_m, sigma_s);
+  st.v_mps = *push_speed_mps_;
+  st.sigma_v_mps = params_.speed_sigma_mps + params_.speed_sigma_per_mps * st.v_mps;
+  const double yaw_offset = trk.at(s).heading_rad - *forward_yaw_rad_;
+  st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
+  st.sigma_yaw_rad = params_.yaw_sigma_rad;
+  st.sigma_tilt_rad = params_.tilt_sigma_rad;
+  st.gyro_bias = gyro_bias_;
+  st.sigma_gyro_bias = gyro_bias_sigma_rad_s();
+  return st;
+}
+
+}  // namespace rinknav::fusion

@@ -1,0 +1,36 @@
+#pragma once
+/// Still detection on the raw samples: |f| ≈ g, hardly any rotation, and no vibration. A box
+/// gliding on the ice shows gravity and no rotation too; its blades' vibration (the running
+/// mean of the sample-to-sample change of f) tells it apart. Sequential in sample time: a
+/// late passing does not rewind it.
+#include <cstdint>
+#include <optional>
+
+#include <Eigen/Dense>
+
+#include "server/fusion/params.hpp"
+
+namespace rinknav::fusion {
+
+class still_detector {
+ public:
+  explicit still_detector(const still_params& p) : params_(p) {}
+
+  /// One sample (w with the gyro bias removed). True when it ends a rest (a still run of at
+  /// least rest_us): a standing start begins.
+  bool add(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s);
+  /// The last sample was still.
+  bool still() const noexcept { return still_since_us_.has_value(); }
+  /// Still for at least rest_us up to t.
+  bool resting(std::int64_t t_us) const noexcept { return still_since_us_ && t_us - *still_since_us_ >= params_.rest_us; }
+  double vibration_mps2() const noexcept { return vibration_mps2_; }
+
+ private:
+  still_params params_;
+  std::optional<Eigen::Vector3d> previous_f_;
+  bool changes_seen_ = false;
+  double vibration_mps2_ = 1.0;
+  std::optional<std::int64_t> still_since_us_;  ///< first sample of the current still run
+};
+
+}  // namespace rinknav::fusion

@@ -1,0 +1,253 @@
+// The estimator's parts on their own, each against values worked out by hand.
+#include <catch2/catch.hpp>
+#include <cmath>
+#include <numbers>
+#include <set>
+#include <string>
+
+#include "server/fusion/delayed_loops.hpp"
+#include "server/fusion/divergence_guard.hpp"
+#include "server/fusion/imu_history.hpp"
+#include "server/fusion/params.hpp"
+#include "server/fusion/still_detector.hpp"
+#include "server/fusion/stroke_cycle.hpp"
+#include "server/fusion/stroke_rate.hpp"
+#include "server/fusion/turn_detector.hpp"
+
+using namespace rinknav;
+using Catch::Matchers::WithinAbs;
+
+namespace {
+const config::rink_config rink{"T", 110.43, 26.0, 4.0};
+const Eigen::Vector3d gravity_up{0, 0, 9.80665};
+}  // namespace
+
+TEST_CASE("imu_history: sequence numbers stay a sample's own while old ones are dropped", "[fusion][parts]") {
+  // GIVEN a 1 s history fed 100 Hz samples for 3 s
+  fusion::imu_history h(1'000'000);
+  for (std::int64_t t = 0; t <= 3'000'000; t += 10'000) h.push(t, gravity_up, Eigen::Vector3d::Zero());
+  // THEN it keeps the last second (101 samples: 2.0 s … 3.0 s), numbered 200 … 300
+  CHECK(h.size() == 101);
+  CHECK(h.first_seq() == 200);
+  CHECK(h.newest_seq() == 300);
+  CHECK(h.at(250).t_us == 2'500'000);
+  // AND a window of 0.5 s back from 3.0 s holds the samples after 2.5 s
+  CHECK(h.window_back(300, 500'000) == 251);
+  // AND the sample at or before a time is found looking back, none before the history
+  CHECK(h.at_or_before(300, 2'505'000) == std::optional<std::uint64_t>(250));
+  CHECK(h.at_or_before(300, 3'500'000) == std::optional<std::uint64_t>(300));
+  CHECK_FALSE(h.at_or_before(300, 1'000'000).has_value());
+  // AND a window that wants more than is kept ends at the oldest sample
+  CHECK(h.window_back(300, 10'000'000) == 200);
+}
+
+TEST_CASE("still_detector: a second without motion is a rest, and its end a start", "[fusion][parts]") {
+  const fusion::params p;
+  fusion::still_detector still(p.still);
+  std::int64_t t = 0;
+  // GIVEN 1.5 s lying still (gravity only; the tiny sample-to-sample change is no vibration)
+  for (; t <= 1'500'000; t += 10'000) REQUIRE_FALSE(still.add(t, gravity_up, Eigen::Vector3d::Zero()));
+  CHECK(still.still());
+  CHECK(still.resting(t - 10'000));
+  // WHEN the phone starts to move (a push: 3 m/s² forward)
+  const bool start = still.add(t, gravity_up + Eigen::Vector3d(3, 0, 0), Eigen::Vector3d::Zero());
+  // THEN that sample ends the rest: a start
+  CHECK(start);
+  CHECK_FALSE(still.still());
+  // AND a box gliding on vibrating blades (±0.2 m/s² each sample) is never still
+  fusion::still_detector gliding(p.still);
+  for (int i = 0; i < 300; ++i)
+    gliding.add(i * 10'000, gravity_up + Eigen::Vector3d(i % 2 ? 0.1 : -0.1, 0, 0), Eigen::Vector3d::Zero());
+  CHECK_FALSE(gliding.still());
+  CHECK_THAT(gliding.vibration_mps2(), WithinAbs(0.2, 0.01));
+}
+
+namespace {
+/// A phone whose along-track force swings at `stroke_hz` (±2 m/s², the EKF's view), sampled at `rate_hz`.
+fusion::imu_history stroking(double rate_hz, double stroke_hz, double seconds) {
+  fusion::imu_history h(10'000'000);
+  const auto step_us = static_cast<std::int64_t>(1e6 / rate_hz);
+  for (std::int64_t t = 0; t <= static_cast<std::int64_t>(seconds * 1e6); t += step_us) {
+    const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
+    h.at(seq).after_init = true;
+    h.at(seq).view.along_mps2 = 2.0 * std::sin(2 * std::numbers::pi * stroke_hz * static_cast<double>(t) / 1e6);
+  }
+  return h;
+}
+}  // namespace
+
+TEST_CASE("stroke_rate: the rate in strokes a second, at 100 Hz and at 30 Hz", "[fusion][parts]") {
+  const fusion::params p;
+  for (const double rate_hz : {100.0, 30.0}) {
+    INFO(rate_hz << " Hz phone");
+    // GIVEN 4 s of strokes at 1.6 a second
+    const auto h = stroking(rate_hz, 1.6, 4.0);
+    fusion::stroke_rate rate(p.stroke);
+    // WHEN it estimates with the EKF at 12 m/s
+    rate.add_sample(h.newest().t_us, h, 12.0);
+    // THEN it finds 1.6 strokes a second, and a cycle of two strokes
+    REQUIRE(rate.rate_hz().has_value());
+    CHECK_THAT(*rate.rate_hz(), WithinAbs(1.6, 0.05));
+    CHECK_THAT(rate.cycle_s(), WithinAbs(1.25, 0.05));
+    // AND at a walk (the EKF under 3 m/s) none is sought
+    rate.add_sample(h.newest().t_us + 1'000'000, h, 2.0);
+    CHECK_FALSE(rate.rate_hz().has_value());
+    CHECK(rate.cycle_s() == p.stroke.default_cycle_s);
+  }
+}
+
+TEST_CASE("stroke_cycle: means over the cycle, none across a gap or before the EKF", "[fusion][parts]") {
+  const fusion::params p;
+  fusion::imu_history h(10'000'000);
+  for (std::int64_t t = 0; t <= 3'000'000; t += 10'000) {
+    const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
+    auto& e = h.at(seq);
+    e.after_init = t >= 500'000;
+    e.view.cross_mps2 = 4.0;
+    e.view.yaw_rate_rad_s = 0.4;
+    e.station_m = static_cast<double>(t) / 1e5;  // 10 m/s
+  }
+  // GIVEN a 1.5 s cycle ending at 3.0 s: the samples after 1.5 s, all in the EKF's frame
+  const auto m = fusion::stroke_cycle_means(h, h.newest_seq(), 1.5, p.stroke);
+  REQUIRE(m.has_value());
+  CHECK_THAT(m->cross_mps2, WithinAbs(4.0, 1e-12));
+  CHECK_THAT(m->yaw_rate_rad_s, WithinAbs(0.4, 1e-12));
+  CHECK_THAT(m->station_start_m, WithinAbs(15.1, 1e-9));  // the first sample after 1.5 s
+  // AND a window reaching back before the EKF started gives none
+  CHECK_FALSE(fusion::stroke_cycle_means(h, 150, 1.5, p.stroke).has_value());
+  // AND a window with most of its samples lost (20 a second left) gives none
+  fusion::imu_history gappy(10'000'000);
+  for (std::int64_t t = 0; t <= 3'000'000; t += 50'000) {
+    const auto seq = gappy.push(t, gravity_up, Eigen::Vector3d::Zero());
+    gappy.at(seq).after_init = true;
+  }
+  CHECK_FALSE(fusion::stroke_cycle_means(gappy, gappy.newest_seq(), 1.5, p.stroke).has_value());
+}
+
+TEST_CASE("turn_detector: a curve's start is placed where the yaw rate steps", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  fusion::turn_detector turns(trk, p.turn, p.stroke);
+  // GIVEN an EKF at 12 m/s in lane 1 m whose yaw rate steps from 0 to v/(R+l) at 10.0 s
+  const double rate = 12.0 / (trk.line_radius_m() + 1.0);
+  fusion::imu_history h(10'000'000);
+  fusion::turn_detector::motion m;
+  m.with_ekf = true;
+  m.ekf_speed_mps = 12.0;
+  m.ekf_lateral_m = 1.0;
+  std::optional<fusion::turn_detector::event> entry;
+  for (std::int64_t t = 0; t <= 14'000'000; t += 10'000) {
+    const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
+    h.at(seq).after_init = true;
+    h.at(seq).view.yaw_rate_rad_s = t >= 10'000'000 ? rate : 0.0;
+    if (seq % 10 == 0)
+      if (const auto e = turns.tick(h, seq, 1.5, m)) entry = e;
+  }
+  // THEN it reports one entry, within a sample of the step, and is in the curve
+  REQUIRE(entry.has_value());
+  CHECK(entry->entry);
+  CHECK(std::abs(entry->t_us - 10'000'000) <= 15'000);
+  CHECK(turns.in_curve());
+  CHECK_THAT(turns.rate_rad_s(), WithinAbs(rate, 1e-9));
+}
+
+TEST_CASE("track: the nearest curve boundary, ahead or behind", "[fusion][parts]") {
+  const fusion::track trk(rink);
+  const double c = trk.curve_m();
+  CHECK_THAT(c, WithinAbs(std::numbers::pi * 26.5, 1e-9));
+  // 5 m before the first curve's start: it is 5 m ahead
+  auto b = trk.nearest_curve_boundary(true, 110.43 - 5.0);
+  CHECK_THAT(b.station_m, WithinAbs(110.43, 1e-9));
+  CHECK_THAT(b.ahead_m, WithinAbs(5.0, 1e-9));
+  // 3 m past the finish (station 0 is the second curve's end): that end is 3 m behind
+  b = trk.nearest_curve_boundary(false, 3.0);
+  CHECK_THAT(b.station_m, WithinAbs(0.0, 1e-9));
+  CHECK_THAT(b.ahead_m, WithinAbs(-3.0, 1e-9));
+  // the second curve's start, half a lap on
+  b = trk.nearest_curve_boundary(true, trk.lap_m() / 2 + 110.43 + 1.0);
+  CHECK_THAT(b.station_m, WithinAbs(2 * 110.43 + c, 1e-9));
+  CHECK_THAT(b.ahead_m, WithinAbs(-1.0, 1e-9));
+}
+
+TEST_CASE("delayed_loops: a passing that arrives late gives the filter it would have had", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  fusion::delayed_loops in_order(trk, p.loops, p.history.loops_us), late(trk, p.loops, p.history.loops_us);
+  const fusion::passing_input a{1'000'000, 0.79, 0.35}, b{5'600'000, 56.0, 0.35}, c{9'000'000, 96.79, 0.35};
+  CHECK(in_order.insert(a));
+  CHECK(in_order.insert(b));
+  CHECK(in_order.insert(c));
+  CHECK(late.insert(a));
+  CHECK(late.insert(c));
+  CHECK(late.insert(b));  // after the later one
+  CHECK(late.filter().distance_m() == in_order.filter().distance_m());
+  CHECK(late.filter().speed_mps() == in_order.filter().speed_mps());
+  CHECK(late.inputs().size() == 3);
+}
+
+TEST_CASE("divergence_guard: an EKF far from sure loops restarts from them", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  // GIVEN loops sure of the skater at 50 m, 12 m/s (passings 0.5 s apart at 6 m and 12 m … 50 m)
+  fusion::track_filter loops(trk, p.loops);
+  loops.init(0, 2.0);
+  for (int i = 1; i <= 4; ++i) loops.fuse_passing(i * 1'000'000, 2.0 + 12.0 * i, 0.35);
+  REQUIRE(loops.sigma_pos_m() < 3.0);
+  fusion::skater_ekf ekf(trk, p.ekf);
+  fusion::skater_ekf::start st;
+  st.t_us = 4'000'000;
+  st.v_mps = 12.0;
+  fusion::divergence_guard guard(p.guard);
+  // WHEN the EKF has her 5 m from the loops: THEN it is left alone
+  st.s_m = 55.0;
+  ekf.init(st);
+  CHECK_FALSE(guard.check(4'000'000, ekf, loops, false, trk).has_value());
+  // WHEN it has her 20 m off: THEN it restarts at the loops' station, its speed the loops'
+  st.s_m = 70.0;
+  ekf.init(st);
+  const auto r = guard.check(4'000'000, ekf, loops, false, trk);
+  REQUIRE(r.has_value());
+  CHECK_THAT(r->station_error_m, WithinAbs(20.0, 0.5));
+  CHECK_THAT(r->start.s_m, WithinAbs(loops.distance_m(), 1e-9));
+  CHECK_THAT(r->start.v_mps, WithinAbs(loops.speed_mps(), 1e-9));
+}
+
+TEST_CASE("skater_ekf: every gate result is counted by measurement kind", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  fusion::skater_ekf ekf(trk, p.ekf);
+  fusion::skater_ekf::start st;
+  st.t_us = 1'000'000;
+  st.s_m = 20.0;
+  st.v_mps = 10.0;
+  ekf.init(st);
+  // A loop where the filter has the skater is fused; one 60 m away is refused by the gate
+  CHECK(ekf.fuse_passing(1'000'000, 20.2, 0.35));
+  CHECK_FALSE(ekf.fuse_passing(1'000'000, 80.0, 0.35));
+  // A landmark beyond the gate is fused softly, and counted as refused
+  CHECK(ekf.fuse_passing(1'000'000, 60.0, 0.7, fusion::skater_ekf::outlier::soften, fusion::measurement::landmark));
+  const auto& g = ekf.gates();
+  const auto at = [](fusion::measurement m) { return static_cast<std::size_t>(m); };
+  CHECK(g.accepted[at(fusion::measurement::passing)] == 1);
+  CHECK(g.rejected[at(fusion::measurement::passing)] == 1);
+  CHECK(g.rejected[at(fusion::measurement::landmark)] == 1);
+  CHECK(g.accepted[at(fusion::measurement::landmark)] == 0);
+}
+
+TEST_CASE("params: one list of names, each unique, each within its range", "[fusion][parts]") {
+  fusion::params p;
+  std::set<std::string> names;
+  std::size_t n = 0;
+  bool in_range = true;
+  fusion::visit_params(p, [&](const char* section, const char* key, auto& value, auto min, auto max) {
+    names.insert(std::string(section) + "." + key);
+    ++n;
+    if (!(value >= min && value <= max)) {
+      UNSCOPED_INFO(section << "." << key << " = " << value << " outside its range");
+      in_range = false;
+    }
+  });
+  CHECK(names.size() == n);  // no name twice
+  CHECK(n > 100);
+  CHECK(in_range);  // every default is allowed by its own range
+}

@@ -3,11 +3,11 @@
 #include <charconv>
 #include <cmath>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <set>
 #include <sstream>
 #include <type_traits>
-#include <nlohmann/json.hpp>
 
 namespace rinknav::config {
 
@@ -57,7 +57,10 @@ class object_reader {
     return s;
   }
   std::optional<std::string> opt_str(const std::string& key) {
-    if (!j_.contains(key)) { seen_.insert(key); return std::nullopt; }
+    if (!j_.contains(key)) {
+      seen_.insert(key);
+      return std::nullopt;
+    }
     return str(key);
   }
   double number(const std::string& key, std::optional<double> def, double min, double max) {
@@ -76,7 +79,10 @@ class object_reader {
     return d;
   }
   std::optional<double> opt_number(const std::string& key, double min, double max) {
-    if (!j_.contains(key)) { seen_.insert(key); return std::nullopt; }
+    if (!j_.contains(key)) {
+      seen_.insert(key);
+      return std::nullopt;
+    }
     return number(key, std::nullopt, min, max);
   }
   std::optional<std::uint64_t> opt_integer(const std::string& key, std::uint64_t max) {
@@ -202,7 +208,8 @@ config read_config(const json& root) {
     l.decoder = r.str("decoder");
     if (!decoder_ids.count(l.decoder)) fail(r.path("decoder"), "no decoder with id \"" + l.decoder + "\"");
     for (const auto& other : c.loops)
-      if (other.decoder == l.decoder) fail(r.path("decoder"), "decoder \"" + l.decoder + "\" already reads loop \"" + other.name + "\"");
+      if (other.decoder == l.decoder)
+        fail(r.path("decoder"), "decoder \"" + l.decoder + "\" already reads loop \"" + other.name + "\"");
     r.finish();
     c.loops.push_back(std::move(l));
   }
@@ -229,15 +236,19 @@ config read_config(const json& root) {
       k.acc_scale = cr.vec3("acc_scale", k.acc_scale);
       k.gyro_offset_rad_s = cr.vec3("gyro_offset_rad_s", k.gyro_offset_rad_s);
       for (int a = 0; a < 3; ++a)
-        if (!(k.acc_scale[a] > 0.5 && k.acc_scale[a] < 1.5)) fail(cr.path("acc_scale"), "scale must be between 0.5 and 1.5");
+        if (!(k.acc_scale[a] > 0.5 && k.acc_scale[a] < 1.5))
+          fail(cr.path("acc_scale"), "scale must be between 0.5 and 1.5");
       cr.finish();
       s.calibration = k;
     }
     const std::string carrier_name = r.str("carrier", "skater");
-    if (carrier_name == "box") s.carrier = carrier::box;
-    else if (carrier_name != "skater") fail(r.path("carrier"), "expected \"skater\" or \"box\" (got \"" + carrier_name + "\")");
+    if (carrier_name == "box")
+      s.carrier = carrier::box;
+    else if (carrier_name != "skater")
+      fail(r.path("carrier"), "expected \"skater\" or \"box\" (got \"" + carrier_name + "\")");
     r.finish();
-    if (!s.transponder && !s.imu_device) fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
+    if (!s.transponder && !s.imu_device)
+      fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
     c.skaters.push_back(std::move(s));
   }
   c.record_dir = top.str("record_dir", c.record_dir);
@@ -263,7 +274,8 @@ std::optional<endpoint> parse_endpoint(std::string_view text) {
   }
   unsigned p = 0;
   auto [ptr, ec] = std::from_chars(port.data(), port.data() + port.size(), p);
-  if (host.empty() || port.empty() || ec != std::errc{} || ptr != port.data() + port.size() || p > 65535) return std::nullopt;
+  if (host.empty() || port.empty() || ec != std::errc{} || ptr != port.data() + port.size() || p > 65535)
+    return std::nullopt;
   return endpoint{std::string(host), static_cast<std::uint16_t>(p)};
 }
 

@@ -45,7 +45,7 @@ struct loop_config {
 
 struct decoder_config {
   std::string id;
-  std::optional<std::string> host;      ///< set when the server dials the decoder itself
+  std::optional<std::string> host;  ///< set when the server dials the decoder itself
   std::uint16_t port = 5403;
   std::optional<std::uint32_t> decoder_id;  ///< P3 0x81 value, identifies bridged records
   std::optional<double> clock_offset_s;     ///< decoder RTC − UTC when the operator knows it

@@ -15,13 +15,13 @@ enum class message_kind : std::uint8_t { passing, status, other };
 
 struct message {
   message_kind kind = message_kind::other;
-  std::string msg;                               ///< the "msg" value as sent
-  std::string decoder_id;                        ///< as sent (a hex string in AMMC)
-  std::optional<std::uint32_t> decoder_id_value; ///< decoder_id read as hex (the P3 0x81 value)
+  std::string msg;                                ///< the "msg" value as sent
+  std::string decoder_id;                         ///< as sent (a hex string in AMMC)
+  std::optional<std::uint32_t> decoder_id_value;  ///< decoder_id read as hex (the P3 0x81 value)
   std::optional<std::uint32_t> passing_number;
   std::optional<std::uint32_t> transponder;
   std::optional<std::string> tran_code;
-  std::optional<std::int64_t> rtc_time_us;       ///< "YYYY-MM-DD HH:MM:SS.ffffff +zz:zz" → µs
+  std::optional<std::int64_t> rtc_time_us;  ///< "YYYY-MM-DD HH:MM:SS.ffffff +zz:zz" → µs
   std::optional<std::uint32_t> strength;
   std::optional<std::uint32_t> hits;
 };

@@ -30,9 +30,7 @@ namespace {
 class category final : public std::error_category {
  public:
   const char* name() const noexcept override { return "rinknav.protocol"; }
-  std::string message(int ev) const override {
-    return std::string(errc_name(static_cast<errc>(ev)));
-  }
+  std::string message(int ev) const override { return std::string(errc_name(static_cast<errc>(ev))); }
 };
 }  // namespace
 

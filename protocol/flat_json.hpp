@@ -42,8 +42,15 @@ inline void skip_ws(std::string_view in, std::size_t& i) noexcept {
 inline bool scan_string(std::string_view in, std::size_t& i, std::string_view& out) noexcept {
   const std::size_t start = ++i;
   while (i < in.size()) {
-    if (in[i] == '\\') { i += 2; continue; }
-    if (in[i] == '"') { out = in.substr(start, i - start); ++i; return true; }
+    if (in[i] == '\\') {
+      i += 2;
+      continue;
+    }
+    if (in[i] == '"') {
+      out = in.substr(start, i - start);
+      ++i;
+      return true;
+    }
     if (static_cast<unsigned char>(in[i]) < 0x20) return false;
     ++i;
   }
@@ -55,12 +62,18 @@ inline bool skip_value(std::string_view in, std::size_t& i, int depth = 0) noexc
   skip_ws(in, i);
   if (i >= in.size()) return false;
   const char c = in[i];
-  if (c == '"') { std::string_view s; return scan_string(in, i, s); }
+  if (c == '"') {
+    std::string_view s;
+    return scan_string(in, i, s);
+  }
   if (c == '{' || c == '[') {
     const char close = c == '{' ? '}' : ']';
     ++i;
     skip_ws(in, i);
-    if (i < in.size() && in[i] == close) { ++i; return true; }
+    if (i < in.size() && in[i] == close) {
+      ++i;
+      return true;
+    }
     for (;;) {
       if (c == '{') {
         skip_ws(in, i);
@@ -73,13 +86,21 @@ inline bool skip_value(std::string_view in, std::size_t& i, int depth = 0) noexc
       if (!skip_value(in, i, depth + 1)) return false;
       skip_ws(in, i);
       if (i >= in.size()) return false;
-      if (in[i] == ',') { ++i; continue; }
-      if (in[i] == close) { ++i; return true; }
+      if (in[i] == ',') {
+        ++i;
+        continue;
+      }
+      if (in[i] == close) {
+        ++i;
+        return true;
+      }
       return false;
     }
   }
   const std::size_t start = i;
-  while (i < in.size() && (std::isalnum(static_cast<unsigned char>(in[i])) || in[i] == '-' || in[i] == '+' || in[i] == '.')) ++i;
+  while (i < in.size() &&
+         (std::isalnum(static_cast<unsigned char>(in[i])) || in[i] == '-' || in[i] == '+' || in[i] == '.'))
+    ++i;
   return i > start;
 }
 }  // namespace detail
@@ -91,8 +112,8 @@ inline bool skip_value(std::string_view in, std::size_t& i, int depth = 0) noexc
 template <typename OnField>
 errc scan_object(std::string_view in, std::size_t& consumed, OnField&& on_field) noexcept {
   std::size_t i = 0;
-  while (i < in.size() && (in[i] == ' ' || in[i] == '\t' || in[i] == '\n' || in[i] == '\r' ||
-                           in[i] == '[' || in[i] == ']' || in[i] == ',' || in[i] == '\0'))
+  while (i < in.size() && (in[i] == ' ' || in[i] == '\t' || in[i] == '\n' || in[i] == '\r' || in[i] == '[' ||
+                           in[i] == ']' || in[i] == ',' || in[i] == '\0'))
     ++i;
   consumed = i;
   if (i == in.size()) return errc::need_more;
@@ -105,7 +126,10 @@ errc scan_object(std::string_view in, std::size_t& consumed, OnField&& on_field)
   if (in[i] != '{') return fail();
   ++i;
   detail::skip_ws(in, i);
-  if (i < in.size() && in[i] == '}') { consumed = i + 1; return errc::ok; }
+  if (i < in.size() && in[i] == '}') {
+    consumed = i + 1;
+    return errc::ok;
+  }
   for (;;) {
     detail::skip_ws(in, i);
     std::string_view key;
@@ -127,7 +151,10 @@ errc scan_object(std::string_view in, std::size_t& consumed, OnField&& on_field)
       v.type = kind::number_array;
       for (;;) {
         detail::skip_ws(in, i);
-        if (i < in.size() && in[i] == ']' && v.count == 0) { ++i; break; }
+        if (i < in.size() && in[i] == ']' && v.count == 0) {
+          ++i;
+          break;
+        }
         const std::size_t ns = i;
         while (i < in.size() && in[i] != ',' && in[i] != ']' && in[i] != ' ') ++i;
         double d = 0;
@@ -141,8 +168,14 @@ errc scan_object(std::string_view in, std::size_t& consumed, OnField&& on_field)
           break;
         }
         detail::skip_ws(in, i);
-        if (i < in.size() && in[i] == ',') { ++i; continue; }
-        if (i < in.size() && in[i] == ']') { ++i; break; }
+        if (i < in.size() && in[i] == ',') {
+          ++i;
+          continue;
+        }
+        if (i < in.size() && in[i] == ']') {
+          ++i;
+          break;
+        }
         return fail();
       }
       v.text = in.substr(start, i - start);
@@ -155,17 +188,27 @@ errc scan_object(std::string_view in, std::size_t& consumed, OnField&& on_field)
       const std::size_t start = i;
       if (!detail::skip_value(in, i)) return fail();
       v.text = in.substr(start, i - start);
-      if (v.text == "null") v.type = kind::null;
-      else if (v.text == "true" || v.text == "false") { v.type = kind::boolean; v.boolean = v.text == "true"; }
-      else v.type = kind::number;
+      if (v.text == "null")
+        v.type = kind::null;
+      else if (v.text == "true" || v.text == "false") {
+        v.type = kind::boolean;
+        v.boolean = v.text == "true";
+      } else
+        v.type = kind::number;
       double d;
       if (v.type == kind::number && !json::to_double(v.text, d)) return fail();
     }
     on_field(key, v);
     detail::skip_ws(in, i);
     if (i >= in.size()) return fail();
-    if (in[i] == ',') { ++i; continue; }
-    if (in[i] == '}') { consumed = i + 1; return errc::ok; }
+    if (in[i] == ',') {
+      ++i;
+      continue;
+    }
+    if (in[i] == '}') {
+      consumed = i + 1;
+      return errc::ok;
+    }
     return fail();
   }
 }

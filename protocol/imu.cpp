@@ -21,13 +21,32 @@ namespace {
 /// Every input field the ingest reads; the numbering is internal.
 enum field : std::uint8_t {
   f_none = 0,
-  f_acc_t, f_acc_x, f_acc_y, f_acc_z,
-  f_gyro_t, f_gyro_x, f_gyro_y, f_gyro_z,
-  f_motion_t, f_motion_rx, f_motion_ry, f_motion_rz,
-  f_quat_x, f_quat_y, f_quat_z, f_quat_w,
-  f_grav_x, f_grav_y, f_grav_z,
-  f_logging_time, f_logging_sample, f_device,
-  f_native_t, f_native_acc, f_native_gyro, f_native_wall,
+  f_acc_t,
+  f_acc_x,
+  f_acc_y,
+  f_acc_z,
+  f_gyro_t,
+  f_gyro_x,
+  f_gyro_y,
+  f_gyro_z,
+  f_motion_t,
+  f_motion_rx,
+  f_motion_ry,
+  f_motion_rz,
+  f_quat_x,
+  f_quat_y,
+  f_quat_z,
+  f_quat_w,
+  f_grav_x,
+  f_grav_y,
+  f_grav_z,
+  f_logging_time,
+  f_logging_sample,
+  f_device,
+  f_native_t,
+  f_native_acc,
+  f_native_gyro,
+  f_native_wall,
   f_count
 };
 
@@ -75,7 +94,8 @@ field lookup(std::string_view name) noexcept {
   while (!name.empty() && (name.front() == ' ' || name.front() == '"')) name.remove_prefix(1);
   if (name.empty() || name.size() > 48) return f_none;
   char buf[48];
-  for (std::size_t i = 0; i < name.size(); ++i) buf[i] = static_cast<char>(std::tolower(static_cast<unsigned char>(name[i])));
+  for (std::size_t i = 0; i < name.size(); ++i)
+    buf[i] = static_cast<char>(std::tolower(static_cast<unsigned char>(name[i])));
   const std::string_view lower(buf, name.size());
   const auto* end = std::end(field_table);
   const auto* it = std::lower_bound(std::begin(field_table), end, lower,
@@ -103,27 +123,45 @@ struct record_fields {
 
   bool has(field f) const noexcept { return present[f]; }
   bool all(std::initializer_list<field> fs) const noexcept {
-    for (auto f : fs) if (!present[f]) return false;
+    for (auto f : fs)
+      if (!present[f]) return false;
     return true;
   }
 
   void set_text(field f, std::string_view text) noexcept {
     if (f == f_none) return;
-    if (f == f_device) { device = text; present[f] = !text.empty(); return; }
-    if (f == f_logging_time) { logging_time = text; present[f] = !is_missing(text); return; }
+    if (f == f_device) {
+      device = text;
+      present[f] = !text.empty();
+      return;
+    }
+    if (f == f_logging_time) {
+      logging_time = text;
+      present[f] = !is_missing(text);
+      return;
+    }
     if (is_missing(text)) return;
     double d;
-    if (!json::to_double(text, d) || !std::isfinite(d)) { bad = true; return; }
+    if (!json::to_double(text, d) || !std::isfinite(d)) {
+      bad = true;
+      return;
+    }
     value[f] = d;
     present[f] = true;
   }
 
   void set_array(field f, const json::value& v) noexcept {
     if ((f != f_native_acc && f != f_native_gyro)) return;
-    if (v.count != 3) { bad = true; return; }
+    if (v.count != 3) {
+      bad = true;
+      return;
+    }
     auto& dst = f == f_native_acc ? native_acc : native_gyro;
     for (int i = 0; i < 3; ++i) {
-      if (!std::isfinite(v.numbers[i])) { bad = true; return; }
+      if (!std::isfinite(v.numbers[i])) {
+        bad = true;
+        return;
+      }
       dst[i] = v.numbers[i];
     }
     present[f] = true;
@@ -166,9 +204,9 @@ struct record_fields {
       if (all({f_quat_x, f_quat_y, f_quat_z, f_quat_w}))
         out.attitude_xyzw = std::array<double, 4>{value[f_quat_x], value[f_quat_y], value[f_quat_z], value[f_quat_w]};
       if (all({f_grav_x, f_grav_y, f_grav_z}))
-        out.gravity_mps2 = std::array<double, 3>{-standard_gravity_mps2 * value[f_grav_x],
-                                                 -standard_gravity_mps2 * value[f_grav_y],
-                                                 -standard_gravity_mps2 * value[f_grav_z]};
+        out.gravity_mps2 =
+            std::array<double, 3>{-standard_gravity_mps2 * value[f_grav_x], -standard_gravity_mps2 * value[f_grav_y],
+                                  -standard_gravity_mps2 * value[f_grav_z]};
       if (has(f_logging_time)) {
         if (auto us = parse_datetime_us(logging_time)) out.wall_time_us = *us;
       }
@@ -253,7 +291,9 @@ std::size_t parse_imu_json(std::string_view text, imu_sample& out, errc& status)
       case json::kind::number: fields.set_text(f, v.text); break;
       case json::kind::number_array: fields.set_array(f, v); break;
       case json::kind::null: break;
-      default: if (f == f_native_acc || f == f_native_gyro) fields.bad = true; break;
+      default:
+        if (f == f_native_acc || f == f_native_gyro) fields.bad = true;
+        break;
     }
   });
   if (status == errc::ok) status = fields.finish(out, imu_format::sensorlog_json);
@@ -302,14 +342,18 @@ errc sensorlog_csv_parser::parse_line(std::string_view line, imu_sample& out) no
   }
   if (n != columns_.size()) return errc::bad_csv;
   record_fields fields;
-  for_each_column(line, [&](std::size_t i, std::string_view item) { fields.set_text(static_cast<field>(columns_[i]), item); });
+  for_each_column(
+      line, [&](std::size_t i, std::string_view item) { fields.set_text(static_cast<field>(columns_[i]), item); });
   return fields.finish(out, imu_format::sensorlog_csv);
 }
 
 std::size_t sensorlog_csv_parser::parse(std::string_view text, imu_sample& out, errc& status) noexcept {
   std::size_t start = 0;
   while (start < text.size() && (text[start] == '\n' || text[start] == '\r')) ++start;
-  if (start == text.size()) { status = errc::need_more; return text.size(); }
+  if (start == text.size()) {
+    status = errc::need_more;
+    return text.size();
+  }
   auto nl = text.find('\n', start);
   const std::size_t end = nl == std::string_view::npos ? text.size() : nl;
   status = parse_line(text.substr(start, end - start), out);
@@ -318,12 +362,16 @@ std::size_t sensorlog_csv_parser::parse(std::string_view text, imu_sample& out, 
 
 bool imu_dedup::accept(imu_sample& s) noexcept {
   if (s.has_acc) {
-    if (last_acc_time_s_ && *last_acc_time_s_ == s.acc_time_s) s.has_acc = false;
-    else last_acc_time_s_ = s.acc_time_s;
+    if (last_acc_time_s_ && *last_acc_time_s_ == s.acc_time_s)
+      s.has_acc = false;
+    else
+      last_acc_time_s_ = s.acc_time_s;
   }
   if (s.has_gyro) {
-    if (last_gyro_time_s_ && *last_gyro_time_s_ == s.gyro_time_s) s.has_gyro = false;
-    else last_gyro_time_s_ = s.gyro_time_s;
+    if (last_gyro_time_s_ && *last_gyro_time_s_ == s.gyro_time_s)
+      s.has_gyro = false;
+    else
+      last_gyro_time_s_ = s.gyro_time_s;
   }
   return s.has_acc || s.has_gyro;
 }

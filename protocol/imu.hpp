@@ -34,16 +34,16 @@ enum class imu_format : std::uint8_t { sensorlog_json, sensorlog_csv, native };
 
 /// One IMU record, normalised. Sparse sources fill only the sensors that updated.
 struct imu_sample {
-  device_id device;                 ///< SensorLog deviceID / native "device"; empty if absent
+  device_id device;  ///< SensorLog deviceID / native "device"; empty if absent
   imu_format format = imu_format::sensorlog_json;
   bool has_acc = false;
-  double acc_time_s = 0;            ///< sensor clock (phone monotonic, s since boot)
+  double acc_time_s = 0;                        ///< sensor clock (phone monotonic, s since boot)
   std::array<double, 3> specific_force_mps2{};  ///< device frame; at rest screen up z ≈ +9.81
   bool has_gyro = false;
-  double gyro_time_s = 0;           ///< sensor clock of the rate sample
-  std::array<double, 3> rate_rad_s{};           ///< device frame, right-handed, iOS sign
-  std::optional<std::int64_t> wall_time_us;     ///< loggingTime / native wall time, UTC µs
-  std::optional<std::int64_t> sample_number;    ///< loggingSample / logSampleNr
+  double gyro_time_s = 0;                              ///< sensor clock of the rate sample
+  std::array<double, 3> rate_rad_s{};                  ///< device frame, right-handed, iOS sign
+  std::optional<std::int64_t> wall_time_us;            ///< loggingTime / native wall time, UTC µs
+  std::optional<std::int64_t> sample_number;           ///< loggingSample / logSampleNr
   std::optional<std::array<double, 4>> attitude_xyzw;  ///< CoreMotion quaternion, if sent
   std::optional<std::array<double, 3>> gravity_mps2;   ///< CoreMotion gravity as specific force
   /// The sample's own time: the accelerometer's if present, else the gyro's.
@@ -84,7 +84,10 @@ bool is_sensorlog_csv_header(std::string_view line) noexcept;
 class imu_dedup {
  public:
   bool accept(imu_sample& s) noexcept;
-  void reset() noexcept { last_acc_time_s_.reset(); last_gyro_time_s_.reset(); }
+  void reset() noexcept {
+    last_acc_time_s_.reset();
+    last_gyro_time_s_.reset();
+  }
 
  private:
   std::optional<double> last_acc_time_s_;

@@ -3,8 +3,8 @@
 #include <charconv>
 #include <cmath>
 #include <limits>
-#include <type_traits>
 #include <nlohmann/json.hpp>
+#include <type_traits>
 
 namespace rinknav::protocol::msg {
 
@@ -60,11 +60,30 @@ class object_writer {
     out_.push_back(':');
     return *this;
   }
-  object_writer& str(std::string_view k, std::string_view v) { key(k); append_json_string(out_, v); return *this; }
-  object_writer& num(std::string_view k, double v) { key(k); append_json_number(out_, v); return *this; }
-  object_writer& integer(std::string_view k, std::int64_t v) { key(k); out_ += std::to_string(v); return *this; }
-  object_writer& boolean(std::string_view k, bool v) { key(k); out_ += v ? "true" : "false"; return *this; }
-  object_writer& opt_num(std::string_view k, const std::optional<double>& v) { if (v) num(k, *v); return *this; }
+  object_writer& str(std::string_view k, std::string_view v) {
+    key(k);
+    append_json_string(out_, v);
+    return *this;
+  }
+  object_writer& num(std::string_view k, double v) {
+    key(k);
+    append_json_number(out_, v);
+    return *this;
+  }
+  object_writer& integer(std::string_view k, std::int64_t v) {
+    key(k);
+    out_ += std::to_string(v);
+    return *this;
+  }
+  object_writer& boolean(std::string_view k, bool v) {
+    key(k);
+    out_ += v ? "true" : "false";
+    return *this;
+  }
+  object_writer& opt_num(std::string_view k, const std::optional<double>& v) {
+    if (v) num(k, *v);
+    return *this;
+  }
   std::string& raw() { return out_; }
 
  private:
@@ -90,8 +109,11 @@ void write(std::string& out, const hello& m) {
   w.key("rink");
   {
     object_writer r(out);
-    r.str("name", m.rink.name).num("straight_m", m.rink.straight_m).num("inner_radius_m", m.rink.inner_radius_m)
-        .num("lane_width_m", m.rink.lane_width_m).num("lap_m", m.rink.lap_m);
+    r.str("name", m.rink.name)
+        .num("straight_m", m.rink.straight_m)
+        .num("inner_radius_m", m.rink.inner_radius_m)
+        .num("lane_width_m", m.rink.lane_width_m)
+        .num("lap_m", m.rink.lap_m);
   }
   w.key("loops");
   array(out, m.loops, [&](const loop_info& l) { object_writer(out).str("name", l.name).num("s_m", l.s_m); });
@@ -101,30 +123,58 @@ void write(std::string& out, const hello& m) {
 
 void write(std::string& out, const estimate& m) {
   object_writer w(out);
-  w.str("type", "estimate").str("skater", m.skater).num("t", m.t).num("x", m.x).num("y", m.y).num("s", m.s)
-      .integer("lap", m.lap).num("distance_m", m.distance_m).num("speed", m.speed).num("vx", m.vx)
-      .num("vy", m.vy).num("heading", m.heading).num("sigma_pos", m.sigma_pos).num("sigma_speed", m.sigma_speed)
-      .str("source", source_name(m.src)).opt_num("stroke_rate_hz", m.stroke_rate_hz);
+  w.str("type", "estimate")
+      .str("skater", m.skater)
+      .num("t", m.t)
+      .num("x", m.x)
+      .num("y", m.y)
+      .num("s", m.s)
+      .integer("lap", m.lap)
+      .num("distance_m", m.distance_m)
+      .num("speed", m.speed)
+      .num("vx", m.vx)
+      .num("vy", m.vy)
+      .num("heading", m.heading)
+      .num("sigma_pos", m.sigma_pos)
+      .num("sigma_speed", m.sigma_speed)
+      .str("source", source_name(m.src))
+      .opt_num("stroke_rate_hz", m.stroke_rate_hz);
 }
 
 void write(std::string& out, const passing& m) {
   object_writer w(out);
   w.str("type", "passing");
   w.key("skater");
-  if (m.skater) append_json_string(out, *m.skater);
-  else out += "null";
-  w.integer("transponder", m.transponder).str("loop", m.loop).str("decoder", m.decoder).num("t", m.t)
+  if (m.skater)
+    append_json_string(out, *m.skater);
+  else
+    out += "null";
+  w.integer("transponder", m.transponder)
+      .str("loop", m.loop)
+      .str("decoder", m.decoder)
+      .num("t", m.t)
       .integer("rtc_time_us", static_cast<std::int64_t>(m.rtc_time_us));
   if (m.passing_number) w.integer("passing_number", *m.passing_number);
 }
 
 void write(std::string& out, const lap& m) {
-  object_writer(out).str("type", "lap").str("skater", m.skater).integer("lap", m.lap).num("lap_time", m.lap_time).num("t", m.t);
+  object_writer(out)
+      .str("type", "lap")
+      .str("skater", m.skater)
+      .integer("lap", m.lap)
+      .num("lap_time", m.lap_time)
+      .num("t", m.t);
 }
 
 void write(std::string& out, const split& m) {
-  object_writer(out).str("type", "split").str("skater", m.skater).str("loop", m.loop).str("from_loop", m.from_loop)
-      .num("split_time", m.split_time).num("t", m.t).str("source", m.fused ? "fused" : "loops");
+  object_writer(out)
+      .str("type", "split")
+      .str("skater", m.skater)
+      .str("loop", m.loop)
+      .str("from_loop", m.from_loop)
+      .num("split_time", m.split_time)
+      .num("t", m.t)
+      .str("source", m.fused ? "fused" : "loops");
 }
 
 void write(std::string& out, const status& m) {
@@ -132,17 +182,28 @@ void write(std::string& out, const status& m) {
   w.str("type", "status").num("t", m.t);
   w.key("decoders");
   array(out, m.decoders, [&](const decoder_status& d) {
-    object_writer(out).str("id", d.id).boolean("connected", d.connected).opt_num("clock_offset_s", d.clock_offset_s)
-        .opt_num("last_status", d.last_status).str("clock_source", d.clock_source);
+    object_writer(out)
+        .str("id", d.id)
+        .boolean("connected", d.connected)
+        .opt_num("clock_offset_s", d.clock_offset_s)
+        .opt_num("last_status", d.last_status)
+        .str("clock_source", d.clock_source);
   });
   w.key("devices");
   array(out, m.devices, [&](const device_status& d) {
-    object_writer(out).str("device", d.device).str("skater", d.skater).num("rate_hz", d.rate_hz)
-        .num("last_seen", d.last_seen).opt_num("clock_offset_s", d.clock_offset_s);
+    object_writer(out)
+        .str("device", d.device)
+        .str("skater", d.skater)
+        .num("rate_hz", d.rate_hz)
+        .num("last_seen", d.last_seen)
+        .opt_num("clock_offset_s", d.clock_offset_s);
   });
   w.key("unknown_devices");
   array(out, m.unknown_devices, [&](const unknown_device& d) {
-    object_writer(out).str("device", d.device).num("last_seen", d.last_seen).integer("datagrams", static_cast<std::int64_t>(d.datagrams));
+    object_writer(out)
+        .str("device", d.device)
+        .num("last_seen", d.last_seen)
+        .integer("datagrams", static_cast<std::int64_t>(d.datagrams));
   });
 }
 
@@ -156,8 +217,10 @@ class field_reader {
   void fail() noexcept { ok_ = false; }
   void num(const char* key, double& out) {
     const auto it = doc_.find(key);
-    if (it == doc_.end() || !it->is_number()) ok_ = false;
-    else out = it->get<double>();
+    if (it == doc_.end() || !it->is_number())
+      ok_ = false;
+    else
+      out = it->get<double>();
   }
   template <class Int>
   void integer(const char* key, Int& out) {
@@ -166,22 +229,29 @@ class field_reader {
       ok_ = false;
     } else if constexpr (std::is_unsigned_v<Int>) {
       // A negative or too large number must not wrap into a valid-looking one.
-      if (!it->is_number_unsigned() || it->get<std::uint64_t>() > std::numeric_limits<Int>::max()) ok_ = false;
-      else out = static_cast<Int>(it->get<std::uint64_t>());
+      if (!it->is_number_unsigned() || it->get<std::uint64_t>() > std::numeric_limits<Int>::max())
+        ok_ = false;
+      else
+        out = static_cast<Int>(it->get<std::uint64_t>());
     } else {
       out = it->get<Int>();
     }
   }
   void str(const char* key, std::string& out) {
     const auto it = doc_.find(key);
-    if (it == doc_.end() || !it->is_string()) ok_ = false;
-    else out = it->get<std::string>();
+    if (it == doc_.end() || !it->is_string())
+      ok_ = false;
+    else
+      out = it->get<std::string>();
   }
   void opt_num(const char* key, std::optional<double>& out) {
     const auto it = doc_.find(key);
-    if (it == doc_.end() || it->is_null()) out.reset();
-    else if (!it->is_number()) ok_ = false;
-    else out = it->get<double>();
+    if (it == doc_.end() || it->is_null())
+      out.reset();
+    else if (!it->is_number())
+      ok_ = false;
+    else
+      out = it->get<double>();
   }
 
  private:
@@ -226,10 +296,14 @@ errc parse(std::string_view text, estimate& out) noexcept {
     f.num("sigma_speed", m.sigma_speed);
     f.str("source", src);
     f.opt_num("stroke_rate_hz", m.stroke_rate_hz);
-    if (src == "fused") m.src = source::fused;
-    else if (src == "imu") m.src = source::imu;
-    else if (src == "loops") m.src = source::loops;
-    else f.fail();
+    if (src == "fused")
+      m.src = source::fused;
+    else if (src == "imu")
+      m.src = source::imu;
+    else if (src == "loops")
+      m.src = source::loops;
+    else
+      f.fail();
   });
   if (e == errc::ok) out = std::move(m);
   return e;
@@ -240,8 +314,10 @@ errc parse(std::string_view text, passing& out) noexcept {
   bool skater_ok = true;
   const errc e = parse_message(text, "passing", [&](const nlohmann::json& doc, field_reader& f) {
     const auto it = doc.find("skater");
-    if (it != doc.end() && it->is_string()) m.skater = it->get<std::string>();
-    else skater_ok = it != doc.end() && it->is_null();
+    if (it != doc.end() && it->is_string())
+      m.skater = it->get<std::string>();
+    else
+      skater_ok = it != doc.end() && it->is_null();
     f.integer("transponder", m.transponder);
     f.str("loop", m.loop);
     f.str("decoder", m.decoder);

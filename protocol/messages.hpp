@@ -63,8 +63,8 @@ struct passing {
   std::uint32_t transponder = 0;
   std::string loop;
   std::string decoder;
-  double t = 0;                  ///< UTC epoch s of the crossing (decoder clock aligned)
-  std::uint64_t rtc_time_us = 0; ///< decoder clock as sent
+  double t = 0;                   ///< UTC epoch s of the crossing (decoder clock aligned)
+  std::uint64_t rtc_time_us = 0;  ///< decoder clock as sent
   std::optional<std::uint32_t> passing_number;
 };
 
@@ -81,7 +81,7 @@ struct split {
   std::string from_loop;  ///< previous loop
   double split_time = 0;  ///< s since the previous loop, decoder-time difference
   double t = 0;
-  bool fused = false;     ///< between 100 m marks of the fused track, not loops
+  bool fused = false;  ///< between 100 m marks of the fused track, not loops
 };
 
 struct decoder_status {

@@ -23,9 +23,7 @@ std::uint16_t crc_step(std::uint16_t crc, std::uint8_t b) noexcept {
   return static_cast<std::uint16_t>(crc_table[(crc >> 8) & 0xFF] ^ static_cast<std::uint16_t>(crc << 8) ^ b);
 }
 
-std::uint16_t get_u16(const std::uint8_t* p) noexcept {
-  return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
-}
+std::uint16_t get_u16(const std::uint8_t* p) noexcept { return static_cast<std::uint16_t>(p[0] | (p[1] << 8)); }
 
 /// Little-endian unsigned of 1..8 bytes; nullopt for an empty (request) or oversize value.
 std::optional<std::uint64_t> get_uint(std::span<const std::uint8_t> v) noexcept {
@@ -79,7 +77,9 @@ struct body_reader {
       case 0x07: {
         std::optional<std::uint16_t> raw;
         if (!set_uint(raw, v)) return false;
-        if (raw) s.temperature = static_cast<std::int16_t>(v.size() == 1 ? static_cast<std::int8_t>(*raw) : static_cast<std::int16_t>(*raw));
+        if (raw)
+          s.temperature = static_cast<std::int16_t>(v.size() == 1 ? static_cast<std::int8_t>(*raw)
+                                                                  : static_cast<std::int16_t>(*raw));
         return true;
       }
       case 0x0A: return set_uint(s.satellites, v);
@@ -159,8 +159,7 @@ std::size_t stream_splitter::put(std::span<const std::uint8_t> in, errc& status)
           return i + 1;
         }
         continue;
-      case state::skipping:
-        continue;
+      case state::skipping: continue;
       case state::escaped:
       case state::body:
         if (b == end_of_record) {
@@ -255,8 +254,16 @@ errc decode(std::span<const std::uint8_t> r, record& out) noexcept {
 }
 
 record_builder::record_builder(std::uint16_t t, std::uint8_t version) {
-  body_ = {start_of_record, version, 0, 0, 0, 0, 0, 0,
-           static_cast<std::uint8_t>(t & 0xFF), static_cast<std::uint8_t>(t >> 8)};
+  body_ = {start_of_record,
+           version,
+           0,
+           0,
+           0,
+           0,
+           0,
+           0,
+           static_cast<std::uint8_t>(t & 0xFF),
+           static_cast<std::uint8_t>(t >> 8)};
 }
 
 record_builder& record_builder::empty(std::uint8_t tag) { return bytes(tag, {}); }
@@ -325,12 +332,18 @@ std::vector<std::uint8_t> encode_get_time_request() {
 }
 
 std::vector<std::uint8_t> encode_resend(std::uint32_t from_passing, std::uint32_t until_passing) {
-  return record_builder(static_cast<std::uint16_t>(tor::resend)).u32(0x01, from_passing).u32(0x02, until_passing).wire();
+  return record_builder(static_cast<std::uint16_t>(tor::resend))
+      .u32(0x01, from_passing)
+      .u32(0x02, until_passing)
+      .wire();
 }
 
 std::vector<std::uint8_t> encode_get_time_reply(std::uint64_t rtc_time_us, std::uint32_t decoder_id) {
   return record_builder(static_cast<std::uint16_t>(tor::get_time))
-      .u64(0x01, rtc_time_us).u16(0x04, 0).u32(0x81, decoder_id).wire();
+      .u64(0x01, rtc_time_us)
+      .u16(0x04, 0)
+      .u32(0x81, decoder_id)
+      .wire();
 }
 
 std::vector<std::uint8_t> encode_passing(const passing& p, std::uint32_t decoder_id) {

@@ -21,8 +21,8 @@ namespace rinknav::protocol::p3 {
 inline constexpr std::uint8_t start_of_record = 0x8E;
 inline constexpr std::uint8_t end_of_record = 0x8F;
 inline constexpr std::uint8_t escape_byte = 0x8D;
-inline constexpr std::size_t header_size = 10;        ///< SOR..TOR
-inline constexpr std::size_t min_record_size = 11;    ///< header + EOR, no TLVs
+inline constexpr std::size_t header_size = 10;      ///< SOR..TOR
+inline constexpr std::size_t min_record_size = 11;  ///< header + EOR, no TLVs
 /// Largest unescaped record accepted; real records are 27..61 bytes, 1 KiB leaves room for
 /// VERSION strings and unknown TORs while bounding memory per connection.
 inline constexpr std::size_t max_record_size = 1024;
@@ -84,10 +84,10 @@ struct passing {
 
 /// STATUS (TOR 0x0002), sent by decoders about every 5 s.
 struct status {
-  std::optional<std::uint16_t> noise;          ///< 0x01
-  std::optional<std::uint8_t> gps;             ///< 0x06, 0/1
-  std::optional<std::int16_t> temperature;     ///< 0x07, raw (°C on AMB RC decoders)
-  std::optional<std::uint8_t> satellites;      ///< 0x0A
+  std::optional<std::uint16_t> noise;            ///< 0x01
+  std::optional<std::uint8_t> gps;               ///< 0x06, 0/1
+  std::optional<std::int16_t> temperature;       ///< 0x07, raw (°C on AMB RC decoders)
+  std::optional<std::uint8_t> satellites;        ///< 0x0A
   std::optional<std::uint8_t> input_voltage_dv;  ///< 0x0C, volts × 10
 };
 
@@ -107,17 +107,17 @@ struct resend {
 
 /// VERSION (TOR 0x0003).
 struct version_info {
-  std::optional<std::uint8_t> decoder_type;  ///< 0x01
-  std::optional<std::string> description;    ///< 0x02
-  std::optional<std::string> version;        ///< 0x03
-  std::optional<std::uint32_t> release_s;    ///< 0x04
-  std::optional<std::uint16_t> build_number; ///< 0x0A
+  std::optional<std::uint8_t> decoder_type;   ///< 0x01
+  std::optional<std::string> description;     ///< 0x02
+  std::optional<std::string> version;         ///< 0x03
+  std::optional<std::uint32_t> release_s;     ///< 0x04
+  std::optional<std::uint16_t> build_number;  ///< 0x0A
 };
 
 /// ERROR (TOR 0xFFFF).
 struct error_info {
-  std::optional<std::uint16_t> code;        ///< 0x01 (1 CRC, 2 SOR missing, 3 header, 4 TOR, ...)
-  std::optional<std::string> description;   ///< 0x02
+  std::optional<std::uint16_t> code;       ///< 0x01 (1 CRC, 2 SOR missing, 3 header, 4 TOR, ...)
+  std::optional<std::string> description;  ///< 0x02
 };
 
 /// UNLOCK_FUNCTIONS (0x001C): an RC4 feature-unlock challenge some decoders send at connect;

@@ -37,10 +37,16 @@ def read_list(path):
                 current = {"id": m.group(1), "line": number}
                 mutations.append(current)
                 continue
-            m = re.fullmatch(r"(file|from|to|tests|why)\s*=\s?(.*)", line)
+            m = re.fullmatch(r"(file|from|to|tests|why)(\+?)\s*=\s?(.*)", line)
             if not m or current is None:
                 sys.exit(f"{path}:{number}: expected [id] or file/from/to/tests/why = VALUE")
-            current[m.group(1)] = m.group(2)
+            key, more, value = m.groups()
+            if more:  # `from+ =` / `to+ =`: the text goes on in the next line of the file
+                if key not in ("from", "to") or key not in current:
+                    sys.exit(f"{path}:{number}: {key}+ continues a {key} line")
+                current[key] += "\n" + value
+            else:
+                current[key] = value
     ids = set()
     for mu in mutations:
         for key in ("file", "from", "to", "why"):

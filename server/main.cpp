@@ -1,13 +1,13 @@
 /// rinknavd: the live fusion daemon, or (--replay) the same pipeline over a recording.
-#include <spdlog/spdlog.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
 
 #include <chrono>
 #include <cstdio>
-#include <optional>
-#include <thread>
 #include <iostream>
+#include <optional>
 #include <string>
+#include <thread>
 
 #include "config/config.hpp"
 #include "server/core/hub.hpp"
@@ -16,8 +16,9 @@
 namespace {
 
 int usage(int code) {
-  std::cerr << "usage: rinknavd --config FILE [--log-level trace|debug|info|warn|error] [--www DIR] [--port-file FILE]\n"
-               "       rinknavd --config FILE --replay SESSION [--speed X]   (X = 0: as fast as possible)\n";
+  std::cerr
+      << "usage: rinknavd --config FILE [--log-level trace|debug|info|warn|error] [--www DIR] [--port-file FILE]\n"
+         "       rinknavd --config FILE --replay SESSION [--speed X]   (X = 0: as fast as possible)\n";
   return code;
 }
 
@@ -38,17 +39,27 @@ int main(int argc, char** argv) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto value = [&]() -> std::string {
-      if (i + 1 >= argc) { std::exit(usage(2)); }
+      if (i + 1 >= argc) {
+        std::exit(usage(2));
+      }
       return argv[++i];
     };
-    if (a == "--config") config_path = value();
-    else if (a == "--replay") replay = value();
-    else if (a == "--speed") speed = std::stod(value());
-    else if (a == "--log-level") level = value();
-    else if (a == "--www") www = value();
-    else if (a == "--port-file") port_file = value();
-    else if (a == "-h" || a == "--help") return usage(0);
-    else return usage(2);
+    if (a == "--config")
+      config_path = value();
+    else if (a == "--replay")
+      replay = value();
+    else if (a == "--speed")
+      speed = std::stod(value());
+    else if (a == "--log-level")
+      level = value();
+    else if (a == "--www")
+      www = value();
+    else if (a == "--port-file")
+      port_file = value();
+    else if (a == "-h" || a == "--help")
+      return usage(0);
+    else
+      return usage(2);
   }
   if (config_path.empty()) return usage(2);
   // Logs go to stderr: in replay, stdout carries the messages.
@@ -68,13 +79,17 @@ int main(int argc, char** argv) {
     // Paced by the recorded times (X times as fast), or as fast as it goes.
     std::optional<std::int64_t> first_t_us;
     const auto wall_start = std::chrono::steady_clock::now();
-    const bool read = rinknav::core::read_session(replay, [&](const rinknav::core::recorded_event& e) {
-      if (speed > 0) {
-        if (!first_t_us) first_t_us = e.t_us;
-        std::this_thread::sleep_until(wall_start + std::chrono::microseconds(static_cast<std::int64_t>((e.t_us - *first_t_us) / speed)));
-      }
-      h.replay(e);
-    }, bad);
+    const bool read = rinknav::core::read_session(
+        replay,
+        [&](const rinknav::core::recorded_event& e) {
+          if (speed > 0) {
+            if (!first_t_us) first_t_us = e.t_us;
+            std::this_thread::sleep_until(
+                wall_start + std::chrono::microseconds(static_cast<std::int64_t>((e.t_us - *first_t_us) / speed)));
+          }
+          h.replay(e);
+        },
+        bad);
     if (!read) {
       std::cerr << "rinknavd: cannot read " << replay << "\n";
       return 1;

@@ -17,8 +17,8 @@
 #include <string>
 #include <vector>
 
-#include <Eigen/Dense>
 #include <spdlog/spdlog.h>
+#include <Eigen/Dense>
 
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
@@ -59,8 +59,9 @@ struct capture final : core::outputs {
     if (kind == core::message_kind::estimate) {
       msg::estimate m;
       if (read(m))
-        estimates[m.skater].push_back({m.t, m.s, m.x, m.y, m.distance_m, m.speed, m.sigma_pos, m.sigma_speed, static_cast<long>(m.lap),
-                                       m.stroke_rate_hz, std::string(msg::source_name(m.src))});
+        estimates[m.skater].push_back({m.t, m.s, m.x, m.y, m.distance_m, m.speed, m.sigma_pos, m.sigma_speed,
+                                       static_cast<long>(m.lap), m.stroke_rate_hz,
+                                       std::string(msg::source_name(m.src))});
     } else if (kind == core::message_kind::passing) {
       msg::passing m;
       if (read(m) && m.skater) passings[*m.skater].push_back({m.t, loop_station[m.loop]});
@@ -77,16 +78,19 @@ struct smoothed {
 };
 
 /// Fixed-interval RTS smoother on [station (unwrapped), speed, acceleration] at 10 Hz.
-std::vector<smoothed> smooth(const fusion::track& track, std::vector<estimate_point> est, std::vector<passing_point> pass) {
+std::vector<smoothed> smooth(const fusion::track& track, std::vector<estimate_point> est,
+                             std::vector<passing_point> pass) {
   if (est.size() < 10) return {};
   std::sort(est.begin(), est.end(), [](auto& a, auto& b) { return a.t < b.t; });
   std::sort(pass.begin(), pass.end(), [](auto& a, auto& b) { return a.t < b.t; });
   // Unwrap the live station so that it counts laps.
   std::vector<double> s_unwrapped(est.size());
   s_unwrapped[0] = est[0].s;
-  for (std::size_t i = 1; i < est.size(); ++i) s_unwrapped[i] = s_unwrapped[i - 1] + track.circular_diff(est[i].s, est[i - 1].s);
+  for (std::size_t i = 1; i < est.size(); ++i)
+    s_unwrapped[i] = s_unwrapped[i - 1] + track.circular_diff(est[i].s, est[i - 1].s);
   // Without a phone nothing but the passings is known: the track ends at the last one.
-  const bool loops_only = std::all_of(est.begin(), est.end(), [](const estimate_point& e) { return e.source == "loops"; });
+  const bool loops_only =
+      std::all_of(est.begin(), est.end(), [](const estimate_point& e) { return e.source == "loops"; });
   const double dt = 0.1, t0 = std::ceil(est.front().t * 10) / 10;
   const double t1 = loops_only && !pass.empty() ? std::min(est.back().t, pass.back().t) : est.back().t;
   if (t1 <= t0 + 1) return {};
@@ -99,8 +103,8 @@ std::vector<smoothed> smooth(const fusion::track& track, std::vector<estimate_po
   F << 1, dt, 0.5 * dt * dt, 0, 1, dt, 0, 0, 1;
   const double jerk = 2.0;  // m/s³: strokes and the start
   M3 Q;
-  Q << std::pow(dt, 5) / 20, std::pow(dt, 4) / 8, std::pow(dt, 3) / 6, std::pow(dt, 4) / 8, std::pow(dt, 3) / 3, dt * dt / 2,
-      std::pow(dt, 3) / 6, dt * dt / 2, dt;
+  Q << std::pow(dt, 5) / 20, std::pow(dt, 4) / 8, std::pow(dt, 3) / 6, std::pow(dt, 4) / 8, std::pow(dt, 3) / 3,
+      dt * dt / 2, std::pow(dt, 3) / 6, dt * dt / 2, dt;
   Q *= jerk * jerk;
   V3 x(s_unwrapped[0], est[0].speed, 0);
   M3 P = M3::Identity();
@@ -124,10 +128,13 @@ std::vector<smoothed> smooth(const fusion::track& track, std::vector<estimate_po
     while (ei < est.size() && est[ei].t <= t + dt / 2) {
       // Loops-only estimates are extrapolated passings: nothing of their own, not used.
       const double weight = 2.0;
-      if (est[ei].source != "loops" && static_cast<long>(est[ei].t * 2) != static_cast<long>((ei ? est[ei - 1].t : -1) * 2)) {
+      if (est[ei].source != "loops" &&
+          static_cast<long>(est[ei].t * 2) != static_cast<long>((ei ? est[ei - 1].t : -1) * 2)) {
         const double lag = t - est[ei].t;
-        update(s_unwrapped[ei] + est[ei].speed * lag - x(0), Eigen::RowVector3d(1, 0, 0), std::pow(weight * est[ei].sigma_pos, 2) + 0.25);
-        update(est[ei].speed - x(1), Eigen::RowVector3d(0, 1, 0), std::pow(0.75 * weight * est[ei].sigma_speed, 2) + 0.01);
+        update(s_unwrapped[ei] + est[ei].speed * lag - x(0), Eigen::RowVector3d(1, 0, 0),
+               std::pow(weight * est[ei].sigma_pos, 2) + 0.25);
+        update(est[ei].speed - x(1), Eigen::RowVector3d(0, 1, 0),
+               std::pow(0.75 * weight * est[ei].sigma_speed, 2) + 0.01);
       }
       ++ei;
     }
@@ -136,7 +143,8 @@ std::vector<smoothed> smooth(const fusion::track& track, std::vector<estimate_po
       const double at = x(0) + x(1) * (pass[pi].t - t);
       const double y = track.circular_diff(pass[pi].s, track.wrap(at));
       // Gated only when the track is certain (a phone's track); a passing is the truth otherwise.
-      if (std::abs(y) < std::max(15.0, 5 * std::sqrt(P(0, 0)))) update(y, Eigen::RowVector3d(1, pass[pi].t - t, 0), 0.35 * 0.35);
+      if (std::abs(y) < std::max(15.0, 5 * std::sqrt(P(0, 0))))
+        update(y, Eigen::RowVector3d(1, pass[pi].t - t, 0), 0.35 * 0.35);
       ++pi;
     }
     xf[k] = x;
@@ -160,9 +168,12 @@ int main(int argc, char** argv) {
   std::string session, config_path, out_dir = "analysis";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--config" && i + 1 < argc) config_path = argv[++i];
-    else if (a == "--out" && i + 1 < argc) out_dir = argv[++i];
-    else if (a.rfind("--", 0) != 0 && session.empty()) session = a;
+    if (a == "--config" && i + 1 < argc)
+      config_path = argv[++i];
+    else if (a == "--out" && i + 1 < argc)
+      out_dir = argv[++i];
+    else if (a.rfind("--", 0) != 0 && session.empty())
+      session = a;
     else {
       std::fprintf(stderr, "usage: rinknav-analyze SESSION --config CONFIG [--out DIR]\n");
       return 2;
@@ -188,8 +199,9 @@ int main(int argc, char** argv) {
     return 1;
   }
   if (bad) std::fprintf(stderr, "rinknav-analyze: %zu bad lines in %s skipped\n", bad, session.c_str());
-  if (cap.unreadable) std::fprintf(stderr, "rinknav-analyze: %llu estimates or passings did not read back (a bug: please report)\n",
-                                   static_cast<unsigned long long>(cap.unreadable));
+  if (cap.unreadable)
+    std::fprintf(stderr, "rinknav-analyze: %llu estimates or passings did not read back (a bug: please report)\n",
+                 static_cast<unsigned long long>(cap.unreadable));
   std::filesystem::create_directories(out_dir);
   const fusion::track track(cfg->rink);
   std::ofstream laps(std::filesystem::path(out_dir) / "laps.csv");
@@ -211,10 +223,12 @@ int main(int argc, char** argv) {
       for (const auto& l : sk_laps) lap += l.t <= p.t;
       // The lane from the live estimate (its offset from the measurement line), the station smoothed.
       const auto on_line = track.at(est[ei].s);
-      const double lateral = (est[ei].x - on_line.x_m) * std::sin(on_line.heading_rad) - (est[ei].y - on_line.y_m) * std::cos(on_line.heading_rad);
+      const double lateral = (est[ei].x - on_line.x_m) * std::sin(on_line.heading_rad) -
+                             (est[ei].y - on_line.y_m) * std::cos(on_line.heading_rad);
       const auto pt = track.at(p.station, std::clamp(lateral, -0.5, 8.0));
       char line[200];
-      std::snprintf(line, sizeof line, "%.2f,%.2f,%ld,%.2f,%.2f,%.3f,", p.t, track.wrap(p.station), lap, pt.x_m, pt.y_m, p.speed);
+      std::snprintf(line, sizeof line, "%.2f,%.2f,%ld,%.2f,%.2f,%.3f,", p.t, track.wrap(p.station), lap, pt.x_m, pt.y_m,
+                    p.speed);
       csv << line;
       if (est[ei].stroke) csv << *est[ei].stroke;
       csv << '\n';
@@ -227,7 +241,8 @@ int main(int argc, char** argv) {
             if (at <= a || at > b) continue;
             const double tc = track_s[k - 1].t + (at - a) / (b - a) * (p.t - track_s[k - 1].t);
             if (last_mark_t) {
-              std::snprintf(line, sizeof line, "%s,100 m,%ld m,%ld m,%.2f,%.3f\n", sk.id.c_str(), *last_mark, std::lround(mark), tc, tc - *last_mark_t);
+              std::snprintf(line, sizeof line, "%s,100 m,%ld m,%ld m,%.2f,%.3f\n", sk.id.c_str(), *last_mark,
+                            std::lround(mark), tc, tc - *last_mark_t);
               laps << line;
             }
             last_mark_t = tc;
@@ -236,12 +251,13 @@ int main(int argc, char** argv) {
         }
       }
     }
-    std::printf("%s (%s): %zu s smoothed, %zu passings, %zu laps\n", sk.name.c_str(), sk.id.c_str(), track_s.size() / 10,
-                cap.passings[sk.id].size(), sk_laps.size());
+    std::printf("%s (%s): %zu s smoothed, %zu passings, %zu laps\n", sk.name.c_str(), sk.id.c_str(),
+                track_s.size() / 10, cap.passings[sk.id].size(), sk_laps.size());
     for (const auto& l : sk_laps) {
       std::printf("  lap %ld  %.3f s  (%.1f km/h)\n", l.lap, l.lap_time, track.lap_m() / l.lap_time * 3.6);
       char line[160];
-      std::snprintf(line, sizeof line, "%s,lap,lap %ld,lap %ld,%.2f,%.3f\n", sk.id.c_str(), l.lap - 1, l.lap, l.t, l.lap_time);
+      std::snprintf(line, sizeof line, "%s,lap,lap %ld,lap %ld,%.2f,%.3f\n", sk.id.c_str(), l.lap - 1, l.lap, l.t,
+                    l.lap_time);
       laps << line;
     }
   }

@@ -22,8 +22,8 @@
 #include <type_traits>
 #include <vector>
 
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
+#include <nlohmann/json.hpp>
 
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
@@ -90,7 +90,9 @@ struct capture final : core::outputs {
       if (m.skater) passings[*m.skater].push_back({m.t, now_s, loop_station[m.loop]});
     }
   }
-  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { requests.emplace_back(source, std::move(bytes)); }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
+    requests.emplace_back(source, std::move(bytes));
+  }
 };
 
 struct errors {
@@ -127,20 +129,37 @@ std::vector<scenario_def> scenarios() {
   using sim::mounting;
   using sim::pattern;
   return {
-      {"training", {{"s1", pattern::training, mounting::back_pouch, 12.4, 1.45, 3, 0.2, true, 0},
-                    {"s2", pattern::training, mounting::armband, 11.6, 1.7, 4, 0.2, true, 0},
-                    {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}}, {}},
-      {"race", {{"s1", pattern::race, mounting::back_pouch, 14.0, 1.35, 3, 0.2, true, 0},
-                {"s2", pattern::race, mounting::armband, 13.4, 1.4, 3.5, 0.2, true, 0}}, {}},
-      {"box (the study)", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}, 110.43, 26.0, true},
+      {"training",
+       {{"s1", pattern::training, mounting::back_pouch, 12.4, 1.45, 3, 0.2, true, 0},
+        {"s2", pattern::training, mounting::armband, 11.6, 1.7, 4, 0.2, true, 0},
+        {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}},
+       {}},
+      {"race",
+       {{"s1", pattern::race, mounting::back_pouch, 14.0, 1.35, 3, 0.2, true, 0},
+        {"s2", pattern::race, mounting::armband, 13.4, 1.4, 3.5, 0.2, true, 0}},
+       {}},
+      {"box (the study)",
+       {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}},
+       {},
+       110.43,
+       26.0,
+       true},
       {"box uncalibrated", {{"s3", pattern::box, mounting::box_flat, 5.0, 1.0, 3, 0.2, true, 0}}, {}},
-      {"phone joins moving", {{"s1", pattern::training, mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
-                              {"s2", pattern::race, mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}}, {}},
-      {"dead loops d3 d4", {{"s1", pattern::training, mounting::armband, 12.2, 1.6, 3, 0.2, true, 0},
-                            {"s2", pattern::race, mounting::back_pouch, 13.6, 1.4, 4, 0.2, true, 0},
-                            {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}}, {"d3", "d4"}},
-      {"ISU rink r=25 m", {{"s1", pattern::race, mounting::back_pouch, 13.8, 1.4, 3, 0.2, true, 0},
-                           {"s2", pattern::training, mounting::armband, 12.0, 1.6, 3, 0.2, true, 0}}, {}, 111.945, 25.0},
+      {"phone joins moving",
+       {{"s1", pattern::training, mounting::back_pouch, 12.6, 1.5, 3, 0.2, true, 45},
+        {"s2", pattern::race, mounting::armband, 13.2, 1.4, 3, 0.2, true, 30}},
+       {}},
+      {"dead loops d3 d4",
+       {{"s1", pattern::training, mounting::armband, 12.2, 1.6, 3, 0.2, true, 0},
+        {"s2", pattern::race, mounting::back_pouch, 13.6, 1.4, 4, 0.2, true, 0},
+        {"s4", pattern::training, mounting::back_pouch, 12.0, 1.5, 5, 0.2, false, 0}},
+       {"d3", "d4"}},
+      {"ISU rink r=25 m",
+       {{"s1", pattern::race, mounting::back_pouch, 13.8, 1.4, 3, 0.2, true, 0},
+        {"s2", pattern::training, mounting::armband, 12.0, 1.6, 3, 0.2, true, 0}},
+       {},
+       111.945,
+       25.0},
   };
 }
 
@@ -151,7 +170,8 @@ struct row {
   double session_dist_pct = NAN;  ///< a joining phone: the whole session's, the loops' part before it too
 };
 
-double interp_truth(const std::vector<sim::truth_sample>& tr, double t_s, std::int64_t start_us, sim::truth_sample& out) {
+double interp_truth(const std::vector<sim::truth_sample>& tr, double t_s, std::int64_t start_us,
+                    sim::truth_sample& out) {
   const double idx = (t_s * 1e6 - static_cast<double>(start_us)) / 1e4 - 3;  // truth at 10 ms steps from start + 30 ms
   if (idx < 0 || idx + 1 >= static_cast<double>(tr.size())) return -1;
   const auto i = static_cast<std::size_t>(idx);
@@ -186,7 +206,8 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
   sc.duration_s = duration_s;
   sc.skaters = def.skaters;
   if (const char* keep = std::getenv("RINKNAV_BENCH_SKATERS"))  // development: one skater's trace
-    std::erase_if(sc.skaters, [&](const sim::skater_spec& k) { return std::string(keep).find(k.id) == std::string::npos; });
+    std::erase_if(sc.skaters,
+                  [&](const sim::skater_spec& k) { return std::string(keep).find(k.id) == std::string::npos; });
   sc.dead_decoders = def.dead;
   sc.perfect_phones = std::getenv("RINKNAV_BENCH_PERFECT") != nullptr;
   const std::int64_t start_us = 1'765'650'000'000'000 + static_cast<std::int64_t>(seed) * 1'000'000'000;
@@ -226,7 +247,8 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
 
   if (std::getenv("RINKNAV_BENCH_DEBUG")) {
     std::fprintf(stderr, "%s\n", hub.metrics_text().c_str());
-    for (std::size_t i = 0; i < def.skaters.size(); ++i) std::fprintf(stderr, "%s: %s\n", def.skaters[i].id.c_str(), arena.describe_phone(i).c_str());
+    for (std::size_t i = 0; i < def.skaters.size(); ++i)
+      std::fprintf(stderr, "%s: %s\n", def.skaters[i].id.c_str(), arena.describe_phone(i).c_str());
   }
   std::vector<row> rows;
   for (const auto& spec : sc.skaters) {
@@ -273,12 +295,12 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
       row& scored = grid_t < phone_from_s ? before : r;
       scored.fused.add(std::hypot(e.x - at.x_m, e.y - at.y_m), e.speed - at.speed_mps);
       scored.base.add(b->second.first, b->second.second);
-      if (std::getenv("RINKNAV_BENCH_TRACE"))
-      {
+      if (std::getenv("RINKNAV_BENCH_TRACE")) {
         const auto on_line = track.at(e.s);  // the estimate's lateral: its distance from the line at its station
         const double l_est = std::hypot(e.x - on_line.x_m, e.y - on_line.y_m);
-        std::fprintf(stderr, "%s %.3f s=%.2f l=%.2f ds=%.2f l_est=%.2f v=%.2f/%.2f err=%.2f %s\n", spec.id.c_str(), e.t - start_us / 1e6,
-                     track.wrap(at.station_m), at.lateral_m, track.circular_diff(e.s, track.wrap(at.station_m)), l_est, e.speed, at.speed_mps,
+        std::fprintf(stderr, "%s %.3f s=%.2f l=%.2f ds=%.2f l_est=%.2f v=%.2f/%.2f err=%.2f %s\n", spec.id.c_str(),
+                     e.t - start_us / 1e6, track.wrap(at.station_m), at.lateral_m,
+                     track.circular_diff(e.s, track.wrap(at.station_m)), l_est, e.speed, at.speed_mps,
                      std::hypot(e.x - at.x_m, e.y - at.y_m), e.source.c_str());
       }
     }
@@ -310,7 +332,8 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     rows.push_back(std::move(r));
   }
   if (out.unreadable > 0) {  // the figures would be from part of what a dashboard sees
-    std::fprintf(stderr, "rinknav-bench: %llu published messages do not read back\n", static_cast<unsigned long long>(out.unreadable));
+    std::fprintf(stderr, "rinknav-bench: %llu published messages do not read back\n",
+                 static_cast<unsigned long long>(out.unreadable));
     std::exit(1);
   }
   return rows;
@@ -378,8 +401,8 @@ int accuracy(int argc, char** argv) {
     }
   }
   spdlog::set_level(spdlog::level::err);
-  std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse", "pos_p95",
-              "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
+  std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse",
+              "pos_p95", "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
   errors all_fused, all_base, nophone_fused, nophone_base;
   double worst_dist = 0, worst_session_dist = 0;
   struct box_summary {
@@ -394,21 +417,23 @@ int accuracy(int argc, char** argv) {
       for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s, tuning)) {
         const double pr = errors::rmse(r.fused.pos), pp = errors::p95(r.fused.pos), sr = errors::rmse(r.fused.speed);
         const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);
-        std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(), seed,
-                    (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr, bpr / pr, bsr / sr);
+        std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(),
+                    seed, (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr,
+                    bpr / pr, bsr / sr);
         const bool box = r.phone && r.scenario.rfind("box", 0) == 0;
         auto& dst_f = box ? boxes[r.scenario].fused : r.phone ? all_fused : nophone_fused;
         dst_f.pos.insert(dst_f.pos.end(), r.fused.pos.begin(), r.fused.pos.end());
         dst_f.speed.insert(dst_f.speed.end(), r.fused.speed.begin(), r.fused.speed.end());
-        if (box && std::isfinite(r.fused.dist_pct)) boxes[r.scenario].worst_dist = std::max(boxes[r.scenario].worst_dist, std::abs(r.fused.dist_pct));
+        if (box && std::isfinite(r.fused.dist_pct))
+          boxes[r.scenario].worst_dist = std::max(boxes[r.scenario].worst_dist, std::abs(r.fused.dist_pct));
         if (box) continue;
         auto& dst_b = r.phone ? all_base : nophone_base;
         dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
         dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
         if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
         if (std::isfinite(r.session_dist_pct)) {
-          std::printf("%-20s %-4d %-5s   whole session, the loops before the phone too: distance %.2f %%\n", r.scenario.c_str(), seed,
-                      r.skater.c_str(), r.session_dist_pct);
+          std::printf("%-20s %-4d %-5s   whole session, the loops before the phone too: distance %.2f %%\n",
+                      r.scenario.c_str(), seed, r.skater.c_str(), r.session_dist_pct);
           worst_session_dist = std::max(worst_session_dist, std::abs(r.session_dist_pct));
         }
       }
@@ -416,18 +441,23 @@ int accuracy(int argc, char** argv) {
   }
   const double pr = errors::rmse(all_fused.pos), pp = errors::p95(all_fused.pos), sr = errors::rmse(all_fused.speed);
   const double bpr = errors::rmse(all_base.pos), bsr = errors::rmse(all_base.speed);
-  std::printf("\nskaters with a phone (box apart): pos RMSE %.2f m, p95 %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n",
-              pr, pp, sr, worst_dist);
-  std::printf("loops-only baseline, same skaters: pos RMSE %.2f m, speed RMSE %.3f m/s  =>  %.1fx (pos), %.1fx (speed)\n", bpr, bsr,
-              bpr / pr, bsr / sr);
+  std::printf(
+      "\nskaters with a phone (box apart): pos RMSE %.2f m, p95 %.2f m, speed RMSE %.3f m/s, worst distance error %.2f "
+      "%%\n",
+      pr, pp, sr, worst_dist);
+  std::printf(
+      "loops-only baseline, same skaters: pos RMSE %.2f m, speed RMSE %.3f m/s  =>  %.1fx (pos), %.1fx (speed)\n", bpr,
+      bsr, bpr / pr, bsr / sr);
   if (worst_session_dist > 0)
-    std::printf("a phone that joins, its whole session with the loops' part before it: worst distance error %.2f %%\n", worst_session_dist);
+    std::printf("a phone that joins, its whole session with the loops' part before it: worst distance error %.2f %%\n",
+                worst_session_dist);
   for (const auto& [name, b] : boxes)
-    std::printf("pushed %s: pos RMSE %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n", name.c_str(), errors::rmse(b.fused.pos),
-                errors::rmse(b.fused.speed), b.worst_dist);
+    std::printf("pushed %s: pos RMSE %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n", name.c_str(),
+                errors::rmse(b.fused.pos), errors::rmse(b.fused.speed), b.worst_dist);
   if (!nophone_fused.pos.empty())
-    std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n", errors::rmse(nophone_fused.pos),
-                errors::rmse(nophone_base.pos), errors::rmse(nophone_fused.speed), errors::rmse(nophone_base.speed));
+    std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n",
+                errors::rmse(nophone_fused.pos), errors::rmse(nophone_base.pos), errors::rmse(nophone_fused.speed),
+                errors::rmse(nophone_base.speed));
   if (check) {
     auto fail = [&](bool bad, const char* what, double v, double limit) {
       if (bad) {
@@ -466,9 +496,12 @@ int load(int argc, char** argv) {
   double seconds = 10;
   for (int i = 2; i + 1 < argc; i += 2) {
     const std::string a = argv[i];
-    if (a == "--phones") phones = std::atoi(argv[i + 1]);
-    else if (a == "--subscribers") subscribers = std::atoi(argv[i + 1]);
-    else if (a == "--seconds") seconds = std::atof(argv[i + 1]);
+    if (a == "--phones")
+      phones = std::atoi(argv[i + 1]);
+    else if (a == "--subscribers")
+      subscribers = std::atoi(argv[i + 1]);
+    else if (a == "--seconds")
+      seconds = std::atof(argv[i + 1]);
     else {
       std::fprintf(stderr, "rinknav-bench load: unknown argument %s\n", a.c_str());
       return 2;
@@ -478,8 +511,10 @@ int load(int argc, char** argv) {
   auto cfg_json = nlohmann::json::parse(embedded_config);
   cfg_json["skaters"] = nlohmann::json::array();
   for (int i = 0; i < phones; ++i)
-    cfg_json["skaters"].push_back({{"id", "k" + std::to_string(i)}, {"name", "Skater " + std::to_string(i)},
-                                   {"transponder", 1000 + i}, {"imu_device", "phone-" + std::to_string(i)}});
+    cfg_json["skaters"].push_back({{"id", "k" + std::to_string(i)},
+                                   {"name", "Skater " + std::to_string(i)},
+                                   {"transponder", 1000 + i},
+                                   {"imu_device", "phone-" + std::to_string(i)}});
   std::string err;
   auto cfg = config::parse(cfg_json.dump(), err);
   if (!cfg) {
@@ -496,18 +531,22 @@ int load(int argc, char** argv) {
   sc.seed = 42;
   sc.duration_s = 1e6;
   for (int i = 0; i < phones; ++i)
-    sc.skaters.push_back({"k" + std::to_string(i), sim::pattern::training, i % 2 ? sim::mounting::armband : sim::mounting::back_pouch,
-                          11.0 + (i % 7) * 0.4, 1.4 + (i % 5) * 0.1, 1.0 + (i % 10) * 0.3, 0.2, true, 0});
+    sc.skaters.push_back({"k" + std::to_string(i), sim::pattern::training,
+                          i % 2 ? sim::mounting::armband : sim::mounting::back_pouch, 11.0 + (i % 7) * 0.4,
+                          1.4 + (i % 5) * 0.1, 1.0 + (i % 10) * 0.3, 0.2, true, 0});
   const std::int64_t start_us = 1'765'650'000'000'000;
   sim::arena arena(*cfg, sc, start_us);
   for (const auto& d : cfg->decoders) hub.on_tcp_open(start_us, "decoder:" + d.id);
   std::vector<std::string> sources(static_cast<std::size_t>(phones));
-  for (int i = 0; i < phones; ++i) sources[i] = "udp:10.0." + std::to_string(i / 250) + "." + std::to_string(i % 250 + 1) + ":50000";
+  for (int i = 0; i < phones; ++i)
+    sources[i] = "udp:10.0." + std::to_string(i / 250) + "." + std::to_string(i % 250 + 1) + ":50000";
   std::vector<sim::event> events;
   auto feed = [&](const std::vector<sim::event>& evs) {
     for (const auto& e : evs) {
-      if (e.type == sim::event::kind::udp) hub.on_udp(e.deliver_us, sources[e.index], e.bytes);
-      else hub.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
+      if (e.type == sim::event::kind::udp)
+        hub.on_udp(e.deliver_us, sources[e.index], e.bytes);
+      else
+        hub.on_tcp_data(e.deliver_us, "decoder:" + cfg->decoders[e.index].id, e.bytes);
     }
   };
   for (std::int64_t t = start_us; t < start_us + 15'000'000; t += 10'000) {
@@ -517,7 +556,8 @@ int load(int argc, char** argv) {
     hub.advance_to(t);
   }
   std::vector<std::pair<std::int64_t, std::vector<sim::event>>> batches;
-  for (std::int64_t t = start_us + 15'000'000; t < start_us + 15'000'000 + static_cast<std::int64_t>(seconds * 1e6); t += 10'000) {
+  for (std::int64_t t = start_us + 15'000'000; t < start_us + 15'000'000 + static_cast<std::int64_t>(seconds * 1e6);
+       t += 10'000) {
     batches.emplace_back(t, std::vector<sim::event>{});
     arena.run_until(t, batches.back().second, nullptr);
   }
@@ -533,12 +573,17 @@ int load(int argc, char** argv) {
   const std::uint64_t published = out.messages - messages_before;
   const double cpu_s = static_cast<double>(std::clock() - cpu0) / CLOCKS_PER_SEC;
   const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  std::printf("load: %d phones x 100 Hz for %.0f s of session time, %d subscribers, one thread\n", phones, seconds, subscribers);
+  std::printf("load: %d phones x 100 Hz for %.0f s of session time, %d subscribers, one thread\n", phones, seconds,
+              subscribers);
   std::printf("  %llu datagrams in %.2f s CPU (%.2f s wall): %.0f datagrams/s, %.1f us each\n",
-              static_cast<unsigned long long>(sent), cpu_s, wall_s, static_cast<double>(sent) / cpu_s, 1e6 * cpu_s / static_cast<double>(sent));
-  std::printf("  at 50 000 datagrams/s this is %.0f %% of one core; %llu messages (estimates, passings, status) fanned out to %d queues\n",
-              100.0 * 50000 * cpu_s / static_cast<double>(sent), static_cast<unsigned long long>(published), subscribers);
-  std::printf("  (in process: parsing, routing, clock alignment, the EKF, serialising once, fan-out; not the sockets)\n");
+              static_cast<unsigned long long>(sent), cpu_s, wall_s, static_cast<double>(sent) / cpu_s,
+              1e6 * cpu_s / static_cast<double>(sent));
+  std::printf(
+      "  at 50 000 datagrams/s this is %.0f %% of one core; %llu messages (estimates, passings, status) fanned out to "
+      "%d queues\n",
+      100.0 * 50000 * cpu_s / static_cast<double>(sent), static_cast<unsigned long long>(published), subscribers);
+  std::printf(
+      "  (in process: parsing, routing, clock alignment, the EKF, serialising once, fan-out; not the sockets)\n");
   return 0;
 }
 
@@ -548,7 +593,9 @@ int main(int argc, char** argv) {
   const std::string mode = argc > 1 ? argv[1] : "";
   if (mode == "accuracy") return accuracy(argc, argv);
   if (mode == "load") return load(argc, argv);
-  std::fprintf(stderr, "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... [--check A,B,C,D]\n"
-                       "       rinknav-bench load [--phones N] [--seconds S]\n");
+  std::fprintf(stderr,
+               "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... "
+               "[--check A,B,C,D]\n"
+               "       rinknav-bench load [--phones N] [--seconds S]\n");
   return 2;
 }

@@ -15,24 +15,31 @@ namespace {
 class feed final : public ammc_feed, public std::enable_shared_from_this<feed> {
  public:
   feed(asio::io_context& io, std::string host, std::string port, std::string path, std::function<void(std::string)> cb)
-      : io_(io), host_(std::move(host)), port_(std::move(port)), path_(std::move(path)), cb_(std::move(cb)), resolver_(io), timer_(io) {}
+      : io_(io),
+        host_(std::move(host)),
+        port_(std::move(port)),
+        path_(std::move(path)),
+        cb_(std::move(cb)),
+        resolver_(io),
+        timer_(io) {}
   void start() override { connect(); }
 
  private:
   void connect() {
     ws_ = std::make_unique<beast::websocket::stream<tcp::socket>>(io_);
-    resolver_.async_resolve(host_, port_, [self = shared_from_this()](beast::error_code ec, tcp::resolver::results_type r) {
-      if (ec) return self->retry(ec.message());
-      asio::async_connect(self->ws_->next_layer(), r, [self](beast::error_code ec2, const tcp::endpoint&) {
-        if (ec2) return self->retry(ec2.message());
-        self->ws_->async_handshake(self->host_ + ":" + self->port_, self->path_, [self](beast::error_code ec3) {
-          if (ec3) return self->retry(ec3.message());
-          spdlog::info("ammc: connected to ws://{}:{}{}", self->host_, self->port_, self->path_);
-          self->backoff_s_ = 0.5;
-          self->read();
+    resolver_.async_resolve(
+        host_, port_, [self = shared_from_this()](beast::error_code ec, tcp::resolver::results_type r) {
+          if (ec) return self->retry(ec.message());
+          asio::async_connect(self->ws_->next_layer(), r, [self](beast::error_code ec2, const tcp::endpoint&) {
+            if (ec2) return self->retry(ec2.message());
+            self->ws_->async_handshake(self->host_ + ":" + self->port_, self->path_, [self](beast::error_code ec3) {
+              if (ec3) return self->retry(ec3.message());
+              spdlog::info("ammc: connected to ws://{}:{}{}", self->host_, self->port_, self->path_);
+              self->backoff_s_ = 0.5;
+              self->read();
+            });
+          });
         });
-      });
-    });
   }
   void read() {
     ws_->async_read(buffer_, [self = shared_from_this()](beast::error_code ec, std::size_t) {
@@ -65,7 +72,8 @@ class feed final : public ammc_feed, public std::enable_shared_from_this<feed> {
 
 }  // namespace
 
-std::shared_ptr<ammc_feed> make_ammc_feed(asio::io_context& io, const std::string& url, std::function<void(std::string)> on_message) {
+std::shared_ptr<ammc_feed> make_ammc_feed(asio::io_context& io, const std::string& url,
+                                          std::function<void(std::string)> on_message) {
   const std::string scheme = "ws://";
   if (url.rfind(scheme, 0) != 0) return nullptr;
   const std::string rest = url.substr(scheme.size());

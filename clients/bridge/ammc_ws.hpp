@@ -16,4 +16,5 @@ struct ammc_feed {
 };
 
 /// Null if the URL is not ws://HOST:PORT[/PATH].
-std::shared_ptr<ammc_feed> make_ammc_feed(boost::asio::io_context& io, const std::string& url, std::function<void(std::string)> on_message);
+std::shared_ptr<ammc_feed> make_ammc_feed(boost::asio::io_context& io, const std::string& url,
+                                          std::function<void(std::string)> on_message);

@@ -13,8 +13,8 @@
 #include <boost/asio.hpp>
 
 #include <chrono>
-#include <ctime>
 #include <cstdio>
+#include <ctime>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -51,22 +51,27 @@ class spool {
   };
   static constexpr std::size_t max_items = 200'000;
   static constexpr std::int64_t replay_us = 3'600'000'000LL;  ///< offered again after a restart
-  static constexpr std::int64_t rotate_us = 24 * replay_us;    ///< a spool file's span
+  static constexpr std::int64_t rotate_us = 24 * replay_us;   ///< a spool file's span
   explicit spool(std::optional<std::filesystem::path> dir) : dir_(std::move(dir)) {
     unsent_from_us_ = utc_now_us();
     if (!dir_) return;
     std::filesystem::create_directories(*dir_);
     std::size_t bad = 0;
-    core::read_session(path(), [&](const core::recorded_event& e) {
-      items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end()), e.ev, e.src});
-      if (items_.size() > max_items) items_.pop_front();
-    }, bad);
+    core::read_session(
+        path(),
+        [&](const core::recorded_event& e) {
+          items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end()), e.ev, e.src});
+          if (items_.size() > max_items) items_.pop_front();
+        },
+        bad);
     if (bad) spdlog::warn("spool: {} unreadable lines in {} skipped", bad, path());
     // After a bridge restart the last hour is offered again (the server drops what it has);
     // older spooled passings stay on disk for the record but are not replayed live.
     const std::int64_t now = utc_now_us();
     unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - replay_us);
-    if (!items_.empty()) spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(), path());
+    if (!items_.empty())
+      spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(),
+                   path());
     file_started_us_ = items_.empty() ? now : items_.front().t_us;
     if (now - file_started_us_ > rotate_us) rotate(now);
     if (!file_) file_.emplace(path());
@@ -141,8 +146,15 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
   using on_bytes = std::function<void(std::span<const std::uint8_t>)>;
   using on_state = std::function<void(bool up)>;
   tcp_link(asio::io_context& io, std::string name, std::string host, std::string port, on_bytes rx, on_state st)
-      : io_(io), name_(std::move(name)), host_(std::move(host)), port_(std::move(port)), socket_(io), timer_(io), resolver_(io),
-        rx_(std::move(rx)), state_(std::move(st)) {}
+      : io_(io),
+        name_(std::move(name)),
+        host_(std::move(host)),
+        port_(std::move(port)),
+        socket_(io),
+        timer_(io),
+        resolver_(io),
+        rx_(std::move(rx)),
+        state_(std::move(st)) {}
   void start() { connect(); }
   bool up() const { return up_; }
   void send(std::vector<std::uint8_t> bytes) {
@@ -160,17 +172,18 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
 
  private:
   void connect() {
-    resolver_.async_resolve(host_, port_, [self = shared_from_this()](boost::system::error_code ec, tcp::resolver::results_type r) {
-      if (ec) return self->retry(ec.message());
-      asio::async_connect(self->socket_, r, [self](boost::system::error_code ec2, const tcp::endpoint&) {
-        if (ec2) return self->retry(ec2.message());
-        self->up_ = true;
-        self->backoff_s_ = 0.5;
-        spdlog::info("{}: connected to {}:{}", self->name_, self->host_, self->port_);
-        self->state_(true);
-        self->read();
-      });
-    });
+    resolver_.async_resolve(
+        host_, port_, [self = shared_from_this()](boost::system::error_code ec, tcp::resolver::results_type r) {
+          if (ec) return self->retry(ec.message());
+          asio::async_connect(self->socket_, r, [self](boost::system::error_code ec2, const tcp::endpoint&) {
+            if (ec2) return self->retry(ec2.message());
+            self->up_ = true;
+            self->backoff_s_ = 0.5;
+            spdlog::info("{}: connected to {}:{}", self->name_, self->host_, self->port_);
+            self->state_(true);
+            self->read();
+          });
+        });
   }
   void retry(const std::string& why) {
     spdlog::info("{}: {}:{} unreachable ({}), retry in {:.1f} s", name_, host_, port_, why, backoff_s_);
@@ -181,19 +194,21 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
     });
   }
   void read() {
-    socket_.async_read_some(asio::buffer(buf_), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
-      if (ec) return self->fail();
-      self->rx_(std::span<const std::uint8_t>(self->buf_.data(), n));
-      self->read();
-    });
+    socket_.async_read_some(asio::buffer(buf_),
+                            [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+                              if (ec) return self->fail();
+                              self->rx_(std::span<const std::uint8_t>(self->buf_.data(), n));
+                              self->read();
+                            });
   }
   void flush() {
-    asio::async_write(socket_, asio::buffer(out_.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
-      if (ec) return self->fail();
-      self->queue_bytes_ -= n;
-      self->out_.pop_front();
-      if (!self->out_.empty()) self->flush();
-    });
+    asio::async_write(socket_, asio::buffer(out_.front()),
+                      [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+                        if (ec) return self->fail();
+                        self->queue_bytes_ -= n;
+                        self->out_.pop_front();
+                        if (!self->out_.empty()) self->flush();
+                      });
   }
   void fail() {
     if (!up_) return;
@@ -250,7 +265,8 @@ int main(int argc, char** argv) {
       usage();
       return 2;
     }
-    if (a == "--server") server = argv[++i];
+    if (a == "--server")
+      server = argv[++i];
     else if (a == "--decoder") {
       const std::string d = argv[++i];
       const auto eq = d.find('=');
@@ -259,10 +275,16 @@ int main(int argc, char** argv) {
         return 2;
       }
       decoders.emplace_back(d.substr(0, eq), d.substr(eq + 1));
-    } else if (a == "--ammc") ammc_url = argv[++i];
-    else if (a == "--spool") spool_dir = argv[++i];
-    else if (a == "--log-level") level = argv[++i];
-    else { usage(); return a == "--help" ? 0 : 2; }
+    } else if (a == "--ammc")
+      ammc_url = argv[++i];
+    else if (a == "--spool")
+      spool_dir = argv[++i];
+    else if (a == "--log-level")
+      level = argv[++i];
+    else {
+      usage();
+      return a == "--help" ? 0 : 2;
+    }
   }
   std::string server_host, server_port;
   if (!split_host_port(server, server_host, server_port) || (decoders.empty() && !ammc_url)) {
@@ -317,7 +339,8 @@ int main(int argc, char** argv) {
         protocol::errc st;
         bytes = bytes.subspan(splitter->put(bytes, st));
         if (st != protocol::errc::ok) {
-          if (st != protocol::errc::truncated) spdlog::warn("decoder {}: record rejected ({})", dname, protocol::errc_name(st));
+          if (st != protocol::errc::truncated)
+            spdlog::warn("decoder {}: record rejected ({})", dname, protocol::errc_name(st));
           continue;
         }
         protocol::p3::record rec;
@@ -355,7 +378,8 @@ int main(int argc, char** argv) {
   server_link->start();
   for (auto& d : decoder_links) d->start();
   if (ammc) ammc->start();
-  spdlog::info("relaying {} decoder(s){} to {}:{}", decoder_links.size(), ammc ? " and an AMMC feed" : "", server_host, server_port);
+  spdlog::info("relaying {} decoder(s){} to {}:{}", decoder_links.size(), ammc ? " and an AMMC feed" : "", server_host,
+               server_port);
   asio::signal_set signals(io, SIGINT, SIGTERM);
   signals.async_wait([&](boost::system::error_code, int) {
     spdlog::info("stopping");

@@ -24,12 +24,15 @@ int main(int argc, char** argv) {
   std::optional<std::string> config_path, skater_id;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--config" && i + 1 < argc) config_path = argv[++i];
-    else if (a == "--skater" && i + 1 < argc) skater_id = argv[++i];
+    if (a == "--config" && i + 1 < argc)
+      config_path = argv[++i];
+    else if (a == "--skater" && i + 1 < argc)
+      skater_id = argv[++i];
     else if (a.rfind("--", 0) == 0) {
       std::fprintf(stderr, "usage: rinknav-calibrate FILE... [--config CONFIG --skater ID]\n");
       return 2;
-    } else files.push_back(a);
+    } else
+      files.push_back(a);
   }
   if (files.empty() || config_path.has_value() != skater_id.has_value()) {
     std::fprintf(stderr, "usage: rinknav-calibrate FILE... [--config CONFIG --skater ID]\n");
@@ -46,7 +49,9 @@ int main(int argc, char** argv) {
     text << in.rdbuf();
     std::size_t skipped = 0;
     const auto samples = calibrate::read_sensorlog(text.str(), skipped);
-    if (skipped) std::fprintf(stderr, "rinknav-calibrate: %s: %zu lines skipped (not a complete IMU sample)\n", f.c_str(), skipped);
+    if (skipped)
+      std::fprintf(stderr, "rinknav-calibrate: %s: %zu lines skipped (not a complete IMU sample)\n", f.c_str(),
+                   skipped);
     for (auto& p : calibrate::still_phases(samples)) phases.push_back(p);
   }
   std::string error;
@@ -56,7 +61,9 @@ int main(int argc, char** argv) {
     return 1;
   }
   const auto& cal = *found_cal;
-  const json out = {{"acc_offset_mps2", cal.acc_offset_mps2}, {"acc_scale", cal.acc_scale}, {"gyro_offset_rad_s", cal.gyro_offset_rad_s}};
+  const json out = {{"acc_offset_mps2", cal.acc_offset_mps2},
+                    {"acc_scale", cal.acc_scale},
+                    {"gyro_offset_rad_s", cal.gyro_offset_rad_s}};
   if (!config_path) {
     std::printf("%s\n", json{{"imu_calibration", out}}.dump(2).c_str());
     return 0;
@@ -85,7 +92,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   std::ofstream(*config_path) << cfg.dump(2) << '\n';
-  std::fprintf(stderr, "rinknav-calibrate: skaters[%s].imu_calibration written to %s\n", skater_id->c_str(), config_path->c_str());
+  std::fprintf(stderr, "rinknav-calibrate: skaters[%s].imu_calibration written to %s\n", skater_id->c_str(),
+               config_path->c_str());
   std::printf("%s\n", out.dump(2).c_str());
   return 0;
 }

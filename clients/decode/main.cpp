@@ -98,10 +98,16 @@ void decode_p3(std::span<const std::uint8_t> bytes, p3::stream_splitter& sp, cou
     const auto n = sp.put(bytes, st);
     bytes = bytes.subspan(n);
     if (st == errc::need_more) break;
-    if (st != errc::ok) { emit_error("p3", st, c); continue; }
+    if (st != errc::ok) {
+      emit_error("p3", st, c);
+      continue;
+    }
     p3::record rec;
     const errc e = p3::decode(sp.record(), rec);
-    if (e != errc::ok) { emit_error("p3", e, c); continue; }
+    if (e != errc::ok) {
+      emit_error("p3", e, c);
+      continue;
+    }
     ++c.records;
     emit_p3(rec);
   }
@@ -113,13 +119,24 @@ std::vector<std::uint8_t> hex_to_bytes(std::string_view line, bool& ok) {
   int nibble = -1;
   for (char ch : line) {
     int v;
-    if (ch >= '0' && ch <= '9') v = ch - '0';
-    else if (ch >= 'a' && ch <= 'f') v = ch - 'a' + 10;
-    else if (ch >= 'A' && ch <= 'F') v = ch - 'A' + 10;
-    else if (ch == ' ' || ch == '\t' || ch == '\r') continue;
-    else { ok = false; return out; }
-    if (nibble < 0) nibble = v;
-    else { out.push_back(static_cast<std::uint8_t>(nibble << 4 | v)); nibble = -1; }
+    if (ch >= '0' && ch <= '9')
+      v = ch - '0';
+    else if (ch >= 'a' && ch <= 'f')
+      v = ch - 'a' + 10;
+    else if (ch >= 'A' && ch <= 'F')
+      v = ch - 'A' + 10;
+    else if (ch == ' ' || ch == '\t' || ch == '\r')
+      continue;
+    else {
+      ok = false;
+      return out;
+    }
+    if (nibble < 0)
+      nibble = v;
+    else {
+      out.push_back(static_cast<std::uint8_t>(nibble << 4 | v));
+      nibble = -1;
+    }
   }
   if (nibble >= 0) ok = false;
   return out;
@@ -153,7 +170,10 @@ void decode_sensorlog(std::string_view text, counters& c) {
       warned_no_header = true;
       std::cerr << "rinknav-decode: CSV data before any header; dropping lines until a header arrives\n";
     }
-    if (st != errc::ok) { emit_error("imu", st, c); continue; }
+    if (st != errc::ok) {
+      emit_error("imu", st, c);
+      continue;
+    }
     if (!json && csv.layout_guessed() && !warned_no_header) {
       warned_no_header = true;
       std::cerr << "rinknav-decode: no CSV header; columns taken from a known SensorLog layout by count\n";
@@ -217,13 +237,19 @@ int main(int argc, char** argv) {
   std::string format = "auto", path = "-";
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
-    if (a == "--format" && i + 1 < argc) format = argv[++i];
-    else if (a.rfind("--format=", 0) == 0) format = a.substr(9);
-    else if (a == "-h" || a == "--help") return usage(), 0;
-    else if (a.size() > 1 && a[0] == '-' ) return usage();
-    else path = a;
+    if (a == "--format" && i + 1 < argc)
+      format = argv[++i];
+    else if (a.rfind("--format=", 0) == 0)
+      format = a.substr(9);
+    else if (a == "-h" || a == "--help")
+      return usage(), 0;
+    else if (a.size() > 1 && a[0] == '-')
+      return usage();
+    else
+      path = a;
   }
-  if (format != "auto" && format != "p3" && format != "p3hex" && format != "sensorlog" && format != "ammc") return usage();
+  if (format != "auto" && format != "p3" && format != "p3hex" && format != "sensorlog" && format != "ammc")
+    return usage();
   std::string data;
   if (path == "-") {
     data.assign(std::istreambuf_iterator<char>(std::cin), {});
@@ -250,7 +276,10 @@ int main(int argc, char** argv) {
       if (line.find_first_not_of(" \t\r") == std::string_view::npos) continue;
       bool ok;
       auto bytes = hex_to_bytes(line, ok);
-      if (!ok) { emit_error("p3", errc::garbage, c); continue; }
+      if (!ok) {
+        emit_error("p3", errc::garbage, c);
+        continue;
+      }
       decode_p3(bytes, sp, c);
     }
   } else if (format == "sensorlog") {
@@ -258,6 +287,7 @@ int main(int argc, char** argv) {
   } else {
     decode_ammc(data, c);
   }
-  std::cerr << nlohmann::ordered_json{{"class", "summary"}, {"records", c.records}, {"rejected", c.rejected}}.dump() << "\n";
+  std::cerr << nlohmann::ordered_json{{"class", "summary"}, {"records", c.records}, {"rejected", c.rejected}}.dump()
+            << "\n";
   return 0;
 }

@@ -55,8 +55,8 @@ std::string logging_time(std::int64_t utc_us) {
   std::tm tm{};
   gmtime_r(&secs, &tm);
   char buf[64];
-  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03d+01:00", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
-                tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>((local_us / 1000) % 1000));
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%03d+01:00", tm.tm_year + 1900, tm.tm_mon + 1,
+                tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<int>((local_us / 1000) % 1000));
   return buf;
 }
 
@@ -93,11 +93,14 @@ scenario default_scenario(const config::config& cfg, std::uint64_t seed, double 
   };
   // The rink's config says what carries each phone: a box is simulated as the box, and no
   // skater as one.
-  const skater_spec on_box = patterns[2], on_skater = {"", pattern::training, mounting::back_pouch, 12.0, 1.5, 9.0, 0.2, true, 0};
+  const skater_spec on_box = patterns[2],
+                    on_skater = {"", pattern::training, mounting::back_pouch, 12.0, 1.5, 9.0, 0.2, true, 0};
   for (std::size_t i = 0; i < cfg.skaters.size() && i < 4; ++i) {
     skater_spec s = patterns[i];
-    if (cfg.skaters[i].carrier == config::carrier::box) s = on_box, s.start_s = patterns[i].start_s;
-    else if (s.kind == pattern::box) s = on_skater;
+    if (cfg.skaters[i].carrier == config::carrier::box)
+      s = on_box, s.start_s = patterns[i].start_s;
+    else if (s.kind == pattern::box)
+      s = on_skater;
     s.id = cfg.skaters[i].id;
     if (!cfg.skaters[i].imu_device) s.phone = false;
     sc.skaters.push_back(s);
@@ -133,7 +136,8 @@ arena::arena(const config::config& cfg, scenario sc, std::int64_t start_utc_us)
     sk.prev_segment = track_.segment_at(sk.s).index;
     sk.l = spec.kind == pattern::race ? 0.4 : spec.kind == pattern::box ? 1.5 : 0.8;
     sk.trunk_pitch_max = (55 + 10 * std::abs(u(rng_))) * pi / 180;
-    const Eigen::Matrix3d extra = rot_z(3 * pi / 180 * n(rng_)) * rot_y(3 * pi / 180 * n(rng_)) * rot_x(3 * pi / 180 * n(rng_));
+    const Eigen::Matrix3d extra =
+        rot_z(3 * pi / 180 * n(rng_)) * rot_y(3 * pi / 180 * n(rng_)) * rot_x(3 * pi / 180 * n(rng_));
     sk.mount = mounting_matrix(spec.mount) * extra;
     // iPhone-grade errors: accelerometer bias up to 0.025 g and 1–2 % scale; gyro bias up to 0.5 °/s.
     for (int i = 0; i < 3; ++i) {
@@ -171,9 +175,10 @@ arena::phone_errors arena::hidden_errors(std::size_t i) const {
 std::string arena::describe_phone(std::size_t i) const {
   const auto& k = skaters_.at(i);
   char buf[300];
-  std::snprintf(buf, sizeof buf, "acc bias (%.3f %.3f %.3f) m/s², scale (%.3f %.3f %.3f), gyro bias (%.4f %.4f %.4f) rad/s",
-                k.acc_bias.x(), k.acc_bias.y(), k.acc_bias.z(), k.acc_scale.x(), k.acc_scale.y(), k.acc_scale.z(), k.gyro_bias.x(),
-                k.gyro_bias.y(), k.gyro_bias.z());
+  std::snprintf(buf, sizeof buf,
+                "acc bias (%.3f %.3f %.3f) m/s², scale (%.3f %.3f %.3f), gyro bias (%.4f %.4f %.4f) rad/s",
+                k.acc_bias.x(), k.acc_bias.y(), k.acc_bias.z(), k.acc_scale.x(), k.acc_scale.y(), k.acc_scale.z(),
+                k.gyro_bias.x(), k.gyro_bias.y(), k.gyro_bias.z());
   return buf;
 }
 
@@ -190,7 +195,8 @@ std::string arena::calibration_recording(std::size_t skater, double seconds_each
   const double noise_acc = sc_.perfect_phones ? 0.0 : 0.02, noise_gyro = sc_.perfect_phones ? 0.0 : 0.003;
   std::string out =
       "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
-      "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n";
+      "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/"
+      "s),gyroRotationZ(rad/s)\n";
   double t_s = k.boot_s - 10 * (seconds_each + 2);  // minutes before the session starts
   const auto sample = [&](const Eigen::Vector3d& f_true, const Eigen::Vector3d& w_true) {
     Eigen::Vector3d f, w;
@@ -200,9 +206,9 @@ std::string arena::calibration_recording(std::size_t skater, double seconds_each
     }
     // SensorLog's iOS convention, as the phone streams it: acceleration in G, the negative of
     // the specific force.
-    out += format_number(t_s, 6) + "," + format_number(-f(0) / g_mps2, 6) + "," + format_number(-f(1) / g_mps2, 6) + "," +
-           format_number(-f(2) / g_mps2, 6) + "," + format_number(t_s + 0.0004, 6) + "," + format_number(w(0), 6) + "," +
-           format_number(w(1), 6) + "," + format_number(w(2), 6) + "\n";
+    out += format_number(t_s, 6) + "," + format_number(-f(0) / g_mps2, 6) + "," + format_number(-f(1) / g_mps2, 6) +
+           "," + format_number(-f(2) / g_mps2, 6) + "," + format_number(t_s + 0.0004, 6) + "," +
+           format_number(w(0), 6) + "," + format_number(w(1), 6) + "," + format_number(w(2), 6) + "\n";
     t_s += dt;
   };
   for (int axis = 0; axis < 3; ++axis)
@@ -219,7 +225,8 @@ std::string arena::calibration_recording(std::size_t skater, double seconds_each
 
 std::uint64_t arena::rtc_us(const decoder_sim& d, std::int64_t utc_us) const {
   const double since_start_s = static_cast<double>(utc_us - start_us_) / 1e6;
-  return static_cast<std::uint64_t>(utc_us + std::llround((d.rtc_offset_s + d.rtc_drift_ppm * 1e-6 * since_start_s) * 1e6));
+  return static_cast<std::uint64_t>(utc_us +
+                                    std::llround((d.rtc_offset_s + d.rtc_drift_ppm * 1e-6 * since_start_s) * 1e6));
 }
 
 std::vector<std::uint8_t> arena::get_time_reply(std::size_t decoder, std::int64_t t_us) const {
@@ -397,12 +404,15 @@ void arena::emit_imu(skater_sim& sk, std::size_t index, std::int64_t t_us, const
   Eigen::Vector3d f, w;
   for (int i = 0; i < 3; ++i) {
     f(i) = sk.acc_scale(i) * f_true(i) + sk.acc_bias(i) + (keep_noise ? 0.02 + vib_acc : 0.0) * n01(rng_);
-    w(i) = sk.gyro_scale(i) * w_phone(i) + sk.gyro_bias(i) + sk.gyro_walk(i) + (keep_noise ? 0.003 + 0.01 * moving : 0.0) * n01(rng_);
+    w(i) = sk.gyro_scale(i) * w_phone(i) + sk.gyro_bias(i) + sk.gyro_walk(i) +
+           (keep_noise ? 0.003 + 0.01 * moving : 0.0) * n01(rng_);
   }
   // Wi-Fi: a few ms of delay, stalls of 0.1–0.3 s with a burst after them, lost datagrams.
-  if (t_us >= sk.stall_until_us && u01(rng_) < 0.1 * dt) sk.stall_until_us = t_us + static_cast<std::int64_t>(1e5 + 2e5 * u01(rng_));
+  if (t_us >= sk.stall_until_us && u01(rng_) < 0.1 * dt)
+    sk.stall_until_us = t_us + static_cast<std::int64_t>(1e5 + 2e5 * u01(rng_));
   if (u01(rng_) < sc_.udp_loss) return;
-  std::int64_t deliver = t_us + 2000 + static_cast<std::int64_t>(std::exponential_distribution<double>(1.0 / 3000)(rng_));
+  std::int64_t deliver =
+      t_us + 2000 + static_cast<std::int64_t>(std::exponential_distribution<double>(1.0 / 3000)(rng_));
   if (t_us < sk.stall_until_us) deliver = sk.stall_until_us + 200;
   deliver = std::max(deliver, sk.last_deliver_us + 100);
   sk.last_deliver_us = deliver;
@@ -440,7 +450,8 @@ void arena::detect_passings(skater_sim& sk, std::int64_t t_us, double ankle_s) {
     sk.last_cross_s[di] = tt;
     if (u01(rng_) < sc_.missed_detection) continue;
     const double frac = after / (after - before);
-    const std::int64_t t_cross = t_us - static_cast<std::int64_t>(frac * 1e4) + static_cast<std::int64_t>(3000 * n01(rng_));
+    const std::int64_t t_cross =
+        t_us - static_cast<std::int64_t>(frac * 1e4) + static_cast<std::int64_t>(3000 * n01(rng_));
     protocol::p3::passing p;
     p.passing_number = d.next_number++;
     p.transponder = *sk.cfg->transponder;

@@ -25,15 +25,15 @@ enum class pattern { training, race, box };
 enum class mounting { back_pouch, armband, box_flat };
 
 struct skater_spec {
-  std::string id;                   ///< config skaters[].id
+  std::string id;  ///< config skaters[].id
   pattern kind = pattern::training;
   mounting mount = mounting::back_pouch;
-  double cruise_mps = 12.5;         ///< speed along the path when skating steadily
-  double stroke_hz = 1.5;           ///< pushes per second at cruise
-  double start_s = 3.0;             ///< standing still until then
-  double start_station_m = -3.0;    ///< where the skater stands (behind the start loop)
+  double cruise_mps = 12.5;       ///< speed along the path when skating steadily
+  double stroke_hz = 1.5;         ///< pushes per second at cruise
+  double start_s = 3.0;           ///< standing still until then
+  double start_station_m = -3.0;  ///< where the skater stands (behind the start loop)
   bool phone = true;
-  double phone_join_s = 0;          ///< the phone starts streaming at this time
+  double phone_join_s = 0;  ///< the phone starts streaming at this time
 };
 
 struct scenario {
@@ -66,7 +66,7 @@ struct event {
   enum class kind { udp, p3 };
   std::int64_t deliver_us = 0;  ///< server time of arrival
   kind type = kind::udp;
-  std::size_t index = 0;        ///< skater (udp) or decoder (p3)
+  std::size_t index = 0;  ///< skater (udp) or decoder (p3)
   std::vector<std::uint8_t> bytes;
 };
 

@@ -54,7 +54,8 @@ void hub_driver::answer(std::int64_t t_us) {
       if (std::holds_alternative<protocol::p3::get_time>(rec.body))
         replies_.push_back({t_us + 2000, di, arena_->get_time_reply(di, t_us + 1000)});
       else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body))
-        replies_.push_back({t_us + 5000, di, arena_->resend(di, r->from_passing.value_or(0), r->until_passing.value_or(0))});
+        replies_.push_back(
+            {t_us + 5000, di, arena_->resend(di, r->from_passing.value_or(0), r->until_passing.value_or(0))});
     }
   }
   sent_->clear();

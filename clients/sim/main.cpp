@@ -78,27 +78,31 @@ class decoder_server {
     protocol::p3::stream_splitter splitter;
     std::deque<std::shared_ptr<std::vector<std::uint8_t>>> out;
     void read() {
-      socket.async_read_some(asio::buffer(buf), [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
-        if (ec) {
-          self->open = false;
-          return;
-        }
-        std::span<const std::uint8_t> rest(self->buf.data(), n);
-        while (!rest.empty()) {
-          protocol::errc st;
-          rest = rest.subspan(self->splitter.put(rest, st));
-          if (st != protocol::errc::ok) continue;
-          protocol::p3::record rec;
-          if (protocol::p3::decode(self->splitter.record(), rec) != protocol::errc::ok) continue;
-          if (std::holds_alternative<protocol::p3::get_time>(rec.body)) {
-            self->write(std::make_shared<std::vector<std::uint8_t>>(self->owner.arena_.get_time_reply(self->owner.index_, utc_now_us())));
-          } else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body)) {
-            auto bytes = self->owner.arena_.resend(self->owner.index_, r->from_passing.value_or(0), r->until_passing.value_or(0));
-            if (!bytes.empty()) self->write(std::make_shared<std::vector<std::uint8_t>>(std::move(bytes)));
-          }
-        }
-        self->read();
-      });
+      socket.async_read_some(asio::buffer(buf),
+                             [self = shared_from_this()](boost::system::error_code ec, std::size_t n) {
+                               if (ec) {
+                                 self->open = false;
+                                 return;
+                               }
+                               std::span<const std::uint8_t> rest(self->buf.data(), n);
+                               while (!rest.empty()) {
+                                 protocol::errc st;
+                                 rest = rest.subspan(self->splitter.put(rest, st));
+                                 if (st != protocol::errc::ok) continue;
+                                 protocol::p3::record rec;
+                                 if (protocol::p3::decode(self->splitter.record(), rec) != protocol::errc::ok) continue;
+                                 if (std::holds_alternative<protocol::p3::get_time>(rec.body)) {
+                                   self->write(std::make_shared<std::vector<std::uint8_t>>(
+                                       self->owner.arena_.get_time_reply(self->owner.index_, utc_now_us())));
+                                 } else if (auto* r = std::get_if<protocol::p3::resend>(&rec.body)) {
+                                   auto bytes = self->owner.arena_.resend(
+                                       self->owner.index_, r->from_passing.value_or(0), r->until_passing.value_or(0));
+                                   if (!bytes.empty())
+                                     self->write(std::make_shared<std::vector<std::uint8_t>>(std::move(bytes)));
+                                 }
+                               }
+                               self->read();
+                             });
     }
     void write(std::shared_ptr<std::vector<std::uint8_t>> bytes) {
       if (out.size() > 10000) return;  // a stuck reader: drop rather than grow
@@ -111,14 +115,15 @@ class decoder_server {
         return;
       }
       writing = true;
-      asio::async_write(socket, asio::buffer(*out.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
-        if (ec) {
-          self->open = false;
-          return;
-        }
-        self->out.pop_front();
-        self->flush();
-      });
+      asio::async_write(socket, asio::buffer(*out.front()),
+                        [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
+                          if (ec) {
+                            self->open = false;
+                            return;
+                          }
+                          self->out.pop_front();
+                          self->flush();
+                        });
     }
   };
   void accept() {
@@ -140,7 +145,8 @@ class decoder_server {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::string config_path = RINKNAV_SOURCE_DIR "/config/sormarka.json", server_host = "127.0.0.1", truth_path, session_path;
+  std::string config_path = RINKNAV_SOURCE_DIR "/config/sormarka.json", server_host = "127.0.0.1", truth_path,
+              session_path;
   std::optional<std::uint16_t> imu_port;
   std::uint64_t seed = 1;
   double duration_s = 1e7;  // the demo runs until stopped
@@ -156,20 +162,37 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (a == "--config") config_path = value();
-    else if (a == "--server") server_host = value();
-    else if (a == "--imu-port") imu_port = static_cast<std::uint16_t>(std::stoi(value()));
-    else if (a == "--seed") seed = std::stoull(value());
-    else if (a == "--duration") duration_s = std::stod(value());
-    else if (a == "--skater") skater_args.push_back(value());
-    else if (a == "--dead") dead.push_back(value());
-    else if (a == "--truth") truth_path = value();
-    else if (a == "--session") session_path = value();
-    else if (a == "--calibration-recording") calibration_arg = value();
-    else if (a == "--port-file") port_file = value();
-    else if (a == "--imu-port-file") imu_port_file = value();
-    else if (a == "--help" || a == "-h") { usage(); return 0; }
-    else { usage(); return 2; }
+    if (a == "--config")
+      config_path = value();
+    else if (a == "--server")
+      server_host = value();
+    else if (a == "--imu-port")
+      imu_port = static_cast<std::uint16_t>(std::stoi(value()));
+    else if (a == "--seed")
+      seed = std::stoull(value());
+    else if (a == "--duration")
+      duration_s = std::stod(value());
+    else if (a == "--skater")
+      skater_args.push_back(value());
+    else if (a == "--dead")
+      dead.push_back(value());
+    else if (a == "--truth")
+      truth_path = value();
+    else if (a == "--session")
+      session_path = value();
+    else if (a == "--calibration-recording")
+      calibration_arg = value();
+    else if (a == "--port-file")
+      port_file = value();
+    else if (a == "--imu-port-file")
+      imu_port_file = value();
+    else if (a == "--help" || a == "-h") {
+      usage();
+      return 0;
+    } else {
+      usage();
+      return 2;
+    }
   }
   std::string err;
   auto cfg = config::load(config_path, err);
@@ -196,11 +219,14 @@ int main(int argc, char** argv) {
         auto pat = sim::parse_pattern(parts[0]);
         ok = pat.has_value();
         if (ok) spec.kind = *pat;
-        if (spec.kind == sim::pattern::box) spec.mount = sim::mounting::box_flat, spec.cruise_mps = 5.0, spec.stroke_hz = 1.0;
+        if (spec.kind == sim::pattern::box)
+          spec.mount = sim::mounting::box_flat, spec.cruise_mps = 5.0, spec.stroke_hz = 1.0;
       }
       for (std::size_t p = 1; ok && p < parts.size(); ++p) {
-        if (auto m = sim::parse_mounting(parts[p])) spec.mount = *m;
-        else if (parts[p] == "nophone") spec.phone = false;
+        if (auto m = sim::parse_mounting(parts[p]))
+          spec.mount = *m;
+        else if (parts[p] == "nophone")
+          spec.phone = false;
         else {
           char* end = nullptr;
           spec.cruise_mps = std::strtod(parts[p].c_str(), &end);
@@ -210,13 +236,17 @@ int main(int argc, char** argv) {
       bool known = false;
       for (const auto& c : cfg->skaters) known |= c.id == spec.id;
       if (!ok || !known) {
-        std::fprintf(stderr, "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone] with an ID from the config\n", s.c_str());
+        std::fprintf(stderr,
+                     "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone] with "
+                     "an ID from the config\n",
+                     s.c_str());
         return 2;
       }
       for (const auto& c : cfg->skaters)
         if (c.id == spec.id && (c.carrier == config::carrier::box) != (spec.kind == sim::pattern::box))
-          std::fprintf(stderr, "rinknav-sim: warning: %s is simulated %s, but the config's \"carrier\" says %s\n", spec.id.c_str(),
-                       spec.kind == sim::pattern::box ? "on a box" : "as a skater", c.carrier == config::carrier::box ? "box" : "skater");
+          std::fprintf(stderr, "rinknav-sim: warning: %s is simulated %s, but the config's \"carrier\" says %s\n",
+                       spec.id.c_str(), spec.kind == sim::pattern::box ? "on a box" : "as a skater",
+                       c.carrier == config::carrier::box ? "box" : "skater");
       spec.start_s = 3.0 + 2.0 * static_cast<double>(sc.skaters.size());
       sc.skaters.push_back(spec);
     }
@@ -230,8 +260,10 @@ int main(int argc, char** argv) {
     const sim::arena arena(*cfg, sc, 1'765'650'000'000'000);
     const std::size_t index = arena.skater_index(id);
     if (eq == std::string::npos || index == sc.skaters.size() || arena.device(index).empty()) {
-      std::fprintf(stderr, "rinknav-sim: --calibration-recording %s: expected ID=FILE with the ID of a simulated skater with a phone\n",
-                   calibration_arg.c_str());
+      std::fprintf(
+          stderr,
+          "rinknav-sim: --calibration-recording %s: expected ID=FILE with the ID of a simulated skater with a phone\n",
+          calibration_arg.c_str());
       return 2;
     }
     std::ofstream out(path);
@@ -295,7 +327,8 @@ int main(int argc, char** argv) {
       }
     }
     out.flush();
-    std::fprintf(stderr, "rinknav-sim: wrote %.0f s of %zu skaters to %s\n", duration_s, sc.skaters.size(), session_path.c_str());
+    std::fprintf(stderr, "rinknav-sim: wrote %.0f s of %zu skaters to %s\n", duration_s, sc.skaters.size(),
+                 session_path.c_str());
     return 0;
   }
 
@@ -306,9 +339,11 @@ int main(int argc, char** argv) {
     const auto& d = cfg->decoders[i];
     if (!d.host) continue;
     try {
-      servers.push_back(std::make_unique<decoder_server>(io, arena, i, tcp::endpoint(asio::ip::make_address(*d.host), d.port)));
+      servers.push_back(
+          std::make_unique<decoder_server>(io, arena, i, tcp::endpoint(asio::ip::make_address(*d.host), d.port)));
     } catch (const std::exception& e) {
-      std::fprintf(stderr, "rinknav-sim: decoder %s: cannot listen on %s:%u: %s\n", d.id.c_str(), d.host->c_str(), d.port, e.what());
+      std::fprintf(stderr, "rinknav-sim: decoder %s: cannot listen on %s:%u: %s\n", d.id.c_str(), d.host->c_str(),
+                   d.port, e.what());
       return 1;
     }
   }
@@ -330,13 +365,17 @@ int main(int argc, char** argv) {
   const auto read_imu_port = [&] {
     std::ifstream in(imu_port_file);
     const auto ports = nlohmann::json::parse(in, nullptr, false);  // absent or unreadable: not yet
-    if (ports.is_discarded() || !ports.is_object() || !ports.contains("imu_udp") || !ports["imu_udp"].is_number_unsigned()) return;
+    if (ports.is_discarded() || !ports.is_object() || !ports.contains("imu_udp") ||
+        !ports["imu_udp"].is_number_unsigned())
+      return;
     imu_ep.port(ports["imu_udp"].get<std::uint16_t>());
     imu_port_known = true;
-    std::fprintf(stderr, "rinknav-sim: phones -> udp %s:%u (from %s)\n", server_host.c_str(), imu_ep.port(), imu_port_file.c_str());
+    std::fprintf(stderr, "rinknav-sim: phones -> udp %s:%u (from %s)\n", server_host.c_str(), imu_ep.port(),
+                 imu_port_file.c_str());
   };
-  std::fprintf(stderr, "rinknav-sim: %zu skaters, phones -> udp %s:%u, %zu decoders listening (seed %llu)\n", sc.skaters.size(),
-               server_host.c_str(), imu_ep.port(), servers.size(), static_cast<unsigned long long>(seed));
+  std::fprintf(stderr, "rinknav-sim: %zu skaters, phones -> udp %s:%u, %zu decoders listening (seed %llu)\n",
+               sc.skaters.size(), server_host.c_str(), imu_ep.port(), servers.size(),
+               static_cast<unsigned long long>(seed));
 
   asio::steady_timer timer(io);
   std::vector<sim::event> events;

@@ -9,13 +9,13 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 
+#include <unistd.h>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
 #include <map>
 #include <string>
 #include <thread>
-#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -38,23 +38,26 @@ struct row {
   bool seen = false;
 };
 
-void draw(const std::map<std::string, row>& rows, const std::vector<std::string>& order, const std::string& url, const std::string& status) {
+void draw(const std::map<std::string, row>& rows, const std::vector<std::string>& order, const std::string& url,
+          const std::string& status) {
   std::string out = "\x1b[H\x1b[2J";  // home, clear: redrawn in place
   char line[256];
   std::snprintf(line, sizeof line, "rinknav-watch  %s  %s\n\n", url.c_str(), status.c_str());
   out += line;
-  std::snprintf(line, sizeof line, "%-14s %4s %8s %7s %9s %8s %7s %8s\n", "SKATER", "LAP", "KM/H", "M/S", "LAST LAP", "SOURCE", "± M", "STROKE/S");
+  std::snprintf(line, sizeof line, "%-14s %4s %8s %7s %9s %8s %7s %8s\n", "SKATER", "LAP", "KM/H", "M/S", "LAST LAP",
+                "SOURCE", "± M", "STROKE/S");
   out += line;
   for (const auto& id : order) {
     const row& r = rows.at(id);
     if (!r.seen) {
-      std::snprintf(line, sizeof line, "%-14s %4s %8s %7s %9s %8s %7s %8s\n", r.name.c_str(), "-", "-", "-", "-", "-", "-", "-");
+      std::snprintf(line, sizeof line, "%-14s %4s %8s %7s %9s %8s %7s %8s\n", r.name.c_str(), "-", "-", "-", "-", "-",
+                    "-", "-");
     } else {
       char last[16] = "-", stroke[16] = "-";
       if (r.last_lap_s) std::snprintf(last, sizeof last, "%.2f", *r.last_lap_s);
       if (r.stroke_hz) std::snprintf(stroke, sizeof stroke, "%.2f", *r.stroke_hz);
-      std::snprintf(line, sizeof line, "%-14s %4ld %8.1f %7.2f %9s %8s %7.1f %8s\n", r.name.c_str(), r.lap, r.speed_mps * 3.6, r.speed_mps,
-                    last, r.source.c_str(), r.sigma_pos, stroke);
+      std::snprintf(line, sizeof line, "%-14s %4ld %8.1f %7.2f %9s %8s %7.1f %8s\n", r.name.c_str(), r.lap,
+                    r.speed_mps * 3.6, r.speed_mps, last, r.source.c_str(), r.sigma_pos, stroke);
     }
     out += line;
   }
@@ -70,9 +73,12 @@ int main(int argc, char** argv) {
   bool as_json = false;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--json") as_json = true;
-    else if (a == "--skater" && i + 1 < argc) only = argv[++i];
-    else if (a.rfind("ws://", 0) == 0) url = a;
+    if (a == "--json")
+      as_json = true;
+    else if (a == "--skater" && i + 1 < argc)
+      only = argv[++i];
+    else if (a.rfind("ws://", 0) == 0)
+      url = a;
     else {
       std::fprintf(stderr, "usage: rinknav-watch [ws://HOST:PORT/ws] [--skater ID] [--json]\n");
       return 2;
@@ -107,7 +113,8 @@ int main(int argc, char** argv) {
         json m = json::parse(text, nullptr, false);
         if (!m.is_object()) continue;
         const std::string type = m.value("type", "");
-        const std::string skater = m.contains("skater") && m["skater"].is_string() ? m["skater"].get<std::string>() : "";
+        const std::string skater =
+            m.contains("skater") && m["skater"].is_string() ? m["skater"].get<std::string>() : "";
         if (as_json) {
           if (!only || skater.empty() || skater == *only) std::cout << text << '\n' << std::flush;
           continue;
@@ -119,7 +126,8 @@ int main(int argc, char** argv) {
             if (!rows.count(id)) order.push_back(id);
             rows[id].name = s.value("name", id);
           }
-        } else if (protocol::msg::estimate e; type == "estimate" && protocol::msg::parse(text, e) == protocol::errc::ok && rows.count(e.skater)) {
+        } else if (protocol::msg::estimate e;
+                   type == "estimate" && protocol::msg::parse(text, e) == protocol::errc::ok && rows.count(e.skater)) {
           row& r = rows[e.skater];
           r.seen = true;
           r.lap = static_cast<long>(e.lap);
@@ -127,25 +135,30 @@ int main(int argc, char** argv) {
           r.sigma_pos = e.sigma_pos;
           r.source = protocol::msg::source_name(e.src);
           r.stroke_hz = e.stroke_rate_hz;
-        } else if (protocol::msg::lap l; type == "lap" && protocol::msg::parse(text, l) == protocol::errc::ok && rows.count(l.skater)) {
+        } else if (protocol::msg::lap l;
+                   type == "lap" && protocol::msg::parse(text, l) == protocol::errc::ok && rows.count(l.skater)) {
           rows[l.skater].last_lap_s = l.lap_time;
         }
         const auto now = std::chrono::steady_clock::now();
         if (now - last_draw > std::chrono::milliseconds(500)) {
           last_draw = now;
-          if (tty) draw(rows, order, url, "live");
+          if (tty)
+            draw(rows, order, url, "live");
           else {  // not a terminal: one table per second, no escape codes
             for (const auto& id : order) {
               const row& r = rows[id];
-              std::printf("%s lap=%ld speed_kmh=%.1f source=%s sigma_m=%.1f\n", r.name.c_str(), r.lap, r.speed_mps * 3.6, r.source.c_str(), r.sigma_pos);
+              std::printf("%s lap=%ld speed_kmh=%.1f source=%s sigma_m=%.1f\n", r.name.c_str(), r.lap,
+                          r.speed_mps * 3.6, r.source.c_str(), r.sigma_pos);
             }
             std::fflush(stdout);
           }
         }
       }
     } catch (const std::exception& e) {
-      if (tty && !as_json) draw(rows, order, url, std::string("connection lost (") + e.what() + "), retrying…");
-      else std::fprintf(stderr, "rinknav-watch: %s: %s, retrying in %.1f s\n", url.c_str(), e.what(), backoff_s);
+      if (tty && !as_json)
+        draw(rows, order, url, std::string("connection lost (") + e.what() + "), retrying…");
+      else
+        std::fprintf(stderr, "rinknav-watch: %s: %s, retrying in %.1f s\n", url.c_str(), e.what(), backoff_s);
       std::this_thread::sleep_for(std::chrono::milliseconds(static_cast<int>(backoff_s * 1000)));
     }
   }

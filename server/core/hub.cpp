@@ -15,7 +15,7 @@ using protocol::errc;
 using protocol::errc_name;
 
 namespace {
-constexpr std::int64_t tick_us = 100'000;          ///< loops-only estimates at 10 Hz
+constexpr std::int64_t tick_us = 100'000;  ///< loops-only estimates at 10 Hz
 constexpr std::int64_t status_every_us = 2'000'000;
 constexpr std::int64_t unknown_device_ttl_us = 60'000'000;
 constexpr std::size_t max_unknown_devices = 256;   ///< a scan of junk senders cannot grow memory
@@ -44,9 +44,7 @@ void hub::record(std::int64_t t, std::string_view ev, const std::string& src, st
   if (rec_) rec_->append(t, ev, src, b);
 }
 
-void hub::count_rejected(const std::string& port, std::string_view reason) {
-  ++rejected_[{port, std::string(reason)}];
-}
+void hub::count_rejected(const std::string& port, std::string_view reason) { ++rejected_[{port, std::string(reason)}]; }
 
 // ---- phones ---------------------------------------------------------------------------------
 
@@ -124,7 +122,8 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
   if (sk.last_seen_us == 0) spdlog::info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
   sk.last_seen_us = now_us;
   if (!sk.clock) sk.clock.emplace();
-  if (sk.clock->observe(s.sensor_time_s(), now_us)) spdlog::warn("device \"{}\": sensor clock jumped back (phone restart?), clock re-estimated", key);
+  if (sk.clock->observe(s.sensor_time_s(), now_us))
+    spdlog::warn("device \"{}\": sensor clock jumped back (phone restart?), clock re-estimated", key);
   if (s.has_gyro) {
     sk.last_rate_rad_s = s.rate_rad_s;
     sk.has_rate = true;
@@ -170,14 +169,16 @@ void hub::advance_to(std::int64_t now_us) {
     next_tick_us_ += tick_us;
   }
   if (next_status_us_ <= now_us) {
-    std::erase_if(unknown_devices_, [&](const auto& kv) { return now_us - kv.second.last_seen_us > unknown_device_ttl_us; });
+    std::erase_if(unknown_devices_,
+                  [&](const auto& kv) { return now_us - kv.second.last_seen_us > unknown_device_ttl_us; });
     std::erase_if(udp_, [&](const auto& kv) { return now_us - kv.second.last_seen_us > unknown_device_ttl_us; });
     publish_status(next_status_us_);
     while (next_status_us_ <= now_us) next_status_us_ += status_every_us;
   }
   if (live_) {
     for (auto& [source, ts] : tcp_)
-      if (ts.kind == tcp_source::mode::p3 && ts.next_get_time_us && ts.next_get_time_us <= now_us) send_get_time(now_us, source, ts);
+      if (ts.kind == tcp_source::mode::p3 && ts.next_get_time_us && ts.next_get_time_us <= now_us)
+        send_get_time(now_us, source, ts);
   }
   if (rec_ && next_flush_us_ <= now_us) {
     rec_->flush();
@@ -187,10 +188,14 @@ void hub::advance_to(std::int64_t now_us) {
 
 void hub::replay(const recorded_event& e) {
   std::span<const std::uint8_t> b(reinterpret_cast<const std::uint8_t*>(e.bytes.data()), e.bytes.size());
-  if (e.ev == "udp") on_udp(e.t_us, e.src, b);
-  else if (e.ev == "open") on_tcp_open(e.t_us, e.src);
-  else if (e.ev == "data") on_tcp_data(e.t_us, e.src, b);
-  else if (e.ev == "close") on_tcp_close(e.t_us, e.src);
+  if (e.ev == "udp")
+    on_udp(e.t_us, e.src, b);
+  else if (e.ev == "open")
+    on_tcp_open(e.t_us, e.src);
+  else if (e.ev == "data")
+    on_tcp_data(e.t_us, e.src, b);
+  else if (e.ev == "close")
+    on_tcp_close(e.t_us, e.src);
   else if (e.ev == "tx") {
     advance_to(e.t_us);
     // A GET_TIME request went out at this time: its reply is matched against it.
@@ -202,7 +207,8 @@ void hub::replay(const recorded_event& e) {
 }
 
 bool hub::replay(const std::string& path, std::size_t& bad_lines) {
-  return read_session(path, [&](const recorded_event& e) { replay(e); }, bad_lines);
+  return read_session(
+      path, [&](const recorded_event& e) { replay(e); }, bad_lines);
 }
 
 }  // namespace rinknav::core

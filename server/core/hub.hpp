@@ -75,7 +75,7 @@ class hub {
     std::optional<fusion::phone_clock> clock;
     std::array<double, 3> last_rate_rad_s{0, 0, 0};
     bool has_rate = false;
-    double origin_distance_m = 0;  ///< station of the first passing: distance_m counts from it
+    double origin_distance_m = 0;   ///< station of the first passing: distance_m counts from it
     std::uint64_t imu_samples = 0;  ///< accepted into the pipeline (metric)
     // device stats
     std::int64_t last_seen_us = 0;
@@ -94,7 +94,7 @@ class hub {
     std::optional<std::uint32_t> last_passing_number;
     std::deque<std::uint32_t> recent_numbers;  ///< for "once" across RESEND
     std::set<std::uint32_t> recent_set;
-    std::string link;  ///< source that last carried its records
+    std::string link;                                 ///< source that last carried its records
     std::optional<std::int64_t> answered_request_us;  ///< the GET_TIME request it last answered
   };
   struct tcp_source {
@@ -112,7 +112,13 @@ class hub {
     std::int64_t last_seen_us = 0;
   };
   /// Why an IMU sample was not fused (metric label, fixed set: no allocation per datagram).
-  enum drop_reason : std::uint8_t { drop_unknown_device, drop_unknown_device_cap, drop_duplicate, drop_incomplete, drop_reason_count };
+  enum drop_reason : std::uint8_t {
+    drop_unknown_device,
+    drop_unknown_device_cap,
+    drop_duplicate,
+    drop_incomplete,
+    drop_reason_count
+  };
   struct unknown_device {
     std::int64_t last_seen_us = 0;
     std::uint64_t datagrams = 0;
@@ -154,9 +160,9 @@ class hub {
 
   // metrics
   std::array<std::uint64_t, drop_reason_count> imu_dropped_{};
-  std::map<std::string, std::uint64_t> passings_;           ///< by decoder id
+  std::map<std::string, std::uint64_t> passings_;                          ///< by decoder id
   std::map<std::pair<std::string, std::string>, std::uint64_t> rejected_;  ///< (port, reason)
-  std::map<std::string, std::uint64_t> passing_outcomes_;   ///< accepted/gated/too_old/...
+  std::map<std::string, std::uint64_t> passing_outcomes_;                  ///< accepted/gated/too_old/...
   std::size_t ws_clients_ = 0;
   std::uint64_t queue_drops_ = 0;
   double filter_step_seconds_sum_ = 0;

@@ -56,7 +56,8 @@ void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
   record(now_us, "close", source, {});
   auto it = tcp_.find(source);
   if (it == tcp_.end()) return;
-  if (it->second.splitter.in_record()) count_rejected(it->second.is_bridge ? "bridge" : "decoder", errc_name(errc::truncated));
+  if (it->second.splitter.in_record())
+    count_rejected(it->second.is_bridge ? "bridge" : "decoder", errc_name(errc::truncated));
   if (it->second.dialed) {
     it->second.dialed->connected = false;
     spdlog::warn("decoder {} lost", it->second.dialed->cfg->id);
@@ -192,7 +193,8 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     d.recent_numbers.pop_front();
   }
   // Passing numbers are decoder-global and consecutive: a gap is passings we missed.
-  if (d.last_passing_number && number > *d.last_passing_number + 1 && number - *d.last_passing_number < 10000 && live_) {
+  if (d.last_passing_number && number > *d.last_passing_number + 1 && number - *d.last_passing_number < 10000 &&
+      live_) {
     const std::uint32_t from = *d.last_passing_number + 1, until = number - 1;
     spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
     auto bytes = p3::encode_resend(from, until);
@@ -203,8 +205,8 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
   return true;
 }
 
-void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number, std::uint32_t transponder,
-                         std::uint64_t rtc_us, const std::string& link) {
+void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number,
+                         std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link) {
   if (number && !first_delivery(now_us, d, *number, link)) return;
   ++passings_[d.cfg->id];
   if (d.clock.current_source() == fusion::decoder_clock::source::none ||

@@ -57,9 +57,11 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   e.sigma_pos = st.sigma_pos_m;
   e.sigma_speed = st.sigma_speed_mps;
   const bool recent_loop = sk.pipeline->last_passing_us() && st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
-  e.src = st.imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
+  e.src =
+      st.imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
   if (st.imu) e.stroke_rate_hz = sk.pipeline->stroke_rate_hz();
-  if (sk.arrival_clock_only) e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
+  if (sk.arrival_clock_only)
+    e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
   scratch_.clear();
   protocol::msg::write(scratch_, e);
   out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
@@ -95,7 +97,8 @@ void hub::publish_status(std::int64_t now_us) {
     st.devices.push_back({*sk.cfg->imu_device, sk.cfg->id, silent ? 0.0 : sk.rate_hz, seconds(sk.last_seen_us),
                           sk.clock ? sk.clock->offset_s() : std::nullopt});
   }
-  for (const auto& [name, u] : unknown_devices_) st.unknown_devices.push_back({name, seconds(u.last_seen_us), u.datagrams});
+  for (const auto& [name, u] : unknown_devices_)
+    st.unknown_devices.push_back({name, seconds(u.last_seen_us), u.datagrams});
   scratch_.clear();
   protocol::msg::write(scratch_, st);
   out_.publish(message_kind::status, "", std::make_shared<const std::string>(scratch_));
@@ -115,34 +118,49 @@ std::string hub::hello_json() const {
 std::string hub::metrics_text() const {
   std::string o;
   const auto line = [&o](const std::string& name_and_labels, double v) { metric_line(o, name_and_labels, v); };
-  o += "# HELP rinknav_imu_samples_total IMU samples accepted into a pipeline.\n# TYPE rinknav_imu_samples_total counter\n";
+  o += "# HELP rinknav_imu_samples_total IMU samples accepted into a pipeline.\n# TYPE rinknav_imu_samples_total "
+       "counter\n";
   for (const auto& sk : skaters_)
-    if (sk.cfg->imu_device) line("rinknav_imu_samples_total{device=\"" + label(*sk.cfg->imu_device) + "\"}", static_cast<double>(sk.imu_samples));
-  o += "# HELP rinknav_imu_samples_dropped_total IMU samples not fused, by reason.\n# TYPE rinknav_imu_samples_dropped_total counter\n";
+    if (sk.cfg->imu_device)
+      line("rinknav_imu_samples_total{device=\"" + label(*sk.cfg->imu_device) + "\"}",
+           static_cast<double>(sk.imu_samples));
+  o += "# HELP rinknav_imu_samples_dropped_total IMU samples not fused, by reason.\n# TYPE "
+       "rinknav_imu_samples_dropped_total counter\n";
   static_assert(std::size(drop_reason_names) == drop_reason_count, "one name per drop_reason");
   for (std::size_t r = 0; r < drop_reason_count; ++r)
-    line(std::string("rinknav_imu_samples_dropped_total{reason=\"") + drop_reason_names[r] + "\"}", static_cast<double>(imu_dropped_[r]));
+    line(std::string("rinknav_imu_samples_dropped_total{reason=\"") + drop_reason_names[r] + "\"}",
+         static_cast<double>(imu_dropped_[r]));
   o += "# HELP rinknav_passings_total Passings received, by decoder.\n# TYPE rinknav_passings_total counter\n";
   for (const auto& d : decoders_) {
     auto it = passings_.find(d.cfg->id);
-    line("rinknav_passings_total{decoder=\"" + label(d.cfg->id) + "\"}", it == passings_.end() ? 0.0 : static_cast<double>(it->second));
+    line("rinknav_passings_total{decoder=\"" + label(d.cfg->id) + "\"}",
+         it == passings_.end() ? 0.0 : static_cast<double>(it->second));
   }
-  o += "# HELP rinknav_passing_outcomes_total What the filter did with passings.\n# TYPE rinknav_passing_outcomes_total counter\n";
-  for (const auto& [r, n] : passing_outcomes_) line("rinknav_passing_outcomes_total{outcome=\"" + label(r) + "\"}", static_cast<double>(n));
+  o += "# HELP rinknav_passing_outcomes_total What the filter did with passings.\n# TYPE "
+       "rinknav_passing_outcomes_total counter\n";
+  for (const auto& [r, n] : passing_outcomes_)
+    line("rinknav_passing_outcomes_total{outcome=\"" + label(r) + "\"}", static_cast<double>(n));
   o += "# HELP rinknav_rejected_total Malformed input, counted and skipped.\n# TYPE rinknav_rejected_total counter\n";
-  for (const auto& [k, n] : rejected_) line("rinknav_rejected_total{port=\"" + label(k.first) + "\",reason=\"" + label(k.second) + "\"}", static_cast<double>(n));
+  for (const auto& [k, n] : rejected_)
+    line("rinknav_rejected_total{port=\"" + label(k.first) + "\",reason=\"" + label(k.second) + "\"}",
+         static_cast<double>(n));
   o += "# HELP rinknav_decoder_connected 1 while the decoder's link is up.\n# TYPE rinknav_decoder_connected gauge\n";
-  for (const auto& d : decoders_) line("rinknav_decoder_connected{decoder=\"" + label(d.cfg->id) + "\"}", d.connected ? 1 : 0);
-  o += "# HELP rinknav_decoder_clock_offset_seconds Decoder RTC minus UTC.\n# TYPE rinknav_decoder_clock_offset_seconds gauge\n";
   for (const auto& d : decoders_)
-    if (auto off = d.clock.offset_s()) line("rinknav_decoder_clock_offset_seconds{decoder=\"" + label(d.cfg->id) + "\"}", *off);
+    line("rinknav_decoder_connected{decoder=\"" + label(d.cfg->id) + "\"}", d.connected ? 1 : 0);
+  o += "# HELP rinknav_decoder_clock_offset_seconds Decoder RTC minus UTC.\n# TYPE "
+       "rinknav_decoder_clock_offset_seconds gauge\n";
+  for (const auto& d : decoders_)
+    if (auto off = d.clock.offset_s())
+      line("rinknav_decoder_clock_offset_seconds{decoder=\"" + label(d.cfg->id) + "\"}", *off);
   o += "# HELP rinknav_unknown_devices IMU devices seen that no skater has.\n# TYPE rinknav_unknown_devices gauge\n";
   line("rinknav_unknown_devices", static_cast<double>(unknown_devices_.size()));
   o += "# HELP rinknav_websocket_clients Connected dashboard clients.\n# TYPE rinknav_websocket_clients gauge\n";
   line("rinknav_websocket_clients", static_cast<double>(ws_clients_));
-  o += "# HELP rinknav_queue_drops_total Estimates dropped or replaced in slow clients' queues.\n# TYPE rinknav_queue_drops_total counter\n";
+  o += "# HELP rinknav_queue_drops_total Estimates dropped or replaced in slow clients' queues.\n# TYPE "
+       "rinknav_queue_drops_total counter\n";
   line("rinknav_queue_drops_total", static_cast<double>(queue_drops_));
-  o += "# HELP rinknav_filter_step_seconds Time spent in the per-skater filter per IMU sample.\n# TYPE rinknav_filter_step_seconds summary\n";
+  o += "# HELP rinknav_filter_step_seconds Time spent in the per-skater filter per IMU sample.\n# TYPE "
+       "rinknav_filter_step_seconds summary\n";
   line("rinknav_filter_step_seconds_sum", filter_step_seconds_sum_);
   line("rinknav_filter_step_seconds_count", static_cast<double>(filter_steps_));
   append_skater_metrics(o);
@@ -154,22 +172,26 @@ void hub::append_skater_metrics(std::string& o) const {
        "# TYPE rinknav_ekf_restarts_total counter\n";
   for (const auto& sk : skaters_)
     if (sk.cfg->imu_device)
-      metric_line(o, "rinknav_ekf_restarts_total{skater=\"" + label(sk.cfg->id) + "\"}", static_cast<double>(sk.pipeline->metrics().ekf_restarts));
+      metric_line(o, "rinknav_ekf_restarts_total{skater=\"" + label(sk.cfg->id) + "\"}",
+                  static_cast<double>(sk.pipeline->metrics().ekf_restarts));
   o += "# HELP rinknav_curve_landmarks_total Curve starts and ends found in a skater's yaw rate and fused as lines.\n"
        "# TYPE rinknav_curve_landmarks_total counter\n";
   for (const auto& sk : skaters_)
     if (sk.cfg->imu_device)
-      metric_line(o, "rinknav_curve_landmarks_total{skater=\"" + label(sk.cfg->id) + "\"}", static_cast<double>(sk.pipeline->metrics().curve_landmarks));
-  o += "# HELP rinknav_ekf_gate_total A skater's EKF measurements by kind, passed or refused by their innovation gate.\n"
-       "# TYPE rinknav_ekf_gate_total counter\n";
+      metric_line(o, "rinknav_curve_landmarks_total{skater=\"" + label(sk.cfg->id) + "\"}",
+                  static_cast<double>(sk.pipeline->metrics().curve_landmarks));
+  o +=
+      "# HELP rinknav_ekf_gate_total A skater's EKF measurements by kind, passed or refused by their innovation gate.\n"
+      "# TYPE rinknav_ekf_gate_total counter\n";
   for (const auto& sk : skaters_) {
     if (!sk.cfg->imu_device) continue;
     const auto gates = sk.pipeline->metrics().gates;
     for (std::size_t k = 0; k < fusion::measurement_names.size(); ++k)
       for (const bool passed : {true, false})
-        metric_line(o, "rinknav_ekf_gate_total{skater=\"" + label(sk.cfg->id) + "\",measurement=\"" + fusion::measurement_names[k] +
-                 "\",result=\"" + (passed ? "accepted" : "rejected") + "\"}",
-             static_cast<double>((passed ? gates.accepted : gates.rejected)[k]));
+        metric_line(o,
+                    "rinknav_ekf_gate_total{skater=\"" + label(sk.cfg->id) + "\",measurement=\"" +
+                        fusion::measurement_names[k] + "\",result=\"" + (passed ? "accepted" : "rejected") + "\"}",
+                    static_cast<double>((passed ? gates.accepted : gates.rejected)[k]));
   }
 }
 

@@ -25,7 +25,8 @@ recorder::recorder(const std::string& file_path) : path_(file_path) {
   out_.open(path_, std::ios::binary | std::ios::app);
 }
 
-void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src, std::span<const std::uint8_t> bytes) {
+void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src,
+                      std::span<const std::uint8_t> bytes) {
   static constexpr char hex[] = "0123456789abcdef";
   line_.clear();
   line_ += "{\"t_us\":";
@@ -43,7 +44,8 @@ void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view s
   out_.write(line_.data(), static_cast<std::streamsize>(line_.size()));
 }
 
-bool read_session(const std::string& path, const std::function<void(const recorded_event&)>& on_event, std::size_t& bad_lines) {
+bool read_session(const std::string& path, const std::function<void(const recorded_event&)>& on_event,
+                  std::size_t& bad_lines) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return false;
   std::string line;
@@ -55,22 +57,34 @@ bool read_session(const std::string& path, const std::function<void(const record
   };
   while (std::getline(in, line)) {
     const auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.is_object() || !j.contains("t_us") || !j.contains("hex")) { ++bad_lines; continue; }
+    if (j.is_discarded() || !j.is_object() || !j.contains("t_us") || !j.contains("hex")) {
+      ++bad_lines;
+      continue;
+    }
     try {
       recorded_event e;
       e.t_us = j["t_us"].get<std::int64_t>();
       e.ev = j["ev"].get<std::string>();
       e.src = j["src"].get<std::string>();
       const auto& h = j["hex"].get_ref<const std::string&>();
-      if (h.size() % 2) { ++bad_lines; continue; }
+      if (h.size() % 2) {
+        ++bad_lines;
+        continue;
+      }
       e.bytes.resize(h.size() / 2);
       bool ok = true;
       for (std::size_t i = 0; i < e.bytes.size(); ++i) {
         const int a = nib(h[2 * i]), b = nib(h[2 * i + 1]);
-        if (a < 0 || b < 0) { ok = false; break; }
+        if (a < 0 || b < 0) {
+          ok = false;
+          break;
+        }
         e.bytes[i] = static_cast<char>(a << 4 | b);
       }
-      if (!ok) { ++bad_lines; continue; }
+      if (!ok) {
+        ++bad_lines;
+        continue;
+      }
       on_event(e);
     } catch (const std::exception&) {
       ++bad_lines;

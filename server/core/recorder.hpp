@@ -37,6 +37,7 @@ struct recorded_event {
 
 /// Reads a session file line by line; malformed lines (a crash mid-line) are counted, skipped.
 /// Returns false if the file cannot be opened.
-bool read_session(const std::string& path, const std::function<void(const recorded_event&)>& on_event, std::size_t& bad_lines);
+bool read_session(const std::string& path, const std::function<void(const recorded_event&)>& on_event,
+                  std::size_t& bad_lines);
 
 }  // namespace rinknav::core

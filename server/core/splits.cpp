@@ -6,7 +6,8 @@
 
 namespace rinknav::core {
 
-skater_splits::skater_splits(const fusion::track& track, const std::vector<config::loop_config>& loops, std::string skater_id)
+skater_splits::skater_splits(const fusion::track& track, const std::vector<config::loop_config>& loops,
+                             std::string skater_id)
     : track_(&track), loops_(&loops), skater_id_(std::move(skater_id)) {}
 
 skater_splits::passing_messages skater_splits::on_passing(std::size_t loop, std::uint64_t rtc_us, std::int64_t utc_us) {
@@ -14,11 +15,12 @@ skater_splits::passing_messages skater_splits::on_passing(std::size_t loop, std:
   if (loop == 0) {
     // A second read of the same crossing (within min_lap_s) is neither a lap nor the start of
     // the next: the lap runs from the first read.
-    const bool double_read = finish_rtc_us_ && rtc_us > *finish_rtc_us_ &&
-                             static_cast<double>(rtc_us - *finish_rtc_us_) / 1e6 < min_lap_s;
+    const bool double_read =
+        finish_rtc_us_ && rtc_us > *finish_rtc_us_ && static_cast<double>(rtc_us - *finish_rtc_us_) / 1e6 < min_lap_s;
     if (finish_rtc_us_ && rtc_us > *finish_rtc_us_ && !double_read) {
       ++laps_;
-      out.lap = protocol::msg::lap{skater_id_, laps_, static_cast<double>(rtc_us - *finish_rtc_us_) / 1e6, seconds(utc_us)};
+      out.lap =
+          protocol::msg::lap{skater_id_, laps_, static_cast<double>(rtc_us - *finish_rtc_us_) / 1e6, seconds(utc_us)};
     }
     if (!double_read && (!finish_rtc_us_ || rtc_us > *finish_rtc_us_)) finish_rtc_us_ = rtc_us;
   }
@@ -51,10 +53,12 @@ std::vector<protocol::msg::split> skater_splits::on_state(const fusion::skater_s
         // Each mark once: after the station was corrected backwards it is not crossed again.
         if (at <= prev || at > st.station_m || (last_mark_at_m_ && at <= *last_mark_at_m_)) continue;
         const double frac = (at - prev) / (st.station_m - prev);
-        const auto t_cross = last_state_t_us_ + static_cast<std::int64_t>(frac * static_cast<double>(st.t_us - last_state_t_us_));
+        const auto t_cross =
+            last_state_t_us_ + static_cast<std::int64_t>(frac * static_cast<double>(st.t_us - last_state_t_us_));
         const std::string name = std::to_string(static_cast<int>(mark)) + " m";
         if (last_mark_name_ && last_mark_cross_us_)
-          out.push_back(protocol::msg::split{skater_id_, name, *last_mark_name_, seconds(t_cross - *last_mark_cross_us_), seconds(t_cross), true});
+          out.push_back(protocol::msg::split{skater_id_, name, *last_mark_name_,
+                                             seconds(t_cross - *last_mark_cross_us_), seconds(t_cross), true});
         last_mark_name_ = name;
         last_mark_cross_us_ = t_cross;
         last_mark_at_m_ = at;

@@ -47,7 +47,11 @@ void phone_clock::refit() noexcept {
     for (const auto& b : bins_) {
       if (!use(b)) continue;
       const double x = b.sensor_s - x0;
-      n += 1; sx += x; sy += b.offset_s; sxx += x * x; sxy += x * b.offset_s;
+      n += 1;
+      sx += x;
+      sy += b.offset_s;
+      sxx += x * x;
+      sxy += x * b.offset_s;
     }
     if (n < 1) return false;
     const double den = n * sxx - sx * sx;
@@ -58,7 +62,8 @@ void phone_clock::refit() noexcept {
   };
   if (bins_.size() < 10) {
     // Too few seconds for a slope: the plain minimum.
-    auto best = std::min_element(bins_.begin(), bins_.end(), [](const bin& a, const bin& b) { return a.offset_s < b.offset_s; });
+    auto best = std::min_element(bins_.begin(), bins_.end(),
+                                 [](const bin& a, const bin& b) { return a.offset_s < b.offset_s; });
     base_sensor_s_ = best->sensor_s;
     base_offset_s_ = best->offset_s;
     slope_ = 0;
@@ -71,7 +76,8 @@ void phone_clock::refit() noexcept {
   }
   // The envelope touches the minima from below: shift the line down to the lowest residual.
   double min_res = 0;
-  for (const auto& b : bins_) min_res = std::min(min_res, b.offset_s - (base_offset_s_ + slope_ * (b.sensor_s - base_sensor_s_)));
+  for (const auto& b : bins_)
+    min_res = std::min(min_res, b.offset_s - (base_offset_s_ + slope_ * (b.sensor_s - base_sensor_s_)));
   base_offset_s_ += min_res;
 }
 
@@ -110,7 +116,8 @@ decoder_clock::source decoder_clock::current_source() const noexcept {
 std::optional<double> decoder_clock::offset_s() const noexcept {
   switch (current_source()) {
     case source::get_time: {
-      auto best = std::min_element(get_time_.begin(), get_time_.end(), [](const sample& a, const sample& b) { return a.rtt_us < b.rtt_us; });
+      auto best = std::min_element(get_time_.begin(), get_time_.end(),
+                                   [](const sample& a, const sample& b) { return a.rtt_us < b.rtt_us; });
       return static_cast<double>(best->offset_us) / 1e6;
     }
     case source::config: return config_offset_s_;
@@ -129,7 +136,8 @@ std::optional<double> decoder_clock::offset_s() const noexcept {
 double decoder_clock::sigma_s() const noexcept {
   switch (current_source()) {
     case source::get_time: {
-      auto best = std::min_element(get_time_.begin(), get_time_.end(), [](const sample& a, const sample& b) { return a.rtt_us < b.rtt_us; });
+      auto best = std::min_element(get_time_.begin(), get_time_.end(),
+                                   [](const sample& a, const sample& b) { return a.rtt_us < b.rtt_us; });
       return std::max(0.0005, static_cast<double>(best->rtt_us) / 2e6);
     }
     case source::config: return 0.01;

@@ -55,10 +55,13 @@ class decoder_clock {
   double sigma_s() const noexcept;
 
  private:
-  struct sample { std::int64_t offset_us; std::int64_t rtt_us; };
+  struct sample {
+    std::int64_t offset_us;
+    std::int64_t rtt_us;
+  };
   std::optional<double> config_offset_s_;
-  std::deque<sample> get_time_;  ///< last replies (sliding)
-  std::deque<std::int64_t> arrival_;  ///< arrival − RTC, last passings
+  std::deque<sample> get_time_;                       ///< last replies (sliding)
+  std::deque<std::int64_t> arrival_;                  ///< arrival − RTC, last passings
   static constexpr std::size_t get_time_window = 30;  ///< 30 replies ≈ 5 min at one per 10 s
   static constexpr std::size_t arrival_window = 50;
 };

@@ -78,7 +78,8 @@ void delayed_ekf::fuse(passing_input& p) {
   }
   // Gated passings in a row mean the filter, not the loops, is wrong: the next is obeyed.
   const bool obey = gated_in_row_ >= params_.guard.gated_in_row;
-  p.used = ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, obey ? skater_ekf::outlier::restart : skater_ekf::outlier::refuse);
+  p.used =
+      ekf_.fuse_passing(p.t_us, p.s_m, p.sigma_m, obey ? skater_ekf::outlier::restart : skater_ekf::outlier::refuse);
   gated_in_row_ = p.used ? 0 : gated_in_row_ + 1;
 }
 
@@ -98,7 +99,8 @@ delayed_ekf::result delayed_ekf::insert(imu_history& h, const passing_input& in,
   insert_passing(in);
   if (t_us > ekf_.time_us()) return result::accepted;  // fused when the samples reach it
   // Rewind to the last snapshot before the passing and replay the samples after it.
-  auto snap = std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
+  auto snap =
+      std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
   ekf_ = snap->ekf;
   gated_in_row_ = snap->gated_in_row;
   const std::uint64_t snapshot_seq = snap->seq;

@@ -13,8 +13,8 @@
 
 #include "server/fusion/imu_history.hpp"
 #include "server/fusion/params.hpp"
-#include "server/fusion/skater_ekf.hpp"
 #include "server/fusion/passing_input.hpp"
+#include "server/fusion/skater_ekf.hpp"
 
 namespace rinknav::fusion {
 

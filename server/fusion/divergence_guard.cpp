@@ -21,8 +21,10 @@ std::optional<divergence_guard::restart> divergence_guard::check(std::int64_t t_
   // see her going round has lost her, however wide its own sigmas have grown meanwhile (a
   // pushed box ran down to 0 m/s over 12 s, its sigmas with it, and stayed there).
   const bool standing = ekf.speed_mps() < p.standing_speed_mps && !phone_still && lf.speed_mps() > p.loops_moving_mps;
-  if (!standing) standing_since_us_.reset();
-  else if (!standing_since_us_) standing_since_us_ = t_us;
+  if (!standing)
+    standing_since_us_.reset();
+  else if (!standing_since_us_)
+    standing_since_us_ = t_us;
   const bool lost_standing = standing_since_us_ && t_us - *standing_since_us_ >= p.standing_us;
   if (!(loops_sure && (std::abs(ds) > p.max_station_error_m || std::abs(dv) > p.max_speed_error_mps)) && !apart &&
       !lost_standing)

@@ -37,8 +37,10 @@ std::optional<window> choose_window(const moving_input& in, const track& trk, co
     // there and runs through the rest of the curve, whose turn shows it the tilt and the gyro's
     // bias. Started at the curve's end, it met the straight with both unknown (0.5 °/s about
     // the lateral axis is 1.9 m/s of speed after 7 s).
-    const std::int64_t began_us = turns.last_entry_us() ? *turns.last_entry_us()
-                                                        : *exit_us - static_cast<std::int64_t>(p.entry_time_factor * 1e6 * trk.curve_m() / lf.speed_mps());
+    const std::int64_t began_us =
+        turns.last_entry_us()
+            ? *turns.last_entry_us()
+            : *exit_us - static_cast<std::int64_t>(p.entry_time_factor * 1e6 * trk.curve_m() / lf.speed_mps());
     const std::int64_t earliest_us = std::max(began_us + p.lean_in_us, h.oldest().t_us);
     w.end_us = std::min(*exit_us - p.exit_margin_us, earliest_us + window_us);
     if (w.end_us - window_us < began_us + p.lean_in_us) return std::nullopt;
@@ -111,7 +113,7 @@ std::optional<curve_fit> fit_curve(const imu_history& h, const window& w, const 
   const double r_line = trk.line_radius_m();
   if (c.rate_rad_s < p.min_rate_factor * loops_speed_mps / (r_line + p.max_lane_m) ||
       c.rate_rad_s > p.max_rate_factor * loops_speed_mps / r_line)
-    return std::nullopt;  // not turning steadily
+    return std::nullopt;   // not turning steadily
   c.up_dev = turn.axis();  // counter-clockwise: the turn is about up
   // The force of each sample, in the middle's frame and its turn about the vertical since
   // undone: the world-frame force in the track frame of the middle. Its mean is gravity and

@@ -23,10 +23,10 @@ namespace rinknav::fusion {
 /// What the moving alignment is handed.
 struct moving_input {
   const imu_history* history;
-  const track_filter* loops;         ///< predicted to the newest sample
+  const track_filter* loops;  ///< predicted to the newest sample
   const turn_detector* turns;
   std::optional<double> stroke_rate_hz;
-  std::int64_t whole_strokes_us;     ///< the window: whole sway cycles
+  std::int64_t whole_strokes_us;  ///< the window: whole sway cycles
   Eigen::Vector3d gyro_bias = Eigen::Vector3d::Zero();
   double gyro_bias_sigma_rad_s = 0;
 };

@@ -11,24 +11,24 @@ namespace rinknav::fusion {
 
 /// The error-state EKF (skater_ekf): process noise, measurement noise, gates and limits.
 struct ekf_params {
-  double acc_noise_mps2_per_rthz = 0.08;  ///< accelerometer noise and skating vibration
-  double speed_walk_mps_per_rts = 0.06;   ///< what the accelerometer does not see
-  double gyro_noise_rad_s_per_rthz = 0.0015;  ///< 0.013 rad/s per sample at 100 Hz
+  double acc_noise_mps2_per_rthz = 0.08;       ///< accelerometer noise and skating vibration
+  double speed_walk_mps_per_rts = 0.06;        ///< what the accelerometer does not see
+  double gyro_noise_rad_s_per_rthz = 0.0015;   ///< 0.013 rad/s per sample at 100 Hz
   double gyro_bias_walk_rad_s_per_rts = 5e-5;  ///< MEMS bias instability at a steady temperature
   double acc_bias_walk_mps2_per_rts = 1e-3;
-  double lateral_walk_m_per_rts = 0.35;   ///< lane changes on a straight until the heading is known …
+  double lateral_walk_m_per_rts = 0.35;          ///< lane changes on a straight until the heading is known …
   double lateral_walk_heading_m_per_rts = 0.08;  ///< … and once it is (it moves the skater across)
   /// In a curve the skater holds the line (0.4 m over a curve); every cycle's rate and force
   /// then add to one lane (at 0.35, as on a straight without a heading: 0.248 against 0.240 m/s).
   double lateral_walk_curve_m_per_rts = 0.15;
-  double station_walk_m_per_rts = 0.03;   ///< zig-zag and lateral motion not in the model
-  double coast_speed_var_m2_per_s4 = 0.5; ///< speed variance per s² of a gap without samples
-  double max_sample_dt_s = 0.05;          ///< a sample after a gap stands for this much motion at most
-  double passing_gate_sigma = 5.0;        ///< passing innovation gate, in σ …
-  double passing_gate_min_m = 3.0;        ///< … but never closer than this
-  double curve_rate_sigma_rad_s = 0.015;  ///< stroke-cycle mean yaw rate against v/(R+l)
+  double station_walk_m_per_rts = 0.03;     ///< zig-zag and lateral motion not in the model
+  double coast_speed_var_m2_per_s4 = 0.5;   ///< speed variance per s² of a gap without samples
+  double max_sample_dt_s = 0.05;            ///< a sample after a gap stands for this much motion at most
+  double passing_gate_sigma = 5.0;          ///< passing innovation gate, in σ …
+  double passing_gate_min_m = 3.0;          ///< … but never closer than this
+  double curve_rate_sigma_rad_s = 0.015;    ///< stroke-cycle mean yaw rate against v/(R+l)
   double straight_rate_sigma_rad_s = 0.05;  ///< includes the crossing
-  double curve_force_sigma_mps2 = 0.45;   ///< stroke-cycle mean cross-track force
+  double curve_force_sigma_mps2 = 0.45;     ///< stroke-cycle mean cross-track force
   double straight_force_sigma_mps2 = 0.8;
   double vertical_force_sigma_mps2 = 0.35;
   /// Straight and vertical stroke-cycle measurements are gated (a straight that turns is a
@@ -44,16 +44,16 @@ struct ekf_params {
   /// The speed's trend over a window counts when the mean acceleration is beyond what the
   /// tilt's uncertainty could put there, this many times over.
   double trend_tilt_sigmas = 5.0;
-  double moving_speed_mps = 3.0;          ///< below this, no lane crossing and no travel axis
-  double lane_change_min_rad = 0.02;      ///< a heading off the straight's by less is the lane held …
-  double lane_change_wander_sigmas = 2.0; ///< … or by less than this many σ of what the yaw wandered
-  double travel_axis_min_windows = 40;    ///< 4 s of curve at 10 Hz before the travel axis is known
-  double travel_axis_max_windows = 100;   ///< its running mean's longest memory, in windows
-  double min_lateral_m = -0.5;            ///< inner edge …
-  double max_lateral_m = 8.0;             ///< … outer lane's edge
-  double max_gyro_bias_rad_s = 0.02;      ///< phones have 0.5 °/s, twice over
-  double max_acc_bias_mps2 = 0.5;         ///< phones have 0.025 g, twice over
-  double max_speed_mps = 20.0;            ///< no skater is faster (the 500 m record averages 15 m/s)
+  double moving_speed_mps = 3.0;           ///< below this, no lane crossing and no travel axis
+  double lane_change_min_rad = 0.02;       ///< a heading off the straight's by less is the lane held …
+  double lane_change_wander_sigmas = 2.0;  ///< … or by less than this many σ of what the yaw wandered
+  double travel_axis_min_windows = 40;     ///< 4 s of curve at 10 Hz before the travel axis is known
+  double travel_axis_max_windows = 100;    ///< its running mean's longest memory, in windows
+  double min_lateral_m = -0.5;             ///< inner edge …
+  double max_lateral_m = 8.0;              ///< … outer lane's edge
+  double max_gyro_bias_rad_s = 0.02;       ///< phones have 0.5 °/s, twice over
+  double max_acc_bias_mps2 = 0.5;          ///< phones have 0.025 g, twice over
+  double max_speed_mps = 20.0;             ///< no skater is faster (the 500 m record averages 15 m/s)
 };
 
 /// The loops-only filter (track_filter).
@@ -82,18 +82,18 @@ struct still_params {
   double max_gravity_error_mps2 = 0.5;
   double max_rate_rad_s = 0.12;
   double max_vibration_mps2 = 0.08;
-  double vibration_gain = 0.05;   ///< running mean of the sample-to-sample change of f, per sample
+  double vibration_gain = 0.05;      ///< running mean of the sample-to-sample change of f, per sample
   std::int64_t rest_us = 1'000'000;  ///< still for a second: at rest
-  std::int64_t min_samples = 10;  ///< a still fix needs this many samples in its second
+  std::int64_t min_samples = 10;     ///< a still fix needs this many samples in its second
 };
 
 /// The stroke rate (stroke_rate) and the stroke-cycle windows (stroke_cycle).
 struct stroke_params {
-  double min_speed_mps = 3.0;        ///< slower (with the EKF running), no strokes are sought
-  double min_rms_mps2 = 0.5;         ///< less swing than this: no strokes
-  double min_correlation = 0.3;      ///< the best lag's repeat must be at least this
-  double default_cycle_s = 1.5;      ///< before a stroke rate is known
-  double min_cycle_s = 0.8;          ///< a cycle is two strokes: 0.8–2.5 s
+  double min_speed_mps = 3.0;    ///< slower (with the EKF running), no strokes are sought
+  double min_rms_mps2 = 0.5;     ///< less swing than this: no strokes
+  double min_correlation = 0.3;  ///< the best lag's repeat must be at least this
+  double default_cycle_s = 1.5;  ///< before a stroke rate is known
+  double min_cycle_s = 0.8;      ///< a cycle is two strokes: 0.8–2.5 s
   double max_cycle_s = 2.5;
   double min_samples_per_s = 25.0;   ///< gaps in a window: at least this many (phones stream 30–100 Hz)
   double min_coverage = 0.9;         ///< a window covers this much of its cycle at least
@@ -104,19 +104,19 @@ struct stroke_params {
 
 /// Curve entry and exit in the gyro (turn_detector), and the curve landmarks.
 struct turn_params {
-  double min_speed_mps = 3.0;       ///< slower, no curve is sought
-  double enter_ratio = 0.6;         ///< mean yaw rate / curve rate to enter a curve …
-  double leave_ratio = 0.4;         ///< … and to leave it (hysteresis)
-  double initial_ratio = 0.5;       ///< where the state starts
+  double min_speed_mps = 3.0;            ///< slower, no curve is sought
+  double enter_ratio = 0.6;              ///< mean yaw rate / curve rate to enter a curve …
+  double leave_ratio = 0.4;              ///< … and to leave it (hysteresis)
+  double initial_ratio = 0.5;            ///< where the state starts
   std::int64_t min_hold_us = 2'000'000;  ///< a curve lasts 6 s, a straight 8 s: shorter is sway
-  double crossing_lag_cycles = 0.6; ///< the window's mean crosses the middle this far after the step
-  double lateral_before_ekf_m = 2.0;  ///< the lane assumed before the EKF knows it
-  double landmark_within_m = 25.0;  ///< a boundary this near the filter's station is the one seen
+  double crossing_lag_cycles = 0.6;      ///< the window's mean crosses the middle this far after the step
+  double lateral_before_ekf_m = 2.0;     ///< the lane assumed before the EKF knows it
+  double landmark_within_m = 25.0;       ///< a boundary this near the filter's station is the one seen
   /// Measured on the simulator against the truth: 0.2–0.6 m rms (the detector's step time),
   /// with the skater taking the curve on its line. Real skaters may start turning a little
   /// before it; 0.7 m leaves them room.
   double landmark_sigma_m = 0.7;
-  double gyro_station_max_step_s = 0.5;  ///< before the EKF: one tick's station step at most …
+  double gyro_station_max_step_s = 0.5;            ///< before the EKF: one tick's station step at most …
   std::int64_t gyro_station_keep_us = 60'000'000;  ///< … and none kept longer without a passing
 };
 
@@ -132,12 +132,12 @@ struct start_params {
   double gyro_bias_sigma_phone_rad_s = 0.005;
   double max_station_sigma_m = 4.0;  ///< no start from a station less sure than this
   double min_station_sigma_m = 0.5;
-  double station_sigma_m = 0.5;      ///< after a passing …
-  double station_sigma_per_m = 0.05; ///< … plus this per metre pushed since
-  double speed_sigma_mps = 0.3;      ///< the pushes' speed …
-  double speed_sigma_per_mps = 0.05; ///< … plus this per m/s
+  double station_sigma_m = 0.5;       ///< after a passing …
+  double station_sigma_per_m = 0.05;  ///< … plus this per metre pushed since
+  double speed_sigma_mps = 0.3;       ///< the pushes' speed …
+  double speed_sigma_per_mps = 0.05;  ///< … plus this per m/s
   double yaw_sigma_rad = 0.1;
-  double tilt_sigma_rad = 0.03;      ///< levelled at rest before the start
+  double tilt_sigma_rad = 0.03;  ///< levelled at rest before the start
   /// A box on the ice keeps its tilt within 0.3° (the ice is flat to a few mm over a metre;
   /// the pushes rock it a little).
   double box_level_sigma_rad = 0.005;
@@ -154,9 +154,9 @@ struct moving_params {
   double loops_margin_m = 5.0;     ///< … and the window lies inside the curve by this plus 2σ
   double min_samples_per_s = 25.0;
   double max_glide_spread_rad_s = 0.05;  ///< without a stroke rate only a steady turn gives the mean
-  double max_lane_m = 8.0;         ///< the slowest turn rate allowed is v/(R + this) …
-  double min_rate_factor = 0.5;    ///< … times this
-  double max_rate_factor = 1.5;    ///< the fastest v/R times this
+  double max_lane_m = 8.0;               ///< the slowest turn rate allowed is v/(R + this) …
+  double min_rate_factor = 0.5;          ///< … times this
+  double max_rate_factor = 1.5;          ///< the fastest v/R times this
   double max_gravity_error_mps2 = 1.5;
   double min_centripetal_mps2 = 2.0;
   double min_speed_mps = 3.0;
@@ -164,30 +164,30 @@ struct moving_params {
   double max_speed_error_mps = 3.0;  ///< against the loops'
   double boundary_within_m = 60.0;   ///< the curve boundary nearest the loops' station, this near
   double exit_station_sigma_m = 1.5;
-  double entry_station_sigma_m = 1.0;  ///< at the curve's start …
+  double entry_station_sigma_m = 1.0;       ///< at the curve's start …
   double entry_station_sigma_per_m = 0.05;  ///< … plus this per metre since
-  double entry_end_margin_m = 5.0;   ///< past the curve's end by now: no start
+  double entry_end_margin_m = 5.0;          ///< past the curve's end by now: no start
   double min_station_sigma_m = 0.5;
   double speed_sigma_mps = 0.5;
   double max_lateral_m = 6.0;
   double lateral_sigma_m = 1.5;
-  double tilt_sigma_rad = 0.03;      ///< the rate's direction is off by bias / rate: ~1°
+  double tilt_sigma_rad = 0.03;  ///< the rate's direction is off by bias / rate: ~1°
   double yaw_sigma_rad = 0.06;
 };
 
 /// The divergence guard: the loops alone are never far wrong just after a passing.
 struct guard_params {
-  double loops_sure_pos_m = 3.0;      ///< the loops are sure within this …
-  double loops_sure_speed_mps = 2.0;  ///< … and this
-  double max_station_error_m = 12.0;  ///< a lane's worth of station against sure loops …
-  double max_speed_error_mps = 4.0;   ///< … or this much speed
-  double apart_sigmas = 3.0;          ///< apart beyond both uncertainties this many times …
-  double apart_speed_mps = 3.0;       ///< … plus this
-  double apart_station_m = 12.0;      ///< … or plus this
-  double standing_speed_mps = 1.0;    ///< the EKF has her standing …
-  double loops_moving_mps = 3.0;      ///< … while the loops see her go round …
+  double loops_sure_pos_m = 3.0;         ///< the loops are sure within this …
+  double loops_sure_speed_mps = 2.0;     ///< … and this
+  double max_station_error_m = 12.0;     ///< a lane's worth of station against sure loops …
+  double max_speed_error_mps = 4.0;      ///< … or this much speed
+  double apart_sigmas = 3.0;             ///< apart beyond both uncertainties this many times …
+  double apart_speed_mps = 3.0;          ///< … plus this
+  double apart_station_m = 12.0;         ///< … or plus this
+  double standing_speed_mps = 1.0;       ///< the EKF has her standing …
+  double loops_moving_mps = 3.0;         ///< … while the loops see her go round …
   std::int64_t standing_us = 2'000'000;  ///< … for this long
-  std::int64_t gated_in_row = 2;      ///< this many gated passings in a row: the next is obeyed
+  std::int64_t gated_in_row = 2;         ///< this many gated passings in a row: the next is obeyed
   double restart_yaw_sigma_rad = 0.2;
   double restart_tilt_sigma_rad = 0.06;  ///< whatever misled it may sit in the attitude and biases too
   double restart_gyro_bias_sigma_rad_s = 0.008;

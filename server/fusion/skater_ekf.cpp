@@ -71,8 +71,10 @@ bool skater_ekf::crossing_lanes(bool curve) const noexcept {
   // moved its lane 1 m (seed 6: 0.79 m against 0.60 m).
   const double wandered_rad =
       straight_reference_ ? std::sqrt(std::max(0.0, P_(TH + 2, TH + 2) - straight_reference_->yaw_variance_rad2)) : 0.0;
-  const double significant_rad = std::max(params_.lane_change_min_rad, params_.lane_change_wander_sigmas * wandered_rad);
-  return travel_axis_known() && v_ > params_.moving_speed_mps && !curve && std::abs(heading_deviation_rad_) > significant_rad;
+  const double significant_rad =
+      std::max(params_.lane_change_min_rad, params_.lane_change_wander_sigmas * wandered_rad);
+  return travel_axis_known() && v_ > params_.moving_speed_mps && !curve &&
+         std::abs(heading_deviation_rad_) > significant_rad;
 }
 
 double skater_ekf::station_factor() const noexcept { return station_factor(track_->segment_at(s_).curve); }
@@ -138,9 +140,10 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
 void skater_ekf::add_process_noise(double T, double coast, bool curve) {
   const ekf_params& p = params_;
   P_(S, S) += p.station_walk_m_per_rts * p.station_walk_m_per_rts * T;
-  P_(V, V) += (p.acc_noise_mps2_per_rthz * p.acc_noise_mps2_per_rthz + p.speed_walk_mps_per_rts * p.speed_walk_mps_per_rts) * T;
+  P_(V, V) +=
+      (p.acc_noise_mps2_per_rthz * p.acc_noise_mps2_per_rthz + p.speed_walk_mps_per_rts * p.speed_walk_mps_per_rts) * T;
   if (coast > 0) P_(V, V) += p.coast_speed_var_m2_per_s4 * coast * coast;  // no accelerometer over the gap
-  const double lateral_walk = curve                ? p.lateral_walk_curve_m_per_rts
+  const double lateral_walk = curve                 ? p.lateral_walk_curve_m_per_rts
                               : travel_axis_known() ? p.lateral_walk_heading_m_per_rts
                                                     : p.lateral_walk_m_per_rts;
   P_(L, L) += lateral_walk * lateral_walk * T;
@@ -193,7 +196,8 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   h(V) = -k * lag;
   const double r = sigma_m * sigma_m;
   const double var = h * P_ * h.transpose() + r;
-  const bool beyond = std::abs(y) > params_.passing_gate_min_m && std::abs(y) > params_.passing_gate_sigma * std::sqrt(var);
+  const bool beyond =
+      std::abs(y) > params_.passing_gate_min_m && std::abs(y) > params_.passing_gate_sigma * std::sqrt(var);
   gates_.count(kind, !beyond);
   if (beyond && beyond_gate == outlier::refuse) return false;
   if (beyond && beyond_gate == outlier::soften) {
@@ -300,7 +304,8 @@ double skater_ekf::window_mean_speed(const stroke_means& m) const {
   // the window's mean 0.7 m/s above the current speed; taken always, the tilt's share of
   // small accelerations made it worse: 0.296 m/s against 0.257).
   const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
-  const bool real_trend = std::abs(m.speed.mean_along_mps2) > params_.trend_tilt_sigmas * gravity().norm() * tilt_sigma_rad;
+  const bool real_trend =
+      std::abs(m.speed.mean_along_mps2) > params_.trend_tilt_sigmas * gravity().norm() * tilt_sigma_rad;
   const double trend_mps = real_trend ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
   return v_ - m.speed.swing_now_mps - trend_mps;
 }
@@ -345,7 +350,8 @@ void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::V
   if (!initialized_) return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   gates_.count(measurement::still, true);
-  const double sv = params_.still_speed_sigma_mps, sg = params_.still_gyro_sigma_rad_s, sf = params_.still_force_sigma_mps2;
+  const double sv = params_.still_speed_sigma_mps, sg = params_.still_gyro_sigma_rad_s,
+               sf = params_.still_force_sigma_mps2;
   h(V) = 1;
   update(-v_, h, sv * sv);
   for (int i = 0; i < 3; ++i) {

@@ -19,11 +19,11 @@
 /// speed, rate = bias, force = gravity) and, for a phone on a box, the box's level tilt.
 /// Driven only by the times it is given; a plain copyable value, so the pipeline snapshots it
 /// for rewind and replay.
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <array>
 #include <cstdint>
 #include <optional>
-#include <Eigen/Dense>
-#include <Eigen/Geometry>
 
 #include "protocol/units.hpp"
 #include "server/fusion/params.hpp"
@@ -43,8 +43,9 @@ enum class measurement : std::uint8_t {
   still,           ///< a still second (not gated)
   level,           ///< a box's level tilt
 };
-inline constexpr std::array<const char*, 9> measurement_names{
-    "passing", "landmark", "curve_rate", "straight_rate", "curve_force", "straight_force", "vertical_force", "still", "level"};
+inline constexpr std::array<const char*, 9> measurement_names{"passing",        "landmark",    "curve_rate",
+                                                              "straight_rate",  "curve_force", "straight_force",
+                                                              "vertical_force", "still",       "level"};
 
 /// Per measurement kind: fused, and refused by its innovation gate (a passing fused anyway
 /// after a run of refusals, or a landmark fused softly, counts as refused: the gate said no).
@@ -52,7 +53,6 @@ struct gate_counts {
   std::array<std::uint64_t, measurement_names.size()> accepted{}, rejected{};
   void count(measurement m, bool passed) noexcept { ++(passed ? accepted : rejected)[static_cast<std::size_t>(m)]; }
 };
-
 
 /// The speed over a stroke window, from its along-track accelerations.
 struct window_speed {
@@ -77,20 +77,19 @@ struct sample_view {
 /// time (the heading turns ~40° in a curve during one cycle, so world-frame means would lose
 /// the centripetal force), with the Jacobian rows averaged the same way.
 struct stroke_means {
-  double cross_mps2 = 0;     ///< toward the curve centre (left of the skating direction)
-  double vertical_mps2 = 0;  ///< up, gravity removed
-  double yaw_rate_rad_s = 0; ///< about the vertical, gyro bias removed
+  double cross_mps2 = 0;      ///< toward the curve centre (left of the skating direction)
+  double vertical_mps2 = 0;   ///< up, gravity removed
+  double yaw_rate_rad_s = 0;  ///< about the vertical, gyro bias removed
   Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
-  double station_start_m = 0;  ///< station at the window start
-  window_speed speed;  ///< the window's mean speed against the current one
+  double station_start_m = 0;                             ///< station at the window start
+  window_speed speed;                                     ///< the window's mean speed against the current one
 
   /// Sums a sample's view into the means (then `scale` by 1/n).
   void add(const sample_view& v);
   void scale(double k);
 };
-
 
 class skater_ekf {
  public:
@@ -197,13 +196,13 @@ class skater_ekf {
   std::optional<straight_reference> straight_reference_;
   bool initialized_ = false;
   std::int64_t t_us_ = 0;
-  double s_ = 0;       ///< station, m (unwrapped)
-  double v_ = 0;       ///< path speed, m/s
-  double l_ = 1.0;     ///< lateral offset outward, m
-  double path_m_ = 0;  ///< distance along the skater's path since the start
+  double s_ = 0;                                           ///< station, m (unwrapped)
+  double v_ = 0;                                           ///< path speed, m/s
+  double l_ = 1.0;                                         ///< lateral offset outward, m
+  double path_m_ = 0;                                      ///< distance along the skater's path since the start
   Eigen::Quaterniond q_ = Eigen::Quaterniond::Identity();  ///< world ← phone
-  Eigen::Vector3d bg_ = Eigen::Vector3d::Zero();  ///< gyro bias, rad/s
-  Eigen::Vector3d ba_ = Eigen::Vector3d::Zero();  ///< accelerometer bias, m/s²
+  Eigen::Vector3d bg_ = Eigen::Vector3d::Zero();           ///< gyro bias, rad/s
+  Eigen::Vector3d ba_ = Eigen::Vector3d::Zero();           ///< accelerometer bias, m/s²
   mat P_ = mat::Identity();
 };
 

@@ -24,7 +24,8 @@ skater_pipeline::skater_pipeline(const track& t, std::optional<config::imu_calib
 
 // ---- samples ------------------------------------------------------------------------------------
 
-void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_raw, const std::array<double, 3>& w_raw) {
+void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_raw,
+                              const std::array<double, 3>& w_raw) {
   if (last_imu_us_ && t_us <= *last_imu_us_) return;  // reordered or repeated after alignment
   const auto sample = calibrated(f_raw, w_raw);
   if (!sample) return;
@@ -50,10 +51,11 @@ void skater_pipeline::add_imu(std::int64_t t_us, const std::array<double, 3>& f_
   stroke_rate_.add_sample(t_us, history_, ekf_.initialized() ? std::optional(ekf_.ekf().speed_mps()) : std::nullopt);
 }
 
-std::optional<std::pair<Eigen::Vector3d, Eigen::Vector3d>> skater_pipeline::calibrated(const std::array<double, 3>& f_raw,
-                                                                                       const std::array<double, 3>& w_raw) const {
+std::optional<std::pair<Eigen::Vector3d, Eigen::Vector3d>> skater_pipeline::calibrated(
+    const std::array<double, 3>& f_raw, const std::array<double, 3>& w_raw) const {
   for (int i = 0; i < 3; ++i)
-    if (!(std::abs(f_raw[i]) < params_.history.max_force_mps2) || !(std::abs(w_raw[i]) < params_.history.max_rate_rad_s))
+    if (!(std::abs(f_raw[i]) < params_.history.max_force_mps2) ||
+        !(std::abs(w_raw[i]) < params_.history.max_rate_rad_s))
       return std::nullopt;
   Eigen::Vector3d f(f_raw[0], f_raw[1], f_raw[2]), w(w_raw[0], w_raw[1], w_raw[2]);
   if (calibration_) {
@@ -101,8 +103,13 @@ void skater_pipeline::try_start(std::int64_t t_us) {
   if (!loops_.initialized()) return;
   const track_filter lf = loops_at(t_us);
   if (!start_.pushed()) {  // no standing start seen: a phone joining a moving skater
-    const moving_input in{&history_, &lf, &turns_, stroke_rate_.rate_hz(), stroke_rate_.whole_strokes_us(),
-                          start_.gyro_bias(), start_.gyro_bias_sigma_rad_s()};
+    const moving_input in{&history_,
+                          &lf,
+                          &turns_,
+                          stroke_rate_.rate_hz(),
+                          stroke_rate_.whole_strokes_us(),
+                          start_.gyro_bias(),
+                          start_.gyro_bias_sigma_rad_s()};
     if (const auto m = align_moving(in, *track_, params_.moving)) start_ekf(m->start, m->seq);
     return;
   }
@@ -127,7 +134,8 @@ void skater_pipeline::add_curve_landmark(std::uint64_t seq) {
   if (const auto then = history_.at_or_before(seq, turn->t_us)) s_then = history_.at(*then).station_m;
   const auto mark = track_->nearest_curve_boundary(turn->entry, s_then);
   if (!(std::abs(mark.ahead_m) < params_.turn.landmark_within_m)) return;
-  ekf_.insert(history_, {turn->t_us, mark.station_m, params_.turn.landmark_sigma_m, false, true}, stroke_rate_.cycle_s());
+  ekf_.insert(history_, {turn->t_us, mark.station_m, params_.turn.landmark_sigma_m, false, true},
+              stroke_rate_.cycle_s());
   ++curve_landmarks_;
 }
 

@@ -31,7 +31,7 @@ struct skater_state {
   double speed_mps = 0;  ///< along the skater's path
   double sigma_pos_m = 0;
   double sigma_speed_mps = 0;
-  bool imu = false;      ///< from the EKF (else the loops-only filter)
+  bool imu = false;  ///< from the EKF (else the loops-only filter)
 };
 
 /// What the pipeline has done, for /metrics.

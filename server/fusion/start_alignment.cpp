@@ -7,7 +7,8 @@ namespace rinknav::fusion {
 
 Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
   const Eigen::Vector3d turn = w_rad_s * dt;
-  return turn.norm() > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized())) : Eigen::Quaterniond::Identity();
+  return turn.norm() > 0 ? Eigen::Quaterniond(Eigen::AngleAxisd(turn.norm(), turn.normalized()))
+                         : Eigen::Quaterniond::Identity();
 }
 
 void start_alignment::begin_start(std::int64_t t_us) {

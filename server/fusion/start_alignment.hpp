@@ -21,7 +21,6 @@ namespace rinknav::fusion {
 /// The rotation a gyro sample makes over dt (device frame before ← after).
 Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt_s);
 
-
 class start_alignment {
  public:
   /// rest_us: the still second a rest fix averages over.
@@ -58,8 +57,8 @@ class start_alignment {
   std::optional<double> forward_yaw_rad_;  ///< the direction of travel in the levelled frame, now
   /// The phone's heading in the levelled frame (integrated), and twice low-passed.
   double heading_rad_ = 0, heading_lp1_rad_ = 0, heading_lp2_rad_ = 0;
-  std::optional<double> push_speed_mps_;   ///< speed integrated since a standing start
-  double push_distance_m_ = 0;             ///< distance integrated since a standing start
+  std::optional<double> push_speed_mps_;       ///< speed integrated since a standing start
+  double push_distance_m_ = 0;                 ///< distance integrated since a standing start
   std::optional<std::int64_t> push_start_us_;  ///< when the current start began
   bool push_done_ = false;                     ///< its first second is over
   Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();

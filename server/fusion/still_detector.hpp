@@ -22,7 +22,9 @@ class still_detector {
   /// The last sample was still.
   bool still() const noexcept { return still_since_us_.has_value(); }
   /// Still for at least rest_us up to t.
-  bool resting(std::int64_t t_us) const noexcept { return still_since_us_ && t_us - *still_since_us_ >= params_.rest_us; }
+  bool resting(std::int64_t t_us) const noexcept {
+    return still_since_us_ && t_us - *still_since_us_ >= params_.rest_us;
+  }
   double vibration_mps2() const noexcept { return vibration_mps2_; }
 
  private:

@@ -41,7 +41,8 @@ std::optional<stroke_means> stroke_cycle_means(const imu_history& h, std::uint64
   const std::size_t n = seq + 1 - first;
   const double covered_s = seconds(last.t_us - h.at(first).t_us) + 0.01;
   // Gaps in the window: at least min_samples_per_s samples a second.
-  if (covered_s < p.min_coverage * cycle_s || static_cast<double>(n) < p.min_samples_per_s * cycle_s) return std::nullopt;
+  if (covered_s < p.min_coverage * cycle_s || static_cast<double>(n) < p.min_samples_per_s * cycle_s)
+    return std::nullopt;
   m.scale(1.0 / static_cast<double>(n));
   m.station_start_m = h.at(first).station_m;
   m.speed = window_speed_terms(h, first, seq);

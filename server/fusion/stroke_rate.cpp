@@ -41,7 +41,8 @@ std::int64_t stroke_rate::whole_strokes_us() const noexcept {
 std::optional<double> stroke_rate::estimate(const imu_history& h, std::optional<double> ekf_speed_mps) const {
   constexpr std::size_t n = grid_n;
   const std::int64_t newest_us = h.newest().t_us;
-  if (h.size() < 2 || h.oldest().t_us > newest_us - static_cast<std::int64_t>(n - 1) * grid_step_us) return std::nullopt;
+  if (h.size() < 2 || h.oldest().t_us > newest_us - static_cast<std::int64_t>(n - 1) * grid_step_us)
+    return std::nullopt;
   if (ekf_speed_mps && *ekf_speed_mps < params_.min_speed_mps) return std::nullopt;
   // After the EKF starts: the along-track force. Before, the device-frame force as a vector,
   // with the mean over the second around each sample taken off (entering and leaving a curve

@@ -47,7 +47,8 @@ bool track_filter::fuse_passing(std::int64_t t_us, double s_m, double sigma_m) n
   const Eigen::RowVector2d H(1, 0);
   const double r = sigma_m * sigma_m;
   const double S = P_(0, 0) + r;
-  if (std::abs(innovation) > params_.gate_min_m && std::abs(innovation) > params_.gate_sigma * std::sqrt(S)) return false;
+  if (std::abs(innovation) > params_.gate_min_m && std::abs(innovation) > params_.gate_sigma * std::sqrt(S))
+    return false;
   update(innovation, H, r);
   last_passing_m_ = std::max(last_passing_m_, x_(0));
   return true;

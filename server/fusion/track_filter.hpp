@@ -4,14 +4,13 @@
 /// lines across the track at a station (passings fuse d modulo the lap). The estimate for a
 /// skater without a phone, and the EKF's fallback and check. Driven only by the times it is
 /// given; copyable for rewind.
-#include <cstdint>
 #include <Eigen/Dense>
+#include <cstdint>
 
 #include "server/fusion/params.hpp"
 #include "server/fusion/track.hpp"
 
 namespace rinknav::fusion {
-
 
 class track_filter {
  public:

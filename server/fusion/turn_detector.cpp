@@ -13,7 +13,8 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
                                                         const motion& m) {
   const imu_entry& last = h.at(seq);
   const std::int64_t from_us = last.t_us - static_cast<std::int64_t>(cycle_s * 1e6);
-  const std::uint64_t first = h.run_back(seq, [&](const imu_entry& e) { return e.t_us > from_us && (!m.with_ekf || e.after_init); });
+  const std::uint64_t first =
+      h.run_back(seq, [&](const imu_entry& e) { return e.t_us > from_us && (!m.with_ekf || e.after_init); });
   double sum = 0;
   Eigen::Vector3d w_device = Eigen::Vector3d::Zero(), f_device = Eigen::Vector3d::Zero();
   for (std::uint64_t i = seq + 1; i-- > first;) {
@@ -26,11 +27,13 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
   // The window's mean speed (the EKF's current one has the stroke swing in it).
   const double swing = m.with_ekf && n >= 2 ? window_speed_terms(h, first, seq).swing_now_mps : 0.0;
   const double v = m.with_ekf ? m.ekf_speed_mps - swing : m.loops_speed_mps.value_or(0.0);
-  if (static_cast<double>(n) < stroke_.min_samples_per_s * cycle_s || v < params_.min_speed_mps || f_device.norm() < 1e-6) {
+  if (static_cast<double>(n) < stroke_.min_samples_per_s * cycle_s || v < params_.min_speed_mps ||
+      f_device.norm() < 1e-6) {
     turning_.reset();
     return std::nullopt;
   }
-  const double curve_rate = v / (track_->line_radius_m() + (m.with_ekf ? m.ekf_lateral_m : params_.lateral_before_ekf_m));
+  const double curve_rate =
+      v / (track_->line_radius_m() + (m.with_ekf ? m.ekf_lateral_m : params_.lateral_before_ekf_m));
   // Before the EKF the vertical is not known, but the mean force is the resultant through the
   // blade, leaned by atan(v²/(R g)) from it in a curve: the turn about the vertical shows on it
   // by the lean's cosine, and the roll of leaning in and out does not show at all.

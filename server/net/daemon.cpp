@@ -37,13 +37,21 @@ struct tcp_link : std::enable_shared_from_this<tcp_link> {
     if (!writing) write_next();
   }
   void write_next() {
-    if (out.empty()) { writing = false; return; }
+    if (out.empty()) {
+      writing = false;
+      return;
+    }
     writing = true;
-    asio::async_write(socket, asio::buffer(out.front()), [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
-      self->out.pop_front();
-      if (ec) { self->out.clear(); self->writing = false; return; }
-      self->write_next();
-    });
+    asio::async_write(socket, asio::buffer(out.front()),
+                      [self = shared_from_this()](boost::system::error_code ec, std::size_t) {
+                        self->out.pop_front();
+                        if (ec) {
+                          self->out.clear();
+                          self->writing = false;
+                          return;
+                        }
+                        self->write_next();
+                      });
   }
 };
 
@@ -67,11 +75,11 @@ class daemon final : public core::outputs {
       // Phones burst after Wi-Fi stalls: a large receive buffer keeps those datagrams.
       udp_->set_option(asio::socket_base::receive_buffer_size(4 * 1024 * 1024));
       bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
-      http_ = std::make_unique<http_server>(ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
-                                            http_server::handlers{[this] { return hub_->hello_json(); },
-                                                                  [this] { return hub_->metrics_text(); },
-                                                                  [this](std::size_t n) { hub_->set_ws_clients(n); },
-                                                                  [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
+      http_ = std::make_unique<http_server>(
+          ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
+          http_server::handlers{[this] { return hub_->hello_json(); }, [this] { return hub_->metrics_text(); },
+                                [this](std::size_t n) { hub_->set_ws_clients(n); },
+                                [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
     } catch (const std::exception& e) {
       spdlog::error("cannot listen: {}", e.what());
       return 1;
@@ -79,11 +87,13 @@ class daemon final : public core::outputs {
     spdlog::info("rinknavd {}: rink \"{}\", {} loops, {} decoders, {} skaters; recording to {}", RINKNAV_VERSION,
                  cfg_.rink.name, cfg_.loops.size(), cfg_.decoders.size(), cfg_.skaters.size(), recorder_->path());
     spdlog::info("listening: http/ws {}:{}, imu udp {}:{}, bridge tcp {}:{}", cfg_.listen.http.host, http_->port(),
-                 cfg_.listen.imu_udp.host, udp_->local_endpoint().port(), cfg_.listen.bridge_tcp.host, bridge_->local_endpoint().port());
+                 cfg_.listen.imu_udp.host, udp_->local_endpoint().port(), cfg_.listen.bridge_tcp.host,
+                 bridge_->local_endpoint().port());
     if (!opt_.port_file.empty()) {
       std::ofstream pf(opt_.port_file + ".tmp");
       pf << "{\"http\":" << http_->port() << ",\"imu_udp\":" << udp_->local_endpoint().port()
-         << ",\"bridge_tcp\":" << bridge_->local_endpoint().port() << ",\"recording\":\"" << recorder_->path() << "\"}\n";
+         << ",\"bridge_tcp\":" << bridge_->local_endpoint().port() << ",\"recording\":\"" << recorder_->path()
+         << "\"}\n";
       pf.close();
       std::rename((opt_.port_file + ".tmp").c_str(), opt_.port_file.c_str());  // readers never see half a file
     }
@@ -144,7 +154,8 @@ class daemon final : public core::outputs {
     std::string source;
     while (!stopping_) {
       boost::system::error_code ec;
-      const auto n = co_await udp_->async_receive_from(asio::buffer(buf), from, asio::redirect_error(use_awaitable, ec));
+      const auto n =
+          co_await udp_->async_receive_from(asio::buffer(buf), from, asio::redirect_error(use_awaitable, ec));
       if (ec) {
         if (stopping_) co_return;
         continue;
@@ -196,7 +207,8 @@ class daemon final : public core::outputs {
     while (!stopping_) {
       boost::system::error_code ec;
       tcp::resolver resolver(ioc_);
-      auto endpoints = co_await resolver.async_resolve(*d.host, std::to_string(d.port), asio::redirect_error(use_awaitable, ec));
+      auto endpoints =
+          co_await resolver.async_resolve(*d.host, std::to_string(d.port), asio::redirect_error(use_awaitable, ec));
       if (!ec) {
         tcp::socket s(ioc_);
         co_await asio::async_connect(s, endpoints, asio::redirect_error(use_awaitable, ec));
@@ -207,7 +219,8 @@ class daemon final : public core::outputs {
           if (stopping_) break;
         }
       }
-      if (ec && !stopping_) spdlog::debug("decoder {} ({}:{}): {}; retry in {} ms", d.id, *d.host, d.port, ec.message(), delay.count());
+      if (ec && !stopping_)
+        spdlog::debug("decoder {} ({}:{}): {}; retry in {} ms", d.id, *d.host, d.port, ec.message(), delay.count());
       backoff.expires_after(delay);
       co_await backoff.async_wait(asio::redirect_error(use_awaitable, ec));
       delay = std::min(delay * 2, std::chrono::milliseconds(10000));

@@ -2,10 +2,10 @@
 // so sessions need no strands; shared_ptr + weak_ptr keep lifetimes right (Beast chat-multi).
 #include "server/net/http_server.hpp"
 
+#include <spdlog/spdlog.h>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
-#include <spdlog/spdlog.h>
 
 #include <deque>
 #include <filesystem>
@@ -24,15 +24,16 @@ namespace websocket = beast::websocket;
 
 namespace {
 
-constexpr std::size_t queue_soft_cap = 256;      ///< estimates beyond this replace older ones
-constexpr std::size_t queue_hard_cap = 4096;     ///< events beyond this: the client is gone
+constexpr std::size_t queue_soft_cap = 256;   ///< estimates beyond this replace older ones
+constexpr std::size_t queue_hard_cap = 4096;  ///< events beyond this: the client is gone
 constexpr auto stall_limit = std::chrono::seconds(10);
 /// Kernel send buffer per dashboard: seconds of a full arena's estimates. Linux would grow it
 /// to 4 MB for a client that stopped reading, minutes of data before the stall is noticed.
 constexpr int ws_send_buffer_bytes = 128 * 1024;
 
 std::string_view mime_type(std::string_view path) {
-  auto ext = path.substr(std::min(path.size(), path.rfind('.') == std::string_view::npos ? path.size() : path.rfind('.')));
+  auto ext =
+      path.substr(std::min(path.size(), path.rfind('.') == std::string_view::npos ? path.size() : path.rfind('.')));
   if (ext == ".html" || ext == ".htm") return "text/html; charset=utf-8";
   if (ext == ".css") return "text/css; charset=utf-8";
   if (ext == ".js" || ext == ".mjs") return "application/javascript; charset=utf-8";
@@ -49,7 +50,11 @@ std::optional<std::string> url_decode(std::string_view in) {
   std::string out;
   for (std::size_t i = 0; i < in.size(); ++i) {
     if (in[i] == '%') {
-      auto hex = [](char c) { return std::isxdigit(static_cast<unsigned char>(c)) ? (std::isdigit(static_cast<unsigned char>(c)) ? c - '0' : (c | 0x20) - 'a' + 10) : -1; };
+      auto hex = [](char c) {
+        return std::isxdigit(static_cast<unsigned char>(c))
+                   ? (std::isdigit(static_cast<unsigned char>(c)) ? c - '0' : (c | 0x20) - 'a' + 10)
+                   : -1;
+      };
       if (i + 2 >= in.size()) return std::nullopt;
       const int a = hex(in[i + 1]), b = hex(in[i + 2]);
       if (a < 0 || b < 0) return std::nullopt;
@@ -117,8 +122,10 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     if (ec) co_return;
     server_->joined(self);
     enqueue_event(std::make_shared<const std::string>(server_->h.hello()));
-    asio::co_spawn(ws_.get_executor(), [self] { return self->writer(); }, asio::detached);
-    asio::co_spawn(ws_.get_executor(), [self] { return self->watchdog(); }, asio::detached);
+    asio::co_spawn(
+        ws_.get_executor(), [self] { return self->writer(); }, asio::detached);
+    asio::co_spawn(
+        ws_.get_executor(), [self] { return self->watchdog(); }, asio::detached);
     co_await reader();
     close();
   }
@@ -271,7 +278,8 @@ void common_headers(http::response<Body>& res, unsigned version, bool keep_alive
   res.keep_alive(keep_alive);
 }
 
-http::response<http::string_body> text_response(http::status st, std::string body, std::string_view type, unsigned version, bool keep_alive) {
+http::response<http::string_body> text_response(http::status st, std::string body, std::string_view type,
+                                                unsigned version, bool keep_alive) {
   http::response<http::string_body> res{st, version};
   common_headers(res, version, keep_alive);
   res.set(http::field::content_type, beast::string_view(type.data(), type.size()));
@@ -294,7 +302,8 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     const std::string target(req.target());
     if (websocket::is_upgrade(req)) {
       if (target != "/ws") {
-        auto res = text_response(http::status::not_found, "no WebSocket here; use /ws\n", "text/plain", req.version(), false);
+        auto res =
+            text_response(http::status::not_found, "no WebSocket here; use /ws\n", "text/plain", req.version(), false);
         co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
         co_return;
       }
@@ -351,14 +360,16 @@ awaitable<void> http_server::impl::accept_loop() {
 http_server::http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h)
     : impl_(std::make_shared<impl>(ioc, at, std::move(www_dir), std::move(h))) {
   auto self = impl_;
-  asio::co_spawn(ioc, [self] { return self->accept_loop(); }, asio::detached);
+  asio::co_spawn(
+      ioc, [self] { return self->accept_loop(); }, asio::detached);
 }
 
 http_server::~http_server() { close(); }
 
 std::uint16_t http_server::port() const { return impl_->acceptor.local_endpoint().port(); }
 
-void http_server::broadcast(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json) {
+void http_server::broadcast(core::message_kind kind, const std::string& skater,
+                            const std::shared_ptr<const std::string>& json) {
   // Snapshot first: offer() may close a session, which edits the set.
   std::vector<std::shared_ptr<ws_session>> live;
   live.reserve(impl_->weak.size());

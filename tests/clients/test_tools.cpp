@@ -6,9 +6,9 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <random>
 #include <map>
 #include <numbers>
+#include <random>
 #include <sstream>
 #include <tuple>
 
@@ -28,7 +28,8 @@ fs::path temp_dir(const std::string& name) {
 }
 }  // namespace
 
-TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro offset, written into the config", "[tools]") {
+TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro offset, written into the config",
+          "[tools]") {
   // GIVEN a phone with known errors, recorded in SensorLog CSV lying on each of its six faces
   // (handled in between: rotation and motion, which must not count as still)
   const std::array<double, 3> offset{0.12, -0.20, 0.31}, scale{1.015, 0.985, 1.02}, gyro{0.004, -0.006, 0.002};
@@ -37,7 +38,8 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   const auto csv = dir / "six-positions.csv";
   std::ofstream out(csv);
   out << "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
-         "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n";
+         "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/"
+         "s),gyroRotationZ(rad/s)\n";
   std::mt19937 rng(7);
   std::normal_distribution<double> noise(0, 0.01);
   double t = 1000;
@@ -49,8 +51,8 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
       char line[300];
       std::array<double, 3> raw{};
       for (int a = 0; a < 3; ++a) raw[a] = f_true[a] / scale[a] + offset[a] + noise(rng);
-      std::snprintf(line, sizeof line, "%.3f,%.6f,%.6f,%.6f,%.3f,%.6f,%.6f,%.6f\n", t, -raw[0] / g, -raw[1] / g, -raw[2] / g, t,
-                    gyro[0] + noise(rng) * 0.1, gyro[1] + noise(rng) * 0.1, gyro[2] + noise(rng) * 0.1);
+      std::snprintf(line, sizeof line, "%.3f,%.6f,%.6f,%.6f,%.3f,%.6f,%.6f,%.6f\n", t, -raw[0] / g, -raw[1] / g,
+                    -raw[2] / g, t, gyro[0] + noise(rng) * 0.1, gyro[1] + noise(rng) * 0.1, gyro[2] + noise(rng) * 0.1);
       out << line;
     }
     for (int i = 0; i < 150; ++i, t += 0.01)  // turned over by hand
@@ -62,7 +64,9 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   std::ofstream(cfg_path) << src.rdbuf();
   // WHEN calibrating for skater s2
   std::string o, e;
-  const int rc = run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(), "--skater", "s2"}, o, e);
+  const int rc = run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config",
+                              cfg_path.string(), "--skater", "s2"},
+                             o, e);
   INFO(e);
   REQUIRE(rc == 0);
   // THEN the config holds the phone's errors, and rinknavd reads it
@@ -81,7 +85,8 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   // AND a recording missing a position is refused with the position named
   std::ofstream short_csv(dir / "two.csv");
   short_csv << "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
-               "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n";
+               "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/"
+               "s),gyroRotationZ(rad/s)\n";
   for (int i = 0; i < 300; ++i) short_csv << 1000 + i * 0.01 << ",0,0,-1," << 1000 + i * 0.01 << ",0,0,0\n";
   short_csv.close();
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", (dir / "two.csv").string()}, o, e) == 1);
@@ -89,7 +94,8 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   fs::remove_all(dir);
 }
 
-TEST_CASE("rinknav-sim's six still positions of a phone, calibrated by rinknav-calibrate, give that phone's errors", "[tools]") {
+TEST_CASE("rinknav-sim's six still positions of a phone, calibrated by rinknav-calibrate, give that phone's errors",
+          "[tools]") {
   // GIVEN the recording rinknav-sim writes of the pushed box's phone (the demo's arena, seed 7)
   // lying still on each face, turned by hand in between
   const auto dir = temp_dir("rinknav-sim-calibration");
@@ -98,11 +104,14 @@ TEST_CASE("rinknav-sim's six still positions of a phone, calibrated by rinknav-c
   std::ifstream src(config_src);
   std::ofstream(cfg_path) << src.rdbuf();
   std::string o, e;
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-sim", "--config", config_src, "--seed", "7", "--calibration-recording",
-                       "s3=" + csv.string()}, o, e) == 0);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-sim", "--config", config_src, "--seed", "7",
+                       "--calibration-recording", "s3=" + csv.string()},
+                      o, e) == 0);
   // WHEN rinknav-calibrate reads it into the config for s3
   INFO(e);
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(), "--skater", "s3"}, o, e) == 0);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(),
+                       "--skater", "s3"},
+                      o, e) == 0);
   std::string err;
   const auto cfg = rinknav::config::load(cfg_path.string(), err);
   INFO(err);
@@ -129,11 +138,14 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
   const std::string bin = RINKNAV_BIN_DIR, cfg = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";
   std::string o, e;
   // GIVEN 100 s of training: Bjørn with the phone on an armband, Dina without a phone
-  REQUIRE(run_program({bin + "/rinknav-sim", "--config", cfg, "--seed", "5", "--duration", "100", "--skater", "s2=training:arm",
-                       "--skater", "s4=training:nophone", "--session", (dir / "s.jsonl").string(), "--truth", (dir / "truth.csv").string()},
+  REQUIRE(run_program({bin + "/rinknav-sim", "--config", cfg, "--seed", "5", "--duration", "100", "--skater",
+                       "s2=training:arm", "--skater", "s4=training:nophone", "--session", (dir / "s.jsonl").string(),
+                       "--truth", (dir / "truth.csv").string()},
                       o, e) == 0);
   // WHEN analysing the session
-  REQUIRE(run_program({bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg, "--out", (dir / "out").string()}, o, e) == 0);
+  REQUIRE(run_program(
+              {bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg, "--out", (dir / "out").string()},
+              o, e) == 0);
   INFO(o << e);
   // THEN the lap table has laps from decoder times and 100 m splits of the smoothed track
   std::ifstream laps(dir / "out" / "laps.csv");
@@ -214,6 +226,6 @@ TEST_CASE("rinknav-sim: the skater's path is smooth where curves begin and end, 
     // a few m/s² more), also where the station rate steps at a curve's start and end
     CHECK(max_accel < 16.0);
     CHECK(mine.back().station_m > 1.5 * lap_m);  // it went round
-    if (who == 0) CHECK(max_lateral > 4.0);       // the race skater was in the outer lane
+    if (who == 0) CHECK(max_lateral > 4.0);      // the race skater was in the outer lane
   }
 }

@@ -67,30 +67,75 @@ TEST_CASE("Config defaults and values", "[config]") {
 }
 
 TEST_CASE("Config errors name the JSON path and why", "[config]") {
-  struct row { const char* change; std::function<void(nlohmann::json&)> edit; std::string error; };
+  struct row {
+    const char* change;
+    std::function<void(nlohmann::json&)> edit;
+    std::string error;
+  };
   std::vector<row> table = {
-      {"string transponder", [](auto& j) { j["skaters"][1]["transponder"] = "5"; }, "config: skaters[1].transponder: expected an integer"},
-      {"negative transponder", [](auto& j) { j["skaters"][1]["transponder"] = -5; }, "config: skaters[1].transponder: must not be negative"},
+      {"string transponder", [](auto& j) { j["skaters"][1]["transponder"] = "5"; },
+       "config: skaters[1].transponder: expected an integer"},
+      {"negative transponder", [](auto& j) { j["skaters"][1]["transponder"] = -5; },
+       "config: skaters[1].transponder: must not be negative"},
       {"typo", [](auto& j) { j["skaters"][0]["transpondr"] = 1; }, "config: skaters[0].transpondr: unknown key"},
       {"top-level typo", [](auto& j) { j["record_directory"] = "x"; }, "config: record_directory: unknown key"},
-      {"bad endpoint", [](auto& j) { j["listen"]["http"] = "8080"; }, "config: listen.http: expected \"HOST:PORT\" (got \"8080\")"},
-      {"loop off the lap", [](auto& j) { j["loops"][0]["s_m"] = 500; }, "config: loops[0].s_m: must be between 0 and 387.364 (got 500)"},
-      {"unknown decoder", [](auto& j) { j["loops"][0]["decoder"] = "d9"; }, "config: loops[0].decoder: no decoder with id \"d9\""},
-      {"radius type", [](auto& j) { j["rink"]["inner_radius_m"] = "26"; }, "config: rink.inner_radius_m: expected a number"},
-      {"duplicate skater", [](auto& j) { j["skaters"][1]["id"] = "s1"; }, "config: skaters[1].id: duplicate skater id \"s1\""},
-      {"duplicate transponder", [](auto& j) { j["skaters"][1]["transponder"] = 102758186; }, "config: skaters[1].transponder: transponder already assigned"},
-      {"skater with nothing", [](auto& j) { j["skaters"][1].erase("transponder"); }, "config: skaters[1]: needs \"transponder\" and/or \"imu_device\""},
-      {"decoder with nothing", [](auto& j) { j["decoders"][0].erase("host"); j["decoders"][0].erase("decoder_id"); }, "config: decoders[0]: needs \"host\" (server dials it) or \"decoder_id\" (bridged records)"},
-      {"port range", [](auto& j) { j["decoders"][0]["port"] = 70000; }, "config: decoders[0].port: must be at most 65535"},
-      {"calibration scale", [](auto& j) { j["skaters"][0]["imu_calibration"] = {{"acc_scale", {1, 1, 3}}}; }, "config: skaters[0].imu_calibration.acc_scale: scale must be between 0.5 and 1.5"},
-      {"unknown carrier", [](auto& j) { j["skaters"][0]["carrier"] = "sled"; }, "config: skaters[0].carrier: expected \"skater\" or \"box\" (got \"sled\")"},
-      {"carrier type", [](auto& j) { j["skaters"][0]["carrier"] = 1; }, "config: skaters[0].carrier: expected a string"},
+      {"bad endpoint", [](auto& j) { j["listen"]["http"] = "8080"; },
+       "config: listen.http: expected \"HOST:PORT\" (got \"8080\")"},
+      {"loop off the lap", [](auto& j) { j["loops"][0]["s_m"] = 500; },
+       "config: loops[0].s_m: must be between 0 and 387.364 (got 500)"},
+      {"unknown decoder", [](auto& j) { j["loops"][0]["decoder"] = "d9"; },
+       "config: loops[0].decoder: no decoder with id \"d9\""},
+      {"radius type", [](auto& j) { j["rink"]["inner_radius_m"] = "26"; },
+       "config: rink.inner_radius_m: expected a number"},
+      {"duplicate skater", [](auto& j) { j["skaters"][1]["id"] = "s1"; },
+       "config: skaters[1].id: duplicate skater id \"s1\""},
+      {"duplicate transponder", [](auto& j) { j["skaters"][1]["transponder"] = 102758186; },
+       "config: skaters[1].transponder: transponder already assigned"},
+      {"skater with nothing", [](auto& j) { j["skaters"][1].erase("transponder"); },
+       "config: skaters[1]: needs \"transponder\" and/or \"imu_device\""},
+      {"decoder with nothing",
+       [](auto& j) {
+         j["decoders"][0].erase("host");
+         j["decoders"][0].erase("decoder_id");
+       },
+       "config: decoders[0]: needs \"host\" (server dials it) or \"decoder_id\" (bridged records)"},
+      {"port range", [](auto& j) { j["decoders"][0]["port"] = 70000; },
+       "config: decoders[0].port: must be at most 65535"},
+      {"calibration scale",
+       [](auto& j) {
+         j["skaters"][0]["imu_calibration"] = {{"acc_scale", {1, 1, 3}}};
+       },
+       "config: skaters[0].imu_calibration.acc_scale: scale must be between 0.5 and 1.5"},
+      {"unknown carrier", [](auto& j) { j["skaters"][0]["carrier"] = "sled"; },
+       "config: skaters[0].carrier: expected \"skater\" or \"box\" (got \"sled\")"},
+      {"carrier type", [](auto& j) { j["skaters"][0]["carrier"] = 1; },
+       "config: skaters[0].carrier: expected a string"},
       {"skaters not an array", [](auto& j) { j["skaters"] = 1; }, "config: skaters: expected an array"},
-      {"fusion section typo", [](auto& j) { j["fusion"] = {{"stil", {{"rest_us", 1}}}}; }, "config: fusion.stil: unknown key"},
-      {"fusion key typo", [](auto& j) { j["fusion"] = {{"still", {{"rest_s", 1}}}}; }, "config: fusion.still.rest_s: unknown key"},
-      {"fusion out of range", [](auto& j) { j["fusion"] = {{"ekf", {{"passing_gate_sigma", 0.5}}}}; }, "config: fusion.ekf.passing_gate_sigma: must be between 1 and 100 (got 0.5)"},
-      {"fusion integer", [](auto& j) { j["fusion"] = {{"still", {{"rest_us", 1.5e6}}}}; }, "config: fusion.still.rest_us: expected an integer"},
-      {"fusion type", [](auto& j) { j["fusion"] = {{"turn", {{"landmark_sigma_m", "0.7"}}}}; }, "config: fusion.turn.landmark_sigma_m: expected a number"},
+      {"fusion section typo",
+       [](auto& j) {
+         j["fusion"] = {{"stil", {{"rest_us", 1}}}};
+       },
+       "config: fusion.stil: unknown key"},
+      {"fusion key typo",
+       [](auto& j) {
+         j["fusion"] = {{"still", {{"rest_s", 1}}}};
+       },
+       "config: fusion.still.rest_s: unknown key"},
+      {"fusion out of range",
+       [](auto& j) {
+         j["fusion"] = {{"ekf", {{"passing_gate_sigma", 0.5}}}};
+       },
+       "config: fusion.ekf.passing_gate_sigma: must be between 1 and 100 (got 0.5)"},
+      {"fusion integer",
+       [](auto& j) {
+         j["fusion"] = {{"still", {{"rest_us", 1.5e6}}}};
+       },
+       "config: fusion.still.rest_us: expected an integer"},
+      {"fusion type",
+       [](auto& j) {
+         j["fusion"] = {{"turn", {{"landmark_sigma_m", "0.7"}}}};
+       },
+       "config: fusion.turn.landmark_sigma_m: expected a number"},
   };
   for (const auto& t : table) {
     INFO(t.change);
@@ -123,8 +168,10 @@ TEST_CASE("Config: the fusion section sets the estimator's parameters by name", 
   fusion::params loaded = c->fusion;
   fusion::visit_params(loaded, [&](const char* section, const char* key, auto& value, auto min, auto) {
     ++total;
-    if (value == min) ++set;
-    else UNSCOPED_INFO(section << "." << key << " not set");
+    if (value == min)
+      ++set;
+    else
+      UNSCOPED_INFO(section << "." << key << " not set");
   });
   CHECK(set == total);
   CHECK(differing > 100);

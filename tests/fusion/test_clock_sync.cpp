@@ -83,7 +83,8 @@ TEST_CASE("Track geometry and the first track filter", "[fusion][track]") {
   CHECK_FALSE(f.fuse_passing(9'500'000, 180.0, 0.35));  // gated
 }
 
-TEST_CASE("Loops filter: after a standing start and a long gap the next loop is ahead, not half a lap back", "[fusion][track]") {
+TEST_CASE("Loops filter: after a standing start and a long gap the next loop is ahead, not half a lap back",
+          "[fusion][track]") {
   rinknav::config::rink_config rink{"T", 110.43, 26.0, 4.0};
   track t(rink);
   // GIVEN a skater seen at the start loop just after a standing start (speed not known yet),
@@ -119,6 +120,7 @@ TEST_CASE("Phone clock: a clock stepped forward starts a new epoch, a slow datag
   CHECK(clock.observe(stepped_s, static_cast<std::int64_t>((sensor_s + offset_s + 0.01) * 1e6)));
   // THEN the new epoch maps the stepped clock to the arrival times
   for (int k = 1; k < 300; ++k)
-    clock.observe(stepped_s + k * 0.01, static_cast<std::int64_t>((sensor_s + offset_s + 0.01 + k * 0.01 + delay_s(rng)) * 1e6));
+    clock.observe(stepped_s + k * 0.01,
+                  static_cast<std::int64_t>((sensor_s + offset_s + 0.01 + k * 0.01 + delay_s(rng)) * 1e6));
   CHECK_THAT(*clock.to_utc_us(stepped_s + 2.0) / 1e6 - (sensor_s + offset_s + 2.0), WithinAbs(0.0, 0.03));
 }

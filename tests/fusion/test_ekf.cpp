@@ -47,13 +47,18 @@ std::vector<truth> glide(const fusion::track& track, double seconds, double dt =
     const double shake = v > 0.5 ? 1.0 : 0.05;
     const double stride_w = 2 * M_PI * 1.3, moving_s = std::max(0.0, t - 3.0);
     // The strides straighten as the speed builds: gone after 6 s.
-    const double amp = stride_yaw_rad * std::max(0.0, 1.0 - moving_s / 6.0), amp_rate = moving_s < 6.0 ? -stride_yaw_rad / 6.0 : 0.0;
+    const double amp = stride_yaw_rad * std::max(0.0, 1.0 - moving_s / 6.0),
+                 amp_rate = moving_s < 6.0 ? -stride_yaw_rad / 6.0 : 0.0;
     const double yaw = amp * std::sin(stride_w * moving_s);
-    const double yaw_rate_stride = amp * stride_w * std::cos(stride_w * moving_s) + amp_rate * std::sin(stride_w * moving_s);
+    const double yaw_rate_stride =
+        amp * stride_w * std::cos(stride_w * moving_s) + amp_rate * std::sin(stride_w * moving_s);
     const double fx = a_along + shake * vib(rng), fy = a_cross + shake * vib(rng);  // travel frame
-    out.push_back({static_cast<std::int64_t>(std::llround(t * 1e6)), s, v,
-                   {std::cos(yaw) * fx + std::sin(yaw) * fy, -std::sin(yaw) * fx + std::cos(yaw) * fy, g + shake * vib(rng)},
-                   {0, 0, yaw_rate + (t > 3.0 ? yaw_rate_stride : 0.0)}});
+    out.push_back(
+        {static_cast<std::int64_t>(std::llround(t * 1e6)),
+         s,
+         v,
+         {std::cos(yaw) * fx + std::sin(yaw) * fy, -std::sin(yaw) * fx + std::cos(yaw) * fy, g + shake * vib(rng)},
+         {0, 0, yaw_rate + (t > 3.0 ? yaw_rate_stride : 0.0)}});
     v = std::min(12.0, v + a_along * dt);
     s += v * (curve ? R / (R + lateral) : 1.0) * dt;
   }
@@ -129,7 +134,8 @@ TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption
   CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(tr.back().s)), WithinAbs(0.0, 1.5));
 }
 
-TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in the middle of a curve", "[fusion][ekf]") {
+TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in the middle of a curve",
+          "[fusion][ekf]") {
   // GIVEN the glider, but the phone streams only from 9 s (12 m/s on the straight) and is
   // mounted turned 100° about one axis and 35° about another: no rest, no pushes to learn from
   const double dt = GENERATE(0.01, 1.0 / 30);
@@ -137,7 +143,8 @@ TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in 
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, dt);
   const Eigen::Matrix3d mount =
-      (Eigen::AngleAxisd(1.745, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.61, Eigen::Vector3d::UnitX())).toRotationMatrix();
+      (Eigen::AngleAxisd(1.745, Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(0.61, Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
   fusion::skater_pipeline p(t, std::nullopt);
   std::vector<std::pair<std::int64_t, double>> pending;
   for (double loop : {0.79, 56.0, 100.79, 152.06}) pending.emplace_back(crossing_us(tr, loop), loop);
@@ -164,7 +171,8 @@ TEST_CASE("EKF: a phone that joins a skater under way, mounted askew, starts in 
   CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 1.0));
 }
 
-TEST_CASE("EKF: a phone that joins far from the last loop takes the station from the curve's start or end in the gyro", "[fusion][ekf]") {
+TEST_CASE("EKF: a phone that joins far from the last loop takes the station from the curve's start or end in the gyro",
+          "[fusion][ekf]") {
   // GIVEN the glider in the outer lane (4.4 m out: the loops filter runs 14 % ahead through a
   // curve) with the loops after 56 m dead, so the loops are metres off and unsure in the curve;
   // the phone streams from 9 s (the curve's start at 14 s is seen) or from 16 s (in the curve:
@@ -197,7 +205,8 @@ TEST_CASE("EKF: a phone that joins far from the last loop takes the station from
   CHECK_THAT(st.lateral_m, WithinAbs(outer_m, 1.0));
 }
 
-TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops the station rate of the turn", "[fusion][ekf]") {
+TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops the station rate of the turn",
+          "[fusion][ekf]") {
   // GIVEN the glider in the outer lane with the loops after 100.79 m dead (the last one on the
   // straight at full speed), and the phone streaming from 16 s, in the middle of the curve (its
   // start unseen: the EKF waits for the curve's end)
@@ -228,7 +237,8 @@ TEST_CASE("Pipeline: before its EKF starts, a phone in a curve gives the loops t
   CHECK(std::abs(phone_error) < loops_error - 4.0);
 }
 
-TEST_CASE("EKF: a filter unsure whether the skater is in a curve does not weigh the curve's yaw rate", "[fusion][ekf]") {
+TEST_CASE("EKF: a filter unsure whether the skater is in a curve does not weigh the curve's yaw rate",
+          "[fusion][ekf]") {
   const fusion::track t(rink);
   // GIVEN a filter that has the skater 25 m into the curve at 15 m/s, 20 m unsure of the
   // station (a long stretch without loops), and a stroke cycle in which the phone did not
@@ -284,7 +294,8 @@ TEST_CASE("EKF: a box's level takes out the tilt error, a leaning skater's tilt 
 
 /// A stroke cycle whose means are the world-frame force and rate given, as the filter sees
 /// them now (device frame from its attitude), starting 12 m back.
-fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector3d& f_world, const Eigen::Vector3d& w_world) {
+fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector3d& f_world,
+                              const Eigen::Vector3d& w_world) {
   const auto view = ekf.view(ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
   fusion::stroke_means m;
   m.cross_mps2 = view.cross_mps2;
@@ -303,7 +314,8 @@ fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector
 fusion::stroke_means curve_cycle(const fusion::track& t, const fusion::skater_ekf& ekf, double v_mean_mps) {
   const double radius = t.line_radius_m() + ekf.lateral_m(), psi = t.at(ekf.station_m()).heading_rad;
   const Eigen::Vector3d to_centre(-std::sin(psi), std::cos(psi), 0);
-  return cycle_of(ekf, v_mean_mps * v_mean_mps / radius * to_centre + Eigen::Vector3d(0, 0, g), Eigen::Vector3d(0, 0, v_mean_mps / radius));
+  return cycle_of(ekf, v_mean_mps * v_mean_mps / radius * to_centre + Eigen::Vector3d(0, 0, g),
+                  Eigen::Vector3d(0, 0, v_mean_mps / radius));
 }
 
 TEST_CASE("EKF: a stroke cycle is weighed against the window's mean speed, not the swing's top", "[fusion][ekf]") {
@@ -334,7 +346,8 @@ TEST_CASE("EKF: a skater slowing down is weighed against the window's mean, whic
   const fusion::track t(rink);
   // GIVEN a filter sure of its tilt (0.3°) in a curve at 12 m/s, gliding to a stop at 1 m/s²:
   // the cycle's samples lie 0.7 s behind on average, so its means are those of 12.7 m/s
-  const fusion::skater_ekf::start st{.s_m = 152.0, .sigma_s_m = 0.5, .v_mps = 12.0, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.005};
+  const fusion::skater_ekf::start st{
+      .s_m = 152.0, .sigma_s_m = 0.5, .v_mps = 12.0, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.005};
   fusion::skater_ekf slowing(t), creeping(t);
   slowing.init(st);
   creeping.init(st);
@@ -375,7 +388,8 @@ TEST_CASE("EKF: a start whose strides swing the body's heading starts from the d
       const Eigen::Vector3d x_world = p.ekf().attitude() * Eigen::Vector3d::UnitX();
       const double moving_s = static_cast<double>(tr[i].t_us) / 1e6 - 3.0;
       const double swing = stride_yaw_rad * std::max(0.0, 1.0 - moving_s / 6.0) * std::sin(2 * M_PI * 1.3 * moving_s);
-      heading_error_rad = std::remainder(std::atan2(x_world.y(), x_world.x()) - (t.at(tr[i].s).heading_rad + swing), 2 * M_PI);
+      heading_error_rad =
+          std::remainder(std::atan2(x_world.y(), x_world.x()) - (t.at(tr[i].s).heading_rad + swing), 2 * M_PI);
     }
     REQUIRE(heading_error_rad);
     INFO("heading " << *heading_error_rad * 180 / M_PI << "° off");
@@ -410,10 +424,11 @@ TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[f
   ekf.init(st);
   const double rate_curve = 12.0 / (t.line_radius_m() + ekf.lateral_m());
   const Eigen::Vector3d left0(-std::sin(psi0), std::cos(psi0), 0);
-  for (int i = 0; i < 45; ++i) ekf.fuse_stroke_means(cycle_of(ekf, 12.0 * rate_curve * left0 + Eigen::Vector3d(0, 0, g), {0, 0, rate_curve}));
+  for (int i = 0; i < 45; ++i)
+    ekf.fuse_stroke_means(cycle_of(ekf, 12.0 * rate_curve * left0 + Eigen::Vector3d(0, 0, g), {0, 0, rate_curve}));
   REQUIRE(ekf.travel_axis_known());
   skate(ekf, t, 6.0);
-  REQUIRE(ekf.station_m() - 12.0 > t.lap_m() / 2 + 3.0);  // the window clear of the curve's end
+  REQUIRE(ekf.station_m() - 12.0 > t.lap_m() / 2 + 3.0);                   // the window clear of the curve's end
   REQUIRE(ekf.fuse_passing(ekf.time_us(), t.wrap(ekf.station_m()), 0.3));  // a loop: the station is sure
   REQUIRE(ekf.sigma(fusion::skater_ekf::S) < 1.0);  // (cycles are weighed only well inside a segment)
   fusion::skater_ekf control = ekf;
@@ -423,7 +438,8 @@ TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[f
   const double turn = 0.07;
   skate(ekf, t, 1.2, turn);
   const double psi = t.at(ekf.station_m()).heading_rad;
-  const Eigen::Vector3d crossing_force = 12.0 * turn * Eigen::Vector3d(-std::sin(psi), std::cos(psi), 0) + Eigen::Vector3d(0, 0, g);
+  const Eigen::Vector3d crossing_force =
+      12.0 * turn * Eigen::Vector3d(-std::sin(psi), std::cos(psi), 0) + Eigen::Vector3d(0, 0, g);
   ekf.fuse_stroke_means(cycle_of(ekf, crossing_force, {0, 0, turn}));
   // THEN the straight's model (no turn) is not fused: the gyro's bias stays 0
   CHECK(ekf.gyro_bias().norm() < 1e-6);

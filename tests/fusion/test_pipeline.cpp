@@ -57,7 +57,8 @@ TEST_CASE("Pipeline: a passing older than the history is refused, not fused", "[
   CHECK(after.sigma_pos_m == before.sigma_pos_m);
 }
 
-TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time order (the loops' rewind replays)", "[fusion][pipeline]") {
+TEST_CASE("Pipeline: a passing that arrives after a later one is fused in time order (the loops' rewind replays)",
+          "[fusion][pipeline]") {
   const fusion::track t(rink);
   // GIVEN a skater at 12 m/s seen at three loops, at 1 s, 5.6 s and 9 s
   // WHEN one pipeline gets them in order, and another gets the one at 5.6 s only after the
@@ -98,7 +99,8 @@ TEST_CASE("Pipeline: the stroke rate is found in time, from a 100 Hz or a 30 Hz 
     // WHEN 6 s of samples arrive at the phone's rate
     for (std::int64_t t_us = 0; t_us <= 6'000'000; t_us += step_us) {
       const double ts = static_cast<double>(t_us) / 1e6;
-      p.add_imu(t_us, {2.0 * std::sin(2 * M_PI * stroke_hz * ts), 1.0 * std::sin(M_PI * stroke_hz * ts), 9.80665}, {0, 0, 0});
+      p.add_imu(t_us, {2.0 * std::sin(2 * M_PI * stroke_hz * ts), 1.0 * std::sin(M_PI * stroke_hz * ts), 9.80665},
+                {0, 0, 0});
     }
     // THEN the stroke rate is the pushes' (a 30 Hz phone read as 50 Hz would give 5 Hz, or none)
     REQUIRE(p.stroke_rate_hz());

@@ -25,21 +25,26 @@ std::vector<imu_sample> parse_all_json(std::string_view text, std::vector<errc>*
     errc st;
     auto n = parse_imu_json(text, s, st);
     text.remove_prefix(std::max<std::size_t>(n, 1));
-    if (st == errc::ok) out.push_back(s);
-    else if (st != errc::need_more && errors) errors->push_back(st);
+    if (st == errc::ok)
+      out.push_back(s);
+    else if (st != errc::need_more && errors)
+      errors->push_back(st);
   }
   return out;
 }
 
-std::vector<imu_sample> parse_all_csv(sensorlog_csv_parser& p, std::string_view text, std::vector<errc>* errors = nullptr) {
+std::vector<imu_sample> parse_all_csv(sensorlog_csv_parser& p, std::string_view text,
+                                      std::vector<errc>* errors = nullptr) {
   std::vector<imu_sample> out;
   while (!text.empty()) {
     imu_sample s;
     errc st;
     auto n = p.parse(text, s, st);
     text.remove_prefix(n);
-    if (st == errc::ok) out.push_back(s);
-    else if (st != errc::need_more && errors) errors->push_back(st);
+    if (st == errc::ok)
+      out.push_back(s);
+    else if (st != errc::need_more && errors)
+      errors->push_back(st);
   }
   return out;
 }
@@ -96,17 +101,38 @@ TEST_CASE("SensorLog JSON: numbers or strings, several records per datagram", "[
 
 TEST_CASE("SensorLog JSON: bad records are reported and the next one is read", "[protocol][imu]") {
   // Legend: each row is a datagram; `good` records must come out, `errors` in order.
-  struct row { const char* legend; std::string text; std::size_t good; std::vector<errc> errors; };
-  const std::string good = R"({"gyroTimestamp_sinceReboot":"5","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})";
+  struct row {
+    const char* legend;
+    std::string text;
+    std::size_t good;
+    std::vector<errc> errors;
+  };
+  const std::string good =
+      R"({"gyroTimestamp_sinceReboot":"5","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})";
   std::vector<row> table = {
       {"truncated then good", R"({"accelerometerTimestamp_sinceReboot":"1","accel)" + good, 1, {errc::bad_json}},
       {"no imu keys", R"({"batteryLevel":"0.79"})" + good, 1, {errc::missing_field}},
-      {"not a number", R"({"gyroTimestamp_sinceReboot":"abc","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})", 0, {errc::bad_value}},
-      {"nan is not a value", R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":"nan","gyroRotationY":"0","gyroRotationZ":"0"})", 0, {errc::bad_value}},
-      {"null is missing", R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":null,"gyroRotationY":"0","gyroRotationZ":"0"})", 0, {errc::missing_field}},
-      {"-9999 is missing", R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":"-9999","gyroRotationY":"0","gyroRotationZ":"0"})", 0, {errc::missing_field}},
+      {"not a number",
+       R"({"gyroTimestamp_sinceReboot":"abc","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})",
+       0,
+       {errc::bad_value}},
+      {"nan is not a value",
+       R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":"nan","gyroRotationY":"0","gyroRotationZ":"0"})",
+       0,
+       {errc::bad_value}},
+      {"null is missing",
+       R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":null,"gyroRotationY":"0","gyroRotationZ":"0"})",
+       0,
+       {errc::missing_field}},
+      {"-9999 is missing",
+       R"({"gyroTimestamp_sinceReboot":"1","gyroRotationX":"-9999","gyroRotationY":"0","gyroRotationZ":"0"})",
+       0,
+       {errc::missing_field}},
       {"binary junk", std::string("\x01\x02\xff", 3) + good, 1, {errc::bad_json}},
-      {"nested objects are skipped", R"({"x":{"a":[1,{"b":2}]},"gyroTimestamp_sinceReboot":"5","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})", 1, {}},
+      {"nested objects are skipped",
+       R"({"x":{"a":[1,{"b":2}]},"gyroTimestamp_sinceReboot":"5","gyroRotationX":"0","gyroRotationY":"0","gyroRotationZ":"0"})",
+       1,
+       {}},
   };
   for (const auto& t : table) {
     INFO(t.legend);
@@ -150,9 +176,11 @@ TEST_CASE("SensorLog CSV: a missed header is said, then lines wait for one", "[p
   auto samples = parse_all_csv(p, "1,2,3\n4,5,6\n", &errors);
   CHECK(samples.empty());
   CHECK(errors == std::vector<errc>{errc::no_header, errc::no_header});
-  samples = parse_all_csv(p,
-                          "gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n"
-                          "10,0,0,1\n10,0,0,1,5\n", &errors);
+  samples =
+      parse_all_csv(p,
+                    "gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n"
+                    "10,0,0,1\n10,0,0,1,5\n",
+                    &errors);
   CHECK(samples.size() == 1);
   CHECK(errors.back() == errc::bad_csv);  // column count differs from the header's
 }
@@ -162,8 +190,14 @@ TEST_CASE("SensorLog CSV: a headerless line of the iPhone layout is read by colu
   // deviceID at 75.
   std::vector<std::string> cols(82, "0");
   cols[0] = "2025-04-20T10:22:12.791-04:00";
-  cols[20] = "112249.46"; cols[21] = "0.1"; cols[22] = "-0.3"; cols[23] = "-0.8";
-  cols[24] = "112249.43"; cols[25] = "-0.007"; cols[26] = "0.3"; cols[27] = "-0.2";
+  cols[20] = "112249.46";
+  cols[21] = "0.1";
+  cols[22] = "-0.3";
+  cols[23] = "-0.8";
+  cols[24] = "112249.43";
+  cols[25] = "-0.007";
+  cols[26] = "0.3";
+  cols[27] = "-0.2";
   cols[75] = "my_iOS_device";
   std::string line;
   for (std::size_t i = 0; i < cols.size(); ++i) line += (i ? "," : "") + cols[i];
@@ -177,7 +211,8 @@ TEST_CASE("SensorLog CSV: a headerless line of the iPhone layout is read by colu
 }
 
 TEST_CASE("Native IMU format: m/s² and rad/s as sent, validated against its schema", "[protocol][imu]") {
-  const std::string text = R"({"device":"polar-7","t":12.5,"acc":[0.1,-0.2,9.8],"gyro":[0.01,0.02,-0.03],"wall_time":1765650000.25})";
+  const std::string text =
+      R"({"device":"polar-7","t":12.5,"acc":[0.1,-0.2,9.8],"gyro":[0.01,0.02,-0.03],"wall_time":1765650000.25})";
   const auto schema = rinknav::test::load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/native-imu.schema.json");
   CHECK(rinknav::test::schema_violation(schema, nlohmann::json::parse(text)).empty());
   auto samples = parse_all_json(text);
@@ -241,7 +276,11 @@ TEST_CASE("SensorLog CSV: real iPhone and Apple Watch files when available", "[p
     return;
   }
   namespace fs = std::filesystem;
-  struct file_case { std::string path; std::size_t min_samples; double rate_hz; };
+  struct file_case {
+    std::string path;
+    std::size_t min_samples;
+    double rate_hz;
+  };
   const std::vector<file_case> files = {
       {std::string(extra) + "/imu/good-vibrations/2025-04-20_10_22_12_my_iOS_device_SAMPLE.csv", 990, 30.8},
       {std::string(extra) + "/imu/Apple-Watch-Signal-Analysis/2023-11-06_09_24_37_Apple Watch.csv", 1780, 50.2},

@@ -23,7 +23,8 @@ nlohmann::json written(const M& m) {
 }  // namespace
 
 TEST_CASE("Outgoing messages validate against their schemas", "[protocol][messages]") {
-  msg::hello h{"rinknavd 0.1.0", {"Sørmarka Arena", 110.43, 26, 4, 387.36}, {{"500m start", 0.79}}, {{"s1", "Ada \"A\""}}};
+  msg::hello h{
+      "rinknavd 0.1.0", {"Sørmarka Arena", 110.43, 26, 4, 387.36}, {{"500m start", 0.79}}, {{"s1", "Ada \"A\""}}};
   CHECK(schema_violation(schema("hello"), written(h)) == "");
   CHECK(written(h)["skaters"][0]["name"] == "Ada \"A\"");
 
@@ -49,7 +50,8 @@ TEST_CASE("Outgoing messages validate against their schemas", "[protocol][messag
   CHECK(written(p)["skater"] == "s1");
 
   CHECK(schema_violation(schema("lap"), written(msg::lap{"s1", 2, 31.234, 1765650031.0})) == "");
-  CHECK(schema_violation(schema("split"), written(msg::split{"s1", "1000m finish", "500m start", 5.1, 1765650005.0})) == "");
+  CHECK(schema_violation(schema("split"), written(msg::split{"s1", "1000m finish", "500m start", 5.1, 1765650005.0})) ==
+        "");
 
   msg::status st;
   st.t = 1765650000;
@@ -147,8 +149,10 @@ TEST_CASE("A message read back that is not what it claims is an error, and chang
   e.skater = "kept";
   const auto with = [&](const char* key, nlohmann::json v) {
     auto j = nlohmann::json::parse(good);
-    if (v.is_discarded()) j.erase(key);
-    else j[key] = v;
+    if (v.is_discarded())
+      j.erase(key);
+    else
+      j[key] = v;
     return j.dump();
   };
   const nlohmann::json absent(nlohmann::json::value_t::discarded);

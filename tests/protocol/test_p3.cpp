@@ -16,7 +16,10 @@ std::vector<std::uint8_t> from_hex(std::string_view hex) {
   std::vector<std::uint8_t> out;
   auto nib = [](char c) { return c <= '9' ? c - '0' : (c | 0x20) - 'a' + 10; };
   for (std::size_t i = 0; i + 1 < hex.size(); i += 2) {
-    if (hex[i] == ' ' || hex[i] == '\r') { --i; continue; }
+    if (hex[i] == ' ' || hex[i] == '\r') {
+      --i;
+      continue;
+    }
     out.push_back(static_cast<std::uint8_t>(nib(hex[i]) << 4 | nib(hex[i + 1])));
   }
   return out;
@@ -49,11 +52,16 @@ stream_result feed(std::span<const std::uint8_t> wire, std::size_t first_chunk, 
       auto used = sp.put(piece, st);
       piece = piece.subspan(used);
       if (st == errc::need_more) break;
-      if (st != errc::ok) { r.rejected.push_back(st); continue; }
+      if (st != errc::ok) {
+        r.rejected.push_back(st);
+        continue;
+      }
       p3::record rec;
       const errc e = p3::decode(sp.record(), rec);
-      if (e == errc::ok) r.records.push_back(std::move(rec));
-      else r.rejected.push_back(e);
+      if (e == errc::ok)
+        r.records.push_back(std::move(rec));
+      else
+        r.rejected.push_back(e);
     }
   }
   return r;
@@ -167,14 +175,24 @@ TEST_CASE("P3 hama-jp session: unlock first, anonymised passings fail CRC", "[pr
 
 TEST_CASE("P3 splitter resynchronises and reports bad input", "[protocol][p3]") {
   // Legend: G = garbage, F = a valid frame, X = frame with a flipped byte, T = truncated.
-  const auto frame = p3::encode_passing({.passing_number = 7, .transponder = 102758186, .rtc_time_us = 1761855861817733ull,
-                                         .strength = 133, .hits = 29, .flags = 0}, 786640);
+  const auto frame = p3::encode_passing({.passing_number = 7,
+                                         .transponder = 102758186,
+                                         .rtc_time_us = 1761855861817733ull,
+                                         .strength = 133,
+                                         .hits = 29,
+                                         .flags = 0},
+                                        786640);
   auto corrupt = frame;
   corrupt[12] ^= 0x01;
   std::vector<std::uint8_t> truncated(frame.begin(), frame.begin() + 20);
   const std::string junk = "ZX1ZPTFVQ";
 
-  struct row { const char* legend; std::vector<std::vector<std::uint8_t>> parts; std::size_t records; std::vector<errc> rejected; };
+  struct row {
+    const char* legend;
+    std::vector<std::vector<std::uint8_t>> parts;
+    std::size_t records;
+    std::vector<errc> rejected;
+  };
   std::vector<std::uint8_t> junk_bytes(junk.begin(), junk.end());
   std::vector<std::uint8_t> bad_len = p3::record_builder(1).u32(0x03, 5).unescaped();
   bad_len[2] += 1;  // length field off by one, CRC recomputed so only the length is wrong
@@ -213,8 +231,13 @@ TEST_CASE("P3 oversize record is rejected and the next one is read", "[protocol]
 }
 
 TEST_CASE("P3 encoder escapes exactly 0x8D..0x8F and round-trips", "[protocol][p3]") {
-  p3::passing p{.passing_number = 0x8D8E8F8Cu, .transponder = 0x8A8B8C8Du, .rtc_time_us = 0x8E8F00008D8C8B8Aull,
-                .strength = 0x8F8E, .hits = 0x008D, .flags = 0, .tran_code = std::string("FL-94890")};
+  p3::passing p{.passing_number = 0x8D8E8F8Cu,
+                .transponder = 0x8A8B8C8Du,
+                .rtc_time_us = 0x8E8F00008D8C8B8Aull,
+                .strength = 0x8F8E,
+                .hits = 0x008D,
+                .flags = 0,
+                .tran_code = std::string("FL-94890")};
   auto wire = p3::encode_passing(p, 0x8E8E8E8Eu);
   // Inside the record no raw SOR/EOR/ESC except as escape pairs; 0x8A..0x8C stay raw.
   bool saw_raw_8a = false;
@@ -282,8 +305,8 @@ TEST_CASE("P3 real PASSING and STATUS records decoded field by field by hand", "
   //   08 02 0000                   flags 0
   //   81 04 13180400               decoder_id 0x00041813 = 268307
   //   8f
-  const auto passing_wire =
-      from_hex("8e02330053c800000100010451680200030473d75600040888f2fab51e8305000502b20006023400080200008104131804008f");
+  const auto passing_wire = from_hex(
+      "8e02330053c800000100010451680200030473d75600040888f2fab51e8305000502b20006023400080200008104131804008f");
   auto r = feed(passing_wire, 5, 3);
   REQUIRE(r.records.size() == 1);
   const auto& rec = r.records[0];
@@ -341,8 +364,16 @@ TEST_CASE("P3 unknown tags and record types are kept, not errors", "[protocol][p
 }
 
 TEST_CASE("P3 version 1 frames decode", "[protocol][p3]") {
-  auto wire = p3::record_builder(1, 1).u32(0x01, 17).u32(0x03, 4683575).u16(0x05, 69).u16(0x06, 108).u8(0x02, 1)
-                  .u16(0x08, 0).u64(0x04, 2842824000ull).u32(0x81, 0x020254).wire();
+  auto wire = p3::record_builder(1, 1)
+                  .u32(0x01, 17)
+                  .u32(0x03, 4683575)
+                  .u16(0x05, 69)
+                  .u16(0x06, 108)
+                  .u8(0x02, 1)
+                  .u16(0x08, 0)
+                  .u64(0x04, 2842824000ull)
+                  .u32(0x81, 0x020254)
+                  .wire();
   p3::record rec;
   REQUIRE(p3::decode(wire, rec) == errc::ok);
   CHECK(rec.version == 1);

@@ -58,8 +58,13 @@ daemon_process::daemon_process(const json& config, std::vector<std::string> extr
   json cfg = config;
   cfg["record_dir"] = (dir_ / "sessions").string();
   std::ofstream(dir_ / "config.json") << cfg.dump(2);
-  std::vector<std::string> argv{std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", (dir_ / "config.json").string(),
-                                "--port-file", (dir_ / "ports.json").string(), "--log-level", "debug"};
+  std::vector<std::string> argv{std::string(RINKNAV_BIN_DIR) + "/rinknavd",
+                                "--config",
+                                (dir_ / "config.json").string(),
+                                "--port-file",
+                                (dir_ / "ports.json").string(),
+                                "--log-level",
+                                "debug"};
   argv.insert(argv.end(), extra_args.begin(), extra_args.end());
   pid_ = spawn(argv, (dir_ / "stdout.txt").string(), (dir_ / "stderr.txt").string());
   if (pid_ < 0) throw std::runtime_error("cannot start rinknavd");
@@ -111,7 +116,9 @@ int run_program(const std::vector<std::string>& argv, std::string& out, std::str
 // ---- fake decoder ---------------------------------------------------------------------------
 
 fake_decoder::fake_decoder(std::int64_t rtc_offset_us, std::uint32_t decoder_id)
-    : acceptor_(ioc_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)), rtc_offset_us_(rtc_offset_us), decoder_id_(decoder_id) {
+    : acceptor_(ioc_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)),
+      rtc_offset_us_(rtc_offset_us),
+      decoder_id_(decoder_id) {
   port_ = acceptor_.local_endpoint().port();
   splitter_ = std::make_shared<p3::stream_splitter>();
   accept_next();
@@ -159,7 +166,9 @@ void fake_decoder::read_more() {
         last_resend_from = rs->from_passing.value_or(0);
         last_resend_until = rs->until_passing.value_or(0);
         std::lock_guard lk(mu_);
-        for (auto it = stored_.lower_bound(last_resend_from); it != stored_.end() && it->first <= last_resend_until; ++it) write(it->second);
+        for (auto it = stored_.lower_bound(last_resend_from); it != stored_.end() && it->first <= last_resend_until;
+             ++it)
+          write(it->second);
       }
     }
     read_more();
@@ -174,7 +183,12 @@ void fake_decoder::write(std::vector<std::uint8_t> bytes) {
 }
 
 void fake_decoder::store_passing(std::uint32_t number, std::uint32_t transponder, std::uint64_t rtc_us) {
-  p3::passing p{.passing_number = number, .transponder = transponder, .rtc_time_us = rtc_us, .strength = 120, .hits = 30, .flags = 0};
+  p3::passing p{.passing_number = number,
+                .transponder = transponder,
+                .rtc_time_us = rtc_us,
+                .strength = 120,
+                .hits = 30,
+                .flags = 0};
   std::lock_guard lk(mu_);
   stored_[number] = p3::encode_passing(p, decoder_id_);
 }
@@ -232,12 +246,17 @@ std::vector<json> ws_client::messages() {
 
 json ws_client::wait_for(const std::function<bool(const json&)>& pred, std::chrono::milliseconds timeout) {
   json found;
-  wait_until([&] {
-    std::lock_guard lk(mu_);
-    for (const auto& m : msgs_)
-      if (pred(m)) { found = m; return true; }
-    return false;
-  }, timeout);
+  wait_until(
+      [&] {
+        std::lock_guard lk(mu_);
+        for (const auto& m : msgs_)
+          if (pred(m)) {
+            found = m;
+            return true;
+          }
+        return false;
+      },
+      timeout);
   return found;
 }
 
@@ -249,7 +268,8 @@ std::size_t ws_client::count(const std::function<bool(const json&)>& pred) {
 void send_udp(int port, const std::string& payload) {
   static asio::io_context ioc;
   static asio::ip::udp::socket s(ioc, asio::ip::udp::endpoint(asio::ip::udp::v4(), 0));
-  s.send_to(asio::buffer(payload), asio::ip::udp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
+  s.send_to(asio::buffer(payload),
+            asio::ip::udp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
 }
 
 std::pair<int, std::string> http_get(int port, const std::string& target) {

@@ -2,12 +2,12 @@
 // and the real rinknavd; the server is restarted while passings keep coming.
 #include <catch2/catch.hpp>
 
+#include <spawn.h>
+#include <sys/wait.h>
 #include <csignal>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
-#include <spawn.h>
-#include <sys/wait.h>
 
 #include "server/daemon_harness.hpp"
 
@@ -63,9 +63,11 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   const int bridge_port = server->bridge_port();
   cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
   ws_client ws(server->http_port());
-  const auto spool_dir = std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
-  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(bridge_port), "--decoder",
-                "d1=127.0.0.1:" + std::to_string(dec.port()), "--spool", spool_dir.string()});
+  const auto spool_dir =
+      std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
+  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
+                "127.0.0.1:" + std::to_string(bridge_port), "--decoder", "d1=127.0.0.1:" + std::to_string(dec.port()),
+                "--spool", spool_dir.string()});
 
   // WHEN the decoder reports two passings
   REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));
@@ -73,9 +75,16 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   dec.send_passing(2, 1234, dec.rtc_now_us());
   // THEN they reach the server and its dashboards, and the server's GET_TIME reaches the
   // decoder through the bridge (its clock is then known: 2 h ahead)
-  CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 2 && m.value("skater", "") == "s1"; }, 10s).is_object());
+  CHECK(
+      ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 2 && m.value("skater", "") == "s1"; }, 10s)
+          .is_object());
   CHECK(wait_until([&] { return dec.get_time_requests.load() >= 1; }, 10s));
-  CHECK(wait_until([&] { return std::abs(metric(server->http_port(), "rinknav_decoder_clock_offset_seconds{decoder=\"d1\"}") - 7200) < 0.5; }, 10s));
+  CHECK(wait_until(
+      [&] {
+        return std::abs(metric(server->http_port(), "rinknav_decoder_clock_offset_seconds{decoder=\"d1\"}") - 7200) <
+               0.5;
+      },
+      10s));
 
   // WHEN the server goes away, two more passings happen, and the server comes back
   REQUIRE(server->terminate(5s) == 0);
@@ -102,26 +111,31 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
 TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one starts with the last hour", "[bridge]") {
   // GIVEN a spool left by a bridge that ran for more than a day: passings from 25 h, 2 h and
   // 10 min ago
-  const auto spool_dir = std::filesystem::temp_directory_path() / ("rinknav-bridge-rotate-" + std::to_string(utc_now_us()));
+  const auto spool_dir =
+      std::filesystem::temp_directory_path() / ("rinknav-bridge-rotate-" + std::to_string(utc_now_us()));
   std::filesystem::create_directories(spool_dir);
   const std::int64_t now_us = utc_now_us(), hour_us = 3'600'000'000LL;
   const std::int64_t recent_us = now_us - 600'000'000LL;
   {
     std::ofstream old(spool_dir / "passings.spool");
     for (const std::int64_t t : {now_us - 25 * hour_us, now_us - 2 * hour_us, recent_us})
-      old << R"({"t_us":)" << t << R"(,"ev":"p3","src":"decoder:d1","hex":"8e0211"})" << "\n";
+      old << R"({"t_us":)" << t << R"(,"ev":"p3","src":"decoder:d1","hex":"8e0211"})"
+          << "\n";
   }
   // WHEN the bridge starts on it (no server, no decoder reachable)
   {
     const refusing_port no_server, no_decoder;
-    child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", "127.0.0.1:" + std::to_string(no_server.port()),
-                  "--decoder", "d1=127.0.0.1:" + std::to_string(no_decoder.port()), "--spool", spool_dir.string()});
+    child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
+                  "127.0.0.1:" + std::to_string(no_server.port()), "--decoder",
+                  "d1=127.0.0.1:" + std::to_string(no_decoder.port()), "--spool", spool_dir.string()});
     // (the new spool is in place once it holds the last hour's passing)
-    REQUIRE(wait_until([&] {
-      std::ifstream fresh(spool_dir / "passings.spool");
-      std::string line;
-      return std::getline(fresh, line) && line.find(std::to_string(recent_us)) != std::string::npos;
-    }, 10s));
+    REQUIRE(wait_until(
+        [&] {
+          std::ifstream fresh(spool_dir / "passings.spool");
+          std::string line;
+          return std::getline(fresh, line) && line.find(std::to_string(recent_us)) != std::string::npos;
+        },
+        10s));
   }
   // THEN the old file is kept whole under a dated name, and the new spool holds only the
   // passing of the last hour (what a restart offers the server)
@@ -162,7 +176,9 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   });
   std::string out, err;
   // GIVEN the watch in JSON mode for skater s1 — THEN hello, status and only s1's passings
-  run_program({"/usr/bin/timeout", "4", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s1", "--json"}, out, err);
+  run_program(
+      {"/usr/bin/timeout", "4", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s1", "--json"}, out,
+      err);
   passings.join();
   std::istringstream lines(out);
   std::string line;
@@ -180,11 +196,13 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(s2 == 0);
   // AND in table mode (not a terminal: plain lines) the skater is listed by name, and the
   // estimates that follow Bo's passing fill the row (their source, from the loops)
-  REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; }, 3s));  // the first watch has gone
+  REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; },
+                     3s));  // the first watch has gone
   std::thread bo_passing([&] {
     if (wait_until(watch_connected, 2500ms)) dec.send_passing(4, 99, dec.rtc_now_us());
   });
-  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out, err);
+  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out,
+              err);
   bo_passing.join();
   CHECK(out.find("Bo lap=0") != std::string::npos);
   CHECK(out.find("source=loops") != std::string::npos);

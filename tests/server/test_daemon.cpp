@@ -8,8 +8,8 @@
 #include <set>
 #include <sstream>
 
-#include "server/daemon_harness.hpp"
 #include "protocol/p3.hpp"
+#include "server/daemon_harness.hpp"
 #include "support/schema_check.hpp"
 
 using namespace rinknav::test;
@@ -36,21 +36,23 @@ json base_config(int decoder_port) {
 
 std::string sensorlog_record(const std::string& device, double t_sensor, double wz) {
   char buf[512];
-  std::snprintf(buf, sizeof buf,
-                R"({"deviceID":"%s","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
-                R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
-                R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"%.5f"})",
-                device.c_str(), t_sensor, t_sensor, wz);
+  std::snprintf(
+      buf, sizeof buf,
+      R"({"deviceID":"%s","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
+      R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
+      R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"%.5f"})",
+      device.c_str(), t_sensor, t_sensor, wz);
   return buf;
 }
 
 /// A dashboard that subscribes to everything and then never reads (a tablet gone to sleep),
 /// with its receive buffer set before it connects if asked.
 std::unique_ptr<boost::beast::websocket::stream<tcp::socket>> silent_subscriber(asio::io_context& ioc, int http_port,
-                                                                                 int receive_buffer_bytes = 0) {
+                                                                                int receive_buffer_bytes = 0) {
   auto ws = std::make_unique<boost::beast::websocket::stream<tcp::socket>>(ioc);
   ws->next_layer().open(tcp::v4());
-  if (receive_buffer_bytes > 0) ws->next_layer().set_option(asio::socket_base::receive_buffer_size(receive_buffer_bytes));
+  if (receive_buffer_bytes > 0)
+    ws->next_layer().set_option(asio::socket_base::receive_buffer_size(receive_buffer_bytes));
   ws->next_layer().connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(http_port)));
   ws->handshake("127.0.0.1", "/ws");
   ws->write(asio::buffer(std::string(R"({"type":"subscribe","skaters":"*","rate_hz":0})")));
@@ -78,9 +80,11 @@ TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps", "[s
   CHECK(hello["skaters"][0]["name"] == "Ada");
   // WHEN the daemon has asked the decoder for its time
   REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
-  auto status = ws.wait_for([](const json& m) {
-    return m.value("type", "") == "status" && m["decoders"][0].value("clock_source", "") == "get_time";
-  }, 5s);
+  auto status = ws.wait_for(
+      [](const json& m) {
+        return m.value("type", "") == "status" && m["decoders"][0].value("clock_source", "") == "get_time";
+      },
+      5s);
   REQUIRE(status.is_object());
   CHECK_THAT(status["decoders"][0]["clock_offset_s"].get<double>(), Catch::Matchers::WithinAbs(7200.0, 0.05));
   // AND a crossing 0.8 s ago is reported now (decoders report late), then a lap 31.234 s later
@@ -90,14 +94,16 @@ TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps", "[s
   dec.send_passing(101, 999, rtc1 + 1000);  // a transponder nobody has
   dec.send_passing(102, ada_transponder, rtc1 + 31234000);
   // THEN the passing carries the crossing's UTC time, not the arrival time nor the RTC
-  auto p = ws.wait_for([](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 100; }, 5s);
+  auto p = ws.wait_for(
+      [](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 100; }, 5s);
   REQUIRE(p.is_object());
   CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/passing.schema.json"), p) == "");
   CHECK(p["skater"] == "s1");
   CHECK(p["loop"] == "finish");
   CHECK(p["rtc_time_us"].get<std::uint64_t>() == rtc1);
   CHECK_THAT(p["t"].get<double>(), Catch::Matchers::WithinAbs(crossing_us / 1e6, 0.05));
-  auto nobody = ws.wait_for([](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 101; }, 5s);
+  auto nobody = ws.wait_for(
+      [](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == 101; }, 5s);
   REQUIRE(nobody.is_object());
   CHECK(nobody["skater"].is_null());
   CHECK(nobody["transponder"] == 999);
@@ -136,7 +142,10 @@ TEST_CASE("rinknavd: a decoder that drops and comes back loses no passing (RESEN
   CHECK(dec.last_resend_until == 12u);
   for (int n : {10, 11, 12, 13}) {
     INFO("passing " << n);
-    CHECK(ws.wait_for([n](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == n; }, 5s).is_object());
+    CHECK(
+        ws.wait_for(
+              [n](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == n; }, 5s)
+            .is_object());
   }
   CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 4);
 }
@@ -160,14 +169,17 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   }
   // THEN status shows the phone with its clock offset (server UTC − sensor clock) and rate,
   // and the stranger among unknown devices
-  auto st = ws.wait_for([](const json& m) {
-    return m.value("type", "") == "status" && !m["devices"].empty() && !m["unknown_devices"].empty();
-  }, 6s);
+  auto st = ws.wait_for(
+      [](const json& m) {
+        return m.value("type", "") == "status" && !m["devices"].empty() && !m["unknown_devices"].empty();
+      },
+      6s);
   REQUIRE(st.is_object());
   CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/status.schema.json"), st) == "");
   CHECK(st["devices"][0]["device"] == "ada-iphone");
   CHECK(st["devices"][0]["skater"] == "s1");
-  CHECK_THAT(st["devices"][0]["clock_offset_s"].get<double>(), Catch::Matchers::WithinAbs(start_us / 1e6 - sensor0, 0.05));
+  CHECK_THAT(st["devices"][0]["clock_offset_s"].get<double>(),
+             Catch::Matchers::WithinAbs(start_us / 1e6 - sensor0, 0.05));
   CHECK(st["unknown_devices"][0]["device"] == "stranger-phone");
   // AND estimates of s1 carry server UTC times (not the phone's 1000 s)
   auto est = ws.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; }, 5s);
@@ -177,7 +189,9 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   dec.send_passing(2, ada_transponder, dec.rtc_now_us() - 1200000);
   dec.send_passing(3, ada_transponder, dec.rtc_now_us() - 30000000);
   // THEN the first is fused at its own time and the second is counted as too old, not lost
-  REQUIRE(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("outcome=\"too_old\"} 1") != std::string::npos; }, 5s));
+  REQUIRE(wait_until(
+      [&] { return http_get(d.http_port(), "/metrics").second.find("outcome=\"too_old\"} 1") != std::string::npos; },
+      5s));
   const auto metrics = http_get(d.http_port(), "/metrics").second;
   CHECK(metrics.find("rinknav_passing_outcomes_total{outcome=\"accepted\"}") != std::string::npos);
   CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 150") != std::string::npos);
@@ -204,14 +218,20 @@ TEST_CASE("rinknavd: junk is counted, a subscriber gets its skaters at its rate"
     if (k % 50 == 0) send_udp(d.udp_port(), R"({"accelerometerTimestamp_sinceReboot":"1",)");
     wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 5000; }, 50ms);
   }
-  REQUIRE(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 400") != std::string::npos; }, 5s));
+  REQUIRE(wait_until(
+      [&] {
+        return http_get(d.http_port(), "/metrics")
+                   .second.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 400") != std::string::npos;
+      },
+      5s));
   // THEN it received s1's estimates at 50 Hz of their own time (one in four of the phone's
   // 200), and none of s2's although s2's were published
   std::vector<double> t_s;
   for (const auto& m : fast.messages())
     if (m.value("type", "") == "estimate") {
       CHECK(m["skater"] == "s1");
-      if (m["t"].get<double>() >= start_us / 1e6) t_s.push_back(m["t"].get<double>());  // the phone's, not the ticks' before
+      if (m["t"].get<double>() >= start_us / 1e6)
+        t_s.push_back(m["t"].get<double>());  // the phone's, not the ticks' before
     }
   REQUIRE(t_s.size() >= 30);
   const double rate_hz = static_cast<double>(t_s.size() - 1) / (t_s.back() - t_s.front());
@@ -219,7 +239,8 @@ TEST_CASE("rinknavd: junk is counted, a subscriber gets its skaters at its rate"
   CHECK(rate_hz <= 50.0 * 1.15);
   CHECK(rate_hz >= 50.0 * 0.6);
   ws_client everyone(d.http_port(), R"({"type":"subscribe","skaters":["s2"],"rate_hz":0})");
-  CHECK(everyone.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s2"; }, 5s).is_object());
+  CHECK(everyone.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s2"; }, 5s)
+            .is_object());
   // AND the junk was counted, by reason
   const auto metrics = http_get(d.http_port(), "/metrics").second;
   CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"unknown_format\"} 8") != std::string::npos);
@@ -238,7 +259,8 @@ TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the ot
   REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
   dec.send_passing(1, ada_transponder, dec.rtc_now_us());
   const auto clients = [&](int n) {
-    return http_get(d.http_port(), "/metrics").second.find("rinknav_websocket_clients " + std::to_string(n) + "\n") != std::string::npos;
+    return http_get(d.http_port(), "/metrics").second.find("rinknav_websocket_clients " + std::to_string(n) + "\n") !=
+           std::string::npos;
   };
   REQUIRE(wait_until([&] { return clients(2); }, 5s));
   // WHEN a phone streams at 300 Hz (its estimates, 90 kB/s, fill the sleeping client's
@@ -282,8 +304,9 @@ TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][
   daemon_process d(base_config(dec.port()));
   CHECK(http_get(d.http_port(), "/healthz") == std::pair<int, std::string>{200, "ok\n"});
   CHECK(http_get(d.http_port(), "/").first == 200);
-  for (const char* evil : {"/../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc/passwd", "//etc/passwd",
-                           "/%2Fetc%2Fpasswd", "/./index.html/../../x", "/index.html%00.js", "/..\\..\\etc\\passwd", "/nope.html"}) {
+  for (const char* evil :
+       {"/../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc/passwd", "//etc/passwd",
+        "/%2Fetc%2Fpasswd", "/./index.html/../../x", "/index.html%00.js", "/..\\..\\etc\\passwd", "/nope.html"}) {
     INFO(evil);
     CHECK(http_get(d.http_port(), evil).first == 404);
   }
@@ -315,8 +338,11 @@ TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", 
     std::filesystem::copy_file(d.dir() / "config.json", config_path, std::filesystem::copy_options::overwrite_existing);
   }
   std::string out1, out2, err;
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording, "--speed", "0"}, out1, err) == 0);
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording}, out2, err) == 0);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording,
+                       "--speed", "0"},
+                      out1, err) == 0);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", config_path, "--replay", recording},
+                      out2, err) == 0);
   CHECK(out1 == out2);
   // Same input, same output: every estimate the live run published up to its last recorded
   // input is in the replay, byte for byte. Only 100 ms ticks after the last input (t > it,
@@ -355,7 +381,8 @@ TEST_CASE("rinknavd: a bad config stops it with exit 2 and names the field", "[s
   c["skaters"][0]["transponder"] = "102758186";
   std::ofstream(dir / "bad.json") << c.dump();
   std::string out, err;
-  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", (dir / "bad.json").string()}, out, err) == 2);
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", (dir / "bad.json").string()}, out, err) ==
+        2);
   CHECK(err == "config: skaters[0].transponder: expected an integer\n");
   std::filesystem::remove_all(dir);
 }
@@ -370,7 +397,8 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   tcp::socket raw(ioc);
   raw.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
   const auto rtc = static_cast<std::uint64_t>(utc_now_us());
-  auto frame = rinknav::protocol::p3::encode_passing({.passing_number = 500, .transponder = 5, .rtc_time_us = rtc}, 786641);
+  auto frame =
+      rinknav::protocol::p3::encode_passing({.passing_number = 500, .transponder = 5, .rtc_time_us = rtc}, 786641);
   asio::write(raw, asio::buffer(frame.data(), 7));
   asio::write(raw, asio::buffer(frame.data() + 7, frame.size() - 7));
   // THEN the passing is published at that loop; and the relay is asked for the decoder's time
@@ -393,8 +421,10 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   tcp::socket ammc(ioc);
   ammc.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
   const std::string lines =
-      R"({"msg":"PASSING","decoder_id":"C00D1","passing_number":600,"transponder":102758186,"rtc_time":"2026-12-13 10:00:00.250000 +00:00"})" "\n"
-      R"([{"msg":"STATUS","decoder_id":"C00D1"},{"msg":"PASSING","decoder_id":"C00D1","passing_number":601,"transponder":5,"rtc_time":"2026-12-13 10:00:01.0 UTC"}])" "\n"
+      R"({"msg":"PASSING","decoder_id":"C00D1","passing_number":600,"transponder":102758186,"rtc_time":"2026-12-13 10:00:00.250000 +00:00"})"
+      "\n"
+      R"([{"msg":"STATUS","decoder_id":"C00D1"},{"msg":"PASSING","decoder_id":"C00D1","passing_number":601,"transponder":5,"rtc_time":"2026-12-13 10:00:01.0 UTC"}])"
+      "\n"
       "not json\n";
   asio::write(ammc, asio::buffer(lines));
   // THEN both passings arrive with their RTC, and the junk line is counted
@@ -403,5 +433,10 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   CHECK(a["skater"] == "s1");
   CHECK(a["rtc_time_us"] == 1797156000250000);  // 2026-12-13 10:00:00.25 UTC
   CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 601; }, 5s).is_object());
-  CHECK(wait_until([&] { return http_get(d.http_port(), "/metrics").second.find("port=\"bridge\",reason=\"json\"} 1") != std::string::npos; }, 5s));
+  CHECK(wait_until(
+      [&] {
+        return http_get(d.http_port(), "/metrics").second.find("port=\"bridge\",reason=\"json\"} 1") !=
+               std::string::npos;
+      },
+      5s));
 }

@@ -1,8 +1,8 @@
 #include "server/core/hub.hpp"
 
+#include <spdlog/spdlog.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cmath>
@@ -20,10 +20,14 @@ using namespace rinknav;
 namespace {
 struct captured_outputs final : core::outputs {
   std::vector<std::string> published;
-  void publish(core::message_kind, const std::string&, std::shared_ptr<const std::string> json) override { published.push_back(*json); }
+  void publish(core::message_kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    published.push_back(*json);
+  }
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
 };
-std::span<const std::uint8_t> bytes(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
+std::span<const std::uint8_t> bytes(const std::string& s) {
+  return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()};
+}
 /// The rink the simulator's scenarios are laid out on.
 config::config sormarka() {
   std::string err;
@@ -51,11 +55,14 @@ struct phone_estimates final : core::outputs {
   std::vector<protocol::msg::estimate> fused;
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
     protocol::msg::estimate e;
-    if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok && e.src != protocol::msg::source::loops)
+    if (kind == core::message_kind::estimate && protocol::msg::parse(*json, e) == protocol::errc::ok &&
+        e.src != protocol::msg::source::loops)
       fused.push_back(std::move(e));
   }
   sim::hub_driver::requests sent;  ///< what the hub sent the decoders
-  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
+    sent.emplace_back(source, std::move(bytes));
+  }
 };
 /// Feeds the simulated arena to the hub in simulated time for `seconds` from its start, its
 /// decoders answering what the hub sends them (`sent`, filled by the test's outputs), or
@@ -74,7 +81,8 @@ TEST_CASE("Hub: a flood of senders cannot grow memory without bound", "[server][
   REQUIRE(cfg);
   captured_outputs out;
   core::hub h(*cfg, out, nullptr, false);
-  const std::string csv = "gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s),deviceID(txt)\n";
+  const std::string csv =
+      "gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s),deviceID(txt)\n";
   std::int64_t t = 1'765'000'000'000'000;
   // GIVEN 1500 distinct senders, each with its own CSV header and an unknown device id
   for (int i = 0; i < 1500; ++i, t += 1000)
@@ -94,7 +102,8 @@ TEST_CASE("Hub: a flood of senders cannot grow memory without bound", "[server][
   CHECK(h.metrics_text().find("rinknav_imu_samples_dropped_total{reason=\"incomplete\"} 1") != std::string::npos);
 }
 
-TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, each mark once", "[server][hub][splits]") {
+TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, each mark once",
+          "[server][hub][splits]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the Sørmarka config and the simulated arena: one training skater with a phone in an
   // armband, its decoders answering GET_TIME, fed to the hub in simulated time for 100 s
@@ -111,7 +120,9 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
       auto j = nlohmann::json::parse(*json);
       if (kind == core::message_kind::split && j["source"] == "fused") fused_splits.push_back(j);
     }
-    void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
+    void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
+      sent.emplace_back(source, std::move(bytes));
+    }
   } out;
   core::hub h(cfg, out, nullptr, true);
   std::vector<sim::truth_sample> truth;
@@ -121,7 +132,8 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
   const auto truth_crossing_s = [&](double mark_m, double near_s) {
     double best = 1e18;
     for (std::size_t i = 1; i < truth.size(); ++i) {
-      const double a = track.circular_diff(truth[i - 1].station_m, mark_m), b = track.circular_diff(truth[i].station_m, mark_m);
+      const double a = track.circular_diff(truth[i - 1].station_m, mark_m),
+                   b = track.circular_diff(truth[i].station_m, mark_m);
       const double t_s = static_cast<double>(truth[i].t_us) / 1e6;
       if (a < 0 && b >= 0 && b - a < 5 && std::abs(t_s - near_s) < std::abs(best - near_s)) best = t_s;
     }
@@ -132,7 +144,8 @@ TEST_CASE("Hub: the fused 100 m splits of a simulated skater are the truth's, ea
   REQUIRE(out.fused_splits.size() >= 7);
   double prev_t = 0, prev_truth_s = 0;
   for (const auto& s : out.fused_splits) {
-    const double t = s["t"], mark = std::stod(s["loop"].get<std::string>()), from = std::stod(s["from_loop"].get<std::string>());
+    const double t = s["t"], mark = std::stod(s["loop"].get<std::string>()),
+                 from = std::stod(s["from_loop"].get<std::string>());
     INFO("split " << s.dump());
     CHECK(t > prev_t);
     CHECK(std::fmod(from + 100.0, 400.0) == mark);  // the previous 100 m mark of the lap
@@ -172,7 +185,9 @@ TEST_CASE("Hub: a phone that joins a stroking skater starts from the truth's spe
     for (const auto& ts : truth)
       if (ts.skater == who && static_cast<double>(ts.t_us) / 1e6 <= e.t) at = &ts;
     REQUIRE(at);
-    INFO("t " << e.t - static_cast<double>(start_us) / 1e6 << " truth t " << static_cast<double>(at->t_us - start_us) / 1e6 << " speed " << e.speed << " truth " << at->speed_mps << ", lateral " << at->lateral_m);
+    INFO("t " << e.t - static_cast<double>(start_us) / 1e6 << " truth t "
+              << static_cast<double>(at->t_us - start_us) / 1e6 << " speed " << e.speed << " truth " << at->speed_mps
+              << ", lateral " << at->lateral_m);
     CHECK(e.t > static_cast<double>(start_us) / 1e6 + sc.skaters[who].phone_join_s);
     CHECK(std::abs(e.speed - at->speed_mps) < 0.025 * at->speed_mps);
     CHECK(std::hypot(e.x - at->x_m, e.y - at->y_m) < 1.5);
@@ -287,7 +302,8 @@ TEST_CASE("Hub: /metrics counts each skater's gate results and curve landmarks",
   for (const std::string who : {"s1", "s2"}) {
     INFO("skater " << who);
     const auto gate = [&](const char* kind, const char* result) {
-      return run.metric("rinknav_ekf_gate_total{skater=\"" + who + "\",measurement=\"" + kind + "\",result=\"" + result + "\"}");
+      return run.metric("rinknav_ekf_gate_total{skater=\"" + who + "\",measurement=\"" + kind + "\",result=\"" +
+                        result + "\"}");
     };
     // THEN every kind is exported, accepted and rejected
     for (const char* kind : fusion::measurement_names) {
@@ -318,13 +334,15 @@ TEST_CASE("Hub: a phone on a box the config calls a box keeps within a metre of 
   // WHEN its published positions are compared with the truth while it moves
   // THEN the RMSE is under 1 m: the box's tilt is held level, so the gyro's walk does not
   // tilt gravity into its speed between loops (without it: 1.9 m)
-  const auto [rmse_m, n] = run.moving_rms([](const auto& e, const auto& at) { return std::hypot(e.x - at.x_m, e.y - at.y_m); });
+  const auto [rmse_m, n] =
+      run.moving_rms([](const auto& e, const auto& at) { return std::hypot(e.x - at.x_m, e.y - at.y_m); });
   REQUIRE(n > 1000);
   INFO("position RMSE " << rmse_m << " m over " << n << " estimates");
   CHECK(rmse_m < 1.0);
 }
 
-TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lane change", "[server][hub][join][lane]") {
+TEST_CASE("Hub: a joining phone's first crossing straight follows the race's lane change",
+          "[server][hub][join][lane]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the benchmark's joining phones, seed 1, with the phones' errors: the race skater's
   // phone starts streaming at 30 s in the outer lane, and on the crossing straight (stations
@@ -391,7 +409,8 @@ TEST_CASE("Hub: a joining phone that first sees a curve's end starts its EKF in 
   std::size_t n = 0;
   for (std::uint64_t seed = 1; seed <= 4; ++seed) {
     const auto run = simulate(cfg, joining_phones(seed));
-    const auto [rms_mps, count] = run.moving_rms([](const auto& e, const auto& at) { return e.skater == "s2" ? e.speed - at.speed_mps : double(NAN); });
+    const auto [rms_mps, count] = run.moving_rms(
+        [](const auto& e, const auto& at) { return e.skater == "s2" ? e.speed - at.speed_mps : double(NAN); });
     INFO("seed " << seed << ": speed RMS error " << rms_mps << " m/s over " << count << " estimates");
     CHECK(count > 1000);
     sum_sq += rms_mps * rms_mps * static_cast<double>(count);
@@ -406,7 +425,8 @@ TEST_CASE("Hub: a joining phone that first sees a curve's end starts its EKF in 
   CHECK(rms_mps < 0.33);
 }
 
-TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the lane found", "[server][hub][join][distance]") {
+TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the lane found",
+          "[server][hub][join][distance]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the benchmark's joining phones, seed 5, with the phones' errors: the training
   // skater's phone starts streaming at 45 s in a curve, and the radius it first reads there
@@ -428,7 +448,8 @@ TEST_CASE("Hub: a joining phone whose lane comes in late counts the path on the 
   CHECK(std::abs(error_pct) < 0.4);
 }
 
-TEST_CASE("Hub: a box whose phone was calibrated in the six positions counts its path within 0.4 %", "[server][hub][box][distance]") {
+TEST_CASE("Hub: a box whose phone was calibrated in the six positions counts its path within 0.4 %",
+          "[server][hub][box][distance]") {
   spdlog::set_level(spdlog::level::warn);
   // GIVEN the pushed box, seed 7: its accelerometer reads 0.22 m/s² off and 1.4 % short across
   // the track. At 5 m/s the curve's centripetal force is 0.9 m/s², so 0.01 m/s² of it is 0.3 m
@@ -470,9 +491,8 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   // the yaw has wandered since the straight began (with the gyro's bias alone counted: 0.66 m,
   // 1.0–1.3 m late in the run)
   const fusion::track track(cfg.rink);
-  const auto [lane_rms_m, n] = run.moving_rms([&](const auto& e, const auto& at) {
-    return shown_lateral_m(track, e) - at.lateral_m;
-  });
+  const auto [lane_rms_m, n] =
+      run.moving_rms([&](const auto& e, const auto& at) { return shown_lateral_m(track, e) - at.lateral_m; });
   REQUIRE(n > 1000);
   INFO("lane RMS error " << lane_rms_m << " m over " << n << " estimates");
   CHECK(lane_rms_m < 0.6);
@@ -490,18 +510,22 @@ TEST_CASE("Hub: every field of a fused estimate agrees with the simulator's trut
   const auto run = simulate(cfg, sc, 90);
   const fusion::track track(cfg.rink);
   // WHEN each published field is compared with the truth at the estimate's time
-  const auto truth_heading = [&](const sim::truth_sample& at) { return track.at(at.station_m, at.lateral_m).heading_rad; };
+  const auto truth_heading = [&](const sim::truth_sample& at) {
+    return track.at(at.station_m, at.lateral_m).heading_rad;
+  };
   const auto [velocity_rms, n] = run.moving_rms([&](const auto& e, const auto& at) {
-    return std::hypot(e.vx - at.speed_mps * std::cos(truth_heading(at)), e.vy - at.speed_mps * std::sin(truth_heading(at)));
+    return std::hypot(e.vx - at.speed_mps * std::cos(truth_heading(at)),
+                      e.vy - at.speed_mps * std::sin(truth_heading(at)));
   });
-  const auto [heading_rms, n_heading] = run.moving_rms([&](const auto& e, const auto& at) {
-    return std::remainder(e.heading - truth_heading(at), 2 * M_PI);
-  });
-  const auto [station_rms, n_station] = run.moving_rms([&](const auto& e, const auto& at) { return track.circular_diff(e.s, track.wrap(at.station_m)); });
+  const auto [heading_rms, n_heading] = run.moving_rms(
+      [&](const auto& e, const auto& at) { return std::remainder(e.heading - truth_heading(at), 2 * M_PI); });
+  const auto [station_rms, n_station] =
+      run.moving_rms([&](const auto& e, const auto& at) { return track.circular_diff(e.s, track.wrap(at.station_m)); });
   // The stroke rate once the start's quick strokes have settled (the simulator's rate decays
   // from 2.6 Hz to the cruise rate with 4 s: within 1 % after 20 s)
   const auto [stroke_rms, n_stroke] = run.moving_rms([&](const auto& e, const auto& at) {
-    if (static_cast<double>(at.t_us - run.start_us) / 1e6 < sc.skaters[0].start_s + 20 || !e.stroke_rate_hz) return std::nan("");
+    if (static_cast<double>(at.t_us - run.start_us) / 1e6 < sc.skaters[0].start_s + 20 || !e.stroke_rate_hz)
+      return std::nan("");
     return *e.stroke_rate_hz - sc.skaters[0].stroke_hz;
   });
   // The published sigmas against the errors they claim to bound: the share of estimates whose
@@ -529,9 +553,10 @@ TEST_CASE("Hub: every field of a fused estimate agrees with the simulator's trut
   CHECK(run.out.fused.back().lap >= 2);
   const double pos_ratio = std::sqrt(pos_err_sq / pos_sigma_sq), speed_ratio = std::sqrt(speed_err_sq / speed_sigma_sq);
   const double share_2sigma = static_cast<double>(within_2sigma) / static_cast<double>(counted);
-  INFO("velocity " << velocity_rms << " m/s, heading " << heading_rms << " rad, station " << station_rms << " m, stroke rate "
-                   << stroke_rms << " Hz; position error / sigma " << pos_ratio << ", within 2 sigma " << share_2sigma
-                   << ", speed error / sigma " << speed_ratio << " (" << counted << " estimates)");
+  INFO("velocity " << velocity_rms << " m/s, heading " << heading_rms << " rad, station " << station_rms
+                   << " m, stroke rate " << stroke_rms << " Hz; position error / sigma " << pos_ratio
+                   << ", within 2 sigma " << share_2sigma << ", speed error / sigma " << speed_ratio << " (" << counted
+                   << " estimates)");
   // THEN the velocity points along the truth's path, the heading is the path's, the station
   // the truth's and the stroke rate the skater's (measured: 0.23 m/s, 0.008 rad, 0.69 m,
   // 0.015 Hz). The sigmas bound the errors: on this simulator they are about 4.5 times the

@@ -3,9 +3,9 @@
 // differences, the clock offset the config gives, the P3 frames of the protocol description).
 #include "server/core/hub.hpp"
 
+#include <spdlog/spdlog.h>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -23,7 +23,7 @@ using Catch::Matchers::WithinAbs;
 namespace {
 
 constexpr std::int64_t t0_us = 1'765'000'000'000'000;  ///< 2025-12-06, the session's start
-constexpr std::int64_t rtc_ahead_us = 3'600'000'000;    ///< the decoders' RTC runs 1 h ahead of UTC
+constexpr std::int64_t rtc_ahead_us = 3'600'000'000;   ///< the decoders' RTC runs 1 h ahead of UTC
 
 /// Two loops on two decoders whose clocks the config gives (1 h ahead), one skater with a
 /// transponder and a phone, one with a transponder only.
@@ -36,7 +36,8 @@ config::config two_loop_rink() {
                  {"id": "d2", "host": "127.0.0.1", "port": 5404, "decoder_id": 12, "clock_offset_s": 3600}],
     "skaters": [{"id": "s1", "name": "Ada", "transponder": 7, "imu_device": "ada-phone"},
                 {"id": "s2", "name": "Bo", "transponder": 8}]
-  })", err);
+  })",
+                           err);
   INFO(err);
   REQUIRE(cfg);
   return *cfg;
@@ -54,7 +55,9 @@ struct recorded_outputs final : core::outputs {
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> j) override {
     published.push_back({kind, json::parse(*j)});
   }
-  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override { sent.emplace_back(source, std::move(bytes)); }
+  void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
+    sent.emplace_back(source, std::move(bytes));
+  }
   std::vector<json> of(core::message_kind kind) const {
     std::vector<json> out;
     for (const auto& m : published)
@@ -76,16 +79,20 @@ struct rink_hub {
   core::hub h;
 };
 
-std::span<const std::uint8_t> bytes_of(const std::string& s) { return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()}; }
+std::span<const std::uint8_t> bytes_of(const std::string& s) {
+  return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()};
+}
 
 std::vector<std::uint8_t> from_hex(std::string_view hex) {
   std::vector<std::uint8_t> out;
-  for (std::size_t i = 0; i + 1 < hex.size(); i += 2) out.push_back(static_cast<std::uint8_t>(std::stoi(std::string(hex.substr(i, 2)), nullptr, 16)));
+  for (std::size_t i = 0; i + 1 < hex.size(); i += 2)
+    out.push_back(static_cast<std::uint8_t>(std::stoi(std::string(hex.substr(i, 2)), nullptr, 16)));
   return out;
 }
 
 /// A passing as decoder `decoder_id` sends it, crossing at UTC `crossing_us` (RTC 1 h ahead).
-std::vector<std::uint8_t> passing_frame(std::uint32_t number, std::uint32_t transponder, std::int64_t crossing_us, std::uint32_t decoder_id) {
+std::vector<std::uint8_t> passing_frame(std::uint32_t number, std::uint32_t transponder, std::int64_t crossing_us,
+                                        std::uint32_t decoder_id) {
   protocol::p3::passing p;
   p.passing_number = number;
   p.transponder = transponder;
@@ -95,11 +102,12 @@ std::vector<std::uint8_t> passing_frame(std::uint32_t number, std::uint32_t tran
 
 std::string sensorlog(double sensor_s) {
   char buf[512];
-  std::snprintf(buf, sizeof buf,
-                R"({"deviceID":"ada-phone","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
-                R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
-                R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"0.0"})",
-                sensor_s, sensor_s);
+  std::snprintf(
+      buf, sizeof buf,
+      R"({"deviceID":"ada-phone","accelerometerTimestamp_sinceReboot":"%.6f","accelerometerAccelerationX":"0.0",)"
+      R"("accelerometerAccelerationY":"0.0","accelerometerAccelerationZ":"-1.0","gyroTimestamp_sinceReboot":"%.6f",)"
+      R"("gyroRotationX":"0.0","gyroRotationY":"0.0","gyroRotationZ":"0.0"})",
+      sensor_s, sensor_s);
   return buf;
 }
 
@@ -156,7 +164,8 @@ TEST_CASE("Hub: laps and loop splits are decoder-time differences, a double read
   CHECK(estimates.back()["lap"] == 1);
 }
 
-TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s, and RESEND for a gap", "[server][hub][p3]") {
+TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s, and RESEND for a gap",
+          "[server][hub][p3]") {
   // GIVEN a live hub, decoder d1's link opened at the session's start
   rink_hub r({"d1"}, true);
   auto& [cfg, out, h] = r;
@@ -189,7 +198,8 @@ TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s,
   CHECK(h.metrics_text().find("rinknav_passing_outcomes_total{outcome=\"duplicate\"} 2\n") != std::string::npos);
 }
 
-TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from half a second on", "[server][hub][silent]") {
+TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from half a second on",
+          "[server][hub][silent]") {
   rink_hub r({"d1"});
   auto& [cfg, out, h] = r;
   // GIVEN Ada's phone streaming at 100 Hz for 3 s and her passing of the finish at 1 s
@@ -214,8 +224,10 @@ TEST_CASE("Hub: a phone gone silent leaves its skater predicted at 10 Hz from ha
   for (std::size_t i = 1; i < times.size(); ++i) CHECK_THAT(times[i] - times[i - 1], WithinAbs(0.1, 1e-6));
 }
 
-TEST_CASE("Hub: the recording reaches the disk within a second of each input, not only at exit", "[server][hub][recording]") {
-  const auto path = std::filesystem::temp_directory_path() / ("rinknav-flush-" + std::to_string(std::random_device{}()) + ".jsonl");
+TEST_CASE("Hub: the recording reaches the disk within a second of each input, not only at exit",
+          "[server][hub][recording]") {
+  const auto path =
+      std::filesystem::temp_directory_path() / ("rinknav-flush-" + std::to_string(std::random_device{}()) + ".jsonl");
   {
     core::recorder rec(path.string());
     rink_hub r({}, false, &rec);
@@ -238,7 +250,8 @@ TEST_CASE("Hub: the recording reaches the disk within a second of each input, no
   std::filesystem::remove(path);
 }
 
-TEST_CASE("Hub: the status says when each decoder last reported, and a repeated phone sample is counted, not fused", "[server][hub][status]") {
+TEST_CASE("Hub: the status says when each decoder last reported, and a repeated phone sample is counted, not fused",
+          "[server][hub][status]") {
   rink_hub r({"d1"});
   auto& [cfg, out, h] = r;
   // GIVEN decoder d1's STATUS record arriving at 0.7 s

@@ -13,18 +13,23 @@ inline bool type_matches(const nlohmann::json& v, const std::string& t) {
   if (t == "object") return v.is_object();
   if (t == "array") return v.is_array();
   if (t == "string") return v.is_string();
-  if (t == "integer") return v.is_number_integer() || (v.is_number_float() && v.get<double>() == static_cast<double>(static_cast<long long>(v.get<double>())));
+  if (t == "integer")
+    return v.is_number_integer() ||
+           (v.is_number_float() && v.get<double>() == static_cast<double>(static_cast<long long>(v.get<double>())));
   if (t == "number") return v.is_number();
   if (t == "boolean") return v.is_boolean();
   if (t == "null") return v.is_null();
   return false;
 }
 
-inline std::string schema_violation(const nlohmann::json& schema, const nlohmann::json& v, const std::string& path = "$") {
+inline std::string schema_violation(const nlohmann::json& schema, const nlohmann::json& v,
+                                    const std::string& path = "$") {
   if (auto t = schema.find("type"); t != schema.end()) {
     bool ok = false;
-    if (t->is_string()) ok = type_matches(v, *t);
-    else for (const auto& x : *t) ok = ok || type_matches(v, x);
+    if (t->is_string())
+      ok = type_matches(v, *t);
+    else
+      for (const auto& x : *t) ok = ok || type_matches(v, x);
     if (!ok) return path + ": wrong type " + std::string(v.type_name());
   }
   if (auto c = schema.find("const"); c != schema.end() && *c != v) return path + ": expected " + c->dump();
@@ -42,7 +47,8 @@ inline std::string schema_violation(const nlohmann::json& schema, const nlohmann
     const double d = v.get<double>();
     if (auto m = schema.find("minimum"); m != schema.end() && d < m->get<double>()) return path + ": below minimum";
     if (auto m = schema.find("maximum"); m != schema.end() && d > m->get<double>()) return path + ": above maximum";
-    if (auto m = schema.find("exclusiveMinimum"); m != schema.end() && d <= m->get<double>()) return path + ": not above exclusiveMinimum";
+    if (auto m = schema.find("exclusiveMinimum"); m != schema.end() && d <= m->get<double>())
+      return path + ": not above exclusiveMinimum";
   }
   if (v.is_object()) {
     if (auto r = schema.find("required"); r != schema.end())
@@ -59,8 +65,10 @@ inline std::string schema_violation(const nlohmann::json& schema, const nlohmann
     }
   }
   if (v.is_array()) {
-    if (auto m = schema.find("minItems"); m != schema.end() && v.size() < m->get<std::size_t>()) return path + ": too few items";
-    if (auto m = schema.find("maxItems"); m != schema.end() && v.size() > m->get<std::size_t>()) return path + ": too many items";
+    if (auto m = schema.find("minItems"); m != schema.end() && v.size() < m->get<std::size_t>())
+      return path + ": too few items";
+    if (auto m = schema.find("maxItems"); m != schema.end() && v.size() > m->get<std::size_t>())
+      return path + ": too many items";
     if (auto items = schema.find("items"); items != schema.end())
       for (std::size_t i = 0; i < v.size(); ++i) {
         auto err = schema_violation(*items, v[i], path + "[" + std::to_string(i) + "]");

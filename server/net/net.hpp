@@ -1,10 +1,11 @@
 #pragma once
 /// The one way Asio is included: <utility> first (Boost 1.74's awaitable.hpp uses
 /// std::exchange without it, a hard error on g++ 12; STYLE.md §7 pitfall 1).
+#include <utility>  // before Asio: Boost 1.74's awaitable.hpp uses std::exchange
+
 #include <boost/asio.hpp>
 #include <chrono>
 #include <cstdint>
-#include <utility>
 
 #include "server/net/utc_clock.hpp"
 

@@ -2,11 +2,12 @@
 /// Loopback harness for rinknavd integration tests: the real daemon as a child process, a
 /// simulated P3 decoder (TCP server that answers GET_TIME and RESEND), a WebSocket client that
 /// collects messages, and condition waits with timeouts (no sleeps as synchronisation).
+#include <utility>  // before Asio: Boost 1.74's awaitable.hpp uses std::exchange
+
 #include <boost/asio.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 #include <nlohmann/json.hpp>
-#include <utility>
 
 #include "server/net/utc_clock.hpp"
 

@@ -6,7 +6,7 @@ BUILD_DIR="${BUILD_DIR:-$ROOT/build}"
 JOBS="${JOBS:-$(nproc)}"
 
 BUILD_PACKAGES=(g++ cmake ninja-build pkg-config libboost1.74-dev libeigen3-dev nlohmann-json3-dev
-                libspdlog-dev catch2)
+                libspdlog-dev catch2 xz-utils)  # xz: the arena sessions in tests/data are compressed
 
 as_root() {
   if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi

@@ -2,6 +2,7 @@
 //   rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME]
 //                          [--set SECTION.NAME=VALUE]... [--check POS_RMSE,POS_P95,SPEED_RMSE,DIST_PCT]
 //   rinknav-bench load [--phones N] [--seconds S]
+//   rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json]   (clients/bench/holdout.cpp)
 // accuracy: simulated sessions (rinknav_sim) through the daemon's hub in simulated time, the
 // estimates taken as published (what the WebSocket shows), against the truth and against the
 // loops-only live baseline (last passing extrapolated with the last segment's mean speed).
@@ -25,6 +26,7 @@
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
+#include "clients/bench/holdout.hpp"
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
 #include "clients/sim/hub_driver.hpp"
@@ -593,9 +595,11 @@ int main(int argc, char** argv) {
   const std::string mode = argc > 1 ? argv[1] : "";
   if (mode == "accuracy") return accuracy(argc, argv);
   if (mode == "load") return load(argc, argv);
+  if (mode == "holdout") return bench::holdout(argc, argv);
   std::fprintf(stderr,
                "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... "
                "[--check A,B,C,D]\n"
-               "       rinknav-bench load [--phones N] [--seconds S]\n");
+               "       rinknav-bench load [--phones N] [--seconds S]\n"
+               "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json]\n");
   return 2;
 }

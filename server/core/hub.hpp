@@ -61,6 +61,10 @@ class hub {
   void replay(const recorded_event& e);
   /// Replays a session file through this hub as fast as it goes; false if it cannot be read.
   bool replay(const std::string& path, std::size_t& bad_lines);
+  /// Passings at this loop (an index into the config's loops) are published, laps and loop
+  /// splits counted, but the estimators never see them: the truth-free check of
+  /// `rinknav-bench holdout` (withhold a loop, see how well the rest predict it).
+  void withhold_loop(std::optional<std::size_t> loop) noexcept { withheld_loop_ = loop; }
 
  private:
   struct skater {
@@ -134,6 +138,8 @@ class hub {
   bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link);
   /// A passing of her transponder at d's loop: to her pipeline, laps and splits.
   void fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::uint64_t rtc_us, std::int64_t utc_us);
+  /// The passing to her pipeline, its outcome counted.
+  void to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::int64_t utc_us);
   void append_skater_metrics(std::string& out) const;
   void publish_estimate(skater& sk, std::int64_t t_us);
   void publish_split(const protocol::msg::split& m);
@@ -164,6 +170,7 @@ class hub {
   std::map<std::pair<std::string, std::string>, std::uint64_t> rejected_;  ///< (port, reason)
   std::map<std::string, std::uint64_t> passing_outcomes_;                  ///< accepted/gated/too_old/...
   std::size_t ws_clients_ = 0;
+  std::optional<std::size_t> withheld_loop_;
   std::uint64_t queue_drops_ = 0;
   double filter_step_seconds_sum_ = 0;
   std::uint64_t filter_steps_ = 0;

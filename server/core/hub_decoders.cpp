@@ -228,6 +228,19 @@ void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uin
 
 void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::uint64_t rtc_us, std::int64_t utc_us) {
   const std::size_t loop = *d.loop;
+  if (withheld_loop_ != loop) to_pipeline(now_us, sk, d, utc_us);
+  // Laps (decoder-time differences) and the split from her previous loop.
+  const auto done = sk.splits.on_passing(loop, rtc_us, utc_us);
+  if (done.lap) {
+    scratch_.clear();
+    protocol::msg::write(scratch_, *done.lap);
+    out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
+  }
+  if (done.split) publish_split(*done.split);
+}
+
+void hub::to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::int64_t utc_us) {
+  const std::size_t loop = *d.loop;
   const std::string& loop_name = cfg_.loops[loop].name;
   sk.arrival_clock_only = d.clock.current_source() == fusion::decoder_clock::source::arrival;
   // Position: the loop is a line across the track; alignment uncertainty adds along-track error.
@@ -248,15 +261,6 @@ void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::u
       break;
   }
   if (result == fusion::skater_pipeline::passing_result::initialised) sk.origin_distance_m = cfg_.loops[loop].s_m;
-
-  // Laps (decoder-time differences) and the split from her previous loop.
-  const auto done = sk.splits.on_passing(loop, rtc_us, utc_us);
-  if (done.lap) {
-    scratch_.clear();
-    protocol::msg::write(scratch_, *done.lap);
-    out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
-  }
-  if (done.split) publish_split(*done.split);
 }
 
 }  // namespace rinknav::core

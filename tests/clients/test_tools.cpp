@@ -229,3 +229,47 @@ TEST_CASE("rinknav-sim: the skater's path is smooth where curves begin and end, 
     if (who == 0) CHECK(max_lateral > 4.0);      // the race skater was in the outer lane
   }
 }
+
+namespace {
+/// rinknav-bench holdout --json on one of the independent arena sessions in tests/data/arenas.
+nlohmann::json holdout_of(const std::string& name) {
+  const auto dir = temp_dir("rinknav-holdout-" + name);
+  const std::string data = std::string(RINKNAV_SOURCE_DIR) + "/tests/data/arenas/" + name;
+  std::string session, o, e;
+  REQUIRE(run_program({"xz", "-dc", data + ".session.jsonl.xz"}, session, e) == 0);
+  std::ofstream(dir / "session.jsonl") << session;
+  INFO(e);
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(),
+                       "--config", data + ".config.json", "--json"},
+                      o, e) == 0);
+  return nlohmann::json::parse(o);
+}
+}  // namespace
+
+TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in turn and predicted",
+          "[tools][holdout]") {
+  // GIVEN practice-a (6 loops, one dead; gus and hal with phones, ivy a box, jon without one)
+  const auto r = holdout_of("practice-a");
+  // THEN the five live loops were withheld in turn
+  CHECK(r["withheld"] == nlohmann::json({"L1", "L2", "L3", "L4", "L6"}));
+  CHECK(r["bad_lines"] == 0);
+  std::map<std::string, nlohmann::json> by;
+  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
+  REQUIRE(by.size() == 4);
+  // AND every withheld passing of every skater was scored, against the loops alone too
+  for (const auto& [id, s] : by) {
+    INFO(id);
+    CHECK(s["n"].get<int>() + s["missing"].get<int>() == static_cast<int>(s["passings"].size()));
+    CHECK(s["loops_passings"].size() == s["passings"].size());
+    CHECK(s["n"].get<int>() >= (id == "ivy" ? 3 : 10));
+  }
+  // AND a skater without a phone is the loops-only estimate itself: the same residual at
+  // every withheld passing, ratio 1
+  const auto& jon = by["jon"];
+  CHECK_FALSE(jon["phone"].get<bool>());
+  CHECK(jon["rmse_m"] == jon["loops_rmse_m"]);
+  CHECK(jon["passings"] == jon["loops_passings"]);
+  // AND the phones' residuals are their own (the fused estimator, not the loops alone)
+  CHECK(by["gus"]["passings"] != by["gus"]["loops_passings"]);
+  CHECK(by["hal"]["not_fused_moving_s"].get<double>() < by["hal"]["moving_s"].get<double>());
+}

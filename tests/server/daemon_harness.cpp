@@ -45,7 +45,8 @@ int spawn(const std::vector<std::string>& argv, const std::string& out_path, con
   for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
   args.push_back(nullptr);
   pid_t pid = -1;
-  if (posix_spawn(&pid, args[0], &fa, nullptr, args.data(), environ) != 0) pid = -1;
+  // spawnp: a name without a slash is looked up in PATH (xz), a path is used as it is
+  if (posix_spawnp(&pid, args[0], &fa, nullptr, args.data(), environ) != 0) pid = -1;
   posix_spawn_file_actions_destroy(&fa);
   return pid;
 }
@@ -104,6 +105,10 @@ int run_program(const std::vector<std::string>& argv, std::string& out, std::str
   std::random_device rd;
   auto base = std::filesystem::temp_directory_path() / ("rinknav-run-" + std::to_string(rd()));
   const int pid = spawn(argv, base.string() + ".out", base.string() + ".err");
+  if (pid < 0) {  // not started: waiting would reap some other child and say 0
+    err = "cannot start " + argv.front();
+    return -1;
+  }
   int status = 0;
   waitpid(pid, &status, 0);
   out = slurp(base.string() + ".out");

@@ -307,3 +307,29 @@ TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", 
   CHECK(last["skater"] == "s2");
   CHECK_THAT(last["distance_m"].get<double>(), WithinAbs(236.09 * 20.5 / 20, 2.0));
 }
+
+TEST_CASE("Hub: a withheld loop's passings are published and counted as laps, and no estimator sees them",
+          "[server][hub][holdout]") {
+  // GIVEN Bo (no phone) passing the finish twice (laps) and the curve once, with the finish
+  // loop withheld (rinknav-bench holdout)
+  rink_hub rig({"d1", "d2"});
+  rig.h.withhold_loop(0);
+  const std::int64_t finish1_us = t0_us + 10'000'000, curve_us = t0_us + 22'000'000, finish2_us = t0_us + 42'000'000;
+  rig.h.on_tcp_data(finish1_us + 400'000, "decoder:d1", passing_frame(1, 8, finish1_us, 11));
+  for (std::int64_t t = finish1_us; t <= curve_us; t += 100'000) rig.h.advance_to(t);
+  // THEN after the finish alone nothing is estimated (the loops filter never saw it)
+  CHECK(rig.out.of(core::message_kind::estimate).empty());
+  rig.h.on_tcp_data(curve_us + 400'000, "decoder:d2", passing_frame(1, 8, curve_us, 12));
+  rig.h.on_tcp_data(finish2_us + 400'000, "decoder:d1", passing_frame(2, 8, finish2_us, 11));
+  for (std::int64_t t = curve_us; t <= finish2_us + 1'000'000; t += 100'000) rig.h.advance_to(t + 400'000);
+  // AND every passing is published, the lap between the two finishes counted
+  CHECK(rig.out.of(core::message_kind::passing).size() == 3);
+  const auto laps = rig.out.of(core::message_kind::lap);
+  REQUIRE(laps.size() == 1);
+  CHECK_THAT(laps[0]["lap_time"].get<double>(), WithinAbs(32.0, 1e-6));
+  // AND the estimates rest on the curve's passing alone: standing at the curve (one passing,
+  // no speed), never moved on to the finish
+  const auto est = rig.out.of(core::message_kind::estimate);
+  REQUIRE_FALSE(est.empty());
+  for (const auto& e : est) CHECK_THAT(e["s"].get<double>(), WithinAbs(152.06, 1e-6));
+}

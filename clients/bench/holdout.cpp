@@ -1,0 +1,260 @@
+// rinknav-bench holdout: the truth-free check a rink can run on its own sessions. A recording
+// is replayed through the hub with one loop's passings withheld from the estimators (each
+// loop in turn, or the one named); at every withheld passing, what the dashboard showed at
+// that moment (the skater's latest estimate, carried at its speed to the crossing) is
+// compared with the loop: the along-track error (station, mod lap) and the crossing-time
+// error. The same for the loops-only estimate under the same withholding (the config with
+// the phones taken off). From the replay without withholding it also reports what the loops
+// show to be wrong without a truth: jumps of the distance, time not fused while the loops
+// see the skater move, and false stops (shown speed under 30 % of the loops' segment speed).
+#include "clients/bench/holdout.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <spdlog/spdlog.h>
+#include <nlohmann/json.hpp>
+
+#include "config/config.hpp"
+#include "protocol/messages.hpp"
+#include "server/core/hub.hpp"
+#include "server/core/recorder.hpp"
+#include "server/fusion/track.hpp"
+
+namespace rinknav::bench {
+
+namespace {
+
+namespace msg = protocol::msg;
+
+/// What a dashboard subscribed to everything would have received.
+struct replay_capture final : core::outputs {
+  std::map<std::string, std::vector<msg::estimate>> estimates;  ///< per skater, in publishing order
+  std::vector<msg::passing> passings;
+  void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
+    if (kind == core::message_kind::estimate) {
+      msg::estimate e;
+      if (msg::parse(*json, e) == protocol::errc::ok) estimates[e.skater].push_back(std::move(e));
+    } else if (kind == core::message_kind::passing) {
+      msg::passing p;
+      if (msg::parse(*json, p) == protocol::errc::ok && p.skater) passings.push_back(std::move(p));
+    }
+  }
+  void send_to(const std::string&, std::vector<std::uint8_t>) override {}
+};
+
+replay_capture replay(const config::config& cfg, const std::vector<core::recorded_event>& events,
+                      std::optional<std::size_t> withheld_loop) {
+  replay_capture out;
+  core::hub h(cfg, out, nullptr, false);
+  h.withhold_loop(withheld_loop);
+  for (const auto& e : events) h.replay(e);
+  return out;
+}
+
+/// The estimate shown at time t: the latest with its time at or before t (within max_age_s).
+const msg::estimate* shown_at(const std::vector<msg::estimate>& v, double t, double max_age_s = 1.0) {
+  auto it = std::upper_bound(v.begin(), v.end(), t, [](double x, const msg::estimate& e) { return x < e.t; });
+  if (it == v.begin()) return nullptr;
+  --it;
+  return t - it->t <= max_age_s ? &*it : nullptr;
+}
+
+struct residuals {
+  std::vector<double> along_m, time_s;
+  nlohmann::json each = nlohmann::json::array();  ///< per withheld passing: loop, t, along-track m (null: none shown)
+  std::size_t missing = 0;                        ///< withheld passings with nothing shown in the second before
+  void add(const msg::estimate* e, double t_pass, const config::loop_config& loop, const fusion::track& trk) {
+    if (!e) {
+      ++missing;
+      each.push_back({{"loop", loop.name}, {"t", t_pass}, {"along_m", nullptr}});
+      return;
+    }
+    const double ahead_m = trk.circular_diff(e->s + e->speed * (t_pass - e->t), loop.s_m);
+    each.push_back({{"loop", loop.name},
+                    {"t", t_pass},
+                    {"along_m", ahead_m},
+                    {"speed", e->speed},
+                    {"source", msg::source_name(e->src)}});
+    along_m.push_back(ahead_m);
+    time_s.push_back(-ahead_m / std::max(e->speed, 1.0));  // crossed this much later than the loop says
+  }
+};
+
+double rms(const std::vector<double>& v) {
+  if (v.empty()) return NAN;
+  double s = 0;
+  for (double x : v) s += x * x;
+  return std::sqrt(s / static_cast<double>(v.size()));
+}
+double p95_abs(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  for (auto& x : v) x = std::abs(x);
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(0.95 * static_cast<double>(v.size() - 1))];
+}
+
+/// What the loops show without a truth, from the replay without withholding.
+struct health {
+  double max_distance_jump_m = 0;  ///< between consecutive estimates, beyond the speed's share
+  double not_fused_moving_s = 0;   ///< a phone skater's source not "fused" while the loops see her move
+  double false_stop_s = 0;         ///< shown speed under 30 % of the loops' segment speed
+  double moving_s = 0;             ///< time the loops see her move (the base of both)
+};
+
+health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::passing*> ps, const config::config& cfg,
+                 const fusion::track& trk, bool phone) {
+  health h;
+  std::map<std::string, double> station;
+  for (const auto& l : cfg.loops) station[l.name] = l.s_m;
+  std::sort(ps.begin(), ps.end(), [](auto* a, auto* b) { return a->t < b->t; });
+  for (std::size_t i = 1; i < est.size(); ++i) {
+    const double dt = est[i].t - est[i - 1].t;
+    if (dt <= 0) continue;
+    const double jump = std::abs(est[i].distance_m - est[i - 1].distance_m - est[i - 1].speed * dt);
+    h.max_distance_jump_m = std::max(h.max_distance_jump_m, jump);
+    // The loops' segment around this estimate: consecutive passings within 30 s.
+    auto next = std::upper_bound(ps.begin(), ps.end(), est[i].t, [](double t, auto* p) { return t < p->t; });
+    if (next == ps.begin() || next == ps.end()) continue;
+    const msg::passing* a = *(next - 1);
+    const msg::passing* b = *next;
+    const double seg_s = b->t - a->t;
+    if (seg_s <= 0 || seg_s > 30) continue;
+    double ds = trk.wrap(station[b->loop] - station[a->loop]);
+    if (ds < 1) ds += trk.lap_m();
+    const double v_seg = ds / seg_s;
+    if (v_seg < 2.0) continue;
+    const double step_s = std::min(dt, 0.5);
+    h.moving_s += step_s;
+    if (phone && est[i].src != msg::source::fused) h.not_fused_moving_s += step_s;
+    if (est[i].speed < 0.3 * v_seg) h.false_stop_s += step_s;
+  }
+  return h;
+}
+
+int usage() {
+  std::fprintf(stderr, "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json]\n");
+  return 2;
+}
+
+}  // namespace
+
+int holdout(int argc, char** argv) {
+  std::string session, config_path, only_loop;
+  bool as_json = false;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--config" && i + 1 < argc)
+      config_path = argv[++i];
+    else if (a == "--loop" && i + 1 < argc)
+      only_loop = argv[++i];
+    else if (a == "--json")
+      as_json = true;
+    else if (!a.starts_with("--") && session.empty())
+      session = a;
+    else
+      return usage();
+  }
+  if (session.empty() || config_path.empty()) return usage();
+  spdlog::set_level(spdlog::level::off);
+  std::string err;
+  const auto cfg = config::load(config_path, err);
+  if (!cfg) {
+    std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
+    return 2;
+  }
+  std::vector<core::recorded_event> events;
+  std::size_t bad = 0;
+  if (!core::read_session(
+          session, [&](const core::recorded_event& e) { events.push_back(e); }, bad)) {
+    std::fprintf(stderr, "rinknav-bench: cannot read %s\n", session.c_str());
+    return 2;
+  }
+  config::config loops_only = *cfg;  // the same rink and loops, every skater without a phone
+  for (auto& s : loops_only.skaters) s.imu_device.reset();
+  std::erase_if(loops_only.skaters, [](const config::skater_config& s) { return !s.transponder; });
+  const fusion::track trk(cfg->rink);
+
+  std::map<std::string, residuals> fused, loops;
+  std::vector<std::string> withheld;
+  for (std::size_t li = 0; li < cfg->loops.size(); ++li) {
+    const auto& loop = cfg->loops[li];
+    if (!only_loop.empty() && loop.name != only_loop) continue;
+    const auto with = replay(*cfg, events, li), without = replay(loops_only, events, li);
+    bool any = false;
+    for (const auto& p : with.passings) {
+      if (p.loop != loop.name) continue;
+      any = true;
+      fused[*p.skater].add(
+          shown_at(with.estimates.count(*p.skater) ? with.estimates.at(*p.skater) : std::vector<msg::estimate>{}, p.t),
+          p.t, loop, trk);
+      const auto it = without.estimates.find(*p.skater);
+      loops[*p.skater].add(it == without.estimates.end() ? nullptr : shown_at(it->second, p.t), p.t, loop, trk);
+    }
+    if (any) withheld.push_back(loop.name);
+  }
+  if (!only_loop.empty() && withheld.empty()) {
+    std::fprintf(stderr, "rinknav-bench: no passings at loop %s\n", only_loop.c_str());
+    return 2;
+  }
+  const auto full = replay(*cfg, events, std::nullopt);
+
+  nlohmann::json out = {
+      {"session", session}, {"withheld", withheld}, {"bad_lines", bad}, {"skaters", nlohmann::json::array()}};
+  for (const auto& sk : cfg->skaters) {
+    const auto& f = fused[sk.id];
+    const auto& l = loops[sk.id];
+    std::vector<const msg::passing*> ps;
+    for (const auto& p : full.passings)
+      if (p.skater == sk.id) ps.push_back(&p);
+    const auto est = full.estimates.count(sk.id) ? full.estimates.at(sk.id) : std::vector<msg::estimate>{};
+    const health h = health_of(est, ps, *cfg, trk, sk.imu_device.has_value());
+    const double ratio = rms(f.along_m) / rms(l.along_m);
+    out["skaters"].push_back({{"skater", sk.id},
+                              {"phone", sk.imu_device.has_value()},
+                              {"n", f.along_m.size()},
+                              {"missing", f.missing},
+                              {"rmse_m", rms(f.along_m)},
+                              {"p95_m", p95_abs(f.along_m)},
+                              {"time_rmse_s", rms(f.time_s)},
+                              {"loops_n", l.along_m.size()},
+                              {"loops_rmse_m", rms(l.along_m)},
+                              {"loops_p95_m", p95_abs(l.along_m)},
+                              {"loops_time_rmse_s", rms(l.time_s)},
+                              {"ratio", ratio},
+                              {"max_distance_jump_m", h.max_distance_jump_m},
+                              {"not_fused_moving_s", h.not_fused_moving_s},
+                              {"false_stop_s", h.false_stop_s},
+                              {"moving_s", h.moving_s},
+                              {"passings", f.each},
+                              {"loops_passings", l.each}});
+  }
+  if (as_json) {
+    std::printf("%s\n", out.dump(2).c_str());
+    return 0;
+  }
+  std::printf("holdout of %s: loops withheld in turn:", session.c_str());
+  for (const auto& w : withheld) std::printf(" %s", w.c_str());
+  std::printf("\n%-8s %-5s %4s %9s %8s %8s %10s %9s %9s %6s | %9s %10s %9s\n", "skater", "phone", "n", "RMSE m",
+              "p95 m", "time s", "loops RMSE", "loops p95", "loops t s", "ratio", "jump m", "not fused", "stopped");
+  for (const auto& s : out["skaters"]) {
+    const auto num = [&](const char* k) { return s[k].is_number() ? s[k].get<double>() : NAN; };
+    std::printf("%-8s %-5s %4zu %9.2f %8.2f %8.3f %10.2f %9.2f %9.3f %6.2f | %9.1f %9.1fs %8.1fs\n",
+                s["skater"].get<std::string>().c_str(), s["phone"].get<bool>() ? "yes" : "no",
+                s["n"].get<std::size_t>(), num("rmse_m"), num("p95_m"), num("time_rmse_s"), num("loops_rmse_m"),
+                num("loops_p95_m"), num("loops_time_rmse_s"), num("ratio"), num("max_distance_jump_m"),
+                num("not_fused_moving_s"), num("false_stop_s"));
+  }
+  std::printf(
+      "(RMSE, p95: along-track error of what was shown at each withheld passing; time: its crossing-time error;\n"
+      " ratio: RMSE against the loops alone's; jump: the largest step of distance_m beyond the speed's; not fused,\n"
+      " stopped: time, while the loops see her move, not fused (phones) and shown under 30 %% of the loops' speed)\n");
+  return 0;
+}
+
+}  // namespace rinknav::bench

@@ -36,6 +36,7 @@ namespace msg = protocol::msg;
 struct replay_capture final : core::outputs {
   std::map<std::string, std::vector<msg::estimate>> estimates;  ///< per skater, in publishing order
   std::vector<msg::passing> passings;
+  std::string metrics;  ///< the hub's /metrics after the replay
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
     if (kind == core::message_kind::estimate) {
       msg::estimate e;
@@ -54,6 +55,7 @@ replay_capture replay(const config::config& cfg, const std::vector<core::recorde
   core::hub h(cfg, out, nullptr, false);
   h.withhold_loop(withheld_loop);
   for (const auto& e : events) h.replay(e);
+  out.metrics = h.metrics_text();
   return out;
 }
 
@@ -138,7 +140,8 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
 }
 
 int usage() {
-  std::fprintf(stderr, "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json]\n");
+  std::fprintf(stderr,
+               "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json] [--metrics]\n");
   return 2;
 }
 
@@ -146,7 +149,7 @@ int usage() {
 
 int holdout(int argc, char** argv) {
   std::string session, config_path, only_loop;
-  bool as_json = false;
+  bool as_json = false, with_metrics = false;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--config" && i + 1 < argc)
@@ -155,6 +158,8 @@ int holdout(int argc, char** argv) {
       only_loop = argv[++i];
     else if (a == "--json")
       as_json = true;
+    else if (a == "--metrics")
+      with_metrics = true;
     else if (!a.starts_with("--") && session.empty())
       session = a;
     else
@@ -234,6 +239,7 @@ int holdout(int argc, char** argv) {
                               {"passings", f.each},
                               {"loops_passings", l.each}});
   }
+  if (with_metrics) std::fprintf(stderr, "%s", full.metrics.c_str());  // the replay without withholding
   if (as_json) {
     std::printf("%s\n", out.dump(2).c_str());
     return 0;

@@ -38,6 +38,8 @@ struct ekf_params {
   double still_speed_sigma_mps = 0.03;    ///< at rest: zero speed …
   double still_gyro_sigma_rad_s = 0.002;  ///< … the gyro shows its bias …
   double still_force_sigma_mps2 = 0.05;   ///< … and the accelerometer gravity
+  double still_gate_sigma = 5.0;          ///< the zero speed beyond this many σ …
+  double still_refuse_above_mps = 3.0;    ///< … and beyond this speed: not a rest
   /// A whole-window measurement only clear of a segment's ends by this, or twice σ(s).
   double segment_margin_min_m = 2.0;
   double segment_margin_station_sigmas = 2.0;
@@ -123,9 +125,14 @@ struct turn_params {
 /// Mounting from a standing start (start_alignment).
 struct start_params {
   std::int64_t push_us = 1'000'000;  ///< the first second of a start gives the forward direction
-  double min_push_dv_mps = 0.5;      ///< less speed after it: no direction
-  double heading_lowpass_s = 0.35;   ///< twice: a start's strides (1.3 Hz) pass at 11 %
-  double max_dt_s = 0.05;            ///< a sample stands for this much time at most
+  double min_push_dv_mps = 0.5;      ///< less speed after it: no direction (the next second is tried …
+  /// … for this long after the rest). 0: off. On an independent arena the rest ended a second
+  /// before the pushes and the start was missed; searching on found it (gus's EKF from 97.9 s,
+  /// not 110.2 s), but the EKF's speed then sagged between loops from the start on, and the
+  /// holdout got worse (mean 13.6 -> 14.0 m over the phones): off until the sag is fixed (#17).
+  std::int64_t push_search_us = 0;
+  double heading_lowpass_s = 0.35;  ///< twice: a start's strides (1.3 Hz) pass at 11 %
+  double max_dt_s = 0.05;           ///< a sample stands for this much time at most
   /// Gyro bias uncertainty: from a still second, or a phone's spread (within ±0.5 °/s, so σ
   /// 0.29 °/s; twice that let a joining phone's tilt wander 0.6 °/s on the first straight).
   double gyro_bias_sigma_rest_rad_s = 0.0015;
@@ -234,6 +241,8 @@ void visit_params(P& p, F&& f) {
   f("ekf", "still_speed_sigma_mps", e.still_speed_sigma_mps, 1e-6, 10.0);
   f("ekf", "still_gyro_sigma_rad_s", e.still_gyro_sigma_rad_s, 1e-6, 1.0);
   f("ekf", "still_force_sigma_mps2", e.still_force_sigma_mps2, 1e-6, 10.0);
+  f("ekf", "still_gate_sigma", e.still_gate_sigma, 1.0, 100.0);
+  f("ekf", "still_refuse_above_mps", e.still_refuse_above_mps, 0.0, 20.0);
   f("ekf", "segment_margin_min_m", e.segment_margin_min_m, 0.0, 100.0);
   f("ekf", "segment_margin_station_sigmas", e.segment_margin_station_sigmas, 0.0, 100.0);
   f("ekf", "trend_tilt_sigmas", e.trend_tilt_sigmas, 0.0, 100.0);
@@ -292,6 +301,7 @@ void visit_params(P& p, F&& f) {
   auto& a = p.start;
   f("start", "push_us", a.push_us, 100'000, 10'000'000);
   f("start", "min_push_dv_mps", a.min_push_dv_mps, 0.0, 10.0);
+  f("start", "push_search_us", a.push_search_us, 0, 60'000'000);
   f("start", "heading_lowpass_s", a.heading_lowpass_s, 1e-3, 10.0);
   f("start", "max_dt_s", a.max_dt_s, 1e-3, 1.0);
   f("start", "gyro_bias_sigma_rest_rad_s", a.gyro_bias_sigma_rest_rad_s, 1e-6, 1.0);

@@ -346,13 +346,22 @@ void skater_ekf::fuse_turn(const stroke_means& m, bool curve, double v_mean) {
   }
 }
 
-void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device) {
-  if (!initialized_) return;
+bool skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device) {
+  if (!initialized_) return false;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
-  gates_.count(measurement::still, true);
   const double sv = params_.still_speed_sigma_mps, sg = params_.still_gyro_sigma_rad_s,
                sf = params_.still_force_sigma_mps2;
   h(V) = 1;
+  // Zero speed, gated: a phone that looks still while the filter has the skater moving fast
+  // and sure of it is a glide with a quiet phone, not a rest (seen on an independent
+  // arena's race skater: 12 m/s to 0 in 3 s, then 16-19 m/s after the next loop). Refused,
+  // nothing of the still second is fused.
+  // A skater gliding to a stop leaves the filter's speed a little behind: under
+  // still_refuse_above_mps the rest is taken whatever the gate says.
+  const double gate_m_s = params_.still_gate_sigma * std::sqrt(P_(V, V) + sv * sv);
+  const bool rest = std::abs(v_) <= std::max(gate_m_s, params_.still_refuse_above_mps);
+  gates_.count(measurement::still, rest);
+  if (!rest) return false;
   update(-v_, h, sv * sv);
   for (int i = 0; i < 3; ++i) {
     h.setZero();
@@ -369,6 +378,7 @@ void skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::V
     h.segment<3>(BA) = e.transpose() * R;
     update(a(i), h, sf * sf);
   }
+  return true;
 }
 
 bool skater_ekf::fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad) {

@@ -127,7 +127,8 @@ class skater_ekf {
   /// Stroke-cycle means: the track model predicts the mean of what strokes swing.
   void fuse_stroke_means(const stroke_means& m);
   /// A still period: zero speed; the device-frame means are the gyro bias and gravity.
-  void fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device);
+  /// False if the zero speed was refused by its gate (then nothing is fused).
+  bool fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::Vector3d& mean_w_device);
   /// The phone rides a carrier that stays level on the ice (a pushed box): its up in the
   /// device frame is still `up_dev`, within sigma_rad per tilt axis. False if the gate
   /// refused it: whatever carries the phone then is not level (a skater configured as a box).

@@ -12,6 +12,11 @@ Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
 }
 
 void start_alignment::begin_start(std::int64_t t_us) {
+  rest_ended_us_ = t_us;
+  begin_pushes(t_us);
+}
+
+void start_alignment::begin_pushes(std::int64_t t_us) {
   push_start_us_ = t_us;
   push_done_ = false;
   push_dv_.setZero();
@@ -59,6 +64,10 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
       if (push_done_ && push_dv_.norm() > params_.min_push_dv_mps) {
         forward_yaw_rad_ = std::atan2(push_dv_.y(), push_dv_.x());  // the first pushes go forward
         push_speed_mps_ = push_dv_.norm();
+      } else if (push_done_ && e.t_us - *rest_ended_us_ < params_.push_search_us) {
+        // No push in that second: the rest ended with the skater shifting into her stance (on
+        // an independent arena the pushes came a second after it). The next second is tried.
+        begin_pushes(e.t_us);
       }
     } else if (push_speed_mps_ && forward_yaw_rad_) {
       const Eigen::Vector3d fwd(std::cos(*forward_yaw_rad_), std::sin(*forward_yaw_rad_), 0);

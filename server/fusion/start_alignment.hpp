@@ -57,9 +57,11 @@ class start_alignment {
   std::optional<double> forward_yaw_rad_;  ///< the direction of travel in the levelled frame, now
   /// The phone's heading in the levelled frame (integrated), and twice low-passed.
   double heading_rad_ = 0, heading_lp1_rad_ = 0, heading_lp2_rad_ = 0;
-  std::optional<double> push_speed_mps_;       ///< speed integrated since a standing start
-  double push_distance_m_ = 0;                 ///< distance integrated since a standing start
-  std::optional<std::int64_t> push_start_us_;  ///< when the current start began
+  std::optional<double> push_speed_mps_;  ///< speed integrated since a standing start
+  double push_distance_m_ = 0;            ///< distance integrated since a standing start
+  void begin_pushes(std::int64_t t_us);
+  std::optional<std::int64_t> rest_ended_us_;  ///< when the rest before this start ended
+  std::optional<std::int64_t> push_start_us_;  ///< when the second the pushes are sought in began
   bool push_done_ = false;                     ///< its first second is over
   Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
 };

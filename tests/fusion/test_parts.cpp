@@ -234,6 +234,31 @@ TEST_CASE("skater_ekf: every gate result is counted by measurement kind", "[fusi
   CHECK(g.accepted[at(fusion::measurement::landmark)] == 0);
 }
 
+TEST_CASE("skater_ekf: a still second is refused while the filter has the skater moving fast", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  const auto at = [](fusion::measurement m) { return static_cast<std::size_t>(m); };
+  const Eigen::Vector3d gravity_dev = fusion::skater_ekf::gravity() * -1.0, no_rate = Eigen::Vector3d::Zero();
+  // GIVEN an EKF sure the skater glides at 12 m/s (0.3 m/s)
+  fusion::skater_ekf ekf(trk, p.ekf);
+  fusion::skater_ekf::start st;
+  st.t_us = 1'000'000;
+  st.v_mps = 12.0;
+  st.sigma_v_mps = 0.3;
+  ekf.init(st);
+  // WHEN a phone that looks still is fused: THEN it is refused, nothing changes, it is counted
+  CHECK_FALSE(ekf.fuse_still(gravity_dev, no_rate));
+  CHECK(ekf.speed_mps() == 12.0);
+  CHECK(ekf.gates().rejected[at(fusion::measurement::still)] == 1);
+  // AND a skater the filter has gliding to a stop (2 m/s, under the 3 m/s it always takes)
+  // is stopped
+  st.v_mps = 2.0;
+  ekf.init(st);
+  CHECK(ekf.fuse_still(gravity_dev, no_rate));
+  CHECK(ekf.speed_mps() < 0.1);
+  CHECK(ekf.gates().accepted[at(fusion::measurement::still)] == 1);
+}
+
 TEST_CASE("params: one list of names, each unique, each within its range", "[fusion][parts]") {
   fusion::params p;
   std::set<std::string> names;

@@ -353,11 +353,10 @@ bool skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::V
                sf = params_.still_force_sigma_mps2;
   h(V) = 1;
   // Zero speed, gated: a phone that looks still while the filter has the skater moving fast
-  // and sure of it is a glide with a quiet phone, not a rest (seen on an independent
-  // arena's race skater: 12 m/s to 0 in 3 s, then 16-19 m/s after the next loop). Refused,
-  // nothing of the still second is fused.
-  // A skater gliding to a stop leaves the filter's speed a little behind: under
-  // still_refuse_above_mps the rest is taken whatever the gate says.
+  // and sure of it is a glide with a quiet phone, not a rest (issue #17 reports a race
+  // skater's speed fused from 12 m/s to 0 within 3 s so). Refused, nothing of the still
+  // second is fused. A skater gliding to a stop leaves the filter's speed a little behind:
+  // under still_refuse_above_mps the rest is taken whatever the gate says.
   const double gate_m_s = params_.still_gate_sigma * std::sqrt(P_(V, V) + sv * sv);
   const bool rest = std::abs(v_) <= std::max(gate_m_s, params_.still_refuse_above_mps);
   gates_.count(measurement::still, rest);

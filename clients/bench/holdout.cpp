@@ -195,11 +195,13 @@ int holdout(int argc, char** argv) {
     for (const auto& p : with.passings) {
       if (p.loop != loop.name) continue;
       any = true;
-      fused[*p.skater].add(
-          shown_at(with.estimates.count(*p.skater) ? with.estimates.at(*p.skater) : std::vector<msg::estimate>{}, p.t),
-          p.t, loop, trk);
-      const auto it = without.estimates.find(*p.skater);
-      loops[*p.skater].add(it == without.estimates.end() ? nullptr : shown_at(it->second, p.t), p.t, loop, trk);
+      // What was shown of her at the crossing, by each estimator (none if she had no estimate yet).
+      const auto shown = [&](const replay_capture& run) -> const msg::estimate* {
+        const auto it = run.estimates.find(*p.skater);
+        return it == run.estimates.end() ? nullptr : shown_at(it->second, p.t);
+      };
+      fused[*p.skater].add(shown(with), p.t, loop, trk);
+      loops[*p.skater].add(shown(without), p.t, loop, trk);
     }
     if (any) withheld.push_back(loop.name);
   }

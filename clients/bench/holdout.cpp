@@ -20,6 +20,7 @@
 #include <spdlog/spdlog.h>
 #include <nlohmann/json.hpp>
 
+#include "clients/bench/stats.hpp"
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
 #include "server/core/hub.hpp"
@@ -87,19 +88,6 @@ struct residuals {
     time_s.push_back(-ahead_m / std::max(e->speed, 1.0));  // crossed this much later than the loop says
   }
 };
-
-double rms(const std::vector<double>& v) {
-  if (v.empty()) return NAN;
-  double s = 0;
-  for (double x : v) s += x * x;
-  return std::sqrt(s / static_cast<double>(v.size()));
-}
-double p95_abs(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  for (auto& x : v) x = std::abs(x);
-  std::sort(v.begin(), v.end());
-  return v[static_cast<std::size_t>(0.95 * static_cast<double>(v.size() - 1))];
-}
 
 /// What the loops show without a truth, from the replay without withholding.
 struct health {
@@ -221,18 +209,18 @@ int holdout(int argc, char** argv) {
       if (p.skater == sk.id) ps.push_back(&p);
     const auto est = full.estimates.count(sk.id) ? full.estimates.at(sk.id) : std::vector<msg::estimate>{};
     const health h = health_of(est, ps, *cfg, trk, sk.imu_device.has_value());
-    const double ratio = rms(f.along_m) / rms(l.along_m);
+    const double ratio = rmse(f.along_m) / rmse(l.along_m);
     out["skaters"].push_back({{"skater", sk.id},
                               {"phone", sk.imu_device.has_value()},
                               {"n", f.along_m.size()},
                               {"missing", f.missing},
-                              {"rmse_m", rms(f.along_m)},
-                              {"p95_m", p95_abs(f.along_m)},
-                              {"time_rmse_s", rms(f.time_s)},
+                              {"rmse_m", rmse(f.along_m)},
+                              {"p95_m", p95(f.along_m)},
+                              {"time_rmse_s", rmse(f.time_s)},
                               {"loops_n", l.along_m.size()},
-                              {"loops_rmse_m", rms(l.along_m)},
-                              {"loops_p95_m", p95_abs(l.along_m)},
-                              {"loops_time_rmse_s", rms(l.time_s)},
+                              {"loops_rmse_m", rmse(l.along_m)},
+                              {"loops_p95_m", p95(l.along_m)},
+                              {"loops_time_rmse_s", rmse(l.time_s)},
                               {"ratio", ratio},
                               {"max_distance_jump_m", h.max_distance_jump_m},
                               {"not_fused_moving_s", h.not_fused_moving_s},

@@ -27,6 +27,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/bench/holdout.hpp"
+#include "clients/bench/stats.hpp"
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
 #include "clients/sim/hub_driver.hpp"
@@ -103,17 +104,6 @@ struct errors {
   void add(double p, double s) {
     pos.push_back(p);
     speed.push_back(s);
-  }
-  static double rmse(const std::vector<double>& v) {
-    double a = 0;
-    for (double x : v) a += x * x;
-    return v.empty() ? NAN : std::sqrt(a / static_cast<double>(v.size()));
-  }
-  static double p95(std::vector<double> v) {
-    if (v.empty()) return NAN;
-    for (auto& x : v) x = std::abs(x);
-    std::sort(v.begin(), v.end());
-    return v[static_cast<std::size_t>(0.95 * static_cast<double>(v.size() - 1))];
   }
 };
 
@@ -417,8 +407,8 @@ int accuracy(int argc, char** argv) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
     for (int seed = first_seed; seed <= seeds; ++seed) {
       for (auto& r : run_one(def, static_cast<std::uint64_t>(seed) + (quick ? 100 : 0), duration_s, tuning)) {
-        const double pr = errors::rmse(r.fused.pos), pp = errors::p95(r.fused.pos), sr = errors::rmse(r.fused.speed);
-        const double bpr = errors::rmse(r.base.pos), bpp = errors::p95(r.base.pos), bsr = errors::rmse(r.base.speed);
+        const double pr = bench::rmse(r.fused.pos), pp = bench::p95(r.fused.pos), sr = bench::rmse(r.fused.speed);
+        const double bpr = bench::rmse(r.base.pos), bpp = bench::p95(r.base.pos), bsr = bench::rmse(r.base.speed);
         std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(),
                     seed, (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr,
                     bpr / pr, bsr / sr);
@@ -441,8 +431,8 @@ int accuracy(int argc, char** argv) {
       }
     }
   }
-  const double pr = errors::rmse(all_fused.pos), pp = errors::p95(all_fused.pos), sr = errors::rmse(all_fused.speed);
-  const double bpr = errors::rmse(all_base.pos), bsr = errors::rmse(all_base.speed);
+  const double pr = bench::rmse(all_fused.pos), pp = bench::p95(all_fused.pos), sr = bench::rmse(all_fused.speed);
+  const double bpr = bench::rmse(all_base.pos), bsr = bench::rmse(all_base.speed);
   std::printf(
       "\nskaters with a phone (box apart): pos RMSE %.2f m, p95 %.2f m, speed RMSE %.3f m/s, worst distance error %.2f "
       "%%\n",
@@ -455,11 +445,11 @@ int accuracy(int argc, char** argv) {
                 worst_session_dist);
   for (const auto& [name, b] : boxes)
     std::printf("pushed %s: pos RMSE %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n", name.c_str(),
-                errors::rmse(b.fused.pos), errors::rmse(b.fused.speed), b.worst_dist);
+                bench::rmse(b.fused.pos), bench::rmse(b.fused.speed), b.worst_dist);
   if (!nophone_fused.pos.empty())
     std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n",
-                errors::rmse(nophone_fused.pos), errors::rmse(nophone_base.pos), errors::rmse(nophone_fused.speed),
-                errors::rmse(nophone_base.speed));
+                bench::rmse(nophone_fused.pos), bench::rmse(nophone_base.pos), bench::rmse(nophone_fused.speed),
+                bench::rmse(nophone_base.speed));
   if (check) {
     auto fail = [&](bool bad, const char* what, double v, double limit) {
       if (bad) {

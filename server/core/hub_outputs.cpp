@@ -168,18 +168,18 @@ std::string hub::metrics_text() const {
 }
 
 void hub::append_skater_metrics(std::string& o) const {
-  o += "# HELP rinknav_ekf_restarts_total Times a skater's EKF disagreed with the loops and restarted from them.\n"
-       "# TYPE rinknav_ekf_restarts_total counter\n";
-  for (const auto& sk : skaters_)
-    if (sk.cfg->imu_device)
-      metric_line(o, "rinknav_ekf_restarts_total{skater=\"" + label(sk.cfg->id) + "\"}",
-                  static_cast<double>(sk.pipeline->metrics().ekf_restarts));
-  o += "# HELP rinknav_curve_landmarks_total Curve starts and ends found in a skater's yaw rate and fused as lines.\n"
-       "# TYPE rinknav_curve_landmarks_total counter\n";
-  for (const auto& sk : skaters_)
-    if (sk.cfg->imu_device)
-      metric_line(o, "rinknav_curve_landmarks_total{skater=\"" + label(sk.cfg->id) + "\"}",
-                  static_cast<double>(sk.pipeline->metrics().curve_landmarks));
+  // One counter per skater with a phone (the others have no EKF).
+  const auto per_phone = [&](const char* name, const char* help, auto value) {
+    o += std::string("# HELP ") + name + " " + help + "\n# TYPE " + name + " counter\n";
+    for (const auto& sk : skaters_)
+      if (sk.cfg->imu_device)
+        metric_line(o, std::string(name) + "{skater=\"" + label(sk.cfg->id) + "\"}",
+                    static_cast<double>(value(sk.pipeline->metrics())));
+  };
+  per_phone("rinknav_ekf_restarts_total", "Times a skater's EKF disagreed with the loops and restarted from them.",
+            [](const fusion::pipeline_metrics& m) { return m.ekf_restarts; });
+  per_phone("rinknav_curve_landmarks_total", "Curve starts and ends found in a skater's yaw rate and fused as lines.",
+            [](const fusion::pipeline_metrics& m) { return m.curve_landmarks; });
   o +=
       "# HELP rinknav_ekf_gate_total A skater's EKF measurements by kind, passed or refused by their innovation gate.\n"
       "# TYPE rinknav_ekf_gate_total counter\n";

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "server/fusion/still_detector.hpp"
 #include "server/fusion/stroke_cycle.hpp"
 
 namespace rinknav::fusion {
@@ -56,15 +57,7 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
 
 void delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {
   // The second up to this sample (a replay near the start of the history may have less).
-  const std::uint64_t first = h.window_back(seq, params_.still.rest_us);
-  Eigen::Vector3d f = Eigen::Vector3d::Zero(), w = Eigen::Vector3d::Zero();
-  for (std::uint64_t i = seq + 1; i-- > first;) {
-    f += h.at(i).f;
-    w += h.at(i).w;
-  }
-  const auto n = static_cast<std::int64_t>(seq + 1 - first);
-  if (n < params_.still.min_samples) return;
-  ekf_.fuse_still(f / static_cast<double>(n), w / static_cast<double>(n));
+  if (const auto rest = rest_window(h, seq, params_.still)) ekf_.fuse_still(rest->f_mps2, rest->w_rad_s);
 }
 
 void delayed_ekf::fuse(passing_input& p) {

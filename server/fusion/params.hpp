@@ -87,6 +87,11 @@ struct still_params {
   double vibration_gain = 0.05;      ///< running mean of the sample-to-sample change of f, per sample
   std::int64_t rest_us = 1'000'000;  ///< still for a second: at rest
   std::int64_t min_samples = 10;     ///< a still fix needs this many samples in its second
+  /// A still second is a rest only if its two halves' means agree within this many standard
+  /// errors of its own noise, or within the floors below (a noiseless sensor).
+  double halves_sigmas = 4.0;
+  double halves_floor_rad_s = 5e-4;
+  double halves_floor_mps2 = 5e-3;
 };
 
 /// The stroke rate (stroke_rate) and the stroke-cycle windows (stroke_cycle).
@@ -126,11 +131,9 @@ struct turn_params {
 struct start_params {
   std::int64_t push_us = 1'000'000;  ///< the first second of a start gives the forward direction
   double min_push_dv_mps = 0.5;      ///< less speed after it: no direction (the next second is tried …
-  /// … for this long after the rest). 0: off. On an independent arena the rest ended a second
-  /// before the pushes and the start was missed; searching on found it (gus's EKF from 97.9 s,
-  /// not 110.2 s), but the EKF's speed then sagged between loops from the start on, and the
-  /// holdout got worse (mean 13.6 -> 14.0 m over the phones): off until the sag is fixed (#17).
-  std::int64_t push_search_us = 0;
+  /// … for this long after the rest: a skater may stand a second or two in her stance before
+  /// the first push; on an independent arena the rest ended 0.8 s before the pushes).
+  std::int64_t push_search_us = 3'000'000;
   double heading_lowpass_s = 0.35;  ///< twice: a start's strides (1.3 Hz) pass at 11 %
   double max_dt_s = 0.05;           ///< a sample stands for this much time at most
   /// Gyro bias uncertainty: from a still second, or a phone's spread (within ±0.5 °/s, so σ
@@ -274,6 +277,9 @@ void visit_params(P& p, F&& f) {
   f("still", "vibration_gain", s.vibration_gain, 1e-4, 1.0);
   f("still", "rest_us", s.rest_us, 100'000, 60'000'000);
   f("still", "min_samples", s.min_samples, 1, 10000);
+  f("still", "halves_sigmas", s.halves_sigmas, 0.5, 100.0);
+  f("still", "halves_floor_rad_s", s.halves_floor_rad_s, 0.0, 1.0);
+  f("still", "halves_floor_mps2", s.halves_floor_mps2, 0.0, 10.0);
   auto& k = p.stroke;
   f("stroke", "min_speed_mps", k.min_speed_mps, 0.0, 20.0);
   f("stroke", "min_rms_mps2", k.min_rms_mps2, 0.0, 100.0);

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "server/fusion/still_detector.hpp"
+
 namespace rinknav::fusion {
 
 Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt) {
@@ -35,15 +37,12 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
   q_level_ = (q_level_ * gyro_turn(w, dt)).normalized();
   if (rest_fix) {
     // At rest: the gyro shows its bias and the accelerometer shows up (level the frame).
-    Eigen::Vector3d f = Eigen::Vector3d::Zero(), wm = Eigen::Vector3d::Zero();
-    const std::uint64_t from = h.window_back(h.newest_seq(), rest_us_);
-    for (std::uint64_t i = from; i < h.end_seq(); ++i) {
-      f += h.at(i).f;
-      wm += h.at(i).w;
+    if (const auto rest = rest_window(h, h.newest_seq(), still_)) {
+      gyro_bias_ = rest->w_rad_s;
+      gyro_bias_from_rest_ = true;
+      q_level_ =
+          (Eigen::Quaterniond::FromTwoVectors(q_level_ * rest->f_mps2, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
     }
-    gyro_bias_ = wm / static_cast<double>(h.end_seq() - from);
-    gyro_bias_from_rest_ = true;
-    q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * f, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
   }
   e.level_accel = q_level_ * e.f + skater_ekf::gravity();
   // The direction of travel turns with the phone's mean heading, twice low-passed: the body's

@@ -23,8 +23,8 @@ Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt_s);
 
 class start_alignment {
  public:
-  /// rest_us: the still second a rest fix averages over.
-  start_alignment(const start_params& p, std::int64_t rest_us) : params_(p), rest_us_(rest_us) {}
+  /// still: the still second a rest fix averages over, and its test.
+  start_alignment(const start_params& p, const still_params& still) : params_(p), still_(still) {}
 
   /// A rest has just ended: the pushes begin.
   void begin_start(std::int64_t t_us);
@@ -49,7 +49,7 @@ class start_alignment {
 
  private:
   start_params params_;
-  std::int64_t rest_us_;
+  still_params still_;
   Eigen::Quaterniond q_level_ = Eigen::Quaterniond::Identity();
   bool levelled_ = false;
   Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();

@@ -24,4 +24,45 @@ bool still_detector::add(std::int64_t t_us, const Eigen::Vector3d& f, const Eige
   return rest_ended;
 }
 
+namespace {
+
+/// Per axis of f and w over [first, end): mean and variance.
+struct half_stats {
+  Eigen::Matrix<double, 6, 1> mean = Eigen::Matrix<double, 6, 1>::Zero(), var = Eigen::Matrix<double, 6, 1>::Zero();
+  double n = 0;
+};
+
+half_stats stats(const imu_history& h, std::uint64_t first, std::uint64_t end) {
+  half_stats s;
+  Eigen::Matrix<double, 6, 1> sum_sq = Eigen::Matrix<double, 6, 1>::Zero();
+  for (std::uint64_t i = first; i < end; ++i) {
+    Eigen::Matrix<double, 6, 1> x;
+    x << h.at(i).f, h.at(i).w;
+    s.mean += x;
+    sum_sq += x.cwiseProduct(x);
+    ++s.n;
+  }
+  if (s.n == 0) return s;
+  s.mean /= s.n;
+  s.var = (sum_sq / s.n - s.mean.cwiseProduct(s.mean)).cwiseMax(0.0);
+  return s;
+}
+
+}  // namespace
+
+std::optional<rest_means> rest_window(const imu_history& h, std::uint64_t seq, const still_params& p) {
+  const std::uint64_t first = h.window_back(seq, p.rest_us);
+  const std::uint64_t end = seq + 1, n = end - first;
+  if (static_cast<std::int64_t>(n) < p.min_samples) return std::nullopt;
+  const std::uint64_t middle = first + n / 2;
+  const half_stats a = stats(h, first, middle), b = stats(h, middle, end);
+  for (int i = 0; i < 6; ++i) {
+    const double standard_error = std::sqrt(a.var(i) / a.n + b.var(i) / b.n);
+    const double floor = i < 3 ? p.halves_floor_mps2 : p.halves_floor_rad_s;
+    if (std::abs(a.mean(i) - b.mean(i)) > std::max(p.halves_sigmas * standard_error, floor)) return std::nullopt;
+  }
+  const Eigen::Matrix<double, 6, 1> mean = (a.mean * a.n + b.mean * b.n) / static_cast<double>(n);
+  return rest_means{mean.head<3>(), mean.tail<3>()};
+}
+
 }  // namespace rinknav::fusion

@@ -8,6 +8,7 @@
 
 #include <Eigen/Dense>
 
+#include "server/fusion/imu_history.hpp"
 #include "server/fusion/params.hpp"
 
 namespace rinknav::fusion {
@@ -34,5 +35,17 @@ class still_detector {
   double vibration_mps2_ = 1.0;
   std::optional<std::int64_t> still_since_us_;  ///< first sample of the current still run
 };
+
+/// The means over a still second, for a rest fix (the gyro's bias, gravity's direction).
+struct rest_means {
+  Eigen::Vector3d f_mps2, w_rad_s;  ///< device frame
+};
+/// The still second up to seq, if it was a rest: at least min_samples, and its two halves'
+/// means agree per axis within halves_sigmas standard errors of the second's own noise. The
+/// detector's rate limit lets a slow motion through: on an independent arena a skater bending
+/// into her stance turned the phone at 0.01 → 0.14 rad/s over the last 0.7 s of its still run;
+/// that second's mean took the gyro's bias 0.031 rad/s off, the tilt then drifted 0.6 °/s on
+/// the straights, and the speed sagged 12.4 → 8.3 m/s along one.
+std::optional<rest_means> rest_window(const imu_history& h, std::uint64_t seq, const still_params& p);
 
 }  // namespace rinknav::fusion

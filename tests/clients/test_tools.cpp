@@ -272,4 +272,13 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // AND the phones' residuals are their own (the fused estimator, not the loops alone)
   CHECK(by["gus"]["passings"] != by["gus"]["loops_passings"]);
   CHECK(by["hal"]["not_fused_moving_s"].get<double>() < by["hal"]["moving_s"].get<double>());
+  // AND (a loose bound, so a regression fails: the figures are the bench's) the skaters with a
+  // phone are followed from their standing start on, well inside the loops alone's 14-15 m,
+  // which show them standing until the second passing
+  for (const char* id : {"gus", "hal"}) {
+    INFO(id);
+    CHECK(by[id]["rmse_m"].get<double>() < 6.0);
+    CHECK(by[id]["not_fused_moving_s"].get<double>() < 2.0);
+    CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
+  }
 }

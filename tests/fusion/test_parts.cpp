@@ -62,6 +62,42 @@ TEST_CASE("still_detector: a second without motion is a rest, and its end a star
   CHECK_THAT(gliding.vibration_mps2(), WithinAbs(0.2, 0.01));
 }
 
+
+TEST_CASE("rest_window: a still second with a slow bend in it is no rest fix", "[fusion][parts]") {
+  const fusion::params p;
+  // GIVEN a phone at rest with a gyro bias of 0.008 rad/s about x and white noise as a phone's
+  // (0.004 rad/s, 0.03 m/s² a sample), 1.5 s at 100 Hz
+  const Eigen::Vector3d bias(-0.008, 0, 0);
+  std::uint64_t seed = 7;
+  const auto noise = [&seed] {  // a small LCG, uniform in [-1, 1)
+    seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(seed >> 11) / static_cast<double>(1ULL << 52) - 1.0;
+  };
+  fusion::imu_history resting(10'000'000);
+  for (std::int64_t t = 0; t <= 1'500'000; t += 10'000)
+    resting.push(t, gravity_up + 0.05 * Eigen::Vector3d(noise(), noise(), noise()),
+                 bias + 0.007 * Eigen::Vector3d(noise(), noise(), noise()));
+  // THEN its last second is a rest, and its mean rate is the bias within the noise's error
+  const auto rest = fusion::rest_window(resting, resting.newest_seq(), p.still);
+  REQUIRE(rest.has_value());
+  CHECK_THAT(rest->w_rad_s.x(), WithinAbs(-0.008, 0.001));
+  CHECK_THAT(rest->f_mps2.z(), WithinAbs(9.80665, 0.01));
+  // WHEN the skater bends into her stance over its last 0.6 s: the pitch rate ramps to
+  // 0.1 rad/s, under the still detector's 0.12 rad/s (an independent arena's phone did so)
+  fusion::imu_history bending(10'000'000);
+  for (std::int64_t t = 0; t <= 1'500'000; t += 10'000) {
+    const double ramp = std::max(0.0, static_cast<double>(t - 900'000) / 600'000.0);
+    bending.push(t, gravity_up, bias + Eigen::Vector3d(-0.1 * ramp, 0, 0) + 0.007 * Eigen::Vector3d(noise(), 0, 0));
+  }
+  // THEN the second up to its end is no rest (its mean would take the bias 0.015 rad/s off)
+  CHECK_FALSE(fusion::rest_window(bending, bending.newest_seq(), p.still).has_value());
+  // AND the second before the bend is
+  CHECK(fusion::rest_window(bending, *bending.at_or_before(bending.newest_seq(), 900'000), p.still).has_value());
+  // AND a noiseless phone's rest is a rest (the floors)
+  fusion::imu_history noiseless(10'000'000);
+  for (std::int64_t t = 0; t <= 1'500'000; t += 10'000) noiseless.push(t, gravity_up, bias);
+  CHECK(fusion::rest_window(noiseless, noiseless.newest_seq(), p.still).has_value());
+}
 namespace {
 /// A phone whose along-track force swings at `stroke_hz` (±2 m/s², the EKF's view), sampled at `rate_hz`.
 fusion::imu_history stroking(double rate_hz, double stroke_hz, double seconds) {

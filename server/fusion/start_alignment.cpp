@@ -40,8 +40,8 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
     if (const auto rest = rest_window(h, h.newest_seq(), still_)) {
       gyro_bias_ = rest->w_rad_s;
       gyro_bias_from_rest_ = true;
-      q_level_ =
-          (Eigen::Quaterniond::FromTwoVectors(q_level_ * rest->f_mps2, Eigen::Vector3d::UnitZ()) * q_level_).normalized();
+      q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * rest->f_mps2, Eigen::Vector3d::UnitZ()) * q_level_)
+                     .normalized();
     }
   }
   e.level_accel = q_level_ * e.f + skater_ekf::gravity();

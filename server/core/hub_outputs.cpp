@@ -180,6 +180,19 @@ void hub::append_skater_metrics(std::string& o) const {
             [](const fusion::pipeline_metrics& m) { return m.ekf_restarts; });
   per_phone("rinknav_curve_landmarks_total", "Curve starts and ends found in a skater's yaw rate and fused as lines.",
             [](const fusion::pipeline_metrics& m) { return m.curve_landmarks; });
+  per_phone("rinknav_prediction_checks_total",
+            "Passings at which a skater's EKF and loops-only predictions were both checked before fusing it.",
+            [](const fusion::pipeline_metrics& m) { return m.checked_passings; });
+  o +=
+      "# HELP rinknav_prediction_rms_meters A skater's recent RMS along-track error at the loops, before each was "
+      "fused, by estimator: what is shown weighs them by it.\n# TYPE rinknav_prediction_rms_meters gauge\n";
+  for (const auto& sk : skaters_) {
+    if (!sk.cfg->imu_device) continue;
+    const auto m = sk.pipeline->metrics();
+    const std::string skater = "rinknav_prediction_rms_meters{skater=\"" + label(sk.cfg->id) + "\",estimator=\"";
+    metric_line(o, skater + "ekf\"}", m.ekf_rms_m);
+    metric_line(o, skater + "loops\"}", m.loops_rms_m);
+  }
   o +=
       "# HELP rinknav_ekf_gate_total A skater's EKF measurements by kind, passed or refused by their innovation gate.\n"
       "# TYPE rinknav_ekf_gate_total counter\n";

@@ -204,6 +204,19 @@ struct guard_params {
   double min_station_sigma_m = 0.5;
 };
 
+/// What is shown (prediction_monitor): the EKF and the loops alone, weighed by their recent
+/// errors at the loops, each taken before the loop was fused.
+struct consistency_params {
+  std::int64_t memory_passings = 5;  ///< the mean square over this many recent passings
+  std::int64_t min_passings = 3;     ///< until both have this many, the EKF alone is shown
+  double floor_m = 0.3;              ///< no error is taken as smaller (a loop's own ±0.3 m)
+  double gap_margin = 1.5;           ///< the loops count this far beyond the longest gap checked
+  /// The prior odds that the EKF is the better (it has the loops and the phone): a chance run
+  /// of five close loops must not outweigh it (on the project's own ISU rink a run of 0.4 m
+  /// took its share to 0.3 with even odds).
+  double ekf_prior_odds = 10.0;
+};
+
 struct params {
   ekf_params ekf;
   track_filter_params loops;
@@ -214,6 +227,7 @@ struct params {
   start_params start;
   moving_params moving;
   guard_params guard;
+  consistency_params consistency;
 };
 
 /// Calls f(section, name, value&, min, max) for every parameter: the one list of their
@@ -366,6 +380,12 @@ void visit_params(P& p, F&& f) {
   f("guard", "restart_tilt_sigma_rad", g.restart_tilt_sigma_rad, 1e-4, 4.0);
   f("guard", "restart_gyro_bias_sigma_rad_s", g.restart_gyro_bias_sigma_rad_s, 1e-6, 1.0);
   f("guard", "min_station_sigma_m", g.min_station_sigma_m, 1e-3, 100.0);
+  auto& c = p.consistency;
+  f("consistency", "memory_passings", c.memory_passings, 1, 1000);
+  f("consistency", "min_passings", c.min_passings, 0, 1000);
+  f("consistency", "floor_m", c.floor_m, 1e-3, 100.0);
+  f("consistency", "gap_margin", c.gap_margin, 0.0, 100.0);
+  f("consistency", "ekf_prior_odds", c.ekf_prior_odds, 1e-3, 1e6);
 }
 
 }  // namespace rinknav::fusion

@@ -20,7 +20,8 @@ skater_pipeline::skater_pipeline(const track& t, std::optional<config::imu_calib
       start_(p.start, p.still),
       loops_(t, p.loops, p.history.loops_us),
       ekf_(t, p, carrier == config::carrier::box),
-      guard_(p.guard) {}
+      guard_(p.guard),
+      monitor_(p.consistency) {}
 
 // ---- samples ------------------------------------------------------------------------------------
 
@@ -149,6 +150,7 @@ void skater_pipeline::guard(std::int64_t t_us) {
 
 skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, double s_m, double sigma_m) {
   const passing_input in{t_us, s_m, sigma_m};
+  check_predictions(in);
   // Older than the history: the states it should have changed are gone (counted by the caller).
   const std::int64_t newest_us = std::max(last_imu_us_.value_or(t_us), last_passing_us_.value_or(t_us));
   const bool loops_too_old = loops_.initialized() && t_us < newest_us - params_.history.loops_us;
@@ -173,22 +175,59 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
 
 // ---- output -------------------------------------------------------------------------------------
 
+void skater_pipeline::check_predictions(const passing_input& in) {
+  // Both must have predicted it: the EKF running then, the loops filter knowing the skater
+  // from before it (a passing older than the loops' last is a late one: not a prediction).
+  if (!ekf_.initialized() || !loops_.initialized() || in.t_us <= loops_.filter().time_us()) return;
+  const auto ekf_s = ekf_station_at(in.t_us);
+  if (!ekf_s) return;
+  const double loops_s = loops_at(in.t_us).distance_m();
+  monitor_.add(track_->circular_diff(track_->wrap(*ekf_s), in.s_m),
+               track_->circular_diff(track_->wrap(loops_s), in.s_m), seconds(in.t_us - loops_.filter().time_us()));
+}
+
+std::optional<double> skater_pipeline::ekf_station_at(std::int64_t t_us) const {
+  const skater_ekf& ekf = ekf_.ekf();
+  if (t_us >= ekf.time_us()) return ekf.station_m() + ekf.station_rate_mps() * seconds(t_us - ekf.time_us());
+  const auto at = history_.at_or_before(history_.newest_seq(), t_us);
+  if (!at || !history_.at(*at).after_init) return std::nullopt;
+  return history_.at(*at).station_m;
+}
+
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {
-  if (ekf_.initialized()) {
-    const skater_ekf& ekf = ekf_.ekf();
-    const double dt = std::max(0.0, seconds(t_us - ekf.time_us()));
-    skater_state st;
-    st.t_us = std::max(t_us, ekf.time_us());
-    st.station_m = ekf.station_m() + ekf.station_rate_mps() * dt;
-    st.lateral_m = ekf.lateral_m();
-    st.path_m = ekf_.path_offset_m() + ekf.path_m() + ekf.speed_mps() * dt;
-    st.speed_mps = ekf.speed_mps();
-    const double sigma_s = ekf.sigma(skater_ekf::S), sigma_v = ekf.sigma(skater_ekf::V);
-    st.sigma_pos_m = std::hypot(std::hypot(sigma_s, sigma_v * dt), ekf.sigma(skater_ekf::L));
-    st.sigma_speed_mps = sigma_v;
-    st.imu = true;
-    return st;
-  }
+  if (!ekf_.initialized()) return loops_state_at(t_us);
+  skater_state st = ekf_state_at(t_us);
+  const skater_state lo = loops_state_at(t_us);
+  const double w = monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()));
+  if (w >= 1.0) return st;
+  // Toward the loops by their share: the station, and the path with it.
+  const double toward_m = (1 - w) * track_->circular_diff(track_->wrap(lo.station_m), track_->wrap(st.station_m));
+  st.station_m += toward_m;
+  st.path_m += toward_m;
+  st.speed_mps = w * st.speed_mps + (1 - w) * lo.speed_mps;
+  st.sigma_pos_m = w * st.sigma_pos_m + (1 - w) * lo.sigma_pos_m;
+  st.sigma_speed_mps = w * st.sigma_speed_mps + (1 - w) * lo.sigma_speed_mps;
+  st.imu = w >= 0.5;  // `source` says which has the larger share
+  return st;
+}
+
+skater_state skater_pipeline::ekf_state_at(std::int64_t t_us) const {
+  const skater_ekf& ekf = ekf_.ekf();
+  const double dt = std::max(0.0, seconds(t_us - ekf.time_us()));
+  skater_state st;
+  st.t_us = std::max(t_us, ekf.time_us());
+  st.station_m = ekf.station_m() + ekf.station_rate_mps() * dt;
+  st.lateral_m = ekf.lateral_m();
+  st.path_m = ekf_.path_offset_m() + ekf.path_m() + ekf.speed_mps() * dt;
+  st.speed_mps = ekf.speed_mps();
+  const double sigma_s = ekf.sigma(skater_ekf::S), sigma_v = ekf.sigma(skater_ekf::V);
+  st.sigma_pos_m = std::hypot(std::hypot(sigma_s, sigma_v * dt), ekf.sigma(skater_ekf::L));
+  st.sigma_speed_mps = sigma_v;
+  st.imu = true;
+  return st;
+}
+
+skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
   const track_filter f = loops_at(t_us);
   skater_state st;
   st.t_us = std::max(t_us, f.time_us());
@@ -201,7 +240,8 @@ skater_state skater_pipeline::state_at(std::int64_t t_us) const {
 }
 
 pipeline_metrics skater_pipeline::metrics() const noexcept {
-  return {ekf_.restarts(), curve_landmarks_, ekf_.ekf().gates()};
+  return {ekf_.restarts(),     curve_landmarks_,     ekf_.ekf().gates(),
+          monitor_.passings(), monitor_.ekf_rms_m(), monitor_.loops_rms_m()};
 }
 
 }  // namespace rinknav::fusion

@@ -11,6 +11,7 @@
 #include <optional>
 
 #include "config/config.hpp"
+#include "server/fusion/consistency.hpp"
 #include "server/fusion/delayed_ekf.hpp"
 #include "server/fusion/delayed_loops.hpp"
 #include "server/fusion/divergence_guard.hpp"
@@ -39,6 +40,10 @@ struct pipeline_metrics {
   std::uint64_t ekf_restarts = 0;     ///< the EKF disagreed with the loops and restarted from them
   std::uint64_t curve_landmarks = 0;  ///< curve starts and ends found in the yaw rate and fused as lines
   gate_counts gates;                  ///< the EKF's gate results per measurement kind
+  /// At the loops, before each was fused: how many were checked, and the EKF's and the loops'
+  /// recent RMS errors.
+  std::uint64_t checked_passings = 0;
+  double ekf_rms_m = 0, loops_rms_m = 0;
 };
 
 class skater_pipeline {
@@ -54,7 +59,8 @@ class skater_pipeline {
 
   bool has_state() const noexcept { return loops_.initialized() || ekf_.initialized(); }
   bool imu_active() const noexcept { return ekf_.initialized(); }
-  /// The state predicted to time t (≥ the filter time), without changing the filters.
+  /// The state predicted to time t (≥ the filter time), without changing the filters: the
+  /// EKF's, moved toward the loops' by their share (prediction_monitor), or the loops'.
   skater_state state_at(std::int64_t t_us) const;
   std::optional<std::int64_t> last_imu_us() const noexcept { return last_imu_us_; }
   std::optional<std::int64_t> last_passing_us() const noexcept { return last_passing_us_; }
@@ -76,6 +82,12 @@ class skater_pipeline {
   void guard(std::int64_t t_us);
   turn_detector::motion motion() const;
   track_filter loops_at(std::int64_t t_us) const;
+  /// Each estimator's prediction of a passing, before it is fused, into the monitor.
+  void check_predictions(const passing_input& in);
+  /// The EKF's station at t (from the history before its time), if it ran then.
+  std::optional<double> ekf_station_at(std::int64_t t_us) const;
+  skater_state ekf_state_at(std::int64_t t_us) const;
+  skater_state loops_state_at(std::int64_t t_us) const;
 
   const track* track_;
   std::optional<config::imu_calibration> calibration_;
@@ -89,6 +101,7 @@ class skater_pipeline {
   delayed_loops loops_;
   delayed_ekf ekf_;
   divergence_guard guard_;
+  prediction_monitor monitor_;
   std::optional<std::int64_t> last_imu_us_, last_passing_us_;
   std::optional<passing_input> latest_passing_;
   std::optional<std::int64_t> last_tick_us_;  ///< the turn detector's last 10 Hz tick before the EKF

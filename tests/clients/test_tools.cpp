@@ -277,8 +277,16 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // which show them standing until the second passing
   for (const char* id : {"gus", "hal"}) {
     INFO(id);
-    CHECK(by[id]["rmse_m"].get<double>() < 6.0);
-    CHECK(by[id]["not_fused_moving_s"].get<double>() < 2.0);
+    CHECK(by[id]["rmse_m"].get<double>() < 4.0);
+    // the first passing scored (the second of the session) already shown from the phone
+    nlohmann::json first_scored;
+    for (const auto& p : by[id]["passings"])
+      if (!p["along_m"].is_null() && (first_scored.is_null() || p["t"] < first_scored["t"])) first_scored = p;
+    CHECK(first_scored["source"] == "fused");
     CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
   }
+  // AND gus, whose phone's path sags on the straights (3.0 m at the withheld loops, the loops
+  // alone 1.5 m once under way), is shown mostly as the loops have him once they predict
+  // better: 2.1 m
+  CHECK(by["gus"]["rmse_m"].get<double>() < 2.6);
 }

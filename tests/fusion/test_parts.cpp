@@ -5,6 +5,7 @@
 #include <set>
 #include <string>
 
+#include "server/fusion/consistency.hpp"
 #include "server/fusion/delayed_loops.hpp"
 #include "server/fusion/divergence_guard.hpp"
 #include "server/fusion/imu_history.hpp"
@@ -293,6 +294,32 @@ TEST_CASE("skater_ekf: a still second is refused while the filter has the skater
   CHECK(ekf.fuse_still(gravity_dev, no_rate));
   CHECK(ekf.speed_mps() < 0.1);
   CHECK(ekf.gates().accepted[at(fusion::measurement::still)] == 1);
+}
+
+TEST_CASE("prediction_monitor: what is shown gives way to the loops when the phone's path disagrees", "[fusion][parts]") {
+  const fusion::consistency_params p;  // 5 passings, 3 before any share, prior odds 10
+  fusion::prediction_monitor m(p);
+  // GIVEN two passings with the EKF 3 m off and the loops 1 m: too few to say
+  m.add(3.0, 1.0, 5.0);
+  m.add(-3.0, -1.0, 5.0);
+  CHECK(m.ekf_weight(1.0) == 1.0);
+  // WHEN three more are so: THEN the loops have nearly all of it ((1/3)^5 against odds 10:1)
+  for (int i = 0; i < 3; ++i) m.add(3.0, 1.0, 5.0);
+  CHECK_THAT(m.ekf_weight(1.0), WithinAbs(1.0 / (1.0 + 243.0 / 10.0), 1e-9));
+  CHECK_THAT(m.ekf_rms_m(), WithinAbs(3.0, 1e-9));
+  CHECK_THAT(m.loops_rms_m(), WithinAbs(1.0, 1e-9));
+  // AND beyond 1.5 times the longest gap the loops were checked over (a skater stopping after
+  // the last loop, the loops running on) they have none of it
+  CHECK(m.ekf_weight(7.6) == 1.0);
+  // WHEN both are as good: THEN the prior odds decide (10 : 1 for the EKF)
+  for (int i = 0; i < 5; ++i) m.add(0.5, 0.5, 5.0);
+  CHECK_THAT(m.ekf_weight(1.0), WithinAbs(10.0 / 11.0, 1e-9));
+  // AND only the last five count: the EKF right again for five has it back
+  for (int i = 0; i < 5; ++i) m.add(0.4, 2.0, 5.0);
+  CHECK(m.ekf_weight(1.0) > 0.9999);
+  // AND errors under the floor (a loop's own ±0.3 m) decide nothing
+  for (int i = 0; i < 5; ++i) m.add(0.01, 0.2, 5.0);
+  CHECK_THAT(m.ekf_weight(1.0), WithinAbs(10.0 / 11.0, 1e-9));
 }
 
 TEST_CASE("params: one list of names, each unique, each within its range", "[fusion][parts]") {

@@ -319,6 +319,16 @@ TEST_CASE("Hub: /metrics counts each skater's gate results and curve landmarks",
     // AND nearly every passing passed the gate (a skater the filter follows)
     CHECK(gate("passing", "rejected").value_or(99) <= gate("passing", "accepted").value_or(0) / 5);
     CHECK(run.metric("rinknav_ekf_restarts_total{skater=\"" + who + "\"}").has_value());
+    // AND the loops were checked against both estimators before each was fused, and on the
+    // project's own simulator the EKF predicted them better than the loops alone
+    CHECK(run.metric("rinknav_prediction_checks_total{skater=\"" + who + "\"}").value_or(0) >= 8);
+    const auto rms = [&](const char* estimator) {
+      return run.metric("rinknav_prediction_rms_meters{skater=\"" + who + "\",estimator=\"" + estimator + "\"}");
+    };
+    REQUIRE(rms("ekf").has_value());
+    REQUIRE(rms("loops").has_value());
+    CHECK(*rms("ekf") > 0);
+    CHECK(*rms("ekf") < *rms("loops"));
   }
   // AND a skater without a phone has none of them
   CHECK_FALSE(run.metric("rinknav_curve_landmarks_total{skater=\"s4\"}").has_value());

@@ -353,6 +353,40 @@ std::optional<std::string> set_param(fusion::params& p, const std::string& arg) 
   return error;
 }
 
+/// The headline figures over a family of runs: the skaters with a phone (boxes apart), their
+/// loops-only baseline, the pushed boxes per scenario, the skaters without a phone.
+struct family {
+  struct box_summary {
+    errors fused;
+    double worst_dist = 0;
+  };
+  errors fused, base, nophone_fused, nophone_base;
+  double worst_dist = 0, worst_session_dist = 0;
+  std::map<std::string, box_summary> boxes;  // per box scenario: calibrated as the study's, and not
+
+  void add(const row& r) {
+    const bool box = r.phone && r.scenario.rfind("box", 0) == 0;
+    auto& dst_f = box ? boxes[r.scenario].fused : r.phone ? fused : nophone_fused;
+    dst_f.pos.insert(dst_f.pos.end(), r.fused.pos.begin(), r.fused.pos.end());
+    dst_f.speed.insert(dst_f.speed.end(), r.fused.speed.begin(), r.fused.speed.end());
+    if (box && std::isfinite(r.fused.dist_pct))
+      boxes[r.scenario].worst_dist = std::max(boxes[r.scenario].worst_dist, std::abs(r.fused.dist_pct));
+    if (box) return;
+    auto& dst_b = r.phone ? base : nophone_base;
+    dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
+    dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
+    if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
+    if (std::isfinite(r.session_dist_pct))
+      worst_session_dist = std::max(worst_session_dist, std::abs(r.session_dist_pct));
+  }
+  /// The boxes' position RMSE, all box scenarios together.
+  double box_pos_rmse() const {
+    std::vector<double> pos;
+    for (const auto& [name, b] : boxes) pos.insert(pos.end(), b.fused.pos.begin(), b.fused.pos.end());
+    return bench::rmse(pos);
+  }
+};
+
 int accuracy(int argc, char** argv) {
   bool quick = false;
   int seeds = 3, first_seed = 1;
@@ -395,13 +429,7 @@ int accuracy(int argc, char** argv) {
   spdlog::set_level(spdlog::level::err);
   std::printf("%-20s %-4s %-5s | %8s %8s %9s %8s | %8s %8s %9s | %6s %6s\n", "scenario", "seed", "who", "pos_rmse",
               "pos_p95", "spd_rmse", "dist_%", "base_pos", "base_p95", "base_spd", "x_pos", "x_spd");
-  errors all_fused, all_base, nophone_fused, nophone_base;
-  double worst_dist = 0, worst_session_dist = 0;
-  struct box_summary {
-    errors fused;
-    double worst_dist = 0;
-  };
-  std::map<std::string, box_summary> boxes;  // per box scenario: calibrated as the study's, and not
+  family fam;
   int failures = 0;
   for (const auto& def : scenarios()) {
     if (!only.empty() && def.name.find(only) == std::string::npos) continue;
@@ -412,27 +440,17 @@ int accuracy(int argc, char** argv) {
         std::printf("%-20s %-4d %-5s | %8.2f %8.2f %9.3f %8.2f | %8.2f %8.2f %9.3f | %6.1f %6.1f\n", r.scenario.c_str(),
                     seed, (r.skater + (r.phone ? "" : "*")).c_str(), pr, pp, sr, r.fused.dist_pct, bpr, bpp, bsr,
                     bpr / pr, bsr / sr);
-        const bool box = r.phone && r.scenario.rfind("box", 0) == 0;
-        auto& dst_f = box ? boxes[r.scenario].fused : r.phone ? all_fused : nophone_fused;
-        dst_f.pos.insert(dst_f.pos.end(), r.fused.pos.begin(), r.fused.pos.end());
-        dst_f.speed.insert(dst_f.speed.end(), r.fused.speed.begin(), r.fused.speed.end());
-        if (box && std::isfinite(r.fused.dist_pct))
-          boxes[r.scenario].worst_dist = std::max(boxes[r.scenario].worst_dist, std::abs(r.fused.dist_pct));
-        if (box) continue;
-        auto& dst_b = r.phone ? all_base : nophone_base;
-        dst_b.pos.insert(dst_b.pos.end(), r.base.pos.begin(), r.base.pos.end());
-        dst_b.speed.insert(dst_b.speed.end(), r.base.speed.begin(), r.base.speed.end());
-        if (r.phone && std::isfinite(r.fused.dist_pct)) worst_dist = std::max(worst_dist, std::abs(r.fused.dist_pct));
+        fam.add(r);
         if (std::isfinite(r.session_dist_pct)) {
           std::printf("%-20s %-4d %-5s   whole session, the loops before the phone too: distance %.2f %%\n",
                       r.scenario.c_str(), seed, r.skater.c_str(), r.session_dist_pct);
-          worst_session_dist = std::max(worst_session_dist, std::abs(r.session_dist_pct));
         }
       }
     }
   }
-  const double pr = bench::rmse(all_fused.pos), pp = bench::p95(all_fused.pos), sr = bench::rmse(all_fused.speed);
-  const double bpr = bench::rmse(all_base.pos), bsr = bench::rmse(all_base.speed);
+  const double pr = bench::rmse(fam.fused.pos), pp = bench::p95(fam.fused.pos), sr = bench::rmse(fam.fused.speed);
+  const double bpr = bench::rmse(fam.base.pos), bsr = bench::rmse(fam.base.speed);
+  const double worst_dist = fam.worst_dist;
   std::printf(
       "\nskaters with a phone (box apart): pos RMSE %.2f m, p95 %.2f m, speed RMSE %.3f m/s, worst distance error %.2f "
       "%%\n",
@@ -440,16 +458,16 @@ int accuracy(int argc, char** argv) {
   std::printf(
       "loops-only baseline, same skaters: pos RMSE %.2f m, speed RMSE %.3f m/s  =>  %.1fx (pos), %.1fx (speed)\n", bpr,
       bsr, bpr / pr, bsr / sr);
-  if (worst_session_dist > 0)
+  if (fam.worst_session_dist > 0)
     std::printf("a phone that joins, its whole session with the loops' part before it: worst distance error %.2f %%\n",
-                worst_session_dist);
-  for (const auto& [name, b] : boxes)
+                fam.worst_session_dist);
+  for (const auto& [name, b] : fam.boxes)
     std::printf("pushed %s: pos RMSE %.2f m, speed RMSE %.3f m/s, worst distance error %.2f %%\n", name.c_str(),
                 bench::rmse(b.fused.pos), bench::rmse(b.fused.speed), b.worst_dist);
-  if (!nophone_fused.pos.empty())
+  if (!fam.nophone_fused.pos.empty())
     std::printf("without phone: pos RMSE %.2f m (baseline %.2f), speed RMSE %.3f m/s (baseline %.3f)\n",
-                bench::rmse(nophone_fused.pos), bench::rmse(nophone_base.pos), bench::rmse(nophone_fused.speed),
-                bench::rmse(nophone_base.speed));
+                bench::rmse(fam.nophone_fused.pos), bench::rmse(fam.nophone_base.pos),
+                bench::rmse(fam.nophone_fused.speed), bench::rmse(fam.nophone_base.speed));
   if (check) {
     auto fail = [&](bool bad, const char* what, double v, double limit) {
       if (bad) {
@@ -465,6 +483,68 @@ int accuracy(int argc, char** argv) {
     if (failures == 0) std::printf("checks passed\n");
   }
   return failures ? 1 : 0;
+}
+
+/// The headline figures with each parameter of the estimator (#7) at x0.5 and x2: a filter
+/// that only works at one setting of a constant is tuned to a simulator. 0 stays 0 (a switch).
+int sensitivity(int argc, char** argv) {
+  int seeds = 1;
+  double duration_s = 150;
+  std::string prefix, only;
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--seeds" && i + 1 < argc) {
+      seeds = std::atoi(argv[++i]);
+    } else if (a == "--duration" && i + 1 < argc) {
+      duration_s = std::atof(argv[++i]);
+    } else if (a == "--params" && i + 1 < argc) {
+      prefix = argv[++i];
+    } else if (a == "--only" && i + 1 < argc) {
+      only = argv[++i];
+    } else {
+      std::fprintf(stderr, "rinknav-bench sensitivity: unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  spdlog::set_level(spdlog::level::err);
+  const auto headline = [&](const fusion::params& tuning) {
+    family fam;
+    for (const auto& def : scenarios()) {
+      if (!only.empty() && def.name.find(only) == std::string::npos) continue;
+      for (int seed = 1; seed <= seeds; ++seed)
+        for (const auto& r : run_one(def, static_cast<std::uint64_t>(seed), duration_s, tuning)) fam.add(r);
+    }
+    char line[160];
+    std::snprintf(line, sizeof line, "%6.2f %6.2f %6.3f %6.2f %6.2f", bench::rmse(fam.fused.pos),
+                  bench::p95(fam.fused.pos), bench::rmse(fam.fused.speed), fam.worst_dist, fam.box_pos_rmse());
+    return std::string(line);
+  };
+  std::printf("%-48s %14s | %-34s | %-34s\n", "parameter", "default", "x0.5: pos p95 speed dist% box",
+              "x2: pos p95 speed dist% box");
+  std::printf("%-48s %14s | %-34s |\n", "(all at their defaults)", "", headline(fusion::params{}).c_str());
+  const fusion::params defaults;
+  fusion::visit_params(defaults, [&](const char* section, const char* key, const auto& value, auto min, auto max) {
+    const std::string name = std::string(section) + "." + key;
+    if (name.rfind(prefix, 0) != 0) return;
+    std::string cells[2];
+    const double factors[2] = {0.5, 2.0};
+    for (int k = 0; k < 2; ++k) {
+      const double v = static_cast<double>(value) * factors[k];
+      if (value == 0 || !(v >= static_cast<double>(min) && v <= static_cast<double>(max))) {
+        cells[k] = "(outside its range)";
+        continue;
+      }
+      fusion::params p;
+      fusion::visit_params(p, [&](const char* s2, const char* k2, auto& value2, auto, auto) {
+        if (name == std::string(s2) + "." + k2) value2 = static_cast<std::remove_reference_t<decltype(value2)>>(v);
+      });
+      cells[k] = headline(p);
+    }
+    std::printf("%-48s %14g | %-34s | %-34s\n", name.c_str(), static_cast<double>(value), cells[0].c_str(),
+                cells[1].c_str());
+    std::fflush(stdout);
+  });
+  return 0;
 }
 
 /// Fans each published message out to N subscriber queues, as the WebSocket layer does
@@ -586,10 +666,12 @@ int main(int argc, char** argv) {
   if (mode == "accuracy") return accuracy(argc, argv);
   if (mode == "load") return load(argc, argv);
   if (mode == "holdout") return bench::holdout(argc, argv);
+  if (mode == "sensitivity") return sensitivity(argc, argv);
   std::fprintf(stderr,
                "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... "
                "[--check A,B,C,D]\n"
                "       rinknav-bench load [--phones N] [--seconds S]\n"
-               "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json]\n");
+               "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json] [--metrics]\n"
+               "       rinknav-bench sensitivity [--params SECTION.PREFIX] [--seeds N] [--duration S] [--only NAME]\n");
   return 2;
 }

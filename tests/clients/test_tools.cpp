@@ -4,6 +4,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -289,4 +290,49 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // alone 1.5 m once under way), is shown mostly as the loops have him once they predict
   // better: 2.1 m
   CHECK(by["gus"]["rmse_m"].get<double>() < 2.6);
+}
+
+TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {
+  // GIVEN the consistency section and one short training run per setting
+  std::string out, err;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params",
+                       "consistency.", "--only", "training", "--duration", "60"},
+                      out, err) == 0);
+  INFO(out << err);
+  // THEN there is the defaults' line and one line per parameter of the section, each with
+  // five figures at x0.5 and five at x2 (none of these is 0 or leaves its range)
+  std::istringstream lines(out);
+  std::string line;
+  int params = 0, defaults = 0;
+  while (std::getline(lines, line)) {
+    if (line.rfind("(all at their defaults)", 0) == 0) ++defaults;
+    if (line.rfind("consistency.", 0) != 0) continue;
+    ++params;
+    double d = 0, f[10];
+    char name[64];
+    CHECK(std::sscanf(line.c_str(), "%63s %lf | %lf %lf %lf %lf %lf | %lf %lf %lf %lf %lf", name, &d, &f[0], &f[1],
+                      &f[2], &f[3], &f[4], &f[5], &f[6], &f[7], &f[8], &f[9]) == 12);
+    CHECK(f[0] > 0);  // a position RMSE was measured
+  }
+  CHECK(defaults == 1);
+  CHECK(params == 5);
+  // AND a parameter the filter leans on changes the figures (the setting reaches the runs)
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params",
+                       "ekf.curve_force_sigma_mps2", "--only", "training", "--duration", "60"},
+                      out, err) == 0);
+  const auto first_figure = [&](const std::string& starts, std::size_t bar) {
+    const auto at = out.find(starts);
+    REQUIRE(at != std::string::npos);
+    std::size_t pos = at;
+    for (std::size_t i = 0; i < bar; ++i) pos = out.find('|', pos) + 1;
+    return std::stod(out.substr(pos, 8));
+  };
+  const double at_default = first_figure("(all at their defaults)", 1);
+  CHECK((first_figure("ekf.curve_force_sigma_mps2", 1) != at_default ||
+         first_figure("ekf.curve_force_sigma_mps2", 2) != at_default));
+  // AND a parameter that does not exist is no line at all
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params", "nosuch.",
+                       "--only", "training", "--duration", "30"},
+                      out, err) == 0);
+  CHECK(out.find("nosuch.") == std::string::npos);
 }

@@ -274,9 +274,11 @@ TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops
   // GIVEN the study's pushed box, seed 19 of the benchmark: late in the run its EKF let the
   // speed run down over 12 s to 0 m/s, its sigmas growing with it, and held it there while
   // the box kept going (9.2 m, against 3.3 m for the loops alone). Its config does not say it
-  // is on a box: nothing holds its tilt level.
+  // is on a box: nothing holds its tilt level. (With the gyro's noise at a still phone's, as
+  // then: at twice it, since #17, this seed's tilt no longer runs away.)
   auto cfg = sormarka();
   cfg.skaters[2].carrier = config::carrier::skater;
+  cfg.fusion.ekf.gyro_noise_rad_s_per_rthz = 0.0015;
   const auto run = push_box(cfg, 19);
   // WHEN its published speed is compared with the truth
   // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s

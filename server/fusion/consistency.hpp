@@ -21,9 +21,10 @@ class prediction_monitor {
   void add(double ekf_error_m, double loops_error_m, double loops_gap_s) noexcept;
   /// The EKF's share of what is shown, `loops_gap_s` after the loops' last passing: the
   /// probability that it is the better model of the recent passings (each one's residuals
-  /// Gaussian with its own mean square, flat prior). 1 until min_passings (before, the loops
-  /// have known the skater too short a time), and 1 beyond the longest gap the loops were
-  /// checked over, times gap_margin (a skater stopping after the last loop: the loops run on).
+  /// Gaussian with its own mean square; prior odds ekf_prior_odds for it). 1 until
+  /// min_passings (before, the loops have known the skater too short a time), and 1 beyond
+  /// the longest gap the loops were checked over, times gap_margin (a skater stopping after
+  /// the last loop: the loops run on).
   double ekf_weight(double loops_gap_s) const noexcept;
   std::uint64_t passings() const noexcept { return passings_; }
   /// Recent RMS errors at the passings.

@@ -53,7 +53,7 @@ half_stats stats(const imu_history& h, std::uint64_t first, std::uint64_t end) {
 std::optional<rest_means> rest_window(const imu_history& h, std::uint64_t seq, const still_params& p) {
   const std::uint64_t first = h.window_back(seq, p.rest_us);
   const std::uint64_t end = seq + 1, n = end - first;
-  if (static_cast<std::int64_t>(n) < p.min_samples) return std::nullopt;
+  if (n < 2 || static_cast<std::int64_t>(n) < p.min_samples) return std::nullopt;  // two halves at least
   const std::uint64_t middle = first + n / 2;
   const half_stats a = stats(h, first, middle), b = stats(h, middle, end);
   for (int i = 0; i < 6; ++i) {

@@ -183,9 +183,8 @@ void hub::append_skater_metrics(std::string& o) const {
   per_phone("rinknav_prediction_checks_total",
             "Passings at which a skater's EKF and loops-only predictions were both checked before fusing it.",
             [](const fusion::pipeline_metrics& m) { return m.checked_passings; });
-  o +=
-      "# HELP rinknav_prediction_rms_meters A skater's recent RMS along-track error at the loops, before each was "
-      "fused, by estimator: what is shown weighs them by it.\n# TYPE rinknav_prediction_rms_meters gauge\n";
+  o += "# HELP rinknav_prediction_rms_meters A skater's recent RMS along-track error at the loops, before each was "
+       "fused, by estimator: what is shown weighs them by it.\n# TYPE rinknav_prediction_rms_meters gauge\n";
   for (const auto& sk : skaters_) {
     if (!sk.cfg->imu_device) continue;
     const auto m = sk.pipeline->metrics();

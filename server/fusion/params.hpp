@@ -11,8 +11,8 @@ namespace rinknav::fusion {
 
 /// The error-state EKF (skater_ekf): process noise, measurement noise, gates and limits.
 struct ekf_params {
-  double acc_noise_mps2_per_rthz = 0.08;       ///< accelerometer noise and skating vibration
-  double speed_walk_mps_per_rts = 0.06;        ///< what the accelerometer does not see
+  double acc_noise_mps2_per_rthz = 0.08;  ///< accelerometer noise and skating vibration
+  double speed_walk_mps_per_rts = 0.06;   ///< what the accelerometer does not see
   /// 0.026 rad/s per sample at 100 Hz: twice a still phone's, for what the gyro sees on a
   /// skater (vibration, the strokes' sway between samples). At twice it both our simulator and
   /// an independent arena's sessions came out better (bench 0.75 -> 0.73 m; holdout hal 3.01 ->

@@ -295,8 +295,8 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {
   // GIVEN the consistency section and one short training run per setting
   std::string out, err;
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params",
-                       "consistency.", "--only", "training", "--duration", "60"},
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params", "consistency.",
+                       "--only", "training", "--duration", "60"},
                       out, err) == 0);
   INFO(out << err);
   // THEN there is the defaults' line and one line per parameter of the section, each with
@@ -331,8 +331,8 @@ TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value
   CHECK((first_figure("ekf.curve_force_sigma_mps2", 1) != at_default ||
          first_figure("ekf.curve_force_sigma_mps2", 2) != at_default));
   // AND a parameter that does not exist is no line at all
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params", "nosuch.",
-                       "--only", "training", "--duration", "30"},
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params", "nosuch.", "--only",
+                       "training", "--duration", "30"},
                       out, err) == 0);
   CHECK(out.find("nosuch.") == std::string::npos);
 }

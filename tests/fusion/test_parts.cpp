@@ -63,11 +63,10 @@ TEST_CASE("still_detector: a second without motion is a rest, and its end a star
   CHECK_THAT(gliding.vibration_mps2(), WithinAbs(0.2, 0.01));
 }
 
-
 TEST_CASE("rest_window: a still second with a slow bend in it is no rest fix", "[fusion][parts]") {
   const fusion::params p;
   // GIVEN a phone at rest with a gyro bias of 0.008 rad/s about x and white noise as a phone's
-  // (0.004 rad/s, 0.03 m/s² a sample), 1.5 s at 100 Hz
+  // (σ 0.004 rad/s and 0.03 m/s² a sample: uniform, ±0.007 and ±0.05), 1.5 s at 100 Hz
   const Eigen::Vector3d bias(-0.008, 0, 0);
   std::uint64_t seed = 7;
   const auto noise = [&seed] {  // a small LCG, uniform in [-1, 1)
@@ -90,7 +89,7 @@ TEST_CASE("rest_window: a still second with a slow bend in it is no rest fix", "
     const double ramp = std::max(0.0, static_cast<double>(t - 900'000) / 600'000.0);
     bending.push(t, gravity_up, bias + Eigen::Vector3d(-0.1 * ramp, 0, 0) + 0.007 * Eigen::Vector3d(noise(), 0, 0));
   }
-  // THEN the second up to its end is no rest (its mean would take the bias 0.015 rad/s off)
+  // THEN the second up to its end is no rest (its mean would take the bias 0.03 rad/s off)
   CHECK_FALSE(fusion::rest_window(bending, bending.newest_seq(), p.still).has_value());
   // AND the second before the bend is
   CHECK(fusion::rest_window(bending, *bending.at_or_before(bending.newest_seq(), 900'000), p.still).has_value());
@@ -99,6 +98,7 @@ TEST_CASE("rest_window: a still second with a slow bend in it is no rest fix", "
   for (std::int64_t t = 0; t <= 1'500'000; t += 10'000) noiseless.push(t, gravity_up, bias);
   CHECK(fusion::rest_window(noiseless, noiseless.newest_seq(), p.still).has_value());
 }
+
 namespace {
 /// A phone whose along-track force swings at `stroke_hz` (±2 m/s², the EKF's view), sampled at `rate_hz`.
 fusion::imu_history stroking(double rate_hz, double stroke_hz, double seconds) {
@@ -296,7 +296,8 @@ TEST_CASE("skater_ekf: a still second is refused while the filter has the skater
   CHECK(ekf.gates().accepted[at(fusion::measurement::still)] == 1);
 }
 
-TEST_CASE("prediction_monitor: what is shown gives way to the loops when the phone's path disagrees", "[fusion][parts]") {
+TEST_CASE("prediction_monitor: what is shown gives way to the loops when the phone's path disagrees",
+          "[fusion][parts]") {
   const fusion::consistency_params p;  // 5 passings, 3 before any share, prior odds 10
   fusion::prediction_monitor m(p);
   // GIVEN two passings with the EKF 3 m off and the loops 1 m: too few to say

@@ -187,8 +187,7 @@ void skater_pipeline::check_predictions(const passing_input& in) {
 }
 
 std::optional<double> skater_pipeline::ekf_station_at(std::int64_t t_us) const {
-  const skater_ekf& ekf = ekf_.ekf();
-  if (t_us >= ekf.time_us()) return ekf.station_m() + ekf.station_rate_mps() * seconds(t_us - ekf.time_us());
+  if (t_us >= ekf_.ekf().time_us()) return ekf_state_at(t_us).station_m;
   const auto at = history_.at_or_before(history_.newest_seq(), t_us);
   if (!at || !history_.at(*at).after_init) return std::nullopt;
   return history_.at(*at).station_m;
@@ -197,9 +196,9 @@ std::optional<double> skater_pipeline::ekf_station_at(std::int64_t t_us) const {
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   if (!ekf_.initialized()) return loops_state_at(t_us);
   skater_state st = ekf_state_at(t_us);
-  const skater_state lo = loops_state_at(t_us);
   const double w = monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()));
   if (w >= 1.0) return st;
+  const skater_state lo = loops_state_at(t_us);
   // Toward the loops by their share: the station, and the path with it.
   const double toward_m = (1 - w) * track_->circular_diff(track_->wrap(lo.station_m), track_->wrap(st.station_m));
   st.station_m += toward_m;

@@ -7,11 +7,18 @@ namespace rinknav::fusion {
 
 std::optional<divergence_guard::restart> divergence_guard::check(std::int64_t t_us, const skater_ekf& ekf,
                                                                  const track_filter& lf, bool phone_still,
-                                                                 const track& trk) {
+                                                                 bool loops_overdue, const track& trk) {
   const guard_params& p = params_;
+  // A skater gliding to a stop after her last lap: the loops run on at her speed.
+  if (loops_overdue) {
+    standing_since_us_.reset();
+    return std::nullopt;
+  }
   const double ds = trk.circular_diff(trk.wrap(ekf.station_m()), trk.wrap(lf.distance_m()));
   const double dv = ekf.speed_mps() - lf.speed_mps();
-  const bool loops_sure = lf.sigma_pos_m() < p.loops_sure_pos_m && lf.sigma_speed_mps() < p.loops_sure_speed_mps;
+  // Two passings give the mean speed over one segment, short of an accelerating skater's.
+  const bool loops_sure = lf.fused_passings() >= p.loops_sure_passings && lf.sigma_pos_m() < p.loops_sure_pos_m &&
+                          lf.sigma_speed_mps() < p.loops_sure_speed_mps;
   // Far apart beyond both uncertainties (long stretches without a loop): the EKF stopped or
   // raced off while the loops keep seeing the skater go round.
   const bool apart =
@@ -20,7 +27,8 @@ std::optional<divergence_guard::restart> divergence_guard::check(std::int64_t t_
   // An EKF that has the skater standing for 2 s while the phone does not rest and the loops
   // see her going round has lost her, however wide its own sigmas have grown meanwhile (a
   // pushed box ran down to 0 m/s over 12 s, its sigmas with it, and stayed there).
-  const bool standing = ekf.speed_mps() < p.standing_speed_mps && !phone_still && lf.speed_mps() > p.loops_moving_mps;
+  const bool standing = ekf.speed_mps() < p.standing_speed_mps && !phone_still && lf.speed_measured() &&
+                        lf.speed_mps() > p.loops_moving_mps;
   if (!standing)
     standing_since_us_.reset();
   else if (!standing_since_us_)

@@ -20,9 +20,11 @@ class divergence_guard {
     skater_ekf::start start;
     double station_error_m;  ///< EKF station − loops station
   };
-  /// At a 10 Hz tick at t, with the loops filter predicted to t and whether the phone is still.
+  /// At a 10 Hz tick at t, with the loops filter predicted to t, whether the phone is still
+  /// and whether the loops are overdue (no passing yet where they expect one: she may have
+  /// slowed or stopped, and they are no evidence of her going round).
   std::optional<restart> check(std::int64_t t_us, const skater_ekf& ekf, const track_filter& lf, bool phone_still,
-                               const track& trk);
+                               bool loops_overdue, const track& trk);
 
  private:
   guard_params params_;

@@ -186,7 +186,7 @@ std::optional<anchored_station> anchor_station(const moving_input& in, const win
 std::optional<moving_start> align_moving(const moving_input& in, const track& trk, const moving_params& p) {
   const imu_history& h = *in.history;
   const track_filter& lf = *in.loops;
-  if (lf.speed_mps() < p.min_loops_speed_mps || h.size() < 2) return std::nullopt;
+  if (!lf.speed_measured() || lf.speed_mps() < p.min_loops_speed_mps || h.size() < 2) return std::nullopt;
   const auto w = choose_window(in, trk, p);
   if (!w) return std::nullopt;
   if (!in.stroke_rate_hz && !steady_glide(h, *w, in.gyro_bias, p)) return std::nullopt;

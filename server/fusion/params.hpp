@@ -69,6 +69,11 @@ struct track_filter_params {
   double gate_sigma = 4.0;             ///< innovation gate in σ
   double gate_min_m = 10.0;            ///< never reject a passing closer than this
   double initial_speed_sigma_mps = 8;  ///< speed unknown at the first passing
+  /// A skater crossing a loop is moving: the speed shown after her first passing until a
+  /// second measures it, unless her phone streams (it starts the EKF within a second of a
+  /// standing start). A training pace: 0 showed a flying skater standing at the loop, 45-50 m
+  /// behind at the next. The filter itself keeps the speed unknown.
+  double first_speed_mps = 10.0;
 };
 
 /// How much is kept for late passings (up to 1.5 s late on a rink).
@@ -191,7 +196,8 @@ struct moving_params {
 
 /// The divergence guard: the loops alone are never far wrong just after a passing.
 struct guard_params {
-  double loops_sure_pos_m = 3.0;         ///< the loops are sure within this …
+  std::int64_t loops_sure_passings = 3;  ///< the loops are sure with this many passings fused …
+  double loops_sure_pos_m = 3.0;         ///< … within this …
   double loops_sure_speed_mps = 2.0;     ///< … and this
   double max_station_error_m = 12.0;     ///< a lane's worth of station against sure loops …
   double max_speed_error_mps = 4.0;      ///< … or this much speed
@@ -201,7 +207,11 @@ struct guard_params {
   double standing_speed_mps = 1.0;       ///< the EKF has her standing …
   double loops_moving_mps = 3.0;         ///< … while the loops see her go round …
   std::int64_t standing_us = 2'000'000;  ///< … for this long
-  std::int64_t gated_in_row = 2;         ///< this many gated passings in a row: the next is obeyed
+  /// The next loop that has seen her is silent when the loops' speed has her cross it: they
+  /// are no evidence here, and their share of what is shown fades to 0 over this long
+  /// (passings are up to 1.5 s late).
+  double loops_overdue_s = 2.5;
+  std::int64_t gated_in_row = 2;  ///< this many gated passings in a row: the next is obeyed
   double restart_yaw_sigma_rad = 0.2;
   double restart_tilt_sigma_rad = 0.06;  ///< whatever misled it may sit in the attitude and biases too
   double restart_gyro_bias_sigma_rad_s = 0.008;
@@ -283,6 +293,7 @@ void visit_params(P& p, F&& f) {
   f("loops", "gate_sigma", l.gate_sigma, 1.0, 100.0);
   f("loops", "gate_min_m", l.gate_min_m, 0.0, 1000.0);
   f("loops", "initial_speed_sigma_mps", l.initial_speed_sigma_mps, 1e-3, 100.0);
+  f("loops", "first_speed_mps", l.first_speed_mps, 0.0, 30.0);
   auto& h = p.history;
   f("history", "loops_us", h.loops_us, 1'000'000, 600'000'000);
   f("history", "imu_us", h.imu_us, 3'000'000, 60'000'000);
@@ -369,6 +380,7 @@ void visit_params(P& p, F&& f) {
   f("moving", "tilt_sigma_rad", m.tilt_sigma_rad, 1e-4, 4.0);
   f("moving", "yaw_sigma_rad", m.yaw_sigma_rad, 1e-4, 4.0);
   auto& g = p.guard;
+  f("guard", "loops_sure_passings", g.loops_sure_passings, 1, 1000);
   f("guard", "loops_sure_pos_m", g.loops_sure_pos_m, 0.0, 100.0);
   f("guard", "loops_sure_speed_mps", g.loops_sure_speed_mps, 0.0, 100.0);
   f("guard", "max_station_error_m", g.max_station_error_m, 0.0, 1000.0);
@@ -378,6 +390,7 @@ void visit_params(P& p, F&& f) {
   f("guard", "apart_station_m", g.apart_station_m, 0.0, 1000.0);
   f("guard", "standing_speed_mps", g.standing_speed_mps, 0.0, 20.0);
   f("guard", "loops_moving_mps", g.loops_moving_mps, 0.0, 20.0);
+  f("guard", "loops_overdue_s", g.loops_overdue_s, 0.0, 60.0);
   f("guard", "standing_us", g.standing_us, 0, 60'000'000);
   f("guard", "gated_in_row", g.gated_in_row, 1, 100);
   f("guard", "restart_yaw_sigma_rad", g.restart_yaw_sigma_rad, 1e-4, 4.0);

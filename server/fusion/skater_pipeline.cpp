@@ -73,7 +73,7 @@ turn_detector::motion skater_pipeline::motion() const {
   m.with_ekf = ekf_.initialized();
   m.ekf_speed_mps = ekf_.ekf().speed_mps();
   m.ekf_lateral_m = ekf_.ekf().lateral_m();
-  if (loops_.initialized()) m.loops_speed_mps = loops_.filter().speed_mps();
+  if (loops_.initialized() && loops_.filter().speed_measured()) m.loops_speed_mps = loops_.filter().speed_mps();
   m.gyro_bias = start_.gyro_bias();
   return m;
 }
@@ -91,7 +91,7 @@ void skater_pipeline::before_ekf(imu_entry& e, std::uint64_t seq, std::int64_t p
   if (seq % delayed_ekf::fix_every != 0) return;
   const std::int64_t t_us = e.t_us;
   turns_.tick_before_ekf(history_, seq, stroke_rate_.cycle_s(), motion());
-  if (turns_.in_curve() && loops_.initialized() && last_tick_us_)
+  if (turns_.in_curve() && loops_.initialized() && loops_.filter().speed_measured() && last_tick_us_)
     gyro_station_.add(t_us, (turns_.rate_rad_s() * track_->line_radius_m() - loops_.filter().speed_mps()) *
                                 std::min(params_.turn.gyro_station_max_step_s, seconds(t_us - *last_tick_us_)));
   last_tick_us_ = t_us;
@@ -142,7 +142,7 @@ void skater_pipeline::add_curve_landmark(std::uint64_t seq) {
 
 void skater_pipeline::guard(std::int64_t t_us) {
   if (!loops_.initialized()) return;
-  if (const auto r = guard_.check(t_us, ekf_.ekf(), loops_at(t_us), still_.still(), *track_))
+  if (const auto r = guard_.check(t_us, ekf_.ekf(), loops_at(t_us), still_.still(), loops_late_s(t_us) > 0, *track_))
     ekf_.restart(r->start, r->station_error_m, history_.newest_seq());
 }
 
@@ -158,6 +158,9 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
   const bool loops_used = loops_too_old ? false : loops_.insert(in);
   last_passing_us_ = std::max(last_passing_us_.value_or(t_us), t_us);
   if (!latest_passing_ || t_us > latest_passing_->t_us) latest_passing_ = in;
+  const bool seen = std::any_of(seen_loops_m_.begin(), seen_loops_m_.end(),
+                                [&](double m) { return std::abs(track_->circular_diff(m, s_m)) < seen_loop_within_m; });
+  if (!seen && seen_loops_m_.size() < max_seen_loops) seen_loops_m_.push_back(track_->wrap(s_m));
   gyro_station_.drop_before(latest_passing_->t_us + 1);  // the loops have the skater from here
 
   if (!ekf_.initialized()) {
@@ -193,10 +196,25 @@ std::optional<double> skater_pipeline::ekf_station_at(std::int64_t t_us) const {
   return history_.at(*at).station_m;
 }
 
+double skater_pipeline::loops_late_s(std::int64_t t_us) const {
+  // One passing: her speed, and so when the next loop should see her, is not known.
+  if (!latest_passing_ || !loops_.initialized() || !loops_.filter().speed_measured()) return -1.0;
+  double ahead_m = track_->lap_m();  // the loop itself, a lap on, if no other has seen her
+  for (const double m : seen_loops_m_) {
+    const double d = track_->wrap(m - latest_passing_->s_m);
+    if (d > seen_loop_within_m && d < ahead_m) ahead_m = d;
+  }
+  const double speed_mps = std::max(loops_.filter().speed_mps(), 0.5);
+  return seconds(t_us - latest_passing_->t_us) - ahead_m / speed_mps;
+}
+
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   if (!ekf_.initialized()) return loops_state_at(t_us);
   skater_state st = ekf_state_at(t_us);
-  const double w = monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()));
+  // The loops' share fades while the next loop they expect her at stays silent: she slowed
+  // or stopped (a passing may be late, so not at once).
+  const double credit = std::clamp(1.0 - loops_late_s(t_us) / params_.guard.loops_overdue_s, 0.0, 1.0);
+  const double w = 1.0 - (1.0 - monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()))) * credit;
   if (w >= 1.0) return st;
   const skater_state lo = loops_state_at(t_us);
   // Toward the loops by their share: the station, and the path with it.
@@ -233,6 +251,15 @@ skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
   // A phone before its EKF starts: the curves' station rate from the gyro since the last passing.
   st.station_m = st.path_m = f.distance_m() + gyro_station_.m();
   st.speed_mps = f.speed_mps();
+  const bool phone_streams = last_imu_us_ && *last_imu_us_ > t_us - phone_streams_within_us;
+  if (!f.speed_measured() && !phone_streams && params_.loops.first_speed_mps > 0) {
+    // Seen once: on at a training pace, for a lap at most (no loop has seen her since: she
+    // stands, or left the ice).
+    const double since_s = std::max(0.0, seconds(t_us - loops_.filter().time_us()));
+    const double lap_s = track_->lap_m() / params_.loops.first_speed_mps;
+    st.speed_mps = since_s < lap_s ? params_.loops.first_speed_mps : 0.0;
+    st.station_m = st.path_m = f.distance_m() + params_.loops.first_speed_mps * std::min(since_s, lap_s);
+  }
   st.sigma_pos_m = f.sigma_pos_m();
   st.sigma_speed_mps = f.sigma_speed_mps();
   return st;

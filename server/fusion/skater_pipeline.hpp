@@ -9,6 +9,7 @@
 #include <array>
 #include <cstdint>
 #include <optional>
+#include <vector>
 
 #include "config/config.hpp"
 #include "server/fusion/consistency.hpp"
@@ -82,6 +83,9 @@ class skater_pipeline {
   void guard(std::int64_t t_us);
   turn_detector::motion motion() const;
   track_filter loops_at(std::int64_t t_us) const;
+  /// How long after the loops' speed at the latest passing would have her cross the next loop
+  /// that has seen her (negative: before), with no passing there yet.
+  double loops_late_s(std::int64_t t_us) const;
   /// Each estimator's prediction of a passing, before it is fused, into the monitor.
   void check_predictions(const passing_input& in);
   /// The EKF's station at t (from the history before its time), if it ran then.
@@ -104,6 +108,10 @@ class skater_pipeline {
   prediction_monitor monitor_;
   std::optional<std::int64_t> last_imu_us_, last_passing_us_;
   std::optional<passing_input> latest_passing_;
+  std::vector<double> seen_loops_m_;                 ///< the stations of the loops that have seen her
+  static constexpr double seen_loop_within_m = 1.0;  ///< one loop (loops are metres apart)
+  static constexpr std::size_t max_seen_loops = 32;  ///< a rink's loops, with room
+  static constexpr std::int64_t phone_streams_within_us = 1'000'000;
   std::optional<std::int64_t> last_tick_us_;  ///< the turn detector's last 10 Hz tick before the EKF
   std::uint64_t curve_landmarks_ = 0;
 };

@@ -9,6 +9,7 @@ void track_filter::init(std::int64_t t_us, double s_m) noexcept {
   t_us_ = t_us;
   x_ << s_m, 0.0;
   last_passing_m_ = s_m;
+  fused_passings_ = 1;
   P_ << params_.passing_sigma_m * params_.passing_sigma_m, 0, 0,
       params_.initial_speed_sigma_mps * params_.initial_speed_sigma_mps;
 }
@@ -51,6 +52,7 @@ bool track_filter::fuse_passing(std::int64_t t_us, double s_m, double sigma_m) n
     return false;
   update(innovation, H, r);
   last_passing_m_ = std::max(last_passing_m_, x_(0));
+  fused_passings_ = std::min(fused_passings_ + 1, 1000);
   return true;
 }
 

@@ -28,6 +28,10 @@ class track_filter {
   double speed_mps() const noexcept { return x_(1); }
   double sigma_pos_m() const noexcept { return std::sqrt(std::max(0.0, P_(0, 0))); }
   double sigma_speed_mps() const noexcept { return std::sqrt(std::max(0.0, P_(1, 1))); }
+  /// The passings it has fused (the first one included), counted up to 1000.
+  int fused_passings() const noexcept { return fused_passings_; }
+  /// Two passings fused: the speed is measured, not the first passing's prior.
+  bool speed_measured() const noexcept { return fused_passings_ >= 2; }
 
  private:
   void update(double innovation, const Eigen::RowVector2d& H, double r) noexcept;
@@ -38,6 +42,7 @@ class track_filter {
   Eigen::Vector2d x_ = Eigen::Vector2d::Zero();
   Eigen::Matrix2d P_ = Eigen::Matrix2d::Identity();
   double last_passing_m_ = 0;  ///< distance at the last fused passing: the next one is ahead
+  int fused_passings_ = 0;
 };
 
 }  // namespace rinknav::fusion

@@ -273,9 +273,10 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // AND the phones' residuals are their own (the fused estimator, not the loops alone)
   CHECK(by["gus"]["passings"] != by["gus"]["loops_passings"]);
   CHECK(by["hal"]["not_fused_moving_s"].get<double>() < by["hal"]["moving_s"].get<double>());
-  // AND (a loose bound, so a regression fails: the figures are the bench's) the skaters with a
-  // phone are followed from their standing start on, well inside the loops alone's 14-15 m,
-  // which show them standing until the second passing
+  // AND (loose bounds, so a regression fails: the figures are the bench's) the skater without
+  // a phone is shown moving from his first passing (1.7 m; shown standing there, 14.5 m)
+  CHECK(jon["rmse_m"].get<double>() < 4.0);
+  // AND the skaters with a phone are followed from their standing start on
   for (const char* id : {"gus", "hal"}) {
     INFO(id);
     CHECK(by[id]["rmse_m"].get<double>() < 4.0);
@@ -290,6 +291,29 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // alone 1.5 m once under way), is shown mostly as the loops have him once they predict
   // better: 2.1 m
   CHECK(by["gus"]["rmse_m"].get<double>() < 2.6);
+}
+
+TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two skaters stopping at the end",
+          "[tools][holdout]") {
+  // GIVEN practice-b (8 loops, three dead; kai's phone clock 12 s off, lea's phone streaming
+  // from 30 s after she started; both glide to a stop after their last loop)
+  const auto r = holdout_of("practice-b");
+  CHECK(r["withheld"] == nlohmann::json({"L1", "L3", "L4", "L5", "L8"}));
+  std::map<std::string, nlohmann::json> by;
+  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
+  REQUIRE(by.size() == 2);
+  for (const char* id : {"kai", "lea"}) {
+    INFO(id);
+    CHECK(by[id]["n"].get<int>() >= 12);
+    // THEN both are followed well inside the loops alone (kai 1.5 m, lea 3.4 m, her first
+    // lap from the loops: shown standing at her first passing she was 45 m off, 12.6 m)
+    CHECK(by[id]["rmse_m"].get<double>() < 5.0);
+    CHECK(by[id]["ratio"].get<double>() < 0.8);
+    // AND stopping after the last loop does not throw the phone's estimate back onto the
+    // loops' still running on at 12 m/s (that restart jumped lea's distance by 74 m)
+    CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
+    CHECK(by[id]["false_stop_s"].get<double>() < 1.0);
+  }
 }
 
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {

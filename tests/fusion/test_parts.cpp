@@ -13,6 +13,7 @@
 #include "server/fusion/still_detector.hpp"
 #include "server/fusion/stroke_cycle.hpp"
 #include "server/fusion/stroke_rate.hpp"
+#include "server/fusion/track_filter.hpp"
 #include "server/fusion/turn_detector.hpp"
 
 using namespace rinknav;
@@ -225,7 +226,7 @@ TEST_CASE("delayed_loops: a passing that arrives late gives the filter it would 
 TEST_CASE("divergence_guard: an EKF far from sure loops restarts from them", "[fusion][parts]") {
   const fusion::params p;
   const fusion::track trk(rink);
-  // GIVEN loops sure of the skater at 50 m, 12 m/s (passings 0.5 s apart at 6 m and 12 m … 50 m)
+  // GIVEN loops sure of the skater at 50 m, 12 m/s (passings 1 s and 12 m apart, 2 m … 50 m)
   fusion::track_filter loops(trk, p.loops);
   loops.init(0, 2.0);
   for (int i = 1; i <= 4; ++i) loops.fuse_passing(i * 1'000'000, 2.0 + 12.0 * i, 0.35);
@@ -238,15 +239,62 @@ TEST_CASE("divergence_guard: an EKF far from sure loops restarts from them", "[f
   // WHEN the EKF has her 5 m from the loops: THEN it is left alone
   st.s_m = 55.0;
   ekf.init(st);
-  CHECK_FALSE(guard.check(4'000'000, ekf, loops, false, trk).has_value());
+  CHECK_FALSE(guard.check(4'000'000, ekf, loops, false, false, trk).has_value());
   // WHEN it has her 20 m off: THEN it restarts at the loops' station, its speed the loops'
   st.s_m = 70.0;
   ekf.init(st);
-  const auto r = guard.check(4'000'000, ekf, loops, false, trk);
+  const auto r = guard.check(4'000'000, ekf, loops, false, false, trk);
   REQUIRE(r.has_value());
   CHECK_THAT(r->station_error_m, WithinAbs(20.0, 0.5));
   CHECK_THAT(r->start.s_m, WithinAbs(loops.distance_m(), 1e-9));
   CHECK_THAT(r->start.v_mps, WithinAbs(loops.speed_mps(), 1e-9));
+  // WHEN the EKF has her standing where the loops see her at 12 m/s: THEN it restarts …
+  st.s_m = 50.0;
+  st.v_mps = 0.0;
+  ekf.init(st);
+  CHECK(guard.check(4'000'000, ekf, loops, false, false, trk).has_value());
+  // … but not when the loops are overdue (no passing where they expect one: she stopped),
+  // however long she stands
+  fusion::divergence_guard after_last_lap(p.guard);
+  for (std::int64_t t_us = 4'000'000; t_us <= 8'000'000; t_us += 100'000)
+    CHECK_FALSE(after_last_lap.check(t_us, ekf, loops, false, true, trk).has_value());
+  // GIVEN loops with two passings, 50 m in 5 s, after a standing start: their 10 m/s is the
+  // segment's mean, short of an accelerating skater's
+  fusion::track_filter two(trk, p.loops);
+  two.init(0, 2.0);
+  two.fuse_passing(5'000'000, 52.0, 0.35);
+  REQUIRE(two.sigma_pos_m() < p.guard.loops_sure_pos_m);
+  REQUIRE(two.sigma_speed_mps() < p.guard.loops_sure_speed_mps);
+  st.t_us = 5'000'000;
+  st.s_m = 52.0;
+  st.v_mps = 14.5;
+  st.sigma_v_mps = 0.5;
+  ekf.init(st);
+  // THEN an EKF at her 14.5 m/s is left alone; with a third passing agreeing the loops are sure
+  fusion::divergence_guard at_start(p.guard);
+  CHECK_FALSE(at_start.check(5'000'000, ekf, two, false, false, trk).has_value());
+  fusion::track_filter three = two;
+  three.fuse_passing(10'000'000, 102.0, 0.35);
+  st.t_us = 10'000'000;
+  st.s_m = 102.0;
+  ekf.init(st);
+  CHECK(at_start.check(10'000'000, ekf, three, false, false, trk).has_value());
+}
+
+TEST_CASE("track_filter: the speed is unknown after the first passing, measured from the second", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  fusion::track_filter loops(trk, p.loops);
+  // GIVEN a first passing at 2 m: THEN the filter has no speed (what is shown assumes one)
+  loops.init(0, 2.0);
+  CHECK_FALSE(loops.speed_measured());
+  loops.predict_to(3'000'000);
+  CHECK_THAT(loops.distance_m(), WithinAbs(2.0, 1e-9));
+  // WHEN a second passing 60 m on comes 5 s after the first: THEN her speed is the loops'
+  CHECK(loops.fuse_passing(5'000'000, 62.0, 0.35));
+  CHECK(loops.speed_measured());
+  CHECK(loops.fused_passings() == 2);
+  CHECK_THAT(loops.speed_mps(), WithinAbs(12.0, 0.5));
 }
 
 TEST_CASE("skater_ekf: every gate result is counted by measurement kind", "[fusion][parts]") {

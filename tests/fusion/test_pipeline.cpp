@@ -107,3 +107,30 @@ TEST_CASE("Pipeline: the stroke rate is found in time, from a 100 Hz or a 30 Hz 
     CHECK_THAT(*p.stroke_rate_hz(), WithinAbs(stroke_hz, 0.05));
   }
 }
+
+TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her phone streams", "[fusion][pipeline]") {
+  const fusion::track t(rink);
+  const fusion::params defaults;
+  const double pace_mps = defaults.loops.first_speed_mps;
+  // GIVEN a skater without a phone seen once, at 0.79 m
+  fusion::skater_pipeline no_phone(t, std::nullopt);
+  no_phone.add_passing(1'000'000, 0.79, 0.35);
+  // THEN she is shown going on at a training pace (a skater crossing a loop is moving) …
+  const auto after_3s = no_phone.state_at(4'000'000);
+  CHECK_THAT(after_3s.speed_mps, WithinAbs(pace_mps, 1e-9));
+  CHECK_THAT(after_3s.path_m, WithinAbs(0.79 + 3 * pace_mps, 1e-6));
+  // … for one lap at most: no loop has seen her since, she stands or has left the ice
+  const double lap_s = t.lap_m() / pace_mps;
+  const auto much_later = no_phone.state_at(1'000'000 + static_cast<std::int64_t>((lap_s + 5) * 1e6));
+  CHECK(much_later.speed_mps == 0.0);
+  CHECK_THAT(much_later.path_m, WithinAbs(0.79 + t.lap_m(), 1e-6));
+  // GIVEN one whose phone streams (standing still: no EKF yet)
+  fusion::skater_pipeline phone(t, std::nullopt);
+  std::int64_t t_us = 0;
+  imu_until(phone, t_us, 1'000'000);
+  phone.add_passing(1'000'000, 0.79, 0.35);
+  imu_until(phone, t_us, 4'000'000);
+  // THEN the phone, not a guess, says when she moves: the loops alone stand at the loop
+  CHECK(phone.state_at(4'000'000).speed_mps == 0.0);
+  CHECK_THAT(phone.state_at(4'000'000).path_m, WithinAbs(0.79, 1e-6));
+}

@@ -299,10 +299,13 @@ TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", 
   REQUIRE_FALSE(first.empty());
   h.on_tcp_data(t0_us + 20'400'000, "decoder:d1", passing_frame(1, 8, t0_us + 20'000'000, 11));
   h.advance_to(t0_us + 20'500'000);
-  // THEN his first estimates show (almost) no distance, and the one 0.5 s after the finish the
-  // path between the two loops and 0.5 s more at his 11.8 m/s
+  // THEN his first estimates show the time since the curve loop at a training pace (one
+  // passing: no speed measured), and the one 0.5 s after the finish the path between the two
+  // loops and 0.5 s more at his 11.8 m/s
   CHECK(first.front()["skater"] == "s2");
-  CHECK(first.front()["distance_m"].get<double>() < 1.0);
+  const double since_s = first.front()["t"].get<double>() - static_cast<double>(t0_us) / 1e6;
+  CHECK_THAT(first.front()["distance_m"].get<double>(), WithinAbs(cfg.fusion.loops.first_speed_mps * since_s, 0.05));
+  CHECK(first.front()["distance_m"].get<double>() < 10.0);
   const auto last = out.of(core::message_kind::estimate).back();
   CHECK(last["skater"] == "s2");
   CHECK_THAT(last["distance_m"].get<double>(), WithinAbs(236.09 * 20.5 / 20, 2.0));
@@ -327,9 +330,12 @@ TEST_CASE("Hub: a withheld loop's passings are published and counted as laps, an
   const auto laps = rig.out.of(core::message_kind::lap);
   REQUIRE(laps.size() == 1);
   CHECK_THAT(laps[0]["lap_time"].get<double>(), WithinAbs(32.0, 1e-6));
-  // AND the estimates rest on the curve's passing alone: standing at the curve (one passing,
-  // no speed), never moved on to the finish
+  // AND the estimates rest on the curve's passing alone: on from the curve at a training pace
+  // (one passing, no speed measured), never put back by the finish's passings
   const auto est = rig.out.of(core::message_kind::estimate);
   REQUIRE_FALSE(est.empty());
-  for (const auto& e : est) CHECK_THAT(e["s"].get<double>(), WithinAbs(152.06, 1e-6));
+  for (const auto& e : est) {
+    const double since_s = e["t"].get<double>() - static_cast<double>(curve_us) / 1e6;
+    CHECK_THAT(e["distance_m"].get<double>(), WithinAbs(rig.cfg.fusion.loops.first_speed_mps * since_s, 0.05));
+  }
 }

@@ -56,6 +56,24 @@ class object_reader {
     if (s.empty()) fail(path(key), "must not be empty");
     return s;
   }
+  /// A name that goes into every message, recording line and metric label: at most 63 bytes
+  /// (a datagram's device id is cut there: a longer imu_device could never match) and no
+  /// control characters.
+  std::string id(const std::string& key) {
+    auto s = str(key);
+    if (s.size() > max_id_bytes) fail(path(key), "longer than 63 bytes");
+    for (const char c : s)
+      if (static_cast<unsigned char>(c) < 0x20 || c == 0x7F) fail(path(key), "contains a control character");
+    return s;
+  }
+  std::optional<std::string> opt_id(const std::string& key) {
+    if (!j_.contains(key)) {
+      seen_.insert(key);
+      return std::nullopt;
+    }
+    return id(key);
+  }
+  static constexpr std::size_t max_id_bytes = 63;
   std::optional<std::string> opt_str(const std::string& key) {
     if (!j_.contains(key)) {
       seen_.insert(key);
@@ -183,7 +201,7 @@ config read_config(const json& root) {
     const std::string path = "decoders[" + std::to_string(i) + "]";
     object_reader r(decoders[i], path);
     decoder_config d;
-    d.id = r.str("id");
+    d.id = r.id("id");
     if (!decoder_ids.insert(d.id).second) fail(r.path("id"), "duplicate decoder id \"" + d.id + "\"");
     d.host = r.opt_str("host");
     if (auto p = r.opt_integer("port", 65535)) d.port = static_cast<std::uint16_t>(*p);
@@ -202,7 +220,7 @@ config read_config(const json& root) {
   for (std::size_t i = 0; i < loops.size(); ++i) {
     object_reader r(loops[i], "loops[" + std::to_string(i) + "]");
     loop_config l;
-    l.name = r.str("name");
+    l.name = r.id("name");
     if (!loop_names.insert(l.name).second) fail(r.path("name"), "duplicate loop name \"" + l.name + "\"");
     l.s_m = r.number("s_m", std::nullopt, 0, lap - 1e-9);
     l.decoder = r.str("decoder");
@@ -220,14 +238,14 @@ config read_config(const json& root) {
   for (std::size_t i = 0; i < skaters.size(); ++i) {
     object_reader r(skaters[i], "skaters[" + std::to_string(i) + "]");
     skater_config s;
-    s.id = r.str("id");
+    s.id = r.id("id");
     if (!skater_ids.insert(s.id).second) fail(r.path("id"), "duplicate skater id \"" + s.id + "\"");
     s.name = r.str("name", s.id);
     if (auto t = r.opt_integer("transponder", 0xFFFFFFFFu)) {
       s.transponder = static_cast<std::uint32_t>(*t);
       if (!transponders.insert(*s.transponder).second) fail(r.path("transponder"), "transponder already assigned");
     }
-    s.imu_device = r.opt_str("imu_device");
+    s.imu_device = r.opt_id("imu_device");
     if (s.imu_device && !devices.insert(*s.imu_device).second) fail(r.path("imu_device"), "device already assigned");
     if (const json* cal = r.get("imu_calibration")) {
       object_reader cr(*cal, r.path("imu_calibration"));

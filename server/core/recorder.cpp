@@ -4,6 +4,8 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "protocol/messages.hpp"
+
 namespace rinknav::core {
 
 recorder::recorder(const std::string& dir, std::int64_t now_us) {
@@ -31,11 +33,11 @@ void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view s
   line_.clear();
   line_ += "{\"t_us\":";
   line_ += std::to_string(t_us);
-  line_ += ",\"ev\":\"";
-  line_ += ev;
-  line_ += "\",\"src\":\"";
-  line_ += src;  // sources are "udp:IP:PORT", "decoder:ID", "bridge:IP:PORT": no quotes inside
-  line_ += "\",\"hex\":\"";
+  line_ += ",\"ev\":";
+  protocol::msg::append_json_string(line_, ev);
+  line_ += ",\"src\":";
+  protocol::msg::append_json_string(line_, src);  // "decoder:ID" carries a config id
+  line_ += ",\"hex\":\"";
   for (auto b : bytes) {
     line_.push_back(hex[b >> 4]);
     line_.push_back(hex[b & 15]);

@@ -181,3 +181,41 @@ TEST_CASE("A message read back that is not what it claims is an error, and chang
   msg::lap l;
   CHECK(msg::parse(pt, l) == errc::bad_value);  // a passing is not a lap
 }
+
+TEST_CASE("Outgoing JSON strings are valid UTF-8 whatever bytes came in", "[protocol][messages]") {
+  const auto written = [](std::string_view in) {
+    std::string out;
+    msg::append_json_string(out, in);
+    return out;
+  };
+  // GIVEN well-formed text, 2-, 3- and 4-byte characters: THEN it goes out as it came
+  CHECK(written("Ølstad-ü-€-😀") == "\"Ølstad-ü-€-😀\"");
+  // GIVEN what a datagram can carry that is not UTF-8: a character cut at the 63-byte id limit,
+  // Latin-1, overlong forms, surrogates, beyond U+10FFFF, a stray continuation byte
+  const std::pair<std::string_view, std::string_view> cases[] = {
+      {"ab\xC3", "\"ab\\ufffd\""},
+      {"S\xF8rmarka", "\"S\\ufffdrmarka\""},
+      {"\xC0\xAF", "\"\\ufffd\\ufffd\""},
+      {"\xED\xA0\x80", "\"\\ufffd\\ufffd\\ufffd\""},
+      {"\xF4\x90\x80\x80", "\"\\ufffd\\ufffd\\ufffd\\ufffd\""},
+      {"\x80z", "\"\\ufffdz\""},
+      {"\xE2\x82", "\"\\ufffd\\ufffd\""},
+  };
+  for (const auto& [in, expected] : cases) {
+    INFO(in);
+    // THEN each bad byte is U+FFFD, and the result parses as JSON (nlohmann refuses invalid UTF-8)
+    const std::string out = written(in);
+    CHECK(out == expected);
+    CHECK_NOTHROW(nlohmann::json::parse(out));
+  }
+  // AND every one of the 256 single bytes, and random strings of them, give parseable JSON
+  std::uint32_t state = 12345;
+  for (int i = 0; i < 2000; ++i) {
+    std::string in;
+    for (int k = 0; k < 1 + i % 70; ++k) {
+      state = state * 1664525u + 1013904223u;
+      in.push_back(static_cast<char>(i < 256 && k == 0 ? i : static_cast<int>(state >> 24)));
+    }
+    CHECK_NOTHROW(nlohmann::json::parse(written(in)));
+  }
+}

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include "protocol/p3.hpp"
@@ -338,4 +339,51 @@ TEST_CASE("Hub: a withheld loop's passings are published and counted as laps, an
     const double since_s = e["t"].get<double>() - static_cast<double>(curve_us) / 1e6;
     CHECK_THAT(e["distance_m"].get<double>(), WithinAbs(rig.cfg.fusion.loops.first_speed_mps * since_s, 0.05));
   }
+}
+
+TEST_CASE("Recorder: a source with quotes, backslashes or bad bytes in it still makes a whole line",
+          "[server][recorder]") {
+  // GIVEN a decoder id with a quote and a backslash (the config allows them) and a source
+  // with a byte that is not UTF-8
+  const auto dir = std::filesystem::temp_directory_path() / "rinknav-recorder-escape";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "s.jsonl").string();
+  const std::uint8_t bytes[] = {0x8e, 0x02, 0x00};
+  {
+    core::recorder rec(path);
+    rec.append(1, "data", "decoder:d\"1\\", bytes);
+    rec.append(2, "udp", "udp:\xff:5", bytes);
+  }
+  // THEN both lines read back, the first exactly, the bad byte as U+FFFD
+  std::vector<core::recorded_event> got;
+  std::size_t bad_lines = 0;
+  REQUIRE(core::read_session(
+      path, [&](const core::recorded_event& e) { got.push_back(e); }, bad_lines));
+  CHECK(bad_lines == 0);
+  REQUIRE(got.size() == 2);
+  CHECK(got[0].src == "decoder:d\"1\\");
+  CHECK(got[0].bytes == std::string("\x8e\x02\x00", 3));
+  CHECK(got[1].src == "udp:\xEF\xBF\xBD:5");
+}
+
+TEST_CASE("Hub: a device id that is not UTF-8 goes out as valid UTF-8 (a browser would drop the connection)",
+          "[server][hub]") {
+  rink_hub r({"d1"});
+  auto& [cfg, out, h] = r;
+  // GIVEN datagrams from unknown phones whose ids are Latin-1, and a UTF-8 character cut at
+  // the 63-byte limit of a device id
+  const std::string header =
+      "gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s),deviceID(txt)\n";
+  h.on_udp(t0_us + 100'000, "udp:10.9.0.1:5000", bytes_of(header + "1,0,0,0,S\xF8rmarka-telefon\n"));
+  h.on_udp(t0_us + 200'000, "udp:10.9.0.2:5000", bytes_of(header + "1,0,0,0," + std::string(62, 'a') + "\xC3\xB8\n"));
+  h.advance_to(t0_us + 2'500'000);
+  // THEN the status lists both, as JSON that parses (recorded_outputs parses every message;
+  // nlohmann refuses invalid UTF-8), the bad bytes replaced
+  const auto st = out.of(core::message_kind::status);
+  REQUIRE_FALSE(st.empty());
+  std::set<std::string> names;
+  for (const auto& d : st.back()["unknown_devices"]) names.insert(d["device"].get<std::string>());
+  CHECK(names.count("S\xEF\xBF\xBDrmarka-telefon") == 1);
+  CHECK(names.count(std::string(62, 'a') + "\xEF\xBF\xBD") == 1);
 }

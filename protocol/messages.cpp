@@ -404,8 +404,10 @@ errc parse_subscribe(std::string_view text, subscribe& out) noexcept {
         s.all_skaters = true;
       } else if (it->is_array()) {
         s.all_skaters = false;
+        // Searched for every estimate: a short list of short ids, or refused.
+        if (it->size() > subscribe::max_skaters) return errc::bad_value;
         for (const auto& id : *it) {
-          if (!id.is_string()) return errc::bad_value;
+          if (!id.is_string() || id.get_ref<const std::string&>().size() > 63) return errc::bad_value;
           s.skaters.push_back(id.get<std::string>());
         }
       } else {

@@ -128,8 +128,9 @@ errc parse(std::string_view text, lap& out) noexcept;
 /// `{"type":"subscribe","skaters":"*"|["id",...],"rate_hz":N}`; rate 0 = every filter step.
 struct subscribe {
   bool all_skaters = true;
-  std::vector<std::string> skaters;
+  std::vector<std::string> skaters;  ///< at most max_skaters, each a config id (≤ 63 bytes)
   double rate_hz = 10;
+  static constexpr std::size_t max_skaters = 64;
 };
 /// Parses a client message; bad_json, or bad_value naming nothing more (it is logged).
 errc parse_subscribe(std::string_view text, subscribe& out) noexcept;

@@ -30,6 +30,16 @@ constexpr auto stall_limit = std::chrono::seconds(10);
 /// Kernel send buffer per dashboard: seconds of a full arena's estimates. Linux would grow it
 /// to 4 MB for a client that stopped reading, minutes of data before the stall is noticed.
 constexpr int ws_send_buffer_bytes = 128 * 1024;
+/// A dashboard sends subscribe requests of a few hundred bytes; Beast's default is 16 MiB.
+constexpr std::size_t ws_read_message_max = 4096;
+/// Connections to the HTTP port (pages, metrics, WebSockets): a rink has tens of tablets; a
+/// coach's tablets behind one NAT share an address.
+constexpr std::size_t max_connections = 256;
+constexpr std::size_t max_connections_per_address = 32;
+/// After an accept error (EMFILE: out of descriptors) wait before the next, not spin.
+constexpr auto accept_error_backoff = std::chrono::milliseconds(100);
+/// A path segment longer than this is no file of ours (NAME_MAX; longer ones threw).
+constexpr std::size_t max_segment_bytes = 255;
 
 std::string_view mime_type(std::string_view path) {
   auto ext =
@@ -69,20 +79,28 @@ std::optional<std::string> url_decode(std::string_view in) {
   return out;
 }
 
-/// Maps a request target to a file under root, or nullopt if it would leave it.
+/// Maps a request target to a regular file under root, or nullopt: nothing that leaves it,
+/// no dotfile or dot-folder, no symbolic link on the way (a link could point anywhere).
 std::optional<std::filesystem::path> resolve_static(const std::string& root, std::string_view target) {
   if (auto q = target.find('?'); q != std::string_view::npos) target = target.substr(0, q);
   auto path = url_decode(target);
   if (!path || path->empty() || path->front() != '/') return std::nullopt;
   if (path->find('\\') != std::string::npos) return std::nullopt;
-  // No segment may be ".." (also after decoding: "%2e%2e"); "//x" would be absolute.
-  std::stringstream segments(*path);
-  std::string seg;
-  while (std::getline(segments, seg, '/'))
-    if (seg == ".." || seg == ".") return std::nullopt;
+  // "//x" would be absolute.
   if (path->find("//") != std::string::npos) return std::nullopt;
   if (path->back() == '/') *path += "index.html";
-  return std::filesystem::path(root) / path->substr(1);
+  // No segment may start with a dot (also after decoding: "%2e%2e"): "..", ".", ".git".
+  std::stringstream segments(path->substr(1));
+  std::string seg;
+  std::filesystem::path file(root);
+  std::error_code ec;
+  while (std::getline(segments, seg, '/')) {
+    if (seg.empty() || seg.front() == '.' || seg.size() > max_segment_bytes) return std::nullopt;
+    file /= seg;
+    if (std::filesystem::symlink_status(file, ec).type() == std::filesystem::file_type::symlink) return std::nullopt;
+  }
+  if (!std::filesystem::is_regular_file(file, ec)) return std::nullopt;
+  return file;
 }
 
 }  // namespace
@@ -95,7 +113,27 @@ struct http_server::impl : std::enable_shared_from_this<impl> {
   std::string www;
   handlers h;
   std::map<ws_session*, std::weak_ptr<ws_session>> weak;  ///< the live sessions
+  std::map<asio::ip::address, std::size_t> connections_by_address;
+  std::size_t connections = 0;
+  std::uint64_t refused_connections = 0;
+  std::uint64_t ws_too_big = 0, ws_binary = 0, ws_bad_request = 0;
   bool closed = false;
+
+  /// The HTTP port's own counters, after the hub's in /metrics.
+  std::string own_metrics() const {
+    std::string o;
+    o += "# HELP rinknav_http_refused_connections_total Connections closed at accept: over the total or per-address "
+         "cap.\n";
+    o += "# TYPE rinknav_http_refused_connections_total counter\n";
+    o += "rinknav_http_refused_connections_total " + std::to_string(refused_connections) + "\n";
+    o += "# HELP rinknav_websocket_rejected_total Client messages refused, by reason (too_big and binary close the "
+         "connection).\n";
+    o += "# TYPE rinknav_websocket_rejected_total counter\n";
+    o += "rinknav_websocket_rejected_total{reason=\"too_big\"} " + std::to_string(ws_too_big) + "\n";
+    o += "rinknav_websocket_rejected_total{reason=\"binary\"} " + std::to_string(ws_binary) + "\n";
+    o += "rinknav_websocket_rejected_total{reason=\"bad_request\"} " + std::to_string(ws_bad_request) + "\n";
+    return o;
+  }
 
   impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh)
       : ioc(io), acceptor(io, at), www(std::move(dir)), h(std::move(hh)) {}
@@ -116,6 +154,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   awaitable<void> run(http::request<http::string_body> req) {
     auto self = shared_from_this();
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    ws_.read_message_max(ws_read_message_max);  // larger: Beast closes with 1009 (too big)
     beast::error_code ec;
     beast::get_lowest_layer(ws_).socket().set_option(asio::socket_base::send_buffer_size(ws_send_buffer_bytes), ec);
     co_await ws_.async_accept(req, asio::redirect_error(use_awaitable, ec));
@@ -198,13 +237,26 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       beast::error_code ec;
       buffer.clear();
       co_await ws_.async_read(buffer, asio::redirect_error(use_awaitable, ec));
-      if (ec) co_return;
+      if (ec) {
+        if (ec == websocket::error::message_too_big) {
+          ++server_->ws_too_big;
+          spdlog::info("websocket client sent over 4 KiB, closed");
+        }
+        co_return;
+      }
+      if (!ws_.got_text()) {  // the protocol is JSON text: a binary frame is no request of ours
+        ++server_->ws_binary;
+        spdlog::info("websocket client sent a binary message, closed");
+        co_await ws_.async_close(websocket::close_code::unknown_data, asio::redirect_error(use_awaitable, ec));
+        co_return;
+      }
       const auto text = beast::buffers_to_string(buffer.data());
       protocol::msg::subscribe s;
       if (protocol::msg::parse_subscribe(text, s) == protocol::errc::ok) {
         sub_ = std::move(s);
         last_sent_.clear();
       } else {
+        ++server_->ws_bad_request;
         spdlog::info("websocket client sent an unusable message ({} bytes), ignored", text.size());
       }
     }
@@ -319,8 +371,9 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     } else if (target == "/healthz") {
       res = text_response(http::status::ok, "ok\n", "text/plain", req.version(), keep);
     } else if (target == "/metrics") {
-      res = text_response(http::status::ok, server->h.metrics(), "text/plain; version=0.0.4", req.version(), keep);
-    } else if (auto file = resolve_static(server->www, target); file && std::filesystem::is_regular_file(*file)) {
+      res = text_response(http::status::ok, server->h.metrics() + server->own_metrics(), "text/plain; version=0.0.4",
+                          req.version(), keep);
+    } else if (auto file = resolve_static(server->www, target)) {
       std::ifstream in(*file, std::ios::binary);
       std::stringstream ss;
       ss << in.rdbuf();
@@ -339,14 +392,37 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
 
 awaitable<void> http_server::impl::accept_loop() {
   auto self = shared_from_this();
+  asio::steady_timer backoff(ioc);
+  bool error_logged = false;
   while (!closed) {
     beast::error_code ec;
     tcp::socket socket = co_await acceptor.async_accept(asio::redirect_error(use_awaitable, ec));
     if (ec) {
       if (closed) co_return;
+      if (!error_logged) spdlog::warn("http: accept failed ({}), retrying every 100 ms", ec.message());
+      error_logged = true;
+      backoff.expires_after(accept_error_backoff);
+      co_await backoff.async_wait(asio::redirect_error(use_awaitable, ec));
       continue;
     }
-    asio::co_spawn(ioc, http_session(std::move(socket), self), [](std::exception_ptr e) {
+    error_logged = false;
+    const auto address = socket.remote_endpoint(ec).address();
+    if (ec || connections >= max_connections || connections_by_address[address] >= max_connections_per_address) {
+      if (!ec && connections_by_address[address] == 0) connections_by_address.erase(address);
+      if (refused_connections++ % 100 == 0)
+        spdlog::warn("http: connection from {} refused ({} open, {} from it)", ec ? "?" : address.to_string(),
+                     connections, ec ? 0 : connections_by_address[address]);
+      socket.close(ec);
+      continue;
+    }
+    ++connections;
+    ++connections_by_address[address];
+    // Counted until the session ends, however it ends.
+    auto release = std::shared_ptr<void>(nullptr, [self, address](void*) {
+      --self->connections;
+      if (--self->connections_by_address[address] == 0) self->connections_by_address.erase(address);
+    });
+    asio::co_spawn(ioc, http_session(std::move(socket), self), [release](std::exception_ptr e) {
       if (!e) return;
       try {
         std::rethrow_exception(e);

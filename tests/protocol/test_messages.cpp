@@ -78,6 +78,17 @@ TEST_CASE("Subscribe requests", "[protocol][messages]") {
   CHECK(msg::parse_subscribe(R"({"type":"subscribe","rate_hz":500})", s) == errc::bad_value);
   CHECK(msg::parse_subscribe(R"({"type":"subscribe","skaters":"s1"})", s) == errc::bad_value);
   CHECK(msg::parse_subscribe("{", s) == errc::bad_json);
+  // A list is searched for every estimate: 64 ids of at most 63 bytes, no more
+  const auto list_of = [](std::size_t n, std::size_t id_bytes) {
+    nlohmann::json j{{"type", "subscribe"}, {"skaters", nlohmann::json::array()}};
+    for (std::size_t i = 0; i < n; ++i) j["skaters"].push_back(std::string(id_bytes, 'a') + std::to_string(i % 10));
+    return j.dump();
+  };
+  CHECK(msg::parse_subscribe(list_of(64, 62), s) == errc::ok);
+  CHECK(s.skaters.size() == 64);
+  CHECK(msg::parse_subscribe(list_of(65, 1), s) == errc::bad_value);
+  CHECK(msg::parse_subscribe(list_of(1, 63), s) == errc::bad_value);
+  CHECK(s.skaters.size() == 64);  // a refused request changes nothing
 }
 
 TEST_CASE("What the server writes reads back field for field", "[protocol][messages]") {

@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <memory>
 #include <set>
@@ -311,6 +312,108 @@ TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][
     CHECK(http_get(d.http_port(), evil).first == 404);
   }
   CHECK(http_get(d.http_port(), "/metrics").second.find("# TYPE rinknav_passings_total counter") != std::string::npos);
+}
+
+TEST_CASE("rinknavd: static files are regular files of the folder: no link, no dotfile, no endless name",
+          "[server][daemon]") {
+  // GIVEN a dashboard folder with a page, a dotfile, a hidden folder and links out of it
+  const auto www = std::filesystem::temp_directory_path() / "rinknav-www-test";
+  std::filesystem::remove_all(www);
+  std::filesystem::create_directories(www / ".git");
+  std::filesystem::create_directories(www / "js");
+  std::ofstream(www / "index.html") << "<p>page</p>";
+  std::ofstream(www / "js" / "app.js") << "1";
+  std::ofstream(www / ".env") << "TOKEN=secret";
+  std::ofstream(www / ".git" / "config") << "[core]";
+  std::filesystem::create_symlink("/etc/passwd", www / "passwd.txt");
+  std::filesystem::create_directory_symlink("/etc", www / "etc");
+  std::filesystem::create_symlink(www / "index.html", www / "inside.html");  // even inside
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()), {"--www", www.string()});
+  // THEN the page and the script are served …
+  CHECK(http_get(d.http_port(), "/") == std::pair<int, std::string>{200, "<p>page</p>"});
+  CHECK(http_get(d.http_port(), "/js/app.js").first == 200);
+  // … and nothing else, each a plain 404 (a 300-byte name threw from is_regular_file)
+  for (const std::string& evil : std::vector<std::string>{
+           "/.env", "/.git/config", "/%2egit/config", "/passwd.txt", "/etc/passwd", "/etc/hostname", "/inside.html",
+           "/js/", "/" + std::string(300, 'a'), "/js/" + std::string(5000, 'b') + "/x"}) {
+    INFO(evil.substr(0, 40));
+    CHECK(http_get(d.http_port(), evil).first == 404);
+  }
+  CHECK(http_get(d.http_port(), "/healthz").first == 200);
+}
+
+TEST_CASE("rinknavd: hostile dashboards are closed and counted, the others keep theirs", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client good(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":0})");
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  asio::io_context ioc;
+  const auto connect = [&] {
+    auto ws = std::make_unique<boost::beast::websocket::stream<tcp::socket>>(ioc);
+    ws->next_layer().connect(
+        tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
+    ws->handshake("127.0.0.1", "/ws");
+    boost::beast::flat_buffer hello;
+    ws->read(hello);  // the hello
+    return ws;
+  };
+  const auto closed_by_server = [](boost::beast::websocket::stream<tcp::socket>& ws) {
+    boost::beast::flat_buffer b;
+    boost::system::error_code ec;
+    for (int i = 0; i < 100 && !ec; ++i) ws.read(b, ec);  // status messages until the close
+    // The close frame's code (the server may close the socket before this side's echo: EPIPE)
+    UNSCOPED_INFO("closed: " << ec.message());
+    return ec ? static_cast<int>(ws.reason().code) : -1;
+  };
+  // WHEN one client sends 8 KiB of text (Beast's default limit is 16 MiB)
+  auto big = connect();
+  big->write(asio::buffer(std::string(R"({"type":"subscribe","skaters":[")") + std::string(8000, 'x') + "\"]}"));
+  // THEN it is closed as too big (1009)
+  CHECK(closed_by_server(*big) == 1009);
+  // WHEN another sends a binary frame
+  auto binary = connect();
+  binary->binary(true);
+  binary->write(asio::buffer(std::string(R"({"type":"subscribe"})")));
+  // THEN it is closed as unsupported data (1003)
+  CHECK(closed_by_server(*binary) == 1003);
+  // WHEN a third subscribes to 300 skaters (each searched for every estimate), under 4 KiB
+  auto many = connect();
+  json req{{"type", "subscribe"}, {"skaters", json::array()}};
+  for (int i = 0; i < 300; ++i) req["skaters"].push_back("s" + std::to_string(i));
+  REQUIRE(req.dump().size() < 4096);
+  many->write(asio::buffer(req.dump()));
+  // THEN each is counted by reason, and the good client still gets its skater
+  REQUIRE(wait_until(
+      [&] { return metric(d.http_port(), "rinknav_websocket_rejected_total{reason=\"bad_request\"}") >= 0; }, 3s));
+  CHECK(metric(d.http_port(), "rinknav_websocket_rejected_total{reason=\"too_big\"}") == 1);
+  CHECK(metric(d.http_port(), "rinknav_websocket_rejected_total{reason=\"binary\"}") == 1);
+  CHECK(wait_until(
+      [&] { return metric(d.http_port(), "rinknav_websocket_rejected_total{reason=\"bad_request\"}") == 1; }, 3s));
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us());
+  CHECK(good.wait_for([](const json& m) { return m.value("type", "") == "estimate" && m["skater"] == "s1"; }, 5s)
+            .is_object());
+}
+
+TEST_CASE("rinknavd: connections to the HTTP port are capped per address, and freed when they close",
+          "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  // GIVEN 32 idle connections from one address (the per-address cap)
+  asio::io_context ioc;
+  std::vector<std::unique_ptr<tcp::socket>> idle;
+  for (int i = 0; i < 32; ++i) {
+    idle.push_back(std::make_unique<tcp::socket>(ioc));
+    idle.back()->connect(
+        tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.http_port())));
+  }
+  // THEN the next one is closed at once, with no answer
+  CHECK(wait_until([&] { return http_get(d.http_port(), "/healthz").first == 0; }, 3s));
+  // WHEN the idle ones close
+  idle.clear();
+  // THEN requests are answered again, and the refusals were counted
+  CHECK(wait_until([&] { return http_get(d.http_port(), "/healthz").first == 200; }, 3s));
+  CHECK(metric(d.http_port(), "rinknav_http_refused_connections_total") >= 1);
 }
 
 TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", "[server][daemon]") {

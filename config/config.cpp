@@ -210,6 +210,7 @@ config read_config(const json& root) {
       if (!decoder_p3_ids.insert(*d.decoder_id).second) fail(r.path("decoder_id"), "duplicate decoder_id");
     }
     d.clock_offset_s = r.opt_number("clock_offset_s", -1e10, 1e10);
+    d.silence_s = r.number("silence_s", d.silence_s, 1.0, 600.0);
     r.finish();
     if (!d.host && !d.decoder_id) fail(path, "needs \"host\" (server dials it) or \"decoder_id\" (bridged records)");
     c.decoders.push_back(std::move(d));

@@ -49,6 +49,9 @@ struct decoder_config {
   std::uint16_t port = 5403;
   std::optional<std::uint32_t> decoder_id;  ///< P3 0x81 value, identifies bridged records
   std::optional<double> clock_offset_s;     ///< decoder RTC − UTC when the operator knows it
+  /// A dialed decoder silent this long is cut (cable pulled, switch down: no FIN) and
+  /// redialed: decoders send STATUS about every 5 s, so three of them missed.
+  double silence_s = 15.0;
 };
 
 /// Per-device accelerometer/gyro correction (study eq. 2.1–2.8), written by rinknav-calibrate.

@@ -2,6 +2,10 @@
 
 #include <spdlog/spdlog.h>
 
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <sys/socket.h>
+
 #include <array>
 #include <deque>
 #include <fstream>
@@ -25,10 +29,26 @@ tcp::endpoint resolve(asio::io_context& ioc, const config::endpoint& ep) {
   return *r.resolve(ep.host, std::to_string(ep.port)).begin();
 }
 
+/// Dialing a decoder gives up after this (a host that drops SYNs would hold it for minutes).
+constexpr auto connect_timeout = std::chrono::seconds(5);
+
+/// TCP keepalive after 10 s idle, 3 probes 5 s apart: a bridge whose host vanished (no FIN)
+/// is noticed within 25 s, not the kernel's 2 h.
+void set_keepalive(tcp::socket& s) {
+  const int fd = s.native_handle();
+  int on = 1, idle_s = 10, interval_s = 5, probes = 3;
+  ::setsockopt(fd, SOL_SOCKET, SO_KEEPALIVE, &on, sizeof on);
+  ::setsockopt(fd, IPPROTO_TCP, TCP_KEEPIDLE, &idle_s, sizeof idle_s);
+  ::setsockopt(fd, IPPROTO_TCP, TCP_KEEPINTVL, &interval_s, sizeof interval_s);
+  ::setsockopt(fd, IPPROTO_TCP, TCP_KEEPCNT, &probes, sizeof probes);
+}
+
 /// A TCP link the hub may send requests on (GET_TIME, RESEND): serialised writes.
 struct tcp_link : std::enable_shared_from_this<tcp_link> {
   explicit tcp_link(tcp::socket s) : socket(std::move(s)) {}
   tcp::socket socket;
+  std::chrono::steady_clock::time_point last_rx = std::chrono::steady_clock::now();
+  bool ended = false;
   std::deque<std::vector<std::uint8_t>> out;
   bool writing = false;
   void send(std::vector<std::uint8_t> bytes) {
@@ -75,11 +95,12 @@ class daemon final : public core::outputs {
       // Phones burst after Wi-Fi stalls: a large receive buffer keeps those datagrams.
       udp_->set_option(asio::socket_base::receive_buffer_size(4 * 1024 * 1024));
       bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
-      http_ = std::make_unique<http_server>(
-          ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
-          http_server::handlers{[this] { return hub_->hello_json(); }, [this] { return hub_->metrics_text(); },
-                                [this](std::size_t n) { hub_->set_ws_clients(n); },
-                                [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
+      http_ =
+          std::make_unique<http_server>(ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
+                                        http_server::handlers{[this] { return hub_->hello_json(); },
+                                                              [this] { return hub_->metrics_text() + own_metrics(); },
+                                                              [this](std::size_t n) { hub_->set_ws_clients(n); },
+                                                              [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
     } catch (const std::exception& e) {
       spdlog::error("cannot listen: {}", e.what());
       return 1;
@@ -168,18 +189,47 @@ class daemon final : public core::outputs {
     }
   }
 
-  awaitable<void> read_link(std::shared_ptr<tcp_link> link, std::string source) {
+  /// Reads a link until it drops; a dialed decoder's (silence given) is cut when it has sent
+  /// nothing for that long.
+  awaitable<void> read_link(std::shared_ptr<tcp_link> link, std::string source,
+                            std::optional<std::chrono::milliseconds> silence = std::nullopt) {
     std::array<std::uint8_t, 4096> buf;
     links_[source] = link;
+    set_keepalive(link->socket);
     hub_->on_tcp_open(utc_now_us(), source);
+    if (silence) spawn(watch_link(link, source, *silence));
     for (;;) {
       boost::system::error_code ec;
       const auto n = co_await link->socket.async_read_some(asio::buffer(buf), asio::redirect_error(use_awaitable, ec));
       if (ec) break;
+      link->last_rx = std::chrono::steady_clock::now();
       hub_->on_tcp_data(utc_now_us(), source, {buf.data(), n});
     }
+    link->ended = true;
     links_.erase(source);
     if (!stopping_) hub_->on_tcp_close(utc_now_us(), source);
+  }
+
+  std::string own_metrics() const {
+    return "# HELP rinknav_silent_links_cut_total Dialed decoder links cut after silence_s without a byte (no FIN "
+           "seen).\n# TYPE rinknav_silent_links_cut_total counter\nrinknav_silent_links_cut_total " +
+           std::to_string(silent_links_cut_) + "\n";
+  }
+
+  awaitable<void> watch_link(std::shared_ptr<tcp_link> link, std::string source, std::chrono::milliseconds silence) {
+    asio::steady_timer t(ioc_);
+    while (!link->ended && !stopping_) {
+      t.expires_after(std::min(silence / 4, std::chrono::milliseconds(1000)));
+      boost::system::error_code ec;
+      co_await t.async_wait(asio::redirect_error(use_awaitable, ec));
+      if (link->ended || stopping_) co_return;
+      if (std::chrono::steady_clock::now() - link->last_rx > silence) {
+        spdlog::warn("{}: nothing for {} s (no STATUS): link cut, redialing", source, silence.count() / 1000.0);
+        ++silent_links_cut_;
+        link->socket.close(ec);
+        co_return;
+      }
+    }
   }
 
   awaitable<void> bridge_accept_loop() {
@@ -211,11 +261,19 @@ class daemon final : public core::outputs {
           co_await resolver.async_resolve(*d.host, std::to_string(d.port), asio::redirect_error(use_awaitable, ec));
       if (!ec) {
         tcp::socket s(ioc_);
+        asio::steady_timer give_up(ioc_);
+        give_up.expires_after(connect_timeout);
+        give_up.async_wait([&s](boost::system::error_code e) {
+          boost::system::error_code ignored;
+          if (!e) s.close(ignored);  // the connect completes with operation_aborted
+        });
         co_await asio::async_connect(s, endpoints, asio::redirect_error(use_awaitable, ec));
+        give_up.cancel();
         if (!ec) {
           s.set_option(tcp::no_delay(true), ec);
           delay = std::chrono::milliseconds(500);
-          co_await read_link(std::make_shared<tcp_link>(std::move(s)), source);
+          const auto silence = std::chrono::milliseconds(static_cast<std::int64_t>(d.silence_s * 1000));
+          co_await read_link(std::make_shared<tcp_link>(std::move(s)), source, silence);
           if (stopping_) break;
         }
       }
@@ -250,6 +308,7 @@ class daemon final : public core::outputs {
   std::unique_ptr<core::hub> hub_;
   std::map<std::string, std::shared_ptr<tcp_link>> links_;
   std::vector<asio::steady_timer*> backoff_timers_;
+  std::uint64_t silent_links_cut_ = 0;
   bool stopping_ = false;
 };
 

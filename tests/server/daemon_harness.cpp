@@ -127,12 +127,29 @@ fake_decoder::fake_decoder(std::int64_t rtc_offset_us, std::uint32_t decoder_id)
   port_ = acceptor_.local_endpoint().port();
   splitter_ = std::make_shared<p3::stream_splitter>();
   accept_next();
+  send_status_every_second();
   thread_ = std::thread([this] { ioc_.run(); });
+}
+
+void fake_decoder::send_status_every_second() {
+  // Real decoders send STATUS about every 5 s; once a second keeps the daemon's silence
+  // watchdog quiet in short tests too.
+  status_timer_.expires_after(std::chrono::seconds(1));
+  status_timer_.async_wait([this](boost::system::error_code ec) {
+    if (ec) return;
+    if (!silent_) write(p3::encode_status(p3::status{.noise = 20}, decoder_id_));
+    send_status_every_second();
+  });
+}
+
+void fake_decoder::go_silent() {
+  asio::post(ioc_, [this] { silent_ = true; });
 }
 
 fake_decoder::~fake_decoder() {
   asio::post(ioc_, [this] {
     boost::system::error_code ec;
+    status_timer_.cancel();
     acceptor_.close(ec);
     if (conn_) conn_->close(ec);
   });
@@ -144,6 +161,7 @@ void fake_decoder::accept_next() {
   acceptor_.async_accept([this](boost::system::error_code ec, tcp::socket s) {
     if (ec) return;
     conn_ = std::make_shared<tcp::socket>(std::move(s));
+    silent_ = false;  // the link restored
     *std::static_pointer_cast<p3::stream_splitter>(splitter_) = p3::stream_splitter{};
     ++connections;
     read_more();
@@ -155,6 +173,7 @@ void fake_decoder::read_more() {
   auto c = conn_;
   c->async_read_some(asio::buffer(buf_), [this, c](boost::system::error_code ec, std::size_t n) {
     if (ec || c != conn_) return;
+    if (silent_) return read_more();  // requests vanish on a cut cable
     auto& sp = *std::static_pointer_cast<p3::stream_splitter>(splitter_);
     std::span<const std::uint8_t> in(buf_.data(), n);
     while (!in.empty()) {
@@ -205,7 +224,9 @@ void fake_decoder::send_passing(std::uint32_t number, std::uint32_t transponder,
     std::lock_guard lk(mu_);
     bytes = stored_[number];
   }
-  asio::post(ioc_, [this, bytes]() mutable { write(std::move(bytes)); });
+  asio::post(ioc_, [this, bytes]() mutable {
+    if (!silent_) write(std::move(bytes));
+  });
 }
 
 void fake_decoder::drop_connection() {

@@ -67,6 +67,9 @@ class fake_decoder {
   /// Stores a passing without sending it (as if the link was down when it happened).
   void store_passing(std::uint32_t number, std::uint32_t transponder, std::uint64_t rtc_us);
   void drop_connection();
+  /// Goes silent on the current connection without closing it (a cable pulled, a switch
+  /// down): no STATUS, no replies, no FIN. A new connection is served again.
+  void go_silent();
   std::atomic<int> connections{0};
   std::atomic<int> get_time_requests{0};
   std::atomic<int> resend_requests{0};
@@ -86,6 +89,9 @@ class fake_decoder {
   std::mutex mu_;
   std::map<std::uint32_t, std::vector<std::uint8_t>> stored_;
   std::shared_ptr<void> splitter_;
+  asio::steady_timer status_timer_{ioc_};
+  bool silent_ = false;
+  void send_status_every_second();
   std::thread thread_;
 };
 

@@ -8,6 +8,7 @@
 #include <memory>
 #include <set>
 #include <sstream>
+#include <thread>
 
 #include "protocol/p3.hpp"
 #include "server/daemon_harness.hpp"
@@ -147,6 +148,50 @@ TEST_CASE("rinknavd: a decoder that drops and comes back loses no passing (RESEN
         ws.wait_for(
               [n](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == n; }, 5s)
             .is_object());
+  }
+  CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 4);
+}
+
+TEST_CASE("rinknavd: a decoder link cut without a FIN is noticed by its silence, redialed, its gap resent",
+          "[server][daemon]") {
+  // GIVEN a dialed decoder (silent for 2 s means cut) that has delivered passing 10
+  fake_decoder dec(0, 786640);
+  json cfg = base_config(dec.port());
+  cfg["decoders"][0]["silence_s"] = 2.0;
+  daemon_process d(cfg);
+  ws_client ws(d.http_port());
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  const auto now_rtc = dec.rtc_now_us();
+  dec.send_passing(10, ada_transponder, now_rtc);
+  REQUIRE(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 10; }, 5s).is_object());
+  // AND STATUS keeps it alive past its silence limit
+  std::this_thread::sleep_for(3s);
+  CHECK(dec.connections == 1);
+  // WHEN the cable is pulled (no FIN: the socket stays open, nothing comes) while passings 11
+  // and 12 happen
+  const auto cut_at = std::chrono::steady_clock::now();
+  dec.go_silent();
+  dec.store_passing(11, 5, now_rtc + 1000000);
+  dec.store_passing(12, ada_transponder, now_rtc + 2000000);
+  // THEN the daemon cuts the link within its silence limit and redials (and the link is back)
+  REQUIRE(wait_until([&] { return dec.connections >= 2; }, 8s));
+  const double noticed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - cut_at).count();
+  INFO("redialed " << noticed_s << " s after the cut");
+  CHECK(noticed_s >= 1.5);
+  CHECK(noticed_s <= 5.0);
+  CHECK(d.log().find("link cut") != std::string::npos);
+  CHECK(metric(d.http_port(), "rinknav_silent_links_cut_total") == 1);
+  // AND the next passing shows the gap: RESEND brings 11 and 12, each published once with
+  // the decoder's exact time
+  REQUIRE(wait_until([&] { return dec.get_time_requests >= 2; }, 5s));
+  dec.send_passing(13, 5, now_rtc + 3000000);
+  REQUIRE(wait_until([&] { return dec.resend_requests > 0; }, 5s));
+  for (int n : {10, 11, 12, 13}) {
+    INFO("passing " << n);
+    const auto p = ws.wait_for(
+        [n](const json& m) { return m.value("type", "") == "passing" && m.value("passing_number", 0) == n; }, 5s);
+    REQUIRE(p.is_object());
+    CHECK(p["rtc_time_us"].get<std::uint64_t>() == now_rtc + static_cast<std::uint64_t>(n - 10) * 1000000);
   }
   CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 4);
 }

@@ -175,6 +175,7 @@ void hub::advance_to(std::int64_t now_us) {
     publish_status(next_status_us_);
     while (next_status_us_ <= now_us) next_status_us_ += status_every_us;
   }
+  release_overdue(now_us);
   if (live_) {
     for (auto& [source, ts] : tcp_)
       if (ts.kind == tcp_source::mode::p3 && ts.next_get_time_us && ts.next_get_time_us <= now_us)

@@ -100,6 +100,15 @@ class hub {
     std::set<std::uint32_t> recent_set;
     std::string link;                                 ///< source that last carried its records
     std::optional<std::int64_t> answered_request_us;  ///< the GET_TIME request it last answered
+    /// Passings that came before its clock was known (a backlog right after the link opens,
+    /// before the GET_TIME reply): timed when it is, or by arrival after hold_passings_us.
+    struct held_passing {
+      std::int64_t arrival_us;
+      std::optional<std::uint32_t> number;
+      std::uint32_t transponder;
+      std::uint64_t rtc_us;
+    };
+    std::deque<held_passing> held;
   };
   struct tcp_source {
     enum class mode { unknown, p3, ammc } kind = mode::unknown;
@@ -136,6 +145,12 @@ class hub {
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
   /// False for a passing number already delivered; asks RESEND for a gap before it.
   bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link);
+  /// Whether a passing arriving now on link waits for the decoder's GET_TIME reply.
+  bool awaiting_clock(std::int64_t now_us, const decoder& d, const std::string& link) const;
+  void deliver_passing(std::int64_t now_us, decoder& d, const decoder::held_passing& p);
+  void release_held(std::int64_t now_us, decoder& d);
+  /// Held passings whose wait is over (no reply within hold_passings_us), timed by arrival.
+  void release_overdue(std::int64_t now_us);
   /// A passing of her transponder at d's loop: to her pipeline, laps and splits.
   void fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::uint64_t rtc_us, std::int64_t utc_us);
   /// The passing to her pipeline, its outcome counted.

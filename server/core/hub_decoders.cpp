@@ -20,6 +20,10 @@ namespace {
 constexpr std::int64_t get_time_every_us = 10'000'000;
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
+/// A passing before its decoder's clock waits this long for the GET_TIME reply (~25 ms on a
+/// LAN), and at most this many wait.
+constexpr std::int64_t hold_passings_us = 2'000'000;
+constexpr std::size_t max_held_passings = 10'000;
 }  // namespace
 
 hub::decoder* hub::decoder_by_p3_id(std::uint32_t id) {
@@ -58,6 +62,8 @@ void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
   if (it == tcp_.end()) return;
   if (it->second.splitter.in_record())
     count_rejected(it->second.is_bridge ? "bridge" : "decoder", errc_name(errc::truncated));
+  for (auto& d : decoders_)  // what waited for this link's GET_TIME reply waits no more
+    if (d.link == source) release_held(now_us, d);
   if (it->second.dialed) {
     it->second.dialed->connected = false;
     spdlog::warn("decoder {} lost", it->second.dialed->cfg->id);
@@ -145,6 +151,7 @@ void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& 
         now_us - *ts.get_time_sent_us < 5'000'000) {
       d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us);
       d->answered_request_us = ts.get_time_sent_us;
+      release_held(now_us, *d);
     }
     return;
   }
@@ -205,14 +212,51 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
   return true;
 }
 
+bool hub::awaiting_clock(std::int64_t now_us, const decoder& d, const std::string& link) const {
+  if (!d.held.empty()) return d.held.size() < max_held_passings;  // in order behind those held
+  const auto src = d.clock.current_source();
+  if (src != fusion::decoder_clock::source::none && src != fusion::decoder_clock::source::arrival) return false;
+  const auto it = tcp_.find(link);
+  if (it == tcp_.end() || !it->second.get_time_sent_us) return false;
+  const std::int64_t sent_us = *it->second.get_time_sent_us;
+  return d.answered_request_us != sent_us && now_us - sent_us < hold_passings_us;
+}
+
+void hub::release_held(std::int64_t now_us, decoder& d) {
+  while (!d.held.empty()) {
+    const auto p = d.held.front();
+    d.held.pop_front();
+    deliver_passing(now_us, d, p);
+  }
+}
+
+void hub::release_overdue(std::int64_t now_us) {
+  for (auto& d : decoders_)
+    if (!d.held.empty() && now_us - d.held.front().arrival_us >= hold_passings_us) {
+      spdlog::warn("decoder {}: no GET_TIME reply within {} s, {} passings timed by arrival", d.cfg->id,
+                   seconds(hold_passings_us), d.held.size());
+      release_held(now_us, d);
+    }
+}
+
 void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number,
                          std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link) {
   if (number && !first_delivery(now_us, d, *number, link)) return;
+  const decoder::held_passing p{now_us, number, transponder, rtc_us};
+  if (awaiting_clock(now_us, d, link)) {
+    d.held.push_back(p);
+    return;
+  }
+  deliver_passing(now_us, d, p);
+}
+
+void hub::deliver_passing(std::int64_t now_us, decoder& d, const decoder::held_passing& held) {
+  const auto [arrival_us, number, transponder, rtc_us] = held;
   ++passings_[d.cfg->id];
   if (d.clock.current_source() == fusion::decoder_clock::source::none ||
       d.clock.current_source() == fusion::decoder_clock::source::arrival)
-    d.clock.observe_arrival(now_us, rtc_us);
-  const auto utc_us = d.clock.to_utc_us(rtc_us).value_or(now_us);
+    d.clock.observe_arrival(arrival_us, rtc_us);
+  const auto utc_us = d.clock.to_utc_us(rtc_us).value_or(arrival_us);
   const std::string loop_name = d.loop ? cfg_.loops[*d.loop].name : std::string();
 
   auto sit = skater_by_transponder_.find(transponder);

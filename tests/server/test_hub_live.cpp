@@ -387,3 +387,47 @@ TEST_CASE("Hub: a device id that is not UTF-8 goes out as valid UTF-8 (a browser
   CHECK(names.count("S\xEF\xBF\xBDrmarka-telefon") == 1);
   CHECK(names.count(std::string(62, 'a') + "\xEF\xBF\xBD") == 1);
 }
+
+TEST_CASE("Hub: passings that come before the decoder's clock is known wait for its GET_TIME reply",
+          "[server][hub][p3]") {
+  // GIVEN a live hub that has just opened d1's link and sent GET_TIME (its RTC is 1 h ahead,
+  // which the config does not say)
+  auto cfg = two_loop_rink();
+  cfg.decoders[0].clock_offset_s.reset();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, true);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  REQUIRE(out.sent.size() == 1);
+  // WHEN the decoder's backlog comes first: a passing that crossed 10 s ago, 5 ms after the
+  // link opened, and the reply 25 ms after it
+  h.on_tcp_data(t0_us + 5'000, "decoder:d1", passing_frame(1, 7, t0_us - 10'000'000, 11));
+  // THEN nothing is published yet (timed by its arrival it would be 10 s late, for good)
+  CHECK(out.of(core::message_kind::passing).empty());
+  h.on_tcp_data(t0_us + 25'000, "decoder:d1",
+                protocol::p3::encode_get_time_reply(static_cast<std::uint64_t>(t0_us + 12'500 + rtc_ahead_us), 11));
+  // AND once the reply is in it is published at its crossing time, from the decoder's clock
+  const auto passings = out.of(core::message_kind::passing);
+  REQUIRE(passings.size() == 1);
+  CHECK_THAT(passings[0]["t"].get<double>(), WithinAbs(static_cast<double>(t0_us - 10'000'000) / 1e6, 0.001));
+}
+
+TEST_CASE("Hub: a passing held for a GET_TIME reply that never comes is published after 2 s, by arrival",
+          "[server][hub][p3]") {
+  auto cfg = two_loop_rink();
+  cfg.decoders[0].clock_offset_s.reset();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, true);
+  h.on_tcp_open(t0_us, "decoder:d1");
+  // GIVEN a passing right after the link opened, and no reply
+  h.on_tcp_data(t0_us + 5'000, "decoder:d1", passing_frame(1, 7, t0_us, 11));
+  h.advance_to(t0_us + 1'900'000);
+  CHECK(out.of(core::message_kind::passing).empty());
+  // THEN 2 s on it is published, nothing lost, timed by its arrival as the clock's fallback
+  // does (a nominal delivery delay before it), not by its release 2 s later
+  h.advance_to(t0_us + 2'100'000);
+  const auto passings = out.of(core::message_kind::passing);
+  REQUIRE(passings.size() == 1);
+  const double arrival_s = static_cast<double>(t0_us + 5'000) / 1e6;
+  CHECK(passings[0]["t"].get<double>() <= arrival_s);
+  CHECK(passings[0]["t"].get<double>() >= arrival_s - 0.5);
+}

@@ -96,10 +96,13 @@ class hub {
     bool connected = false;
     std::optional<std::int64_t> last_status_us;
     std::optional<std::uint32_t> last_passing_number;
-    std::deque<std::uint32_t> recent_numbers;  ///< for "once" across RESEND
-    std::set<std::uint32_t> recent_set;
-    std::string link;                                 ///< source that last carried its records
-    std::optional<std::int64_t> answered_request_us;  ///< the GET_TIME request it last answered
+    /// (number, RTC) of recent passings, for "once" across RESEND and reconnects; a reboot
+    /// numbers from 1 again, with other times.
+    std::deque<std::pair<std::uint32_t, std::uint64_t>> recent_numbers;
+    std::set<std::pair<std::uint32_t, std::uint64_t>> recent_set;
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> resend_asked;  ///< gaps asked for, from..until
+    std::string link;                                                   ///< source that last carried its records
+    std::optional<std::int64_t> answered_request_us;                    ///< the GET_TIME request it last answered
     /// Passings that came before its clock was known (a backlog right after the link opens,
     /// before the GET_TIME reply): timed when it is, or by arrival after hold_passings_us.
     struct held_passing {
@@ -117,6 +120,9 @@ class hub {
     std::optional<std::int64_t> get_time_sent_us;
     std::int64_t next_get_time_us = 0;
     decoder* dialed = nullptr;  ///< set for "decoder:ID" sources
+    /// Decoders whose GET_TIME reply came on this link: their clock is this boot's (until
+    /// then, after a reconnect, it may be the one before a reboot).
+    std::set<const decoder*> clock_answered;
     bool is_bridge = false;
   };
   struct udp_source {
@@ -144,7 +150,8 @@ class hub {
   void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
   /// False for a passing number already delivered; asks RESEND for a gap before it.
-  bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link);
+  bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us,
+                      const std::string& link);
   /// Whether a passing arriving now on link waits for the decoder's GET_TIME reply.
   bool awaiting_clock(std::int64_t now_us, const decoder& d, const std::string& link) const;
   void deliver_passing(std::int64_t now_us, decoder& d, const decoder::held_passing& p);

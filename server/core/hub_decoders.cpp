@@ -24,6 +24,8 @@ constexpr std::size_t recent_passings_kept = 4096;
 /// LAN), and at most this many wait.
 constexpr std::int64_t hold_passings_us = 2'000'000;
 constexpr std::size_t max_held_passings = 10'000;
+/// A RESEND asks for at most this many passings (a decoder keeps its memory's worth).
+constexpr std::uint32_t max_resend_passings = 10'000;
 }  // namespace
 
 hub::decoder* hub::decoder_by_p3_id(std::uint32_t id) {
@@ -149,8 +151,11 @@ void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& 
     // request); a late or repeated one would skew the midpoint.
     if (gt->rtc_time_us && ts.get_time_sent_us && d->answered_request_us != ts.get_time_sent_us &&
         now_us - *ts.get_time_sent_us < 5'000'000) {
-      d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us);
+      if (const auto step_s = d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us))
+        spdlog::warn("decoder {}: clock stepped by {:.3f} s (rebooted or set); timing from the new clock", d->cfg->id,
+                     *step_s);
       d->answered_request_us = ts.get_time_sent_us;
+      ts.clock_answered.insert(d);
       release_held(now_us, *d);
     }
     return;
@@ -187,26 +192,51 @@ void hub::handle_ammc_line(std::int64_t now_us, const std::string& source, std::
   }
 }
 
-bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, const std::string& link) {
-  // Once per passing: RESEND and reconnects deliver some again.
-  if (d.recent_set.count(number)) {
+bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us,
+                         const std::string& link) {
+  // Once per passing: RESEND and reconnects deliver some again, with the same time.
+  const std::pair key{number, rtc_us};
+  if (d.recent_set.count(key)) {
     ++passing_outcomes_["duplicate"];
     return false;
   }
-  d.recent_set.insert(number);
-  d.recent_numbers.push_back(number);
+  d.recent_set.insert(key);
+  d.recent_numbers.push_back(key);
   if (d.recent_numbers.size() > recent_passings_kept) {
     d.recent_set.erase(d.recent_numbers.front());
     d.recent_numbers.pop_front();
   }
-  // Passing numbers are decoder-global and consecutive: a gap is passings we missed.
-  if (d.last_passing_number && number > *d.last_passing_number + 1 && number - *d.last_passing_number < 10000 &&
-      live_) {
-    const std::uint32_t from = *d.last_passing_number + 1, until = number - 1;
-    spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
-    auto bytes = p3::encode_resend(from, until);
-    record(now_us, "tx", link, bytes);
-    out_.send_to(link, std::move(bytes));
+  const bool asked = std::any_of(d.resend_asked.begin(), d.resend_asked.end(),
+                                 [&](const auto& r) { return number >= r.first && number <= r.second; });
+  if (asked) return true;
+  // Below the highest, new and not asked for: the decoder numbers from the start again (it
+  // rebooted); count on from here.
+  if (d.last_passing_number && number < *d.last_passing_number) {
+    spdlog::warn("decoder {}: passing {} after {}: numbered from the start again (rebooted?)", d.cfg->id, number,
+                 *d.last_passing_number);
+    ++passing_outcomes_["renumbered"];
+    d.last_passing_number = number;
+    d.resend_asked.clear();
+    return true;
+  }
+  // Passing numbers are decoder-global and consecutive: a gap is passings we missed (the
+  // newest max_resend_passings of a longer one). Noted in a replay too: its replies are no
+  // renumbering.
+  if (d.last_passing_number && number > *d.last_passing_number + 1) {
+    const std::uint32_t until = number - 1;
+    const std::uint32_t from =
+        std::max(*d.last_passing_number + 1, number > max_resend_passings ? number - max_resend_passings : 1u);
+    if (from > *d.last_passing_number + 1)
+      spdlog::warn("decoder {}: passings {}..{} missed, too many to ask for", d.cfg->id, *d.last_passing_number + 1,
+                   from - 1);
+    d.resend_asked.emplace_back(from, until);
+    if (d.resend_asked.size() > 64) d.resend_asked.erase(d.resend_asked.begin());
+    if (live_) {
+      spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
+      auto bytes = p3::encode_resend(from, until);
+      record(now_us, "tx", link, bytes);
+      out_.send_to(link, std::move(bytes));
+    }
   }
   if (!d.last_passing_number || number > *d.last_passing_number) d.last_passing_number = number;
   return true;
@@ -214,12 +244,11 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
 
 bool hub::awaiting_clock(std::int64_t now_us, const decoder& d, const std::string& link) const {
   if (!d.held.empty()) return d.held.size() < max_held_passings;  // in order behind those held
-  const auto src = d.clock.current_source();
-  if (src != fusion::decoder_clock::source::none && src != fusion::decoder_clock::source::arrival) return false;
+  // An operator's fixed offset is the clock until GET_TIME has answered (then that wins).
+  if (d.clock.current_source() == fusion::decoder_clock::source::config) return false;
   const auto it = tcp_.find(link);
-  if (it == tcp_.end() || !it->second.get_time_sent_us) return false;
-  const std::int64_t sent_us = *it->second.get_time_sent_us;
-  return d.answered_request_us != sent_us && now_us - sent_us < hold_passings_us;
+  if (it == tcp_.end() || !it->second.get_time_sent_us || it->second.clock_answered.count(&d)) return false;
+  return now_us - *it->second.get_time_sent_us < hold_passings_us;
 }
 
 void hub::release_held(std::int64_t now_us, decoder& d) {
@@ -241,7 +270,7 @@ void hub::release_overdue(std::int64_t now_us) {
 
 void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number,
                          std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link) {
-  if (number && !first_delivery(now_us, d, *number, link)) return;
+  if (number && !first_delivery(now_us, d, *number, rtc_us, link)) return;
   const decoder::held_passing p{now_us, number, transponder, rtc_us};
   if (awaiting_clock(now_us, d, link)) {
     d.held.push_back(p);

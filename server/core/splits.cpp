@@ -13,6 +13,15 @@ skater_splits::skater_splits(const fusion::track& track, const std::vector<confi
 skater_splits::passing_messages skater_splits::on_passing(std::size_t loop, std::uint64_t rtc_us, std::int64_t utc_us) {
   passing_messages out;
   if (loop == 0) {
+    // A decoder clock that restarted (a reboot) reads lower for a later crossing: that one
+    // lap is timed by UTC, the next ones by the new clock again.
+    if (finish_rtc_us_ && rtc_us < *finish_rtc_us_ && finish_utc_us_ &&
+        seconds(utc_us - *finish_utc_us_) >= min_lap_s) {
+      ++laps_;
+      out.lap = protocol::msg::lap{skater_id_, laps_, seconds(utc_us - *finish_utc_us_), seconds(utc_us)};
+      finish_rtc_us_ = rtc_us;
+      finish_utc_us_ = utc_us;
+    }
     // A second read of the same crossing (within min_lap_s) is neither a lap nor the start of
     // the next: the lap runs from the first read.
     const bool double_read =
@@ -22,7 +31,10 @@ skater_splits::passing_messages skater_splits::on_passing(std::size_t loop, std:
       out.lap =
           protocol::msg::lap{skater_id_, laps_, static_cast<double>(rtc_us - *finish_rtc_us_) / 1e6, seconds(utc_us)};
     }
-    if (!double_read && (!finish_rtc_us_ || rtc_us > *finish_rtc_us_)) finish_rtc_us_ = rtc_us;
+    if (!double_read && (!finish_rtc_us_ || rtc_us > *finish_rtc_us_)) {
+      finish_rtc_us_ = rtc_us;
+      finish_utc_us_ = utc_us;
+    }
   }
   if (last_loop_ && last_loop_utc_us_ && *last_loop_ != loop && utc_us > *last_loop_utc_us_)
     out.split = protocol::msg::split{skater_id_, (*loops_)[loop].name, (*loops_)[*last_loop_].name,

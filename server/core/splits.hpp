@@ -45,6 +45,7 @@ class skater_splits {
   // Laps and loop splits.
   std::int64_t laps_ = 0;
   std::optional<std::uint64_t> finish_rtc_us_;  ///< first read of her last finish crossing (decoder time)
+  std::optional<std::int64_t> finish_utc_us_;   ///< its UTC, for a lap across a decoder clock restart
   std::optional<std::size_t> last_loop_;
   std::optional<std::int64_t> last_loop_utc_us_;
   // Fused 100 m splits.

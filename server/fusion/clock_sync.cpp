@@ -94,11 +94,22 @@ std::optional<std::int64_t> phone_clock::to_utc_us(double sensor_s) const noexce
 
 decoder_clock::decoder_clock(std::optional<double> config_offset_s) noexcept : config_offset_s_(config_offset_s) {}
 
-void decoder_clock::observe_get_time(std::int64_t sent_us, std::int64_t received_us, std::uint64_t rtc_us) noexcept {
-  if (received_us < sent_us) return;
+std::optional<double> decoder_clock::observe_get_time(std::int64_t sent_us, std::int64_t received_us,
+                                                      std::uint64_t rtc_us) noexcept {
+  if (received_us < sent_us) return std::nullopt;
   const std::int64_t mid = sent_us + (received_us - sent_us) / 2;
-  get_time_.push_back({static_cast<std::int64_t>(rtc_us) - mid, received_us - sent_us});
+  const std::int64_t offset_us = static_cast<std::int64_t>(rtc_us) - mid;
+  std::optional<double> step_s;
+  // Round trips are milliseconds on a LAN, seconds at worst: beyond a second the clock moved.
+  if (const auto now = offset_s();
+      now && current_source() == source::get_time && std::abs(static_cast<double>(offset_us) / 1e6 - *now) > 1.0) {
+    step_s = static_cast<double>(offset_us) / 1e6 - *now;
+    get_time_.clear();
+    arrival_.clear();
+  }
+  get_time_.push_back({offset_us, received_us - sent_us});
   while (get_time_.size() > get_time_window) get_time_.pop_front();
+  return step_s;
 }
 
 void decoder_clock::observe_arrival(std::int64_t arrival_us, std::uint64_t rtc_us) noexcept {

@@ -43,8 +43,11 @@ class decoder_clock {
  public:
   enum class source { none, arrival, get_time, config };
   explicit decoder_clock(std::optional<double> config_offset_s = std::nullopt) noexcept;
-  /// A GET_TIME request sent at t_send, answered at t_recv with the decoder's RTC.
-  void observe_get_time(std::int64_t sent_utc_us, std::int64_t received_utc_us, std::uint64_t rtc_us) noexcept;
+  /// A GET_TIME request sent at t_send, answered at t_recv with the decoder's RTC. A reply
+  /// more than a second off the current offset is a clock step (a reboot, someone set it):
+  /// the replies before it are dropped, and the step (s) returned.
+  std::optional<double> observe_get_time(std::int64_t sent_utc_us, std::int64_t received_utc_us,
+                                         std::uint64_t rtc_us) noexcept;
   /// A passing with its RTC arrived at arrival time (the fallback when nothing better exists).
   void observe_arrival(std::int64_t arrival_utc_us, std::uint64_t rtc_us) noexcept;
   std::optional<std::int64_t> to_utc_us(std::uint64_t rtc_us) const noexcept;

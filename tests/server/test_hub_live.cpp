@@ -182,13 +182,14 @@ TEST_CASE("Hub: a live hub asks each decoder its time at connect and every 10 s,
   }
   // WHEN passings 1 and 4 arrive (2 and 3 were missed)
   out.sent.clear();
-  h.on_tcp_data(t0_us + 25'100'000, "decoder:d1", passing_frame(1, 7, t0_us + 24'900'000, 11));
-  h.on_tcp_data(t0_us + 25'200'000, "decoder:d1", passing_frame(4, 8, t0_us + 25'000'000, 11));
+  h.on_tcp_data(t0_us + 25'100'000, "decoder:d1", passing_frame(1, 8, t0_us + 24'100'000, 11));
+  h.on_tcp_data(t0_us + 25'200'000, "decoder:d1", passing_frame(4, 8, t0_us + 24'400'000, 11));
   // THEN RESEND 2..3 goes to that link: TOR 0x0004, FROM 2, UNTIL 3, length 23
   REQUIRE(out.sent.size() == 1);
   CHECK(out.sent[0].first == "decoder:d1");
   CHECK(out.sent[0].second == from_hex("8e02170085e3000004000104020000000204030000008f"));  // CRC 0xE385
-  // WHEN the decoder answers with 2 and 3, and sends 1 and 4 again (a resend that overlaps)
+  // WHEN the decoder answers with 2 and 3, and sends 1 and 4 again (a resend that overlaps:
+  // the same passings, the same times)
   out.published.clear();
   for (std::uint32_t n : {1u, 2u, 3u, 4u})
     h.on_tcp_data(t0_us + 25'300'000, "decoder:d1", passing_frame(n, 8, t0_us + 24'000'000 + n * 100'000, 11));
@@ -430,4 +431,46 @@ TEST_CASE("Hub: a passing held for a GET_TIME reply that never comes is publishe
   const double arrival_s = static_cast<double>(t0_us + 5'000) / 1e6;
   CHECK(passings[0]["t"].get<double>() <= arrival_s);
   CHECK(passings[0]["t"].get<double>() >= arrival_s - 0.5);
+}
+
+TEST_CASE("Hub: a decoder that reboots (numbers from 1, its clock from 0) loses no passing and no lap",
+          "[server][hub][p3]") {
+  auto cfg = two_loop_rink();
+  cfg.decoders[0].clock_offset_s.reset();
+  recorded_outputs out;
+  core::hub h(cfg, out, nullptr, true);
+  const auto frame = [](std::uint32_t number, std::uint64_t rtc_us) {
+    protocol::p3::passing p;
+    p.passing_number = number;
+    p.transponder = 7;  // Ada
+    p.rtc_time_us = rtc_us;
+    return protocol::p3::encode_passing(p, 11);
+  };
+  const auto rtc_before = [](std::int64_t utc_us) { return static_cast<std::uint64_t>(utc_us + rtc_ahead_us); };
+  const std::int64_t boot_us = t0_us + 44'000'000;  // the clock after the reboot counts from here
+  const auto rtc_after = [&](std::int64_t utc_us) { return static_cast<std::uint64_t>(utc_us - boot_us); };
+  // GIVEN d1 (RTC 1 h ahead) timed by GET_TIME, and Ada's finish passings 1 and 2, 30 s apart
+  h.on_tcp_open(t0_us, "decoder:d1");
+  h.on_tcp_data(t0_us + 20'000, "decoder:d1", protocol::p3::encode_get_time_reply(rtc_before(t0_us + 10'000), 11));
+  h.on_tcp_data(t0_us + 1'200'000, "decoder:d1", frame(1, rtc_before(t0_us + 1'000'000)));
+  h.on_tcp_data(t0_us + 31'200'000, "decoder:d1", frame(2, rtc_before(t0_us + 31'000'000)));
+  // WHEN it reboots: the link drops, comes back, its clock counts from 0 and its passings from 1
+  h.on_tcp_close(t0_us + 40'000'000, "decoder:d1");
+  h.on_tcp_open(t0_us + 45'000'000, "decoder:d1");
+  h.on_tcp_data(t0_us + 45'020'000, "decoder:d1",
+                protocol::p3::encode_get_time_reply(rtc_after(t0_us + 45'010'000), 11));
+  h.on_tcp_data(t0_us + 61'200'000, "decoder:d1", frame(1, rtc_after(t0_us + 61'000'000)));
+  h.on_tcp_data(t0_us + 91'200'000, "decoder:d1", frame(2, rtc_after(t0_us + 91'000'000)));
+  // THEN all four passings are published (the numbers again, with other times: no duplicates),
+  // each at its crossing time
+  const auto passings = out.of(core::message_kind::passing);
+  REQUIRE(passings.size() == 4);
+  const double crossings_s[] = {1, 31, 61, 91};
+  for (int i = 0; i < 4; ++i)
+    CHECK_THAT(passings[i]["t"].get<double>(), WithinAbs(static_cast<double>(t0_us) / 1e6 + crossings_s[i], 0.01));
+  // AND three laps of 30 s, the one across the reboot timed by UTC
+  const auto laps = out.of(core::message_kind::lap);
+  REQUIRE(laps.size() == 3);
+  for (const auto& lap : laps) CHECK_THAT(lap["lap_time"].get<double>(), WithinAbs(30.0, 0.02));
+  CHECK(h.metrics_text().find("rinknav_passing_outcomes_total{outcome=\"renumbered\"} 1\n") != std::string::npos);
 }

@@ -163,6 +163,16 @@ std::string hub::metrics_text() const {
        "rinknav_filter_step_seconds summary\n";
   line("rinknav_filter_step_seconds_sum", filter_step_seconds_sum_);
   line("rinknav_filter_step_seconds_count", static_cast<double>(filter_steps_));
+  if (rec_) {
+    o += "# HELP rinknav_recording_ok 1 while the recording's writes succeed.\n# TYPE rinknav_recording_ok gauge\n";
+    line("rinknav_recording_ok", rec_->ok() ? 1.0 : 0.0);
+    o += "# HELP rinknav_recording_write_errors_total Failed writes of the recording (a full disk).\n# TYPE "
+         "rinknav_recording_write_errors_total counter\n";
+    line("rinknav_recording_write_errors_total", static_cast<double>(rec_->write_errors()));
+    o += "# HELP rinknav_recording_lines_lost_total Inputs that could not be recorded.\n# TYPE "
+         "rinknav_recording_lines_lost_total counter\n";
+    line("rinknav_recording_lines_lost_total", static_cast<double>(rec_->lines_lost()));
+  }
   append_skater_metrics(o);
   return o;
 }

@@ -1,14 +1,24 @@
 #include "server/core/recorder.hpp"
 
+#include <fcntl.h>
+#include <spdlog/spdlog.h>
+#include <sys/stat.h>
+#include <sys/statvfs.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "protocol/messages.hpp"
 
 namespace rinknav::core {
 
-recorder::recorder(const std::string& dir, std::int64_t now_us) {
+recorder::recorder(const std::string& dir, std::int64_t now_us, std::uint64_t max_file_bytes)
+    : dir_(dir), max_file_bytes_(max_file_bytes) {
   std::error_code ec;
   std::filesystem::create_directories(dir, ec);
   const std::time_t secs = static_cast<std::time_t>(now_us / 1000000);
@@ -16,15 +26,36 @@ recorder::recorder(const std::string& dir, std::int64_t now_us) {
   gmtime_r(&secs, &tm);
   char name[64];
   std::strftime(name, sizeof name, "session-%Y%m%d-%H%M%S", &tm);
-  path_ = (std::filesystem::path(dir) / (std::string(name) + ".jsonl")).string();
-  // Two runs in the same second must not share a file.
-  for (int i = 1; std::filesystem::exists(path_); ++i)
-    path_ = (std::filesystem::path(dir) / (std::string(name) + "-" + std::to_string(i) + ".jsonl")).string();
-  out_.open(path_, std::ios::binary | std::ios::app);
+  base_name_ = name;
+  next_file();
 }
 
-recorder::recorder(const std::string& file_path) : path_(file_path) {
-  out_.open(path_, std::ios::binary | std::ios::app);
+recorder::recorder(const std::string& file_path) : path_(file_path) { open_file(file_path); }
+
+recorder::~recorder() {
+  flush();
+  if (fd_ >= 0) ::close(fd_);
+}
+
+bool recorder::open_file(const std::string& path) {
+  if (fd_ >= 0) ::close(fd_);
+  path_ = path;
+  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  struct stat st {};
+  file_bytes_ = fd_ >= 0 && ::fstat(fd_, &st) == 0 ? static_cast<std::uint64_t>(st.st_size) : 0;
+  return fd_ >= 0;
+}
+
+void recorder::next_file() {
+  // Two runs in the same second, or the next part of a long one, never share a file.
+  for (;; ++file_index_) {
+    const std::string name = file_index_ == 0 ? base_name_ : base_name_ + "-" + std::to_string(file_index_);
+    const auto candidate = (std::filesystem::path(dir_) / (name + ".jsonl")).string();
+    if (!std::filesystem::exists(candidate)) {
+      open_file(candidate);
+      return;
+    }
+  }
 }
 
 void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src,
@@ -43,7 +74,45 @@ void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view s
     line_.push_back(hex[b & 15]);
   }
   line_ += "\"}\n";
-  out_.write(line_.data(), static_cast<std::streamsize>(line_.size()));
+  pending_ += line_;
+  ++pending_lines_;
+  if (pending_.size() >= 1u << 20) flush();  // a burst: write now rather than hold it
+}
+
+void recorder::flush() {
+  if (pending_.empty() || fd_ < 0) return;
+  const auto fail = [&](const char* why) {
+    if (!failing_) spdlog::error("recording {}: {}; going on without recording until it works", path_, why);
+    failing_ = true;
+    ++write_errors_;
+    lines_lost_ += pending_lines_;
+    pending_.clear();
+    pending_lines_ = 0;
+  };
+  struct statvfs fs {};
+  if (!dir_.empty() && ::fstatvfs(fd_, &fs) == 0 &&
+      static_cast<std::uint64_t>(fs.f_bavail) * fs.f_frsize < min_free_bytes + pending_.size())
+    return fail("disk nearly full");
+  std::size_t done = 0;
+  while (done < pending_.size()) {
+    const ssize_t n = ::write(fd_, pending_.data() + done, pending_.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      // Undo a partial write: the file ends with a whole line, or the next one would be cut.
+      if (done > 0 && ::ftruncate(fd_, static_cast<off_t>(file_bytes_)) != 0) file_bytes_ += done;
+      return fail(std::strerror(errno));
+    }
+    done += static_cast<std::size_t>(n);
+  }
+  file_bytes_ += done;
+  pending_.clear();
+  pending_lines_ = 0;
+  if (failing_) spdlog::info("recording {}: writing again", path_);
+  failing_ = false;
+  if (max_file_bytes_ && file_bytes_ >= max_file_bytes_ && !dir_.empty()) {
+    spdlog::info("recording {}: {} MB, continued in the next file", path_, file_bytes_ >> 20);
+    next_file();
+  }
 }
 
 bool read_session(const std::string& path, const std::function<void(const recorded_event&)>& on_event,

@@ -1,9 +1,9 @@
 #pragma once
 /// Session recording: every raw input with its receive time and source, as JSON lines
 /// (`{"t_us":..,"ev":"udp|open|data|close|tx","src":"..","hex":".."}`). A line is complete or
-/// absent, so a crash loses at most the last unflushed second. Replay reads the same lines.
+/// absent (whole lines per write(2)), so a crash loses at most the last unflushed second.
+/// Replay reads the same lines.
 #include <cstdint>
-#include <fstream>
 #include <functional>
 #include <span>
 #include <string>
@@ -13,19 +13,41 @@ namespace rinknav::core {
 
 class recorder {
  public:
-  /// Opens `dir/session-YYYYmmdd-HHMMSS.jsonl` (creating dir); check ok().
-  recorder(const std::string& dir, std::int64_t now_utc_us);
+  /// Opens `dir/session-YYYYmmdd-HHMMSS.jsonl` (creating dir); check ok(). A file that grows
+  /// past max_file_bytes is closed and the next one opened (the same name, -1, -2 …).
+  recorder(const std::string& dir, std::int64_t now_utc_us, std::uint64_t max_file_bytes = default_max_file_bytes);
   /// Appends to the file at `file_path` (the simulator's sessions, the bridge's spool).
   explicit recorder(const std::string& file_path);
-  bool ok() const noexcept { return out_.good(); }
+  ~recorder();
+  recorder(const recorder&) = delete;
+  recorder& operator=(const recorder&) = delete;
+  /// The file is open and its last write succeeded.
+  bool ok() const noexcept { return fd_ >= 0 && !failing_; }
   const std::string& path() const noexcept { return path_; }
   void append(std::int64_t t_us, std::string_view ev, std::string_view src, std::span<const std::uint8_t> bytes);
-  void flush() { out_.flush(); }
+  /// Writes the lines appended since the last flush, whole lines only: a crash loses at most
+  /// them, never half a line. A failed write (a full disk) is undone, counted, logged once;
+  /// recording goes on at the next flush that succeeds.
+  void flush();
+  std::uint64_t write_errors() const noexcept { return write_errors_; }
+  std::uint64_t lines_lost() const noexcept { return lines_lost_; }
+  /// Below this much free space nothing is written (the arena's disk is for more than us).
+  static constexpr std::uint64_t min_free_bytes = 64ull << 20;
+  static constexpr std::uint64_t default_max_file_bytes = 2ull << 30;
 
  private:
+  bool open_file(const std::string& path);
+  void next_file();
+  std::string dir_, base_name_;
   std::string path_;
-  std::ofstream out_;
-  std::string line_;  ///< reused buffer: no allocation per record once warm
+  int fd_ = -1;
+  std::uint64_t file_bytes_ = 0, max_file_bytes_ = 0;
+  int file_index_ = 0;
+  std::string line_;     ///< reused buffer: no allocation per record once warm
+  std::string pending_;  ///< whole lines not yet written
+  std::size_t pending_lines_ = 0;
+  bool failing_ = false;
+  std::uint64_t write_errors_ = 0, lines_lost_ = 0;
 };
 
 /// One recorded event as read back.

@@ -7,6 +7,8 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <sys/resource.h>
+#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -473,4 +475,71 @@ TEST_CASE("Hub: a decoder that reboots (numbers from 1, its clock from 0) loses 
   REQUIRE(laps.size() == 3);
   for (const auto& lap : laps) CHECK_THAT(lap["lap_time"].get<double>(), WithinAbs(30.0, 0.02));
   CHECK(h.metrics_text().find("rinknav_passing_outcomes_total{outcome=\"renumbered\"} 1\n") != std::string::npos);
+}
+
+TEST_CASE("Recorder: a full disk loses the lines it could not write, never half a line, and recording resumes",
+          "[server][recorder]") {
+  const auto dir = std::filesystem::temp_directory_path() / "rinknav-recorder-full";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string path = (dir / "s.jsonl").string();
+  const std::uint8_t bytes[40] = {0x8e};
+  core::recorder rec(path);
+  for (int i = 0; i < 10; ++i) rec.append(i, "data", "decoder:d1", bytes);
+  rec.flush();
+  REQUIRE(rec.ok());
+  const auto size_before = std::filesystem::file_size(path);
+  // GIVEN the file may grow by 1000 bytes only (a file-size limit stands for the full disk)
+  struct rlimit old_limit {};
+  REQUIRE(getrlimit(RLIMIT_FSIZE, &old_limit) == 0);
+  std::signal(SIGXFSZ, SIG_IGN);  // EFBIG instead of the signal
+  struct rlimit small = old_limit;
+  small.rlim_cur = size_before + 1000;
+  REQUIRE(setrlimit(RLIMIT_FSIZE, &small) == 0);
+  // WHEN 100 lines (about 10 kB) are flushed
+  for (int i = 0; i < 100; ++i) rec.append(100 + i, "data", "decoder:d1", bytes);
+  rec.flush();
+  REQUIRE(setrlimit(RLIMIT_FSIZE, &old_limit) == 0);
+  // THEN the write failed, was undone to the last whole line, and was counted
+  CHECK_FALSE(rec.ok());
+  CHECK(rec.write_errors() == 1);
+  CHECK(rec.lines_lost() == 100);
+  CHECK(std::filesystem::file_size(path) == size_before);
+  // WHEN the disk has room again: THEN recording goes on
+  rec.append(300, "data", "decoder:d1", bytes);
+  rec.flush();
+  CHECK(rec.ok());
+  std::vector<std::int64_t> times;
+  std::size_t bad_lines = 0;
+  REQUIRE(core::read_session(
+      path, [&](const core::recorded_event& e) { times.push_back(e.t_us); }, bad_lines));
+  CHECK(bad_lines == 0);
+  REQUIRE(times.size() == 11);
+  CHECK(times.back() == 300);
+}
+
+TEST_CASE("Recorder: a session that outgrows its file goes on in the next one", "[server][recorder]") {
+  const auto dir = std::filesystem::temp_directory_path() / "rinknav-recorder-rotate";
+  std::filesystem::remove_all(dir);
+  // GIVEN a recorder whose files may hold 2000 bytes
+  core::recorder rec(dir.string(), t0_us, 2000);
+  const std::string first = rec.path();
+  const std::uint8_t bytes[40] = {0x8e};
+  // WHEN 30 lines of about 100 bytes are flushed in three bursts
+  for (int burst = 0; burst < 3; ++burst) {
+    for (int i = 0; i < 10; ++i) rec.append(burst * 10 + i, "data", "decoder:d1", bytes);
+    rec.flush();
+  }
+  // THEN the first file ends where it passed its size and the next one has the rest, every
+  // line whole and once
+  CHECK(rec.path() != first);
+  std::vector<std::int64_t> times;
+  for (const auto& f : {first, rec.path()}) {
+    std::size_t bad_lines = 0;
+    REQUIRE(core::read_session(
+        f, [&](const core::recorded_event& e) { times.push_back(e.t_us); }, bad_lines));
+    CHECK(bad_lines == 0);
+  }
+  REQUIRE(times.size() == 30);
+  for (int i = 0; i < 30; ++i) CHECK(times[i] == i);
 }

@@ -2,6 +2,8 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <csignal>
+
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -34,6 +36,9 @@ struct stdout_outputs final : rinknav::core::outputs {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // A file-size limit reached (or a full disk) is a failed write to count and report, not the
+  // daemon's end.
+  std::signal(SIGXFSZ, SIG_IGN);
   std::string config_path, replay, level = "info", port_file, www = RINKNAV_DASHBOARD_DIR;
   double speed = 0;
   for (int i = 1; i < argc; ++i) {

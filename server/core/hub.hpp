@@ -54,6 +54,8 @@ class hub {
 
   std::string hello_json() const;
   std::string metrics_text() const;
+  /// Each configured decoder's id, and whether a link carries it now (for /healthz).
+  std::vector<std::pair<std::string, bool>> decoder_links() const;
   void set_ws_clients(std::size_t n) noexcept { ws_clients_ = n; }
   void add_queue_drops(std::uint64_t n) noexcept { queue_drops_ += n; }
   /// One recorded input, as it was received (the session file's events in order give the

@@ -177,6 +177,12 @@ std::string hub::metrics_text() const {
   return o;
 }
 
+std::vector<std::pair<std::string, bool>> hub::decoder_links() const {
+  std::vector<std::pair<std::string, bool>> out;
+  for (const auto& d : decoders_) out.emplace_back(d.cfg->id, d.connected);
+  return out;
+}
+
 void hub::append_skater_metrics(std::string& o) const {
   // One counter per skater with a phone (the others have no EKF).
   const auto per_phone = [&](const char* name, const char* help, auto value) {

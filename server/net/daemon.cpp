@@ -11,6 +11,7 @@
 #include <fstream>
 #include <map>
 
+#include "protocol/messages.hpp"
 #include "server/core/hub.hpp"
 #include "server/core/recorder.hpp"
 #include "server/net/http_server.hpp"
@@ -95,12 +96,12 @@ class daemon final : public core::outputs {
       // Phones burst after Wi-Fi stalls: a large receive buffer keeps those datagrams.
       udp_->set_option(asio::socket_base::receive_buffer_size(4 * 1024 * 1024));
       bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
-      http_ =
-          std::make_unique<http_server>(ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
-                                        http_server::handlers{[this] { return hub_->hello_json(); },
-                                                              [this] { return hub_->metrics_text() + own_metrics(); },
-                                                              [this](std::size_t n) { hub_->set_ws_clients(n); },
-                                                              [this](std::uint64_t n) { hub_->add_queue_drops(n); }});
+      http_ = std::make_unique<http_server>(
+          ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
+          http_server::handlers{[this] { return hub_->hello_json(); },
+                                [this] { return hub_->metrics_text() + own_metrics(); },
+                                [this](std::size_t n) { hub_->set_ws_clients(n); },
+                                [this](std::uint64_t n) { hub_->add_queue_drops(n); }, [this] { return health(); }});
     } catch (const std::exception& e) {
       spdlog::error("cannot listen: {}", e.what());
       return 1;
@@ -118,11 +119,11 @@ class daemon final : public core::outputs {
       pf.close();
       std::rename((opt_.port_file + ".tmp").c_str(), opt_.port_file.c_str());  // readers never see half a file
     }
-    spawn(udp_loop());
-    spawn(bridge_accept_loop());
+    supervise("udp", [this] { return udp_loop(); });
+    supervise("bridge_accept", [this] { return bridge_accept_loop(); });
     for (const auto& d : cfg_.decoders)
-      if (d.host) spawn(decoder_loop(d));
-    spawn(tick_loop());
+      if (d.host) supervise("decoder:" + d.id, [this, &d] { return decoder_loop(d); });
+    supervise("tick", [this] { return tick_loop(); });
     signals_.async_wait([this](boost::system::error_code ec, int sig) {
       if (ec) return;
       spdlog::info("signal {}: stopping", sig);
@@ -154,6 +155,66 @@ class daemon final : public core::outputs {
     if (http_) http_->close();
     recorder_->flush();
     ioc_.stop();  // sessions still in flight are dropped; all inputs are already recorded
+  }
+
+  /// Runs a loop for the daemon's life: one that throws or ends is logged and started again
+  /// (0.1 s, doubling to 5 s), counted, and reported by /healthz while it is down.
+  template <typename Make>
+  void supervise(std::string name, Make make) {
+    tasks_[name];
+    asio::co_spawn(
+        ioc_,
+        [this, name, make]() -> awaitable<void> {
+          asio::steady_timer backoff(ioc_);
+          backoff_timers_.push_back(&backoff);
+          auto delay = std::chrono::milliseconds(100);
+          while (!stopping_) {
+            tasks_[name].running = true;
+            std::string why = "ended";
+            try {
+              co_await make();
+            } catch (const std::exception& e) {
+              why = e.what();
+            }
+            tasks_[name].running = false;
+            if (stopping_) break;
+            ++tasks_[name].restarts;
+            spdlog::error("{} loop {}; restarting in {} ms", name, why, delay.count());
+            backoff.expires_after(delay);
+            boost::system::error_code ec;
+            co_await backoff.async_wait(asio::redirect_error(use_awaitable, ec));
+            delay = std::min(delay * 2, std::chrono::milliseconds(5000));
+          }
+          std::erase(backoff_timers_, &backoff);
+        },
+        asio::detached);
+  }
+
+  std::pair<bool, std::string> health() const {
+    bool ok = recorder_->ok();
+    std::string body = "{\"tasks\":{";
+    bool first = true;
+    for (const auto& [name, t] : tasks_) {
+      ok = ok && t.running;
+      if (!first) body += ',';
+      protocol::msg::append_json_string(body, name);
+      body += std::string(":{\"running\":") + (t.running ? "true" : "false") +
+              ",\"restarts\":" + std::to_string(t.restarts) + "}";
+      first = false;
+    }
+    body += "},\"recording\":";
+    body += recorder_->ok() ? "\"ok\"" : "\"failing\"";
+    body += ",\"decoders\":{";
+    first = true;
+    for (const auto& [id, connected] : hub_->decoder_links()) {
+      std::string key;
+      protocol::msg::append_json_string(key, id);
+      body += (first ? "" : ",") + key + ":" + (connected ? "\"connected\"" : "\"not connected\"");
+      first = false;
+    }
+    body += "},\"status\":";
+    body += ok ? "\"ok\"}\n" : "\"degraded\"}\n";
+    return {ok, body};
   }
 
   template <typename Awaitable>
@@ -309,6 +370,11 @@ class daemon final : public core::outputs {
   std::map<std::string, std::shared_ptr<tcp_link>> links_;
   std::vector<asio::steady_timer*> backoff_timers_;
   std::uint64_t silent_links_cut_ = 0;
+  struct task_state {
+    bool running = false;
+    std::uint64_t restarts = 0;
+  };
+  std::map<std::string, task_state> tasks_;  ///< the supervised loops, for /healthz
   bool stopping_ = false;
 };
 

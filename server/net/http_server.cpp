@@ -369,7 +369,9 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     if (req.method() != http::verb::get && req.method() != http::verb::head) {
       res = text_response(http::status::method_not_allowed, "GET only\n", "text/plain", req.version(), keep);
     } else if (target == "/healthz") {
-      res = text_response(http::status::ok, "ok\n", "text/plain", req.version(), keep);
+      const auto [healthy, body] = server->h.health();
+      res = text_response(healthy ? http::status::ok : http::status::service_unavailable, body, "application/json",
+                          req.version(), keep);
     } else if (target == "/metrics") {
       res = text_response(http::status::ok, server->h.metrics() + server->own_metrics(), "text/plain; version=0.0.4",
                           req.version(), keep);

@@ -17,6 +17,8 @@ class http_server {
     std::function<std::string()> metrics;  ///< Prometheus text
     std::function<void(std::size_t clients)> on_clients;
     std::function<void(std::uint64_t dropped)> on_drops;
+    /// /healthz: whether the daemon works (else 503) and a JSON body saying what is alive.
+    std::function<std::pair<bool, std::string>()> health;
   };
   http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h);
   ~http_server();

@@ -42,6 +42,7 @@ class daemon_process {
   int bridge_port() const { return ports_["bridge_tcp"]; }
   std::string recording() const { return ports_["recording"]; }
   const std::filesystem::path& dir() const { return dir_; }
+  int pid() const { return pid_; }
   /// SIGTERM, then waits up to `limit`; returns the exit code (-1 if it had to be killed).
   int terminate(std::chrono::milliseconds limit, std::chrono::milliseconds* took = nullptr);
   std::string log() const;

@@ -348,7 +348,7 @@ TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the ot
 TEST_CASE("rinknavd: static files never escape the dashboard folder", "[server][daemon]") {
   fake_decoder dec(0, 786640);
   daemon_process d(base_config(dec.port()));
-  CHECK(http_get(d.http_port(), "/healthz") == std::pair<int, std::string>{200, "ok\n"});
+  CHECK(http_get(d.http_port(), "/healthz").first == 200);
   CHECK(http_get(d.http_port(), "/").first == 200);
   for (const char* evil :
        {"/../../../etc/passwd", "/%2e%2e/%2e%2e/etc/passwd", "/..%2f..%2fetc/passwd", "//etc/passwd",
@@ -459,6 +459,57 @@ TEST_CASE("rinknavd: connections to the HTTP port are capped per address, and fr
   // THEN requests are answered again, and the refusals were counted
   CHECK(wait_until([&] { return http_get(d.http_port(), "/healthz").first == 200; }, 3s));
   CHECK(metric(d.http_port(), "rinknav_http_refused_connections_total") >= 1);
+}
+
+TEST_CASE("rinknavd: /healthz says what is alive, and 503 while the recording fails", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  // GIVEN a daemon whose loops run and whose dialed decoder is connected (d2, bridged, is not)
+  auto [code, body] = http_get(d.http_port(), "/healthz");
+  CHECK(code == 200);
+  json h = json::parse(body);
+  CHECK(h["status"] == "ok");
+  for (const char* task : {"udp", "tick", "bridge_accept", "decoder:d1"}) {
+    INFO(task);
+    CHECK(h["tasks"][task]["running"] == true);
+    CHECK(h["tasks"][task]["restarts"] == 0);
+  }
+  CHECK(h["recording"] == "ok");
+  CHECK(h["decoders"]["d1"] == "connected");
+  CHECK(h["decoders"]["d2"] == "not connected");
+  // WHEN its recording can grow by 2 kB only (a file-size limit standing for a full disk) and
+  // phones go on streaming
+  const auto size = std::filesystem::file_size(d.recording());
+  std::string out, err;
+  REQUIRE(run_program(
+              {"prlimit", "--pid", std::to_string(d.pid()), "--fsize=" + std::to_string(size + 2000) + ":unlimited"},
+              out, err) == 0);
+  const auto stream = [&](double from_s) {
+    for (int k = 0; k < 300; ++k) send_udp(d.udp_port(), sensorlog_record("ada-iphone", from_s + k * 0.01, 0.1));
+  };
+  stream(50.0);
+  // THEN /healthz says the recording fails, with a 503, and the failed writes are counted;
+  // the daemon goes on (the estimates do not depend on the disk)
+  REQUIRE(wait_until([&] { return http_get(d.http_port(), "/healthz").first == 503; }, 5s));
+  CHECK(json::parse(http_get(d.http_port(), "/healthz").second)["recording"] == "failing");
+  CHECK(metric(d.http_port(), "rinknav_recording_write_errors_total") >= 1);
+  CHECK(metric(d.http_port(), "rinknav_recording_ok") == 0);
+  // WHEN there is room again: THEN it records again and is healthy
+  REQUIRE(run_program({"prlimit", "--pid", std::to_string(d.pid()), "--fsize=unlimited:unlimited"}, out, err) == 0);
+  CHECK(wait_until(
+      [&] {
+        stream(60.0);
+        return http_get(d.http_port(), "/healthz").first == 200;
+      },
+      5s));
+  // AND the file holds whole lines only
+  std::ifstream rec(d.recording());
+  std::size_t lines = 0, bad_lines = 0;
+  for (std::string line; std::getline(rec, line); ++lines)
+    if (json::parse(line, nullptr, false).is_discarded()) ++bad_lines;
+  CHECK(bad_lines == 0);
+  CHECK(lines > 300);
 }
 
 TEST_CASE("rinknavd: SIGTERM stops cleanly, the recording replays bit for bit", "[server][daemon]") {

@@ -18,6 +18,7 @@ namespace {
 constexpr std::int64_t tick_us = 100'000;  ///< loops-only estimates at 10 Hz
 constexpr std::int64_t status_every_us = 2'000'000;
 constexpr std::int64_t unknown_device_ttl_us = 60'000'000;
+constexpr double min_imu_spacing_s = 0.001;        ///< 1 kHz: faster than any phone samples
 constexpr std::size_t max_unknown_devices = 256;   ///< a scan of junk senders cannot grow memory
 constexpr std::size_t max_csv_sources = 1024;      ///< same bound for per-sender CSV header state
 constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
@@ -139,6 +140,15 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
     sk.rate_window_count = 0;
   }
   ++sk.rate_window_count;
+  // A known device's samples grow the filter's history: samples closer in the phone's own
+  // time than a phone takes them are refused (10 s of history stays under 10 000 samples).
+  // Its time, not the receive time: a Wi-Fi burst brings a second's samples in a millisecond.
+  if (sk.last_acc_time_s && s.acc_time_s > *sk.last_acc_time_s &&
+      s.acc_time_s - *sk.last_acc_time_s < min_imu_spacing_s) {
+    ++imu_dropped_[drop_too_dense];
+    return;
+  }
+  sk.last_acc_time_s = s.acc_time_s;
   const auto t_us = *sk.clock->to_utc_us(s.acc_time_s);
   ++sk.imu_samples;
   const double t0 = cpu_seconds ? cpu_seconds() : 0;

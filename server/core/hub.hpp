@@ -81,8 +81,9 @@ class hub {
     std::optional<fusion::phone_clock> clock;
     std::array<double, 3> last_rate_rad_s{0, 0, 0};
     bool has_rate = false;
-    double origin_distance_m = 0;   ///< station of the first passing: distance_m counts from it
-    std::uint64_t imu_samples = 0;  ///< accepted into the pipeline (metric)
+    double origin_distance_m = 0;           ///< station of the first passing: distance_m counts from it
+    std::uint64_t imu_samples = 0;          ///< accepted into the pipeline (metric)
+    std::optional<double> last_acc_time_s;  ///< the previous fused sample's sensor time
     // device stats
     std::int64_t last_seen_us = 0;
     double rate_hz = 0;
@@ -138,6 +139,7 @@ class hub {
     drop_unknown_device_cap,
     drop_duplicate,
     drop_incomplete,
+    drop_too_dense,  ///< under 1 ms after the previous, in the phone's time: no phone samples at 1 kHz
     drop_reason_count
   };
   struct unknown_device {

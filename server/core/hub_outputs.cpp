@@ -13,7 +13,8 @@ using protocol::errc;
 using protocol::errc_name;
 
 namespace {
-constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete"};
+constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete",
+                                             "too_dense"};
 
 /// A Prometheus label value, escaped.
 std::string label(std::string_view v) {

@@ -5,7 +5,9 @@ namespace rinknav::fusion {
 std::uint64_t imu_history::push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w) {
   const std::uint64_t seq = end_seq();
   entries_.push_back({t_us, f, w});
-  while (entries_.size() > 1 && entries_.front().t_us < t_us - span_us_) {
+  // By time, and by count should anything before it let samples through denser than 1 kHz.
+  const std::size_t max_entries = static_cast<std::size_t>(span_us_ / 1000) + 64;
+  while (entries_.size() > 1 && (entries_.front().t_us < t_us - span_us_ || entries_.size() > max_entries)) {
     entries_.pop_front();
     ++first_seq_;
   }

@@ -543,3 +543,18 @@ TEST_CASE("Recorder: a session that outgrows its file goes on in the next one", 
   REQUIRE(times.size() == 30);
   for (int i = 0; i < 30; ++i) CHECK(times[i] == i);
 }
+
+TEST_CASE("Hub: samples a microsecond apart from a known phone are refused and counted, not kept", "[server][hub]") {
+  rink_hub r({"d1"});
+  auto& [cfg, out, h] = r;
+  // GIVEN Ada's phone (a known device) sending 5000 samples 1 µs apart in its own time, then a
+  // normal one 10 ms on
+  for (int i = 0; i < 5000; ++i) h.on_udp(t0_us + i, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0 + i * 1e-6)));
+  h.on_udp(t0_us + 10'000, "udp:10.0.0.5:50000", bytes_of(sensorlog(100.0 + 5000e-6 + 0.01)));
+  // THEN one sample per millisecond of its time is fused (at 0, 1, 2, 3, 4 ms and the last),
+  // the other 4995 counted as too dense
+  const auto m = h.metrics_text();
+  INFO(m);
+  CHECK(m.find("rinknav_imu_samples_dropped_total{reason=\"too_dense\"} 4995\n") != std::string::npos);
+  CHECK(m.find("rinknav_imu_samples_total{device=\"ada-phone\"} 6\n") != std::string::npos);
+}

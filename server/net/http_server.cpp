@@ -409,11 +409,12 @@ awaitable<void> http_server::impl::accept_loop() {
     }
     error_logged = false;
     const auto address = socket.remote_endpoint(ec).address();
-    if (ec || connections >= max_connections || connections_by_address[address] >= max_connections_per_address) {
-      if (!ec && connections_by_address[address] == 0) connections_by_address.erase(address);
+    const auto from_it = connections_by_address.find(address);
+    const std::size_t from_address = from_it == connections_by_address.end() ? 0 : from_it->second;
+    if (ec || connections >= max_connections || from_address >= max_connections_per_address) {
       if (refused_connections++ % 100 == 0)
         spdlog::warn("http: connection from {} refused ({} open, {} from it)", ec ? "?" : address.to_string(),
-                     connections, ec ? 0 : connections_by_address[address]);
+                     connections, from_address);
       socket.close(ec);
       continue;
     }

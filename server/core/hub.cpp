@@ -212,8 +212,10 @@ void hub::replay(const recorded_event& e) {
     // A GET_TIME request went out at this time: its reply is matched against it.
     p3::record r;
     auto it = tcp_.find(e.src);
-    if (it != tcp_.end() && p3::decode(b, r) == errc::ok && r.tor == static_cast<std::uint16_t>(p3::tor::get_time))
+    if (it != tcp_.end() && p3::decode(b, r) == errc::ok && r.tor == static_cast<std::uint16_t>(p3::tor::get_time)) {
       it->second.get_time_sent_us = e.t_us;
+      if (!it->second.first_get_time_sent_us) it->second.first_get_time_sent_us = e.t_us;
+    }
   }
 }
 

@@ -121,6 +121,9 @@ class hub {
     protocol::p3::stream_splitter splitter;
     std::string line;  ///< AMMC text line buffer
     std::optional<std::int64_t> get_time_sent_us;
+    /// The link's first request: passings wait for its reply only (a decoder that never
+    /// answers GET_TIME must not hold its passings 2 s after every later request).
+    std::optional<std::int64_t> first_get_time_sent_us;
     std::int64_t next_get_time_us = 0;
     decoder* dialed = nullptr;  ///< set for "decoder:ID" sources
     /// Decoders whose GET_TIME reply came on this link: their clock is this boot's (until

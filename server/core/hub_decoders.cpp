@@ -81,6 +81,7 @@ void hub::send_get_time(std::int64_t now_us, const std::string& source, tcp_sour
   auto bytes = p3::encode_get_time_request();
   record(now_us, "tx", source, bytes);
   ts.get_time_sent_us = now_us;
+  if (!ts.first_get_time_sent_us) ts.first_get_time_sent_us = now_us;
   ts.next_get_time_us = now_us + get_time_every_us;
   out_.send_to(source, std::move(bytes));
 }
@@ -247,8 +248,8 @@ bool hub::awaiting_clock(std::int64_t now_us, const decoder& d, const std::strin
   // An operator's fixed offset is the clock until GET_TIME has answered (then that wins).
   if (d.clock.current_source() == fusion::decoder_clock::source::config) return false;
   const auto it = tcp_.find(link);
-  if (it == tcp_.end() || !it->second.get_time_sent_us || it->second.clock_answered.count(&d)) return false;
-  return now_us - *it->second.get_time_sent_us < hold_passings_us;
+  if (it == tcp_.end() || !it->second.first_get_time_sent_us || it->second.clock_answered.count(&d)) return false;
+  return now_us - *it->second.first_get_time_sent_us < hold_passings_us;
 }
 
 void hub::release_held(std::int64_t now_us, decoder& d) {

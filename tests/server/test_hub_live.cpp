@@ -433,6 +433,12 @@ TEST_CASE("Hub: a passing held for a GET_TIME reply that never comes is publishe
   const double arrival_s = static_cast<double>(t0_us + 5'000) / 1e6;
   CHECK(passings[0]["t"].get<double>() <= arrival_s);
   CHECK(passings[0]["t"].get<double>() >= arrival_s - 0.5);
+  // AND a decoder that never answers does not hold its passings after each later request
+  // (every 10 s): one 0.1 s after the request at 10 s is published at once
+  h.advance_to(t0_us + 10'050'000);
+  REQUIRE(out.sent.size() == 2);
+  h.on_tcp_data(t0_us + 10'100'000, "decoder:d1", passing_frame(2, 7, t0_us + 10'000'000, 11));
+  CHECK(out.of(core::message_kind::passing).size() == 2);
 }
 
 TEST_CASE("Hub: a decoder that reboots (numbers from 1, its clock from 0) loses no passing and no lap",

@@ -61,26 +61,25 @@ void recorder::next_file() {
 void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src,
                       std::span<const std::uint8_t> bytes) {
   static constexpr char hex[] = "0123456789abcdef";
-  line_.clear();
-  line_ += "{\"t_us\":";
-  line_ += std::to_string(t_us);
-  line_ += ",\"ev\":";
-  protocol::msg::append_json_string(line_, ev);
-  line_ += ",\"src\":";
-  protocol::msg::append_json_string(line_, src);  // "decoder:ID" carries a config id
-  line_ += ",\"hex\":\"";
+  // Straight into the pending lines: one buffer, no copy per record.
+  pending_ += "{\"t_us\":";
+  pending_ += std::to_string(t_us);
+  pending_ += ",\"ev\":";
+  protocol::msg::append_json_string(pending_, ev);
+  pending_ += ",\"src\":";
+  protocol::msg::append_json_string(pending_, src);  // "decoder:ID" carries a config id
+  pending_ += ",\"hex\":\"";
   for (auto b : bytes) {
-    line_.push_back(hex[b >> 4]);
-    line_.push_back(hex[b & 15]);
+    pending_.push_back(hex[b >> 4]);
+    pending_.push_back(hex[b & 15]);
   }
-  line_ += "\"}\n";
-  pending_ += line_;
+  pending_ += "\"}\n";
   ++pending_lines_;
   if (pending_.size() >= 1u << 20) flush();  // a burst: write now rather than hold it
 }
 
 void recorder::flush() {
-  if (pending_.empty() || fd_ < 0) return;
+  if (pending_.empty()) return;
   const auto fail = [&](const char* why) {
     if (!failing_) spdlog::error("recording {}: {}; going on without recording until it works", path_, why);
     failing_ = true;
@@ -89,6 +88,7 @@ void recorder::flush() {
     pending_.clear();
     pending_lines_ = 0;
   };
+  if (fd_ < 0) return fail("not open");  // counted, and never held in memory
   struct statvfs fs {};
   if (!dir_.empty() && ::fstatvfs(fd_, &fs) == 0 &&
       static_cast<std::uint64_t>(fs.f_bavail) * fs.f_frsize < min_free_bytes + pending_.size())

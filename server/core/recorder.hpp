@@ -43,8 +43,7 @@ class recorder {
   int fd_ = -1;
   std::uint64_t file_bytes_ = 0, max_file_bytes_ = 0;
   int file_index_ = 0;
-  std::string line_;     ///< reused buffer: no allocation per record once warm
-  std::string pending_;  ///< whole lines not yet written
+  std::string pending_;  ///< whole lines not yet written (its capacity reused: no allocation per record once warm)
   std::size_t pending_lines_ = 0;
   bool failing_ = false;
   std::uint64_t write_errors_ = 0, lines_lost_ = 0;

@@ -46,6 +46,13 @@ config::config two_loop_rink() {
   return *cfg;
 }
 
+/// The same rink, d1's clock offset not in the config: its clock comes from GET_TIME only.
+config::config unclocked_rink() {
+  auto cfg = two_loop_rink();
+  cfg.decoders[0].clock_offset_s.reset();
+  return cfg;
+}
+
 struct message {
   core::message_kind kind;
   json body;
@@ -73,7 +80,9 @@ struct recorded_outputs final : core::outputs {
 /// decoders' links open at the session's start.
 struct rink_hub {
   explicit rink_hub(std::initializer_list<const char*> open_decoders, bool live = false, core::recorder* rec = nullptr)
-      : cfg(two_loop_rink()), h(cfg, out, rec, live) {
+      : rink_hub(two_loop_rink(), open_decoders, live, rec) {}
+  rink_hub(config::config c, std::initializer_list<const char*> open_decoders, bool live, core::recorder* rec = nullptr)
+      : cfg(std::move(c)), h(cfg, out, rec, live) {
     spdlog::set_level(spdlog::level::warn);
     for (const char* d : open_decoders) h.on_tcp_open(t0_us, std::string("decoder:") + d);
   }
@@ -395,11 +404,8 @@ TEST_CASE("Hub: passings that come before the decoder's clock is known wait for 
           "[server][hub][p3]") {
   // GIVEN a live hub that has just opened d1's link and sent GET_TIME (its RTC is 1 h ahead,
   // which the config does not say)
-  auto cfg = two_loop_rink();
-  cfg.decoders[0].clock_offset_s.reset();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, true);
-  h.on_tcp_open(t0_us, "decoder:d1");
+  rink_hub r(unclocked_rink(), {"d1"}, true);
+  auto& [cfg, out, h] = r;
   REQUIRE(out.sent.size() == 1);
   // WHEN the decoder's backlog comes first: a passing that crossed 10 s ago, 5 ms after the
   // link opened, and the reply 25 ms after it
@@ -416,11 +422,8 @@ TEST_CASE("Hub: passings that come before the decoder's clock is known wait for 
 
 TEST_CASE("Hub: a passing held for a GET_TIME reply that never comes is published after 2 s, by arrival",
           "[server][hub][p3]") {
-  auto cfg = two_loop_rink();
-  cfg.decoders[0].clock_offset_s.reset();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, true);
-  h.on_tcp_open(t0_us, "decoder:d1");
+  rink_hub r(unclocked_rink(), {"d1"}, true);
+  auto& [cfg, out, h] = r;
   // GIVEN a passing right after the link opened, and no reply
   h.on_tcp_data(t0_us + 5'000, "decoder:d1", passing_frame(1, 7, t0_us, 11));
   h.advance_to(t0_us + 1'900'000);
@@ -443,10 +446,8 @@ TEST_CASE("Hub: a passing held for a GET_TIME reply that never comes is publishe
 
 TEST_CASE("Hub: a decoder that reboots (numbers from 1, its clock from 0) loses no passing and no lap",
           "[server][hub][p3]") {
-  auto cfg = two_loop_rink();
-  cfg.decoders[0].clock_offset_s.reset();
-  recorded_outputs out;
-  core::hub h(cfg, out, nullptr, true);
+  rink_hub r(unclocked_rink(), {}, true);
+  auto& [cfg, out, h] = r;
   const auto frame = [](std::uint32_t number, std::uint64_t rtc_us) {
     protocol::p3::passing p;
     p.passing_number = number;

@@ -29,10 +29,12 @@ endif()
 add_compile_definitions(RINKNAV_VERSION="${PROJECT_VERSION}")
 
 if(RINKNAV_FUZZ)
-  # Fuzz build: only the pure codecs, instrumented; nothing with Asio/Beast (slow under ASan).
+  # Fuzz build: the pure codecs, the config loader and the static path resolver, instrumented;
+  # nothing with Asio/Beast (slow under ASan). UBSan is fatal, so a finding stops the run.
   add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
   add_link_options(-fsanitize=address,undefined)
   add_subdirectory(protocol)
+  add_subdirectory(config)
   add_subdirectory(tests/fuzz)
   return()
 endif()

@@ -32,3 +32,16 @@ build_release() {
   fi
   cmake --build "$BUILD_DIR" -j "$JOBS" "$@"
 }
+
+# The libFuzzer targets (tests/fuzz/fuzz_TARGET.cpp, corpus in tests/fuzz/corpus/TARGET).
+FUZZ_TARGETS=(p3 imu ammc messages recording config static)
+FUZZ_DIR="$ROOT/build-fuzz"
+
+# Configures (once) and builds the fuzz targets with clang into $FUZZ_DIR.
+build_fuzz() {
+  ensure_packages clang-14 libclang-rt-14-dev
+  if [ ! -f "$FUZZ_DIR/build.ninja" ]; then
+    CXX=clang++-14 cmake -S "$ROOT" -B "$FUZZ_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRINKNAV_FUZZ=ON -DRINKNAV_TESTS=OFF
+  fi
+  cmake --build "$FUZZ_DIR" -j "$JOBS"
+}

@@ -11,9 +11,6 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
-#include <nlohmann/json.hpp>
-
-#include "protocol/messages.hpp"
 
 namespace rinknav::core {
 
@@ -60,20 +57,7 @@ void recorder::next_file() {
 
 void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view src,
                       std::span<const std::uint8_t> bytes) {
-  static constexpr char hex[] = "0123456789abcdef";
-  // Straight into the pending lines: one buffer, no copy per record.
-  pending_ += "{\"t_us\":";
-  pending_ += std::to_string(t_us);
-  pending_ += ",\"ev\":";
-  protocol::msg::append_json_string(pending_, ev);
-  pending_ += ",\"src\":";
-  protocol::msg::append_json_string(pending_, src);  // "decoder:ID" carries a config id
-  pending_ += ",\"hex\":\"";
-  for (auto b : bytes) {
-    pending_.push_back(hex[b >> 4]);
-    pending_.push_back(hex[b & 15]);
-  }
-  pending_ += "\"}\n";
+  protocol::append_recorded_line(pending_, t_us, ev, src, bytes);  // straight into the pending lines: no copy
   ++pending_lines_;
   if (pending_.size() >= 1u << 20) flush();  // a burst: write now rather than hold it
 }
@@ -121,44 +105,12 @@ bool read_session(const std::string& path, const std::function<void(const record
   if (!in) return false;
   std::string line;
   bad_lines = 0;
-  auto nib = [](char c) -> int {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    return -1;
-  };
+  recorded_event e;
   while (std::getline(in, line)) {
-    const auto j = nlohmann::json::parse(line, nullptr, false);
-    if (j.is_discarded() || !j.is_object() || !j.contains("t_us") || !j.contains("hex")) {
-      ++bad_lines;
-      continue;
-    }
-    try {
-      recorded_event e;
-      e.t_us = j["t_us"].get<std::int64_t>();
-      e.ev = j["ev"].get<std::string>();
-      e.src = j["src"].get<std::string>();
-      const auto& h = j["hex"].get_ref<const std::string&>();
-      if (h.size() % 2) {
-        ++bad_lines;
-        continue;
-      }
-      e.bytes.resize(h.size() / 2);
-      bool ok = true;
-      for (std::size_t i = 0; i < e.bytes.size(); ++i) {
-        const int a = nib(h[2 * i]), b = nib(h[2 * i + 1]);
-        if (a < 0 || b < 0) {
-          ok = false;
-          break;
-        }
-        e.bytes[i] = static_cast<char>(a << 4 | b);
-      }
-      if (!ok) {
-        ++bad_lines;
-        continue;
-      }
+    if (protocol::parse_recorded_line(line, e) == protocol::errc::ok) {
       on_event(e);
-    } catch (const std::exception&) {
-      ++bad_lines;
+    } else {
+      ++bad_lines;  // a line cut by a crash, or not ours
     }
   }
   return true;

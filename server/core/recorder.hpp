@@ -9,6 +9,8 @@
 #include <string>
 #include <string_view>
 
+#include "protocol/recording.hpp"
+
 namespace rinknav::core {
 
 class recorder {
@@ -49,12 +51,7 @@ class recorder {
   std::uint64_t write_errors_ = 0, lines_lost_ = 0;
 };
 
-/// One recorded event as read back.
-struct recorded_event {
-  std::int64_t t_us = 0;
-  std::string ev, src;
-  std::string bytes;
-};
+using protocol::recorded_event;
 
 /// Reads a session file line by line; malformed lines (a crash mid-line) are counted, skipped.
 /// Returns false if the file cannot be opened.

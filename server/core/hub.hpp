@@ -104,8 +104,13 @@ class hub {
     std::deque<std::pair<std::uint32_t, std::uint64_t>> recent_numbers;
     std::set<std::pair<std::uint32_t, std::uint64_t>> recent_set;
     std::vector<std::pair<std::uint32_t, std::uint32_t>> resend_asked;  ///< gaps asked for, from..until
-    std::string link;                                                   ///< source that last carried its records
-    std::optional<std::int64_t> answered_request_us;                    ///< the GET_TIME request it last answered
+    /// The link that carries it: its records on another link are refused while this one is
+    /// open and has spoken for it within silence_s (a rogue link must not win its clock,
+    /// inject its passings or fill its duplicate window); after that another may take over.
+    std::string link;
+    std::int64_t link_heard_us = 0;  ///< the carrying link's last record for it
+    bool warned_other_link = false;
+    std::optional<std::int64_t> answered_request_us;  ///< the GET_TIME request it last answered
     /// Passings that came before its clock was known (a backlog right after the link opens,
     /// before the GET_TIME reply): timed when it is, or by arrival after hold_passings_us.
     struct held_passing {
@@ -176,6 +181,8 @@ class hub {
   void count_rejected(const std::string& port, std::string_view reason);
   void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);
   decoder* decoder_by_p3_id(std::uint32_t id);
+  /// Whether `source` may speak for d now (it carries d, or takes it over); counts a refusal.
+  bool carried_by(std::int64_t now_us, decoder& d, const std::string& source, bool bridge);
 
   const config::config& cfg_;
   outputs& out_;

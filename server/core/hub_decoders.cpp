@@ -47,6 +47,7 @@ void hub::on_tcp_open(std::int64_t now_us, const std::string& source) {
     if (ts.dialed) {
       ts.dialed->connected = true;
       ts.dialed->link = source;
+      ts.dialed->link_heard_us = now_us;
       ts.kind = tcp_source::mode::p3;
     }
     spdlog::info("decoder {} connected", source.substr(8));
@@ -142,11 +143,7 @@ void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& 
     count_rejected(ts.is_bridge ? "bridge" : "decoder", "unknown_decoder");
     return;
   }
-  if (ts.is_bridge && !d->connected) {
-    d->connected = true;
-    spdlog::info("decoder {} seen through bridge {}", d->cfg->id, source.substr(7));
-  }
-  if (ts.is_bridge) d->link = source;
+  if (!carried_by(now_us, *d, source, ts.is_bridge)) return;
   if (auto* gt = std::get_if<p3::get_time>(&r.body)) {
     // One reply per decoder per request (a bridge carries several decoders' replies to one
     // request); a late or repeated one would skew the midpoint.
@@ -186,11 +183,31 @@ void hub::handle_ammc_line(std::int64_t now_us, const std::string& source, std::
       count_rejected("bridge", "unknown_decoder");
       continue;
     }
-    if (!d->connected) spdlog::info("decoder {} seen through AMMC bridge {}", d->cfg->id, source.substr(7));
-    d->connected = true;
-    d->link = source;
+    if (!carried_by(now_us, *d, source, true)) continue;
     handle_passing(now_us, *d, m.passing_number, *m.transponder, static_cast<std::uint64_t>(*m.rtc_time_us), source);
   }
+}
+
+bool hub::carried_by(std::int64_t now_us, decoder& d, const std::string& source, bool bridge) {
+  if (d.link != source) {
+    const std::int64_t silence_us = static_cast<std::int64_t>(d.cfg->silence_s * 1e6);
+    if (d.connected && now_us - d.link_heard_us < silence_us) {
+      count_rejected(bridge ? "bridge" : "decoder", "other_link");
+      if (!d.warned_other_link)
+        spdlog::warn("decoder {}: records from {} refused, {} carries it", d.cfg->id, source, d.link);
+      d.warned_other_link = true;
+      return false;
+    }
+    if (d.connected)
+      spdlog::warn("decoder {}: {} silent, now carried by {}", d.cfg->id, d.link, source);
+    else
+      spdlog::info("decoder {} seen through {}", d.cfg->id, source);
+    d.link = source;
+    d.connected = true;
+    d.warned_other_link = false;
+  }
+  d.link_heard_us = now_us;
+  return true;
 }
 
 bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us,

@@ -616,7 +616,7 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   REQUIRE(st == rinknav::protocol::errc::ok);
   REQUIRE(rinknav::protocol::p3::decode(sp.record(), r) == rinknav::protocol::errc::ok);
   CHECK(r.tor == 0x0024);
-  // WHEN an AMM Converter bridge sends JSON lines (one object, then an array)
+  // WHEN an AMM Converter bridge sends JSON lines (one object, then an array) for the same decoder
   tcp::socket ammc(ioc);
   ammc.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
   const std::string lines =
@@ -626,7 +626,16 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
       "\n"
       "not json\n";
   asio::write(ammc, asio::buffer(lines));
-  // THEN both passings arrive with their RTC, and the junk line is counted
+  // THEN while the relay carries that decoder the other link's records are refused, counted
+  const auto metric_has = [&](const std::string& line) {
+    return wait_until([&] { return http_get(d.http_port(), "/metrics").second.find(line) != std::string::npos; }, 5s);
+  };
+  CHECK(metric_has("port=\"bridge\",reason=\"other_link\"} 2"));
+  // WHEN the relay goes away, and the AMMC bridge sends again
+  raw.close();
+  CHECK(metric_has("rinknav_decoder_connected{decoder=\"d2\"} 0"));
+  asio::write(ammc, asio::buffer(lines));
+  // THEN both passings arrive with their RTC (published once), and the junk lines are counted
   auto a = ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 600; }, 5s);
   REQUIRE(a.is_object());
   CHECK(a["skater"] == "s1");
@@ -634,7 +643,7 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 601; }, 5s).is_object());
   CHECK(wait_until(
       [&] {
-        return http_get(d.http_port(), "/metrics").second.find("port=\"bridge\",reason=\"json\"} 1") !=
+        return http_get(d.http_port(), "/metrics").second.find("port=\"bridge\",reason=\"json\"} 2") !=
                std::string::npos;
       },
       5s));

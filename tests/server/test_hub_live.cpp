@@ -565,3 +565,40 @@ TEST_CASE("Hub: samples a microsecond apart from a known phone are refused and c
   CHECK(m.find("rinknav_imu_samples_dropped_total{reason=\"too_dense\"} 4995\n") != std::string::npos);
   CHECK(m.find("rinknav_imu_samples_total{device=\"ada-phone\"} 6\n") != std::string::npos);
 }
+
+TEST_CASE("Hub: only the link that carries a decoder speaks for it: another cannot win its clock or its passings",
+          "[server][hub][p3][security]") {
+  // GIVEN a live hub, d2 (P3 id 12) with no clock in the config, carried by bridge A whose
+  // decoder runs 1 h ahead of UTC
+  auto cfg = two_loop_rink();
+  cfg.decoders[1].clock_offset_s.reset();
+  rink_hub r(cfg, {}, true);
+  auto& [c, out, h] = r;
+  const std::string a = "bridge:10.0.0.5:40000", b = "bridge:10.0.0.66:40001";
+  h.on_tcp_open(t0_us, a);
+  h.on_tcp_data(t0_us + 1'000, a, protocol::p3::encode_status({}, 12));
+  REQUIRE(out.sent.size() == 1);  // GET_TIME to A
+  h.on_tcp_data(t0_us + 21'000, a,
+                protocol::p3::encode_get_time_reply(static_cast<std::uint64_t>(t0_us + 11'000 + rtc_ahead_us), 12));
+  // WHEN another link says it is d2 too: answers its GET_TIME at once with a clock 1 h off
+  // (the round trip shortest, so it would win) and sends passing numbers ahead of the real ones
+  h.on_tcp_open(t0_us + 2'000'000, b);
+  h.on_tcp_data(t0_us + 2'001'000, b, protocol::p3::encode_status({}, 12));
+  REQUIRE(out.sent.size() == 2);  // GET_TIME to B
+  h.on_tcp_data(t0_us + 2'001'100, b,
+                protocol::p3::encode_get_time_reply(static_cast<std::uint64_t>(t0_us + 2'001'050), 12));
+  for (std::uint32_t n = 1; n <= 20; ++n) h.on_tcp_data(t0_us + 2'100'000, b, passing_frame(n, 8, t0_us, 12));
+  // THEN none of it is taken, and each record is counted
+  CHECK(out.of(core::message_kind::passing).empty());
+  CHECK(h.metrics_text().find("rinknav_rejected_total{port=\"bridge\",reason=\"other_link\"} 22\n") !=
+        std::string::npos);
+  // AND the real passings come through A, once, timed by A's clock (not B's, 1 h off)
+  h.on_tcp_data(t0_us + 5'000'000, a, passing_frame(3, 8, t0_us + 4'900'000, 12));
+  auto passings = out.of(core::message_kind::passing);
+  REQUIRE(passings.size() == 1);
+  CHECK(passings[0]["passing_number"] == 3);
+  CHECK_THAT(passings[0]["t"].get<double>(), WithinAbs(static_cast<double>(t0_us + 4'900'000) / 1e6, 0.01));
+  // AND when A falls silent for longer than silence_s (no FIN seen), another link may take over
+  h.on_tcp_data(t0_us + 21'000'000, b, passing_frame(4, 8, t0_us + 20'990'000, 12));
+  CHECK(out.of(core::message_kind::passing).size() == 2);
+}

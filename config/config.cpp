@@ -1,5 +1,9 @@
 #include "config/config.hpp"
 
+#include <arpa/inet.h>
+
+#include <cstring>
+
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -149,6 +153,20 @@ endpoint read_endpoint(object_reader& r, const std::string& key, const endpoint&
   return *ep;
 }
 
+allow_list read_allow_list(object_reader& r, const std::string& key) {
+  allow_list out;
+  const json& a = r.array(key, false);
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const std::string at = r.path(key) + "[" + std::to_string(i) + "]";
+    if (!a[i].is_string()) fail(at, "expected a string \"ADDRESS[/BITS]\"");
+    const auto n = parse_network(a[i].get<std::string>());
+    if (!n) fail(at, "expected \"ADDRESS[/BITS]\" such as \"10.20.0.0/16\" (got \"" + a[i].get<std::string>() + "\")");
+    out.networks.push_back(*n);
+  }
+  if (r.get(key) && out.networks.empty()) fail(r.path(key), "empty: nobody could connect (leave it out to allow any)");
+  return out;
+}
+
 /// The `fusion` section: sections of numbers, each one of params.hpp's names.
 void read_fusion(const json& j, fusion::params& p) {
   object_reader top(j, "fusion");
@@ -182,6 +200,22 @@ config read_config(const json& root) {
     c.listen.http = read_endpoint(r, "http", c.listen.http);
     c.listen.imu_udp = read_endpoint(r, "imu_udp", c.listen.imu_udp);
     c.listen.bridge_tcp = read_endpoint(r, "bridge_tcp", c.listen.bridge_tcp);
+    if (const json* al = r.get("allow")) {
+      object_reader ar(*al, r.path("allow"));
+      c.listen.allow_http = read_allow_list(ar, "http");
+      c.listen.allow_imu_udp = read_allow_list(ar, "imu_udp");
+      c.listen.allow_bridge_tcp = read_allow_list(ar, "bridge_tcp");
+      ar.finish();
+    }
+    if (r.get("token")) {
+      const auto t = r.str("token");
+      // Carried in a URL and a text line: printable ASCII without space, '&', '#' or '%'.
+      if (t.size() < 16 || t.size() > 128) fail(r.path("token"), "must be 16 to 128 characters");
+      for (const char ch : t)
+        if (ch <= ' ' || ch > '~' || ch == '&' || ch == '#' || ch == '%')
+          fail(r.path("token"), "only printable ASCII without spaces, '&', '#' or '%'");
+      c.listen.token = t;
+    }
     r.finish();
   }
   if (const json* rk = top.get("rink")) {
@@ -296,6 +330,50 @@ std::optional<endpoint> parse_endpoint(std::string_view text) {
   if (host.empty() || port.empty() || ec != std::errc{} || ptr != port.data() + port.size() || p > 65535)
     return std::nullopt;
   return endpoint{std::string(host), static_cast<std::uint16_t>(p)};
+}
+
+std::optional<network> parse_network(std::string_view text) {
+  network n;
+  std::string addr(text.substr(0, text.find('/')));
+  if (addr.find('\0') != std::string::npos) return std::nullopt;
+  const bool has_bits = text.find('/') != std::string_view::npos;
+  in_addr v4{};
+  in6_addr v6{};
+  int max_bits = 128, offset = 0;
+  if (::inet_pton(AF_INET, addr.c_str(), &v4) == 1) {
+    n.address[10] = n.address[11] = 0xff;  // ::ffff:a.b.c.d
+    std::memcpy(n.address.data() + 12, &v4, 4);
+    max_bits = 32;
+    offset = 96;
+  } else if (::inet_pton(AF_INET6, addr.c_str(), &v6) == 1) {
+    std::memcpy(n.address.data(), &v6, 16);
+  } else {
+    return std::nullopt;
+  }
+  int bits = max_bits;
+  if (has_bits) {
+    const auto b = text.substr(text.find('/') + 1);
+    auto [p, ec] = std::from_chars(b.data(), b.data() + b.size(), bits);
+    if (b.empty() || ec != std::errc{} || p != b.data() + b.size() || bits < 0 || bits > max_bits) return std::nullopt;
+  }
+  n.prefix_bits = bits + offset;
+  return n;
+}
+
+bool network::contains(const std::array<std::uint8_t, 16>& a) const noexcept {
+  for (int bit = 0; bit < prefix_bits; bit += 8) {
+    const int n = std::min(8, prefix_bits - bit);
+    const auto mask = static_cast<std::uint8_t>(0xff << (8 - n));
+    if ((a[bit / 8] & mask) != (address[bit / 8] & mask)) return false;
+  }
+  return true;
+}
+
+bool allow_list::allows(const std::array<std::uint8_t, 16>& a) const noexcept {
+  if (networks.empty()) return true;
+  for (const auto& n : networks)
+    if (n.contains(a)) return true;
+  return false;
 }
 
 double lap_length_m(const rink_config& r) noexcept {

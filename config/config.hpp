@@ -22,10 +22,31 @@ struct endpoint {
 /// "HOST:PORT" (also "[::1]:PORT"); nullopt if malformed.
 std::optional<endpoint> parse_endpoint(std::string_view text);
 
+/// A source network, "10.20.0.0/16", "fd00::/8" or one address; IPv4 is kept as its
+/// IPv4-mapped IPv6 form, so one comparison serves both.
+struct network {
+  std::array<std::uint8_t, 16> address{};
+  int prefix_bits = 128;
+  bool contains(const std::array<std::uint8_t, 16>& v6_or_mapped) const noexcept;
+};
+/// "ADDRESS[/BITS]"; nullopt if malformed.
+std::optional<network> parse_network(std::string_view text);
+
+/// Who may send to a port: an empty list lets anyone (a trusted arena LAN).
+struct allow_list {
+  std::vector<network> networks;
+  bool allows(const std::array<std::uint8_t, 16>& v6_or_mapped) const noexcept;
+};
+
 struct listen_config {
   endpoint http{"0.0.0.0", 8080};
   endpoint imu_udp{"0.0.0.0", 56204};
   endpoint bridge_tcp{"0.0.0.0", 5404};
+  /// `listen.allow`: {"http": [...], "imu_udp": [...], "bridge_tcp": [...]}, each optional.
+  allow_list allow_http, allow_imu_udp, allow_bridge_tcp;
+  /// `listen.token`: when set, bridges (a hello line) and WebSocket subscribers (?token= or
+  /// "Authorization: Bearer") must give it; pages, /healthz and /metrics stay open.
+  std::optional<std::string> token;
 };
 
 /// A standard oval: two straights, two semicircles, two lanes (see README, "Rink frame").

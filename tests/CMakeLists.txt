@@ -25,7 +25,7 @@ endfunction()
 
 rinknav_test(test_protocol
   SOURCES protocol/test_p3.cpp protocol/test_imu.cpp protocol/test_ammc.cpp protocol/test_messages.cpp
-          protocol/test_recording.cpp
+          protocol/test_recording.cpp protocol/test_bridge_hello.cpp
   LIBS rinknav_protocol)
 rinknav_test(test_config SOURCES config/test_config.cpp LIBS rinknav_config)
 

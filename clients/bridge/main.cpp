@@ -1,7 +1,8 @@
 // rinknav-bridge: runs on the timing PC that can reach the decoders when the server cannot.
 //   rinknav-bridge --server HOST:PORT --decoder NAME=HOST:PORT [--decoder ...]
 //                  [--ammc ws://HOST:PORT[/PATH]] [--spool DIR]
-// Connects to each decoder as a P3 client and to rinknavd's listen.bridge_tcp, and relays
+// Connects to each decoder as a P3 client and to rinknavd's listen.bridge_tcp (first saying
+// hello with the token of --token-file, when the server's listen.token asks for one), and relays
 // records both ways: decoder records go to the server as they are (each carries its decoder
 // id), the server's requests (GET_TIME, RESEND) go to every decoder. Or reads an AMM
 // Converter WebSocket feed and forwards its passings as JSON lines. Both sides reconnect with
@@ -27,6 +28,7 @@
 
 #include "clients/bridge/ammc_ws.hpp"
 #include "config/config.hpp"
+#include "protocol/bridge_hello.hpp"
 #include "protocol/p3.hpp"
 #include "server/core/recorder.hpp"
 #include "server/net/utc_clock.hpp"
@@ -156,6 +158,8 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
         rx_(std::move(rx)),
         state_(std::move(st)) {}
   void start() { connect(); }
+  /// Bytes sent first on every connection, before anything else (the hello with the token).
+  void set_greeting(std::string bytes) { greeting_ = std::move(bytes); }
   bool up() const { return up_; }
   void send(std::vector<std::uint8_t> bytes) {
     if (!up_) return;
@@ -180,6 +184,7 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
             self->up_ = true;
             self->backoff_s_ = 0.5;
             spdlog::info("{}: connected to {}:{}", self->name_, self->host_, self->port_);
+            if (!self->greeting_.empty()) self->send({self->greeting_.begin(), self->greeting_.end()});
             self->state_(true);
             self->read();
           });
@@ -235,6 +240,7 @@ class tcp_link : public std::enable_shared_from_this<tcp_link> {
   std::array<std::uint8_t, 4096> buf_{};
   std::deque<std::vector<std::uint8_t>> out_;
   std::size_t queue_bytes_ = 0;
+  std::string greeting_;
 };
 
 bool split_host_port(const std::string& s, std::string& host, std::string& port) {
@@ -248,7 +254,8 @@ bool split_host_port(const std::string& s, std::string& host, std::string& port)
 void usage() {
   std::fprintf(stderr,
                "usage: rinknav-bridge --server HOST:PORT --decoder NAME=HOST:PORT [--decoder ...]\n"
-               "                      [--ammc ws://HOST:PORT[/PATH]] [--spool DIR] [--log-level info]\n");
+               "                      [--ammc ws://HOST:PORT[/PATH]] [--spool DIR] [--token-file FILE]\n"
+               "                      [--log-level info]\n");
 }
 
 }  // namespace
@@ -258,6 +265,7 @@ int main(int argc, char** argv) {
   std::vector<std::pair<std::string, std::string>> decoders;  // name, host:port
   std::optional<std::string> ammc_url;
   std::optional<std::filesystem::path> spool_dir;
+  std::optional<std::string> token_file;  // a file, not an argument: ps shows arguments to everyone
   std::string level = "info";
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -279,6 +287,8 @@ int main(int argc, char** argv) {
       ammc_url = argv[++i];
     else if (a == "--spool")
       spool_dir = argv[++i];
+    else if (a == "--token-file")
+      token_file = argv[++i];
     else if (a == "--log-level")
       level = argv[++i];
     else {
@@ -322,6 +332,17 @@ int main(int argc, char** argv) {
     for (const auto* i : missed) server_link->send(i->bytes);
   };
   server_link = std::make_shared<tcp_link>(io, "server", server_host, server_port, on_server_bytes, on_server_state);
+  if (token_file) {
+    std::ifstream in(*token_file);
+    std::string token;
+    if (!in || !std::getline(in, token) || token.empty()) {
+      std::fprintf(stderr, "rinknav-bridge: --token-file %s: cannot read a token from its first line\n",
+                   token_file->c_str());
+      return 2;
+    }
+    if (!token.empty() && token.back() == '\r') token.pop_back();
+    server_link->set_greeting(protocol::encode_bridge_hello(token));
+  }
 
   // Decoders → server: records as they are; passings through the spool.
   std::vector<std::unique_ptr<protocol::p3::stream_splitter>> splitters;

@@ -279,7 +279,10 @@ function onMessage(m) {
 
 function connect() {
   const conn = document.getElementById('conn');
-  const ws = new WebSocket((location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + '/ws');
+  // With listen.token set, the page is opened as /?token=T and passes it on.
+  const token = new URLSearchParams(location.search).get('token');
+  const ws = new WebSocket((location.protocol === 'https:' ? 'wss://' : 'ws://') + location.host + '/ws' +
+                           (token ? '?token=' + encodeURIComponent(token) : ''));
   state.ws = ws;
   ws.onopen = () => {
     conn.textContent = 'live'; conn.className = 'live';

@@ -11,9 +11,11 @@
 #include <fstream>
 #include <map>
 
+#include "protocol/bridge_hello.hpp"
 #include "protocol/messages.hpp"
 #include "server/core/hub.hpp"
 #include "server/core/recorder.hpp"
+#include "server/net/access.hpp"
 #include "server/net/http_server.hpp"
 #include "server/net/net.hpp"
 
@@ -32,6 +34,8 @@ tcp::endpoint resolve(asio::io_context& ioc, const config::endpoint& ep) {
 
 /// Dialing a decoder gives up after this (a host that drops SYNs would hold it for minutes).
 constexpr auto connect_timeout = std::chrono::seconds(5);
+/// With listen.token a bridge says hello at once; a link silent this long is closed.
+constexpr auto bridge_hello_timeout = std::chrono::seconds(10);
 
 /// TCP keepalive after 10 s idle, 3 probes 5 s apart: a bridge whose host vanished (no FIN)
 /// is noticed within 25 s, not the kernel's 2 h.
@@ -98,10 +102,11 @@ class daemon final : public core::outputs {
       bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
       http_ = std::make_unique<http_server>(
           ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
-          http_server::handlers{[this] { return hub_->hello_json(); },
-                                [this] { return hub_->metrics_text() + own_metrics(); },
-                                [this](std::size_t n) { hub_->set_ws_clients(n); },
-                                [this](std::uint64_t n) { hub_->add_queue_drops(n); }, [this] { return health(); }});
+          http_server::handlers{
+              [this] { return hub_->hello_json(); }, [this] { return hub_->metrics_text() + own_metrics(); },
+              [this](std::size_t n) { hub_->set_ws_clients(n); }, [this](std::uint64_t n) { hub_->add_queue_drops(n); },
+              [this] { return health(); }, [this] { ++not_allowed_http_; }},
+          http_server::access{cfg_.listen.allow_http, cfg_.listen.token});
     } catch (const std::exception& e) {
       spdlog::error("cannot listen: {}", e.what());
       return 1;
@@ -242,6 +247,10 @@ class daemon final : public core::outputs {
         if (stopping_) co_return;
         continue;
       }
+      if (!allowed(cfg_.listen.allow_imu_udp, from.address())) {
+        ++not_allowed_udp_;  // not recorded either: an open port's junk must not fill the disk
+        continue;
+      }
       source.assign("udp:");
       source += from.address().to_string();
       source += ':';
@@ -253,12 +262,14 @@ class daemon final : public core::outputs {
   /// Reads a link until it drops; a dialed decoder's (silence given) is cut when it has sent
   /// nothing for that long.
   awaitable<void> read_link(std::shared_ptr<tcp_link> link, std::string source,
-                            std::optional<std::chrono::milliseconds> silence = std::nullopt) {
+                            std::optional<std::chrono::milliseconds> silence = std::nullopt,
+                            std::vector<std::uint8_t> first_bytes = {}) {
     std::array<std::uint8_t, 4096> buf;
     links_[source] = link;
     set_keepalive(link->socket);
     hub_->on_tcp_open(utc_now_us(), source);
     if (silence) spawn(watch_link(link, source, *silence));
+    if (!first_bytes.empty()) hub_->on_tcp_data(utc_now_us(), source, first_bytes);
     for (;;) {
       boost::system::error_code ec;
       const auto n = co_await link->socket.async_read_some(asio::buffer(buf), asio::redirect_error(use_awaitable, ec));
@@ -272,9 +283,20 @@ class daemon final : public core::outputs {
   }
 
   std::string own_metrics() const {
-    return "# HELP rinknav_silent_links_cut_total Dialed decoder links cut after silence_s without a byte (no FIN "
-           "seen).\n# TYPE rinknav_silent_links_cut_total counter\nrinknav_silent_links_cut_total " +
-           std::to_string(silent_links_cut_) + "\n";
+    std::string o =
+        "# HELP rinknav_silent_links_cut_total Dialed decoder links cut after silence_s without a byte (no FIN "
+        "seen).\n# TYPE rinknav_silent_links_cut_total counter\nrinknav_silent_links_cut_total " +
+        std::to_string(silent_links_cut_) + "\n";
+    o += "# HELP rinknav_not_allowed_total Connections and datagrams from outside listen.allow, dropped unrecorded.\n"
+         "# TYPE rinknav_not_allowed_total counter\n";
+    o += "rinknav_not_allowed_total{port=\"http\"} " + std::to_string(not_allowed_http_) + "\n";
+    o += "rinknav_not_allowed_total{port=\"imu_udp\"} " + std::to_string(not_allowed_udp_) + "\n";
+    o += "rinknav_not_allowed_total{port=\"bridge_tcp\"} " + std::to_string(not_allowed_bridge_) + "\n";
+    o += "# HELP rinknav_bridge_refused_total Bridge links closed before their first record, by reason.\n"
+         "# TYPE rinknav_bridge_refused_total counter\n";
+    for (const auto& [why, n] : bridge_refused_)
+      o += "rinknav_bridge_refused_total{reason=\"" + why + "\"} " + std::to_string(n) + "\n";
+    return o;
   }
 
   awaitable<void> watch_link(std::shared_ptr<tcp_link> link, std::string source, std::chrono::milliseconds silence) {
@@ -303,9 +325,58 @@ class daemon final : public core::outputs {
       }
       const auto remote = s.remote_endpoint(ec);
       if (ec) continue;
-      auto link = std::make_shared<tcp_link>(std::move(s));
-      spawn(read_link(link, source_name("bridge", remote.address(), remote.port())));
+      if (!allowed(cfg_.listen.allow_bridge_tcp, remote.address())) {
+        ++not_allowed_bridge_;
+        s.close(ec);
+        continue;
+      }
+      spawn(bridge_link(std::make_shared<tcp_link>(std::move(s)),
+                        source_name("bridge", remote.address(), remote.port())));
     }
+  }
+
+  /// A bridge's link: its hello first (required with listen.token, taken off without), then
+  /// what follows goes to the hub. A link refused never reaches the hub or the recording.
+  awaitable<void> bridge_link(std::shared_ptr<tcp_link> link, std::string source) {
+    std::vector<std::uint8_t> head;
+    std::string token;
+    protocol::errc st = protocol::errc::need_more;
+    std::size_t hello_bytes = 0;
+    asio::steady_timer deadline(ioc_);
+    if (cfg_.listen.token) {
+      deadline.expires_after(bridge_hello_timeout);
+      deadline.async_wait([link](boost::system::error_code e) {
+        if (!e) link->socket.close(e);  // the read below ends
+      });
+    }
+    while (st == protocol::errc::need_more) {
+      std::array<std::uint8_t, protocol::max_bridge_hello_bytes> buf;
+      boost::system::error_code ec;
+      const auto n = co_await link->socket.async_read_some(asio::buffer(buf), asio::redirect_error(use_awaitable, ec));
+      if (ec) {
+        if (cfg_.listen.token) ++bridge_refused_[std::string("no_hello")];
+        co_return;  // gone before saying anything (nothing to record)
+      }
+      head.insert(head.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
+      hello_bytes = protocol::parse_bridge_hello(head, token, st);
+    }
+    deadline.cancel();
+    if (cfg_.listen.token && (st != protocol::errc::ok || !token_matches(*cfg_.listen.token, token))) {
+      const char* why = st == protocol::errc::ok ? "bad_token" : "no_hello";
+      ++bridge_refused_[why];
+      spdlog::warn("{}: refused ({}): listen.token is set", source, why);
+      boost::system::error_code ec;
+      link->socket.close(ec);
+      co_return;
+    }
+    if (st != protocol::errc::ok && st != protocol::errc::unknown_format) {
+      ++bridge_refused_[std::string(protocol::errc_name(st))];  // a hello cut off or with control bytes
+      boost::system::error_code ec;
+      link->socket.close(ec);
+      co_return;
+    }
+    head.erase(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(hello_bytes));
+    co_await read_link(link, source, std::nullopt, std::move(head));
   }
 
   /// Dials a decoder (a TCP server on 5403 with at most 4 clients), reads until the link
@@ -370,6 +441,8 @@ class daemon final : public core::outputs {
   std::map<std::string, std::shared_ptr<tcp_link>> links_;
   std::vector<asio::steady_timer*> backoff_timers_;
   std::uint64_t silent_links_cut_ = 0;
+  std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
+  std::map<std::string, std::uint64_t> bridge_refused_;
   struct task_state {
     bool running = false;
     std::uint64_t restarts = 0;

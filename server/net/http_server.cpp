@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "protocol/messages.hpp"
+#include "server/net/access.hpp"
 #include "server/net/static_files.hpp"
 
 namespace rinknav::net {
@@ -68,11 +69,14 @@ struct http_server::impl : std::enable_shared_from_this<impl> {
     o += "rinknav_websocket_rejected_total{reason=\"too_big\"} " + std::to_string(ws_too_big) + "\n";
     o += "rinknav_websocket_rejected_total{reason=\"binary\"} " + std::to_string(ws_binary) + "\n";
     o += "rinknav_websocket_rejected_total{reason=\"bad_request\"} " + std::to_string(ws_bad_request) + "\n";
+    o += "rinknav_websocket_rejected_total{reason=\"token\"} " + std::to_string(ws_bad_token) + "\n";
     return o;
   }
 
-  impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh)
-      : ioc(io), acceptor(io, at), www(std::move(dir)), h(std::move(hh)) {}
+  impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh, access a)
+      : ioc(io), acceptor(io, at), www(std::move(dir)), h(std::move(hh)), rules(std::move(a)) {}
+  access rules;
+  std::uint64_t ws_bad_token = 0;
   awaitable<void> accept_loop();
   void joined(const std::shared_ptr<ws_session>& s);
   void left(ws_session* s);
@@ -276,6 +280,23 @@ http::response<http::string_body> text_response(http::status st, std::string bod
   return res;
 }
 
+/// The token a WebSocket request gives: "Authorization: Bearer T", else "?token=T" ("" if none).
+std::string given_token(const http::request<http::string_body>& req) {
+  const auto auth = req[http::field::authorization];
+  if (auth.starts_with("Bearer ")) return std::string(auth.substr(7));
+  const std::string_view target(req.target().data(), req.target().size());
+  const auto q = target.find('?');
+  if (q == std::string_view::npos) return {};
+  std::string_view query = target.substr(q + 1);
+  while (!query.empty()) {
+    const auto amp = query.find('&');
+    const auto param = query.substr(0, amp);
+    if (param.starts_with("token=")) return std::string(param.substr(6));
+    query.remove_prefix(amp == std::string_view::npos ? query.size() : amp + 1);
+  }
+  return {};
+}
+
 awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::impl> server) {
   beast::tcp_stream stream(std::move(socket));
   beast::flat_buffer buffer;
@@ -289,9 +310,17 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     auto req = parser.release();
     const std::string target(req.target());
     if (websocket::is_upgrade(req)) {
-      if (target != "/ws") {
+      const std::string_view path = std::string_view(target).substr(0, target.find('?'));
+      if (path != "/ws") {
         auto res =
             text_response(http::status::not_found, "no WebSocket here; use /ws\n", "text/plain", req.version(), false);
+        co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
+        co_return;
+      }
+      if (server->rules.token && !token_matches(*server->rules.token, given_token(req))) {
+        ++server->ws_bad_token;
+        auto res = text_response(http::status::unauthorized, "token required: /ws?token=... (listen.token)\n",
+                                 "text/plain", req.version(), false);
         co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
         co_return;
       }
@@ -345,6 +374,11 @@ awaitable<void> http_server::impl::accept_loop() {
     }
     error_logged = false;
     const auto address = socket.remote_endpoint(ec).address();
+    if (!ec && !allowed(rules.allow, address)) {
+      if (h.on_not_allowed) h.on_not_allowed();
+      socket.close(ec);
+      continue;
+    }
     const auto from_it = connections_by_address.find(address);
     const std::size_t from_address = from_it == connections_by_address.end() ? 0 : from_it->second;
     if (ec || connections >= max_connections || from_address >= max_connections_per_address) {
@@ -372,8 +406,8 @@ awaitable<void> http_server::impl::accept_loop() {
   }
 }
 
-http_server::http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h)
-    : impl_(std::make_shared<impl>(ioc, at, std::move(www_dir), std::move(h))) {
+http_server::http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h, access a)
+    : impl_(std::make_shared<impl>(ioc, at, std::move(www_dir), std::move(h), std::move(a))) {
   auto self = impl_;
   asio::co_spawn(
       ioc, [self] { return self->accept_loop(); }, asio::detached);

@@ -19,8 +19,15 @@ class http_server {
     std::function<void(std::uint64_t dropped)> on_drops;
     /// /healthz: whether the daemon works (else 503) and a JSON body saying what is alive.
     std::function<std::pair<bool, std::string>()> health;
+    std::function<void()> on_not_allowed;  ///< a connection from outside the allow list, closed
   };
-  http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h);
+  /// Who may connect (empty: anyone), and the token WebSocket subscribers must give (none: no
+  /// token asked) as `/ws?token=T` or `Authorization: Bearer T`.
+  struct access {
+    config::allow_list allow;
+    std::optional<std::string> token;
+  };
+  http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h, access a = {});
   ~http_server();
   std::uint16_t port() const;
   /// Queues a message for every client whose subscription wants it (serialised once).

@@ -87,6 +87,21 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
        "config: loops[0].decoder: no decoder with id \"d9\""},
       {"radius type", [](auto& j) { j["rink"]["inner_radius_m"] = "26"; },
        "config: rink.inner_radius_m: expected a number"},
+      {"allow list with a bad network",
+       [](auto& j) {
+         j["listen"]["allow"]["http"] = {"10.0.0.0/8", "10.0.0/33"};
+       },
+       "config: listen.allow.http[1]: expected \"ADDRESS[/BITS]\" such as \"10.20.0.0/16\" (got \"10.0.0/33\")"},
+      {"allow list prefix too long", [](auto& j) { j["listen"]["allow"]["imu_udp"] = {"10.0.0.0/33"}; },
+       "config: listen.allow.imu_udp[0]: expected \"ADDRESS[/BITS]\" such as \"10.20.0.0/16\" (got \"10.0.0.0/33\")"},
+      {"empty allow list", [](auto& j) { j["listen"]["allow"]["bridge_tcp"] = nlohmann::json::array(); },
+       "config: listen.allow.bridge_tcp: empty: nobody could connect (leave it out to allow any)"},
+      {"allow list for no port", [](auto& j) { j["listen"]["allow"]["udp"] = {"10.0.0.0/8"}; },
+       "config: listen.allow.udp: unknown key"},
+      {"short token", [](auto& j) { j["listen"]["token"] = "secret"; },
+       "config: listen.token: must be 16 to 128 characters"},
+      {"token with a space", [](auto& j) { j["listen"]["token"] = "correct horse battery"; },
+       "config: listen.token: only printable ASCII without spaces, '&', '#' or '%'"},
       {"long device id", [](auto& j) { j["skaters"][0]["imu_device"] = std::string(64, 'x'); },
        "config: skaters[0].imu_device: longer than 63 bytes"},
       {"control character in a name", [](auto& j) { j["loops"][0]["name"] = "L\n1"; },
@@ -186,4 +201,40 @@ TEST_CASE("Config: the fusion section sets the estimator's parameters by name", 
   REQUIRE(plain);
   CHECK(plain->fusion.ekf.passing_gate_sigma == defaults.ekf.passing_gate_sigma);
   CHECK(plain->fusion.still.rest_us == defaults.still.rest_us);
+}
+
+TEST_CASE("Config: allow lists match their networks, IPv4 and IPv6, and nothing else", "[config][security]") {
+  auto j = base();
+  j["listen"]["allow"]["http"] = {"192.168.10.0/24", "10.1.2.3", "fd00::/8"};
+  j["listen"]["token"] = "0123456789abcdef-arena";
+  std::string err;
+  const auto c = config::parse(j.dump(), err);
+  INFO(err);
+  REQUIRE(c);
+  CHECK(c->listen.token == "0123456789abcdef-arena");
+  CHECK(c->listen.allow_imu_udp.networks.empty());
+  const auto v4 = [](std::uint8_t a, std::uint8_t b, std::uint8_t cc, std::uint8_t d) {
+    return std::array<std::uint8_t, 16>{0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0xff, 0xff, a, b, cc, d};
+  };
+  const auto& allow = c->listen.allow_http;
+  CHECK(allow.allows(v4(192, 168, 10, 0)));
+  CHECK(allow.allows(v4(192, 168, 10, 255)));
+  CHECK_FALSE(allow.allows(v4(192, 168, 11, 1)));
+  CHECK(allow.allows(v4(10, 1, 2, 3)));
+  CHECK_FALSE(allow.allows(v4(10, 1, 2, 4)));
+  std::array<std::uint8_t, 16> ula{0xfd, 0x12};
+  CHECK(allow.allows(ula));
+  std::array<std::uint8_t, 16> global{0x20, 0x01, 0x0d, 0xb8};
+  CHECK_FALSE(allow.allows(global));
+  // AND a list left out allows anyone; /0 allows any IPv4 and no IPv6
+  CHECK(c->listen.allow_bridge_tcp.allows(global));
+  const auto any4 = config::parse_network("0.0.0.0/0");
+  REQUIRE(any4);
+  CHECK(any4->contains(v4(8, 8, 8, 8)));
+  CHECK_FALSE(any4->contains(global));
+  CHECK_FALSE(config::parse_network("10.0.0.1/"));
+  CHECK_FALSE(config::parse_network("10.0.0.1/8x"));
+  CHECK_FALSE(config::parse_network(std::string("10.0.0.1\0/8", 12)));
+  CHECK_FALSE(config::parse_network("fd00::/129"));
+  CHECK_FALSE(config::parse_network("arena.local"));
 }

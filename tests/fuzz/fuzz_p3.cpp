@@ -1,14 +1,22 @@
-// libFuzzer target: the P3 stream splitter and record decoder must never crash, hang or read
-// out of bounds, whatever the bytes.
+// libFuzzer target: what a bridge link carries (the hello line, then P3): the hello parser,
+// the stream splitter and the record decoder must never crash, hang or read out of bounds.
 #include <cstddef>
 #include <cstdint>
 
+#include <cstdlib>
+#include <string>
+
+#include "protocol/bridge_hello.hpp"
 #include "protocol/p3.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   namespace p3 = rinknav::protocol::p3;
   p3::stream_splitter sp;
   std::span<const std::uint8_t> in(data, size);
+  std::string token;
+  rinknav::protocol::errc hello;
+  const std::size_t hello_bytes = rinknav::protocol::parse_bridge_hello(in, token, hello);
+  if (hello_bytes > size || (hello == rinknav::protocol::errc::ok) != (hello_bytes > 0)) std::abort();
   // Feed in two uneven halves so partial-record state is exercised too.
   for (auto part : {in.first(size / 3), in.subspan(size / 3)}) {
     while (!part.empty()) {

@@ -239,10 +239,10 @@ void fake_decoder::drop_connection() {
 
 // ---- WebSocket client -----------------------------------------------------------------------
 
-ws_client::ws_client(int port, std::string subscribe) : ws_(ioc_) {
+ws_client::ws_client(int port, std::string subscribe, const std::string& target) : ws_(ioc_) {
   tcp::endpoint ep(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port));
   ws_.next_layer().connect(ep);
-  ws_.handshake("127.0.0.1", "/ws");
+  ws_.handshake("127.0.0.1", target);
   if (!subscribe.empty()) ws_.write(asio::buffer(subscribe));
   thread_ = std::thread([this] {
     for (;;) {

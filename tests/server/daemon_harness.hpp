@@ -99,7 +99,8 @@ class fake_decoder {
 /// WebSocket client collecting every text message as JSON.
 class ws_client {
  public:
-  explicit ws_client(int port, std::string subscribe = "");
+  /// Connects to target (the query may carry ?token=); throws if the server refuses.
+  explicit ws_client(int port, std::string subscribe = "", const std::string& target = "/ws");
   ~ws_client();
   std::vector<json> messages();
   /// Waits until some message satisfies pred; returns it (null json on timeout).

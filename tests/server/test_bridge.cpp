@@ -50,9 +50,11 @@ struct child {
 
 TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server restart", "[bridge]") {
   // GIVEN a decoder that only the bridge can reach, and rinknavd expecting it through a bridge
+  // that gives the token the server asks for (listen.token)
   fake_decoder dec(7200LL * 1'000'000, 786641);
   json cfg = json::parse(R"({
-    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0",
+               "token": "arena-token-0123456789"},
     "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
     "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
     "decoders": [{"id": "d1", "decoder_id": 786641}],
@@ -62,12 +64,14 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   // The kernel's port, read back; the restarted server binds the same one, as a real one does.
   const int bridge_port = server->bridge_port();
   cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
-  ws_client ws(server->http_port());
+  ws_client ws(server->http_port(), "", "/ws?token=arena-token-0123456789");
   const auto spool_dir =
       std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
+  std::filesystem::create_directories(spool_dir);
+  std::ofstream(spool_dir / "token") << "arena-token-0123456789\n";
   child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
                 "127.0.0.1:" + std::to_string(bridge_port), "--decoder", "d1=127.0.0.1:" + std::to_string(dec.port()),
-                "--spool", spool_dir.string()});
+                "--spool", spool_dir.string(), "--token-file", (spool_dir / "token").string()});
 
   // WHEN the decoder reports two passings
   REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));

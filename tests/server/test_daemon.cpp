@@ -10,6 +10,7 @@
 #include <sstream>
 #include <thread>
 
+#include "protocol/bridge_hello.hpp"
 #include "protocol/p3.hpp"
 #include "server/daemon_harness.hpp"
 #include "support/schema_check.hpp"
@@ -647,4 +648,111 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
                std::string::npos;
       },
       5s));
+}
+
+TEST_CASE("rinknavd: with listen.token, bridges and dashboards without it are refused before any record",
+          "[server][daemon][security]") {
+  // GIVEN a daemon asking for a token
+  fake_decoder dec(0, 786640);
+  auto cfg = base_config(dec.port());
+  const std::string token = "arena-token-0123456789";
+  cfg["listen"]["token"] = token;
+  daemon_process d(cfg);
+  // WHEN a dashboard connects without it, or with a wrong one
+  CHECK_THROWS(ws_client(d.http_port()));
+  CHECK_THROWS(ws_client(d.http_port(), "", "/ws?token=arena-token-0123456788"));
+  // THEN it is refused (401) and counted; with it, the hello comes; the page, /healthz and
+  // /metrics stay open
+  CHECK(metric(d.http_port(), "rinknav_websocket_rejected_total{reason=\"token\"}") == 2);
+  ws_client ws(d.http_port(), "", "/ws?x=1&token=" + token);
+  REQUIRE(ws.wait_for([](const json& m) { return m.value("type", "") == "hello"; }, 5s).is_object());
+  CHECK(http_get(d.http_port(), "/healthz").first == 200);
+  // WHEN bridges connect: one sends P3 at once, one a wrong token, one the right one
+  asio::io_context ioc;
+  const tcp::endpoint bridge_at(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port()));
+  const auto rtc = static_cast<std::uint64_t>(rinknav::utc_now_us());
+  const auto passing = [&](std::uint32_t n) {
+    return rinknav::protocol::p3::encode_passing({.passing_number = n, .transponder = 5, .rtc_time_us = rtc}, 786641);
+  };
+  const auto closed_by_server = [](tcp::socket& s) {
+    std::array<std::uint8_t, 64> buf{};
+    boost::system::error_code ec;
+    s.read_some(asio::buffer(buf), ec);  // the server sends GET_TIME to a link it takes
+    return ec == asio::error::eof || ec == asio::error::connection_reset;
+  };
+  tcp::socket no_hello(ioc), wrong(ioc), right(ioc);
+  no_hello.connect(bridge_at);
+  asio::write(no_hello, asio::buffer(passing(700)));
+  wrong.connect(bridge_at);
+  const auto wrong_hello = rinknav::protocol::encode_bridge_hello("arena-token-0123456788");
+  asio::write(wrong, asio::buffer(wrong_hello));
+  asio::write(wrong, asio::buffer(passing(701)));
+  CHECK(closed_by_server(no_hello));
+  CHECK(closed_by_server(wrong));
+  right.connect(bridge_at);
+  auto hello_and_passing = rinknav::protocol::encode_bridge_hello(token);
+  const auto p702 = passing(702);
+  hello_and_passing.append(p702.begin(), p702.end());  // in one segment: the P3 after it is kept
+  asio::write(right, asio::buffer(hello_and_passing));
+  // THEN only the one with the token is heard: its passing is published, the others are counted
+  auto p = ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 702; }, 5s);
+  REQUIRE(p.is_object());
+  CHECK(p["decoder"] == "d2");
+  CHECK(ws.count([](const json& m) {
+    return m.value("passing_number", 0) == 700 || m.value("passing_number", 0) == 701;
+  }) == 0);
+  CHECK(metric(d.http_port(), "rinknav_bridge_refused_total{reason=\"no_hello\"}") == 1);
+  CHECK(metric(d.http_port(), "rinknav_bridge_refused_total{reason=\"bad_token\"}") == 1);
+  // AND the refused links never reached the recording (nor did the token)
+  d.terminate(5s);
+  std::ifstream rec(d.recording());
+  const std::string text((std::istreambuf_iterator<char>(rec)), std::istreambuf_iterator<char>());
+  std::size_t opens = 0;
+  for (auto at = text.find(R"("ev":"open","src":"bridge:)"); at != std::string::npos;
+       at = text.find(R"("ev":"open","src":"bridge:)", at + 1))
+    ++opens;
+  CHECK(opens == 1);
+  CHECK(text.find("6172656e612d746f6b656e") == std::string::npos);  // "arena-token" in hex
+}
+
+TEST_CASE("rinknavd: listen.allow drops what comes from elsewhere, counted and unrecorded",
+          "[server][daemon][security]") {
+  // GIVEN a daemon whose phones and bridges may only be on 10.20.0.0/16 (the tests are on loopback)
+  fake_decoder dec(0, 786640);
+  auto cfg = base_config(dec.port());
+  cfg["listen"]["allow"] = {{"imu_udp", {"10.20.0.0/16"}}, {"bridge_tcp", {"10.20.0.0/16", "fd00::/8"}}};
+  daemon_process d(cfg);
+  ws_client ws(d.http_port());
+  // WHEN a phone sends and a bridge connects from 127.0.0.1
+  asio::io_context ioc;
+  for (int i = 0; i < 5; ++i) send_udp(d.udp_port(), sensorlog_record("ada-iphone", 10 + i * 0.01, 0));
+  tcp::socket bridge(ioc);
+  bridge.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port())));
+  std::array<std::uint8_t, 16> buf{};
+  boost::system::error_code ec;
+  bridge.read_some(asio::buffer(buf), ec);
+  // THEN the bridge is closed at once, and both are counted, not handed on
+  CHECK((ec == asio::error::eof || ec == asio::error::connection_reset));
+  CHECK(wait_until([&] { return metric(d.http_port(), "rinknav_not_allowed_total{port=\"imu_udp\"}") == 5; }, 5s));
+  CHECK(metric(d.http_port(), "rinknav_not_allowed_total{port=\"bridge_tcp\"}") == 1);
+  CHECK(metric(d.http_port(), "rinknav_imu_samples_total{device=\"ada-iphone\"}") == 0);
+  d.terminate(5s);
+  std::ifstream rec(d.recording());
+  const std::string text((std::istreambuf_iterator<char>(rec)), std::istreambuf_iterator<char>());
+  CHECK(text.find(R"("ev":"udp")") == std::string::npos);
+  CHECK(text.find(R"("src":"bridge:)") == std::string::npos);
+}
+
+TEST_CASE("rinknavd: listen.allow for http closes a dashboard from elsewhere at once", "[server][daemon][security]") {
+  fake_decoder dec(0, 786640);
+  auto cfg = base_config(dec.port());
+  cfg["listen"]["allow"] = {{"http", {"192.0.2.0/24"}}};
+  daemon_process d(cfg);
+  CHECK_THROWS(ws_client(d.http_port()));
+  int status = 0;
+  try {
+    status = http_get(d.http_port(), "/healthz").first;
+  } catch (const std::exception&) {
+  }
+  CHECK(status == 0);  // no answer: closed at accept
 }

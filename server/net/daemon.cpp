@@ -217,7 +217,8 @@ class daemon final : public core::outputs {
       body += (first ? "" : ",") + key + ":" + (connected ? "\"connected\"" : "\"not connected\"");
       first = false;
     }
-    body += "},\"status\":";
+    body += "},\"wall_clock_step_s\":" + std::to_string(static_cast<double>(wall_clock_step().first) / 1e6);
+    body += ",\"status\":";
     body += ok ? "\"ok\"}\n" : "\"degraded\"}\n";
     return {ok, body};
   }
@@ -292,6 +293,14 @@ class daemon final : public core::outputs {
     o += "rinknav_not_allowed_total{port=\"http\"} " + std::to_string(not_allowed_http_) + "\n";
     o += "rinknav_not_allowed_total{port=\"imu_udp\"} " + std::to_string(not_allowed_udp_) + "\n";
     o += "rinknav_not_allowed_total{port=\"bridge_tcp\"} " + std::to_string(not_allowed_bridge_) + "\n";
+    const auto [step_us, steps] = wall_clock_step();
+    o += "# HELP rinknav_wall_clock_step_seconds The system clock minus the daemon's (monotonic) one while they differ "
+         "by over 1 s: the system clock was set, and the daemon keeps its own time.\n"
+         "# TYPE rinknav_wall_clock_step_seconds gauge\nrinknav_wall_clock_step_seconds " +
+         std::to_string(static_cast<double>(step_us) / 1e6) + "\n";
+    o += "# HELP rinknav_wall_clock_steps_total Times the system clock was seen set away from the daemon's.\n"
+         "# TYPE rinknav_wall_clock_steps_total counter\nrinknav_wall_clock_steps_total " +
+         std::to_string(steps) + "\n";
     o += "# HELP rinknav_bridge_refused_total Bridge links closed before their first record, by reason.\n"
          "# TYPE rinknav_bridge_refused_total counter\n";
     for (const auto& [why, n] : bridge_refused_)

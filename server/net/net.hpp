@@ -17,4 +17,5 @@ using asio::ip::tcp;
 using asio::ip::udp;
 
 using rinknav::utc_now_us;  ///< server/net/utc_clock.hpp
+using rinknav::wall_clock_step;
 }  // namespace rinknav::net

@@ -52,7 +52,7 @@ int spawn(const std::vector<std::string>& argv, const std::string& out_path, con
 }
 }  // namespace
 
-daemon_process::daemon_process(const json& config, std::vector<std::string> extra_args) {
+daemon_process::daemon_process(const json& config, std::vector<std::string> extra_args, std::vector<std::string> env) {
   std::random_device rd;
   dir_ = std::filesystem::temp_directory_path() / ("rinknavd-test-" + std::to_string(rd()));
   std::filesystem::create_directories(dir_);
@@ -67,6 +67,10 @@ daemon_process::daemon_process(const json& config, std::vector<std::string> extr
                                 "--log-level",
                                 "debug"};
   argv.insert(argv.end(), extra_args.begin(), extra_args.end());
+  if (!env.empty()) {  // env(1) execs the daemon in the same process: pid_ is the daemon's
+    env.insert(env.begin(), "env");
+    argv.insert(argv.begin(), env.begin(), env.end());
+  }
   pid_ = spawn(argv, (dir_ / "stdout.txt").string(), (dir_ / "stderr.txt").string());
   if (pid_ < 0) throw std::runtime_error("cannot start rinknavd");
   if (!wait_until([&] { return std::filesystem::exists(dir_ / "ports.json"); }, std::chrono::seconds(10)))

@@ -35,7 +35,9 @@ bool wait_until(const std::function<bool()>& pred, std::chrono::milliseconds tim
 /// rinknavd started with a config (ports 0), killed on destruction if still running.
 class daemon_process {
  public:
-  explicit daemon_process(const json& config, std::vector<std::string> extra_args = {});
+  /// `env`: NAME=VALUE settings for the daemon alone (run through env(1)).
+  explicit daemon_process(const json& config, std::vector<std::string> extra_args = {},
+                          std::vector<std::string> env = {});
   ~daemon_process();
   int http_port() const { return ports_["http"]; }
   int udp_port() const { return ports_["imu_udp"]; }

@@ -756,3 +756,75 @@ TEST_CASE("rinknavd: listen.allow for http closes a dashboard from elsewhere at 
   }
   CHECK(status == 0);  // no answer: closed at accept
 }
+
+TEST_CASE("rinknavd: the system clock set back or forward an hour changes nothing it publishes",
+          "[server][daemon][clock]") {
+  // GIVEN a daemon whose system clock libfaketime moves (its monotonic clock untouched), a
+  // decoder 2 h ahead, and a phone streaming at 100 Hz
+  const std::string faketime = "/usr/lib/x86_64-linux-gnu/faketime/libfaketimeMT.so.1";
+  REQUIRE(std::filesystem::exists(faketime));  // scripts/test installs libfaketime
+  fake_decoder dec(two_hours_us, 786640);
+  const auto offset_file =
+      std::filesystem::temp_directory_path() / ("rinknav-faketime-" + std::to_string(utc_now_us()));
+  const auto set_wall_offset = [&](const char* offset) { std::ofstream(offset_file) << offset << "\n"; };
+  set_wall_offset("+0");
+  const char* asan = std::getenv("ASAN_OPTIONS");
+  daemon_process d(base_config(dec.port()), {},
+                   {"LD_PRELOAD=" + faketime, "FAKETIME_TIMESTAMP_FILE=" + offset_file.string(), "FAKETIME_NO_CACHE=1",
+                    "DONT_FAKE_MONOTONIC=1",
+                    // the preload comes before the sanitizer runtime in the sanitized build
+                    "ASAN_OPTIONS=" + std::string(asan ? asan : "") + ":verify_asan_link_order=0"});
+  ws_client ws(d.http_port());
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  double sensor_s = 100.0;
+  std::uint32_t passing = 0;
+  int sent = 0;
+  const auto stream_for = [&](std::chrono::milliseconds how_long) {
+    const auto until = std::chrono::steady_clock::now() + how_long;
+    while (std::chrono::steady_clock::now() < until) {
+      send_udp(d.udp_port(), sensorlog_record("ada-iphone", sensor_s, 0.0));
+      sensor_s += 0.01;
+      ++sent;
+      std::this_thread::sleep_for(10ms);
+    }
+  };
+  // what the daemon shows, against this process's (unmoved) clock
+  const auto passing_is_timed_right = [&] {
+    const auto crossing_us = utc_now_us() - 200'000;
+    dec.send_passing(++passing, ada_transponder, static_cast<std::uint64_t>(crossing_us + two_hours_us));
+    const auto n = passing;
+    auto p = ws.wait_for([n](const json& m) { return m.value("passing_number", 0u) == n; }, 5s);
+    REQUIRE(p.is_object());
+    return std::abs(p["t"].get<double>() - crossing_us / 1e6) < 0.05;
+  };
+  const auto latest_estimate_is_now = [&] {
+    const auto before = utc_now_us() / 1e6;
+    auto e = ws.wait_for(
+        [&](const json& m) { return m.value("type", "") == "estimate" && m.value("t", 0.0) > before - 0.5; }, 3s);
+    return e.is_object() && std::abs(e["t"].get<double>() - utc_now_us() / 1e6) < 1.0;
+  };
+  stream_for(1500ms);
+  CHECK(passing_is_timed_right());
+  stream_for(500ms);
+  CHECK(latest_estimate_is_now());
+  for (const char* step : {"-3600", "+3600"}) {
+    INFO("system clock " << step << " s");
+    // WHEN the system clock is set an hour away while she skates
+    set_wall_offset(step);
+    stream_for(1500ms);
+    // THEN passings keep their decoder time, estimates keep coming at the true time, no phone
+    // sample is dropped as late, and the step is reported
+    CHECK(passing_is_timed_right());
+    stream_for(300ms);
+    CHECK(latest_estimate_is_now());
+    CHECK(wait_until([&] { return metric(d.http_port(), "rinknav_imu_samples_total{device=\"ada-iphone\"}") == sent; },
+                     3s));
+    CHECK(std::abs(metric(d.http_port(), "rinknav_wall_clock_step_seconds") - std::atof(step)) < 1.0);
+    CHECK(http_get(d.http_port(), "/healthz").first == 200);
+    set_wall_offset("+0");
+    stream_for(300ms);
+    CHECK(metric(d.http_port(), "rinknav_wall_clock_step_seconds") == 0);
+  }
+  CHECK(metric(d.http_port(), "rinknav_wall_clock_steps_total") == 2);
+  std::filesystem::remove(offset_file);
+}

@@ -207,7 +207,10 @@ void hub::replay(const recorded_event& e) {
     on_tcp_data(e.t_us, e.src, b);
   else if (e.ev == "close")
     on_tcp_close(e.t_us, e.src);
-  else if (e.ev == "tx") {
+  else if (e.ev == "state") {
+    std::string error;  // what the live hub restored at its start
+    if (!restore_decoder_memory(e.t_us, e.bytes, error)) spdlog::warn("replay: decoder state not restored: {}", error);
+  } else if (e.ev == "tx") {
     advance_to(e.t_us);
     // A GET_TIME request went out at this time: its reply is matched against it.
     p3::record r;

@@ -68,6 +68,17 @@ class hub {
   /// `rinknav-bench holdout` (withhold a loop, see how well the rest predict it).
   void withhold_loop(std::optional<std::size_t> loop) noexcept { withheld_loop_ = loop; }
 
+  /// What must outlive a restart: per decoder its highest passing number and its recent
+  /// (number, RTC) pairs, as JSON (the daemon keeps it beside the recordings).
+  std::string decoder_memory_json() const;
+  /// Changes whenever that memory does (the daemon writes the file only then).
+  std::uint64_t decoder_memory_version() const noexcept { return memory_version_; }
+  /// Restores it at start: passings a bridge sends again are duplicates, and the first new
+  /// one of a decoder shows the downtime's gap, asked for by RESEND. Recorded ("state"), so a
+  /// replay restores it too. Unknown decoders are ignored; false (nothing restored) with the
+  /// reason if the text is not such a memory.
+  bool restore_decoder_memory(std::int64_t now_us, std::string_view json, std::string& error);
+
  private:
   struct skater {
     skater(const config::skater_config& c, const fusion::track& track, const config::config& all)
@@ -208,6 +219,7 @@ class hub {
   std::size_t ws_clients_ = 0;
   std::optional<std::size_t> withheld_loop_;
   std::uint64_t queue_drops_ = 0;
+  std::uint64_t memory_version_ = 0;
   double filter_step_seconds_sum_ = 0;
   std::uint64_t filter_steps_ = 0;
 

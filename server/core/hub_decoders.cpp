@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "protocol/ammc.hpp"
 #include "protocol/messages.hpp"
@@ -20,6 +21,9 @@ namespace {
 constexpr std::int64_t get_time_every_us = 10'000'000;
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
+/// Of those, kept across a restart: minutes of passings at a busy loop, what a bridge sends
+/// again after the server was away (the file stays small enough to write every second).
+constexpr std::size_t recent_passings_persisted = 1000;
 /// A passing before its decoder's clock waits this long for the GET_TIME reply (~25 ms on a
 /// LAN), and at most this many wait.
 constexpr std::int64_t hold_passings_us = 2'000'000;
@@ -218,6 +222,7 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     ++passing_outcomes_["duplicate"];
     return false;
   }
+  ++memory_version_;
   d.recent_set.insert(key);
   d.recent_numbers.push_back(key);
   if (d.recent_numbers.size() > recent_passings_kept) {
@@ -352,6 +357,61 @@ void hub::to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::in
       break;
   }
   if (result == fusion::skater_pipeline::passing_result::initialised) sk.origin_distance_m = cfg_.loops[loop].s_m;
+}
+
+}  // namespace rinknav::core
+
+namespace rinknav::core {
+
+std::string hub::decoder_memory_json() const {
+  nlohmann::json j;
+  j["decoders"] = nlohmann::json::object();
+  for (const auto& d : decoders_) {
+    if (!d.last_passing_number) continue;
+    nlohmann::json recent = nlohmann::json::array();
+    const std::size_t skip =
+        d.recent_numbers.size() > recent_passings_persisted ? d.recent_numbers.size() - recent_passings_persisted : 0;
+    for (std::size_t i = skip; i < d.recent_numbers.size(); ++i)
+      recent.push_back({d.recent_numbers[i].first, d.recent_numbers[i].second});
+    j["decoders"][d.cfg->id] = {{"last_passing_number", *d.last_passing_number}, {"recent", std::move(recent)}};
+  }
+  return j.dump() + "\n";
+}
+
+bool hub::restore_decoder_memory(std::int64_t now_us, std::string_view text, std::string& error) {
+  const auto j = nlohmann::json::parse(text.begin(), text.end(), nullptr, false);
+  const auto bad = [&](std::string why) {
+    error = std::move(why);
+    return false;
+  };
+  if (j.is_discarded() || !j.is_object() || !j.contains("decoders") || !j["decoders"].is_object())
+    return bad("not JSON with a \"decoders\" object");
+  // Checked whole before anything is taken: a half-restored memory would be worse than none.
+  for (const auto& [id, m] : j["decoders"].items()) {
+    if (!m.is_object() || !m.contains("last_passing_number") || !m["last_passing_number"].is_number_unsigned() ||
+        m["last_passing_number"].get<std::uint64_t>() > 0xffffffffu || !m.contains("recent") || !m["recent"].is_array())
+      return bad("decoders." + id + ": expected last_passing_number and recent");
+    for (const auto& r : m["recent"])
+      if (!r.is_array() || r.size() != 2 || !r[0].is_number_unsigned() || r[0].get<std::uint64_t>() > 0xffffffffu ||
+          !r[1].is_number_unsigned())
+        return bad("decoders." + id + ".recent: expected [number, rtc_us] pairs");
+  }
+  advance_to(now_us);
+  record(now_us, "state", "decoders", {reinterpret_cast<const std::uint8_t*>(text.data()), text.size()});
+  for (auto& d : decoders_) {
+    const auto it = j["decoders"].find(d.cfg->id);
+    if (it == j["decoders"].end()) continue;
+    d.last_passing_number = (*it)["last_passing_number"].get<std::uint32_t>();
+    d.recent_numbers.clear();
+    d.recent_set.clear();
+    for (const auto& r : (*it)["recent"]) {
+      const std::pair key{r[0].get<std::uint32_t>(), r[1].get<std::uint64_t>()};
+      if (d.recent_set.insert(key).second) d.recent_numbers.push_back(key);
+    }
+    spdlog::info("decoder {}: last passing {} before the restart, {} recent kept", d.cfg->id, *d.last_passing_number,
+                 d.recent_numbers.size());
+  }
+  return true;
 }
 
 }  // namespace rinknav::core

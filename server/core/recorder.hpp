@@ -1,6 +1,7 @@
 #pragma once
 /// Session recording: every raw input with its receive time and source, as JSON lines
-/// (`{"t_us":..,"ev":"udp|open|data|close|tx","src":"..","hex":".."}`). A line is complete or
+/// (`{"t_us":..,"ev":"udp|open|data|close|tx|state","src":"..","hex":".."}`; "state" is the
+/// decoders' memory restored at start). A line is complete or
 /// absent (whole lines per write(2)), so a crash loses at most the last unflushed second.
 /// Replay reads the same lines.
 #include <cstdint>
@@ -52,6 +53,10 @@ class recorder {
 };
 
 using protocol::recorded_event;
+
+/// Replaces the file at path with text, whole or not at all (written beside it, synced, then
+/// renamed over it: a crash leaves the old file or the new one). False on any error.
+bool write_file_atomically(const std::string& path, std::string_view text);
 
 /// Reads a session file line by line; malformed lines (a crash mid-line) are counted, skipped.
 /// Returns false if the file cannot be opened.

@@ -92,6 +92,7 @@ class daemon final : public core::outputs {
       return 1;
     }
     hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
+    restore_decoder_memory();
     hub_->cpu_seconds = [] {
       return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
     };
@@ -135,6 +136,7 @@ class daemon final : public core::outputs {
       stop();
     });
     ioc_.run();
+    save_decoder_memory();
     recorder_->flush();
     spdlog::info("stopped; recording {}", recorder_->path());
     return 0;
@@ -428,12 +430,42 @@ class daemon final : public core::outputs {
   }
 
   awaitable<void> tick_loop() {
+    auto next_save = std::chrono::steady_clock::now();
     while (!stopping_) {
       tick_.expires_after(std::chrono::milliseconds(50));
       boost::system::error_code ec;
       co_await tick_.async_wait(asio::redirect_error(use_awaitable, ec));
       if (stopping_) co_return;
       hub_->advance_to(utc_now_us());
+      if (std::chrono::steady_clock::now() >= next_save) {
+        save_decoder_memory();
+        next_save += std::chrono::seconds(1);
+      }
+    }
+  }
+
+  /// The decoders' memory (last passing numbers, recent passings) outlives the daemon in
+  /// record_dir/decoders.state.json: after a restart a bridge's replay is no second
+  /// publication, and a dialed decoder's downtime is asked for by RESEND.
+  std::string decoder_memory_path() const { return cfg_.record_dir + "/decoders.state.json"; }
+  void restore_decoder_memory() {
+    std::ifstream in(decoder_memory_path(), std::ios::binary);
+    if (!in) return;  // a first start
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::string error;
+    if (!hub_->restore_decoder_memory(utc_now_us(), text, error))
+      spdlog::error("{}: {}; starting without it (passings replayed by a bridge may be published again)",
+                    decoder_memory_path(), error);
+    saved_memory_version_ = hub_->decoder_memory_version();
+  }
+  void save_decoder_memory() {
+    if (hub_->decoder_memory_version() == saved_memory_version_) return;
+    if (core::write_file_atomically(decoder_memory_path(), hub_->decoder_memory_json())) {
+      saved_memory_version_ = hub_->decoder_memory_version();
+      memory_save_failed_ = false;
+    } else if (!memory_save_failed_) {
+      spdlog::error("{}: cannot write it; a restart may publish a bridge's replay again", decoder_memory_path());
+      memory_save_failed_ = true;
     }
   }
 
@@ -450,6 +482,8 @@ class daemon final : public core::outputs {
   std::map<std::string, std::shared_ptr<tcp_link>> links_;
   std::vector<asio::steady_timer*> backoff_timers_;
   std::uint64_t silent_links_cut_ = 0;
+  std::uint64_t saved_memory_version_ = 0;
+  bool memory_save_failed_ = false;
   std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
   std::map<std::string, std::uint64_t> bridge_refused_;
   struct task_state {

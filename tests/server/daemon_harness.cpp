@@ -57,7 +57,7 @@ daemon_process::daemon_process(const json& config, std::vector<std::string> extr
   dir_ = std::filesystem::temp_directory_path() / ("rinknavd-test-" + std::to_string(rd()));
   std::filesystem::create_directories(dir_);
   json cfg = config;
-  cfg["record_dir"] = (dir_ / "sessions").string();
+  if (!cfg.contains("record_dir")) cfg["record_dir"] = (dir_ / "sessions").string();  // a restart may keep one
   std::ofstream(dir_ / "config.json") << cfg.dump(2);
   std::vector<std::string> argv{std::string(RINKNAV_BIN_DIR) + "/rinknavd",
                                 "--config",

@@ -60,6 +60,10 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
     "decoders": [{"id": "d1", "decoder_id": 786641}],
     "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
   })");
+  // The server's recordings and its decoders' memory in one folder across its restart.
+  const auto record_dir =
+      std::filesystem::temp_directory_path() / ("rinknav-bridge-sessions-" + std::to_string(utc_now_us()));
+  cfg["record_dir"] = record_dir.string();
   auto server = std::make_unique<daemon_process>(cfg);
   // The kernel's port, read back; the restarted server binds the same one, as a real one does.
   const int bridge_port = server->bridge_port();
@@ -105,11 +109,19 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   // The bridge has them (in its spool) while nobody listens.
   REQUIRE(wait_until([&] { return spooled_passings() == 4; }, 5s));
   server = std::make_unique<daemon_process>(cfg);
-  // THEN the new server gets every passing: 3 and 4 from the spool (and 1, 2 again, which a
-  // server that had them would drop by number)
-  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 4; }, 20s));
+  // THEN the new server gets every passing once: 3 and 4 from the spool, and 1 and 2, sent
+  // again, are known from before its restart (record_dir/decoders.state.json)
+  CHECK(wait_until(
+      [&] { return metric(server->http_port(), "rinknav_passing_outcomes_total{outcome=\"duplicate\"}") == 2; }, 20s));
+  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 5s));
   CHECK(spooled_passings() == 4);
+  // AND a passing after it is published as usual
+  ws_client ws2(server->http_port(), "", "/ws?token=arena-token-0123456789");
+  dec.send_passing(5, 1234, dec.rtc_now_us());
+  CHECK(ws2.wait_for([](const json& m) { return m.value("passing_number", 0) == 5; }, 10s).is_object());
+  server.reset();
   std::filesystem::remove_all(spool_dir);
+  std::filesystem::remove_all(record_dir);
 }
 
 TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one starts with the last hour", "[bridge]") {

@@ -602,3 +602,62 @@ TEST_CASE("Hub: only the link that carries a decoder speaks for it: another cann
   h.on_tcp_data(t0_us + 21'000'000, b, passing_frame(4, 8, t0_us + 20'990'000, 12));
   CHECK(out.of(core::message_kind::passing).size() == 2);
 }
+
+TEST_CASE("Hub: across a restart the decoders' memory keeps repeats out and finds the downtime's gap",
+          "[server][hub][p3][restart]") {
+  // GIVEN a hub that delivered d1's passings 1..3 before it stopped, and its memory saved
+  std::string memory;
+  {
+    rink_hub before({"d1"}, true);
+    for (std::uint32_t n = 1; n <= 3; ++n)
+      before.h.on_tcp_data(t0_us + n * 1'000'000, "decoder:d1", passing_frame(n, 8, t0_us + n * 900'000, 11));
+    REQUIRE(before.out.of(core::message_kind::passing).size() == 3);
+    memory = before.h.decoder_memory_json();
+  }
+  const auto dir = std::filesystem::temp_directory_path() / "rinknav-hub-restart";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  const std::string recording = (dir / "after.jsonl").string();
+  std::vector<int> published_live;
+  {
+    // WHEN the next hub starts from that memory (recording), d1's link opens, the decoder
+    // sends 2 and 3 again (a bridge's replay) and then 6 (4 and 5 came while it was down)
+    core::recorder rec(recording);
+    rink_hub after(two_loop_rink(), {}, true, &rec);
+    std::string error;
+    REQUIRE(after.h.restore_decoder_memory(t0_us + 60'000'000, memory, error));
+    after.h.on_tcp_open(t0_us + 60'000'000, "decoder:d1");
+    after.out.sent.clear();
+    for (std::uint32_t n : {2u, 3u})
+      after.h.on_tcp_data(t0_us + 61'000'000, "decoder:d1", passing_frame(n, 8, t0_us + n * 900'000, 11));
+    after.h.on_tcp_data(t0_us + 62'000'000, "decoder:d1", passing_frame(6, 8, t0_us + 61'900'000, 11));
+    // THEN 2 and 3 are no second publication, 6 is published, and 4..5 are asked for
+    for (const auto& p : after.out.of(core::message_kind::passing))
+      published_live.push_back(p["passing_number"].get<int>());
+    CHECK(published_live == std::vector<int>{6});
+    REQUIRE(after.out.sent.size() == 1);
+    CHECK(after.out.sent[0].second == protocol::p3::encode_resend(4, 5));
+    CHECK(after.h.metrics_text().find("rinknav_passing_outcomes_total{outcome=\"duplicate\"} 2\n") !=
+          std::string::npos);
+    rec.flush();
+  }
+  // AND a replay of that recording publishes what the live hub did (the memory is in it)
+  rink_hub replayed({}, false);
+  std::size_t bad_lines = 0;
+  REQUIRE(replayed.h.replay(recording, bad_lines));
+  CHECK(bad_lines == 0);
+  std::vector<int> published_replay;
+  for (const auto& p : replayed.out.of(core::message_kind::passing))
+    published_replay.push_back(p["passing_number"].get<int>());
+  CHECK(published_replay == published_live);
+  // AND a memory that is not one is refused whole, with the reason
+  rink_hub other({"d1"}, true);
+  std::string error;
+  CHECK_FALSE(other.h.restore_decoder_memory(t0_us, R"({"decoders":{"d1":{"last_passing_number":-1}}})", error));
+  CHECK(error == "decoders.d1: expected last_passing_number and recent");
+  CHECK_FALSE(other.h.restore_decoder_memory(t0_us, "{\"decoders\":{\"d1\":{\"last_passing_number\":3,", error));
+  CHECK(error == "not JSON with a \"decoders\" object");
+  other.h.on_tcp_data(t0_us + 1'000'000, "decoder:d1", passing_frame(2, 8, t0_us, 11));
+  CHECK(other.out.of(core::message_kind::passing).size() == 1);
+  std::filesystem::remove_all(dir);
+}

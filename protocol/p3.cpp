@@ -331,11 +331,12 @@ std::vector<std::uint8_t> encode_get_time_request() {
   return record_builder(static_cast<std::uint16_t>(tor::get_time)).empty(0x01).empty(0x04).empty(0x05).wire();
 }
 
-std::vector<std::uint8_t> encode_resend(std::uint32_t from_passing, std::uint32_t until_passing) {
-  return record_builder(static_cast<std::uint16_t>(tor::resend))
-      .u32(0x01, from_passing)
-      .u32(0x02, until_passing)
-      .wire();
+std::vector<std::uint8_t> encode_resend(std::uint32_t from_passing, std::uint32_t until_passing,
+                                        std::optional<std::uint32_t> decoder_id) {
+  record_builder b(static_cast<std::uint16_t>(tor::resend));
+  b.u32(0x01, from_passing).u32(0x02, until_passing);
+  if (decoder_id) b.u32(0x81, *decoder_id);
+  return b.wire();
 }
 
 std::vector<std::uint8_t> encode_get_time_reply(std::uint64_t rtc_time_us, std::uint32_t decoder_id) {

@@ -177,8 +177,11 @@ std::vector<std::uint8_t> escape(std::span<const std::uint8_t> unescaped);
 
 /// GET_TIME request: TOR 0x0024 with empty TLVs 0x01, 0x04, 0x05.
 std::vector<std::uint8_t> encode_get_time_request();
-/// RESEND request for passing numbers from..until (inclusive).
-std::vector<std::uint8_t> encode_resend(std::uint32_t from_passing, std::uint32_t until_passing);
+/// RESEND request for passing numbers from..until (inclusive). With decoder_id (0x81), for a
+/// bridge: it passes the request to that decoder alone, without the id (passing numbers are
+/// each decoder's own).
+std::vector<std::uint8_t> encode_resend(std::uint32_t from_passing, std::uint32_t until_passing,
+                                        std::optional<std::uint32_t> decoder_id = std::nullopt);
 /// GET_TIME reply as a decoder sends it (used by the simulator and test decoders).
 std::vector<std::uint8_t> encode_get_time_reply(std::uint64_t rtc_time_us, std::uint32_t decoder_id);
 /// PASSING as a decoder sends it (simulator, tests); absent optionals are left out.

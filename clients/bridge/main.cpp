@@ -19,6 +19,7 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -311,12 +312,23 @@ int main(int argc, char** argv) {
   std::int64_t server_down_since_us = passings.unsent_from_us_;
   protocol::p3::stream_splitter from_server;
 
-  // Server → decoders: requests (GET_TIME, RESEND) reach every decoder.
+  // Server → decoders: GET_TIME reaches every decoder; a RESEND that names its decoder (0x81)
+  // goes to that one alone, without the id, as a decoder's own client would send it.
+  std::map<std::uint32_t, std::size_t> link_of_decoder;  // decoder_id → decoder_links index, from their records
   auto on_server_bytes = [&](std::span<const std::uint8_t> bytes) {
     while (!bytes.empty()) {
       protocol::errc st;
       bytes = bytes.subspan(from_server.put(bytes, st));
       if (st != protocol::errc::ok) continue;
+      protocol::p3::record rec;
+      if (protocol::p3::decode(from_server.record(), rec) == protocol::errc::ok && rec.decoder_id) {
+        const auto* rs = std::get_if<protocol::p3::resend>(&rec.body);
+        if (const auto at = link_of_decoder.find(*rec.decoder_id); at != link_of_decoder.end()) {
+          if (rs && rs->from_passing && rs->until_passing)
+            decoder_links[at->second]->send(protocol::p3::encode_resend(*rs->from_passing, *rs->until_passing));
+          continue;
+        }
+      }
       auto wire = protocol::p3::escape(from_server.record());
       for (auto& d : decoder_links) d->send(wire);
     }
@@ -355,7 +367,8 @@ int main(int argc, char** argv) {
     splitters.push_back(std::make_unique<protocol::p3::stream_splitter>());
     auto* splitter = splitters.back().get();
     auto dname = name;
-    auto on_bytes = [&, splitter, dname](std::span<const std::uint8_t> bytes) {
+    const std::size_t index = decoder_links.size();
+    auto on_bytes = [&, splitter, dname, index](std::span<const std::uint8_t> bytes) {
       while (!bytes.empty()) {
         protocol::errc st;
         bytes = bytes.subspan(splitter->put(bytes, st));
@@ -370,6 +383,7 @@ int main(int argc, char** argv) {
           spdlog::warn("decoder {}: record rejected ({})", dname, protocol::errc_name(e));
           continue;
         }
+        if (rec.decoder_id) link_of_decoder[*rec.decoder_id] = index;
         auto wire = protocol::p3::escape(splitter->record());
         if (std::holds_alternative<protocol::p3::passing>(rec.body)) {
           passings.add(wire, "p3", "decoder:" + dname);

@@ -190,6 +190,7 @@ void hub::advance_to(std::int64_t now_us) {
     for (auto& [source, ts] : tcp_)
       if (ts.kind == tcp_source::mode::p3 && ts.next_get_time_us && ts.next_get_time_us <= now_us)
         send_get_time(now_us, source, ts);
+    retry_resends(now_us);
   }
   if (rec_ && next_flush_us_ <= now_us) {
     rec_->flush();

@@ -115,6 +115,13 @@ class hub {
     std::deque<std::pair<std::uint32_t, std::uint64_t>> recent_numbers;
     std::set<std::pair<std::uint32_t, std::uint64_t>> recent_set;
     std::vector<std::pair<std::uint32_t, std::uint32_t>> resend_asked;  ///< gaps asked for, from..until
+    /// A gap asked for (live) and what of it has not come yet: asked again until it has.
+    struct resend_request {
+      std::set<std::uint32_t> missing;
+      std::int64_t next_try_us;
+      int tries;
+    };
+    std::deque<resend_request> resend_pending;
     /// The link that carries it: its records on another link are refused while this one is
     /// open and has spoken for it within silence_s (a rogue link must not win its clock,
     /// inject its passings or fill its duplicate window); after that another may take over.
@@ -194,6 +201,9 @@ class hub {
   decoder* decoder_by_p3_id(std::uint32_t id);
   /// Whether `source` may speak for d now (it carries d, or takes it over); counts a refusal.
   bool carried_by(std::int64_t now_us, decoder& d, const std::string& source, bool bridge);
+  /// Asks again for what a RESEND has not brought (live), and gives up after a few tries.
+  void retry_resends(std::int64_t now_us);
+  void send_resend(std::int64_t now_us, decoder& d, std::uint32_t from, std::uint32_t until);
 
   const config::config& cfg_;
   outputs& out_;
@@ -220,6 +230,7 @@ class hub {
   std::optional<std::size_t> withheld_loop_;
   std::uint64_t queue_drops_ = 0;
   std::uint64_t memory_version_ = 0;
+  std::map<std::string, std::uint64_t> resend_outcomes_;  ///< sent, retried, filled, abandoned
   double filter_step_seconds_sum_ = 0;
   std::uint64_t filter_steps_ = 0;
 

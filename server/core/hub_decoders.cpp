@@ -21,6 +21,11 @@ namespace {
 constexpr std::int64_t get_time_every_us = 10'000'000;
 constexpr std::size_t max_ammc_line = 64 * 1024;
 constexpr std::size_t recent_passings_kept = 4096;
+/// A RESEND not answered in full within this long is sent again (for what is still missing),
+/// twice as long each time, at most resend_tries times in all: a decoder answers in well
+/// under a second, but a request can be lost with the link that carried it.
+constexpr std::int64_t resend_retry_us = 3'000'000;
+constexpr int resend_tries = 4;
 /// Of those, kept across a restart: minutes of passings at a busy loop, what a bridge sends
 /// again after the server was away (the file stays small enough to write every second).
 constexpr std::size_t recent_passings_persisted = 1000;
@@ -192,6 +197,35 @@ void hub::handle_ammc_line(std::int64_t now_us, const std::string& source, std::
   }
 }
 
+void hub::send_resend(std::int64_t now_us, decoder& d, std::uint32_t from, std::uint32_t until) {
+  // Through a bridge, say which decoder: it passes the request to that one alone.
+  const auto it = tcp_.find(d.link);
+  const bool bridged = it != tcp_.end() && it->second.is_bridge;
+  auto bytes = p3::encode_resend(from, until, bridged ? d.cfg->decoder_id : std::nullopt);
+  record(now_us, "tx", d.link, bytes);
+  out_.send_to(d.link, std::move(bytes));
+}
+
+void hub::retry_resends(std::int64_t now_us) {
+  for (auto& d : decoders_) {
+    for (auto& r : d.resend_pending) {
+      if (now_us < r.next_try_us || !d.connected) continue;
+      if (r.tries >= resend_tries) {
+        spdlog::warn("decoder {}: passings {}..{} never came after {} RESEND requests", d.cfg->id, *r.missing.begin(),
+                     *r.missing.rbegin(), r.tries);
+        ++resend_outcomes_["abandoned"];
+        r.missing.clear();
+        continue;
+      }
+      send_resend(now_us, d, *r.missing.begin(), *r.missing.rbegin());
+      ++resend_outcomes_["retried"];
+      r.next_try_us = now_us + (resend_retry_us << r.tries);
+      ++r.tries;
+    }
+    std::erase_if(d.resend_pending, [](const auto& r) { return r.missing.empty(); });
+  }
+}
+
 bool hub::carried_by(std::int64_t now_us, decoder& d, const std::string& source, bool bridge) {
   if (d.link != source) {
     const std::int64_t silence_us = static_cast<std::int64_t>(d.cfg->silence_s * 1e6);
@@ -223,6 +257,8 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     return false;
   }
   ++memory_version_;
+  for (auto& r : d.resend_pending) r.missing.erase(number);
+  resend_outcomes_["filled"] += std::erase_if(d.resend_pending, [](const auto& r) { return r.missing.empty(); });
   d.recent_set.insert(key);
   d.recent_numbers.push_back(key);
   if (d.recent_numbers.size() > recent_passings_kept) {
@@ -240,6 +276,7 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     ++passing_outcomes_["renumbered"];
     d.last_passing_number = number;
     d.resend_asked.clear();
+    d.resend_pending.clear();  // the old numbering's gaps will never be filled
     return true;
   }
   // Passing numbers are decoder-global and consecutive: a gap is passings we missed (the
@@ -256,9 +293,15 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     if (d.resend_asked.size() > 64) d.resend_asked.erase(d.resend_asked.begin());
     if (live_) {
       spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
-      auto bytes = p3::encode_resend(from, until);
-      record(now_us, "tx", link, bytes);
-      out_.send_to(link, std::move(bytes));
+      send_resend(now_us, d, from, until);
+      ++resend_outcomes_["sent"];
+      decoder::resend_request req{{}, now_us + resend_retry_us, 1};
+      for (std::uint32_t n = from;; ++n) {
+        req.missing.insert(n);
+        if (n == until) break;
+      }
+      d.resend_pending.push_back(std::move(req));
+      if (d.resend_pending.size() > 16) d.resend_pending.pop_front();
     }
   }
   if (!d.last_passing_number || number > *d.last_passing_number) d.last_passing_number = number;

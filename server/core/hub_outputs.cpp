@@ -137,6 +137,13 @@ std::string hub::metrics_text() const {
     line("rinknav_passings_total{decoder=\"" + label(d.cfg->id) + "\"}",
          it == passings_.end() ? 0.0 : static_cast<double>(it->second));
   }
+  o += "# HELP rinknav_resend_requests_total RESEND requests for missed passings: sent, retried (not all came), "
+       "filled (all came), abandoned (after the last try).\n# TYPE rinknav_resend_requests_total counter\n";
+  for (const char* outcome : {"sent", "retried", "filled", "abandoned"}) {
+    const auto it = resend_outcomes_.find(outcome);
+    line(std::string("rinknav_resend_requests_total{outcome=\"") + outcome + "\"}",
+         static_cast<double>(it == resend_outcomes_.end() ? 0 : it->second));
+  }
   o += "# HELP rinknav_passing_outcomes_total What the filter did with passings.\n# TYPE "
        "rinknav_passing_outcomes_total counter\n";
   for (const auto& [r, n] : passing_outcomes_)

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <thread>
 
 #include "server/daemon_harness.hpp"
 
@@ -121,6 +122,52 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   CHECK(ws2.wait_for([](const json& m) { return m.value("passing_number", 0) == 5; }, 10s).is_object());
   server.reset();
   std::filesystem::remove_all(spool_dir);
+  std::filesystem::remove_all(record_dir);
+}
+
+TEST_CASE("rinknav-bridge: a server link dead long before the bridge notices loses no passing", "[bridge]") {
+  // GIVEN two bridged decoders, rinknavd, and the bridge between them
+  fake_decoder dec(0, 786641), other(0, 786642);
+  json cfg = json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}, {"name": "curve", "s_m": 152.06, "decoder": "d2"}],
+    "decoders": [{"id": "d1", "decoder_id": 786641}, {"id": "d2", "decoder_id": 786642}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
+  })");
+  const auto record_dir =
+      std::filesystem::temp_directory_path() / ("rinknav-bridge-late-" + std::to_string(utc_now_us()));
+  cfg["record_dir"] = record_dir.string();
+  auto server = std::make_unique<daemon_process>(cfg);
+  const int bridge_port = server->bridge_port();
+  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
+  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
+                "127.0.0.1:" + std::to_string(bridge_port), "--decoder", "d1=127.0.0.1:" + std::to_string(dec.port()),
+                "--decoder", "d2=127.0.0.1:" + std::to_string(other.port())});
+  REQUIRE(wait_until([&] { return dec.connections.load() == 1 && other.connections.load() == 1; }, 10s));
+  dec.send_passing(1, 1234, dec.rtc_now_us());
+  dec.send_passing(2, 1234, dec.rtc_now_us());
+  REQUIRE(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 10s));
+  std::this_thread::sleep_for(1500ms);  // its memory on disk (written each second)
+  // WHEN the server stops answering without closing (a hung host: the kernel still takes the
+  // bytes, the bridge sees nothing wrong) while 6 passings come over 12 s, and only then dies
+  kill(server->pid(), SIGSTOP);
+  for (std::uint32_t n = 3; n <= 8; ++n) {
+    dec.send_passing(n, 1234, dec.rtc_now_us());
+    std::this_thread::sleep_for(2s);
+  }
+  kill(server->pid(), SIGKILL);
+  server.reset();
+  // AND it comes back (the bridge replays only from 10 s before it noticed: 3 and 4 are not in it)
+  server = std::make_unique<daemon_process>(cfg);
+  // THEN the passings the bridge does not replay are found by their numbers and asked of that
+  // decoder (not of the other, whose numbers are its own): all six are published, once
+  CHECK(wait_until([&] { return dec.resend_requests.load() >= 1; }, 15s));
+  CHECK(other.resend_requests.load() == 0);
+  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6; }, 15s));
+  std::this_thread::sleep_for(500ms);
+  CHECK(metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6);
+  server.reset();
   std::filesystem::remove_all(record_dir);
 }
 

@@ -661,3 +661,54 @@ TEST_CASE("Hub: across a restart the decoders' memory keeps repeats out and find
   CHECK(other.out.of(core::message_kind::passing).size() == 1);
   std::filesystem::remove_all(dir);
 }
+
+TEST_CASE("Hub: a RESEND that does not bring everything is asked again for what is missing, then given up",
+          "[server][hub][p3]") {
+  rink_hub r({"d1"}, true);
+  auto& [cfg, out, h] = r;
+  const auto resends = [&] {
+    std::vector<std::pair<std::uint32_t, std::uint32_t>> got;
+    for (const auto& [link, frame] : out.sent) {
+      protocol::p3::stream_splitter sp;
+      protocol::errc st;
+      sp.put(frame, st);
+      protocol::p3::record rec;
+      if (st != protocol::errc::ok || protocol::p3::decode(sp.record(), rec) != protocol::errc::ok) continue;
+      if (const auto* rs = std::get_if<protocol::p3::resend>(&rec.body))
+        got.emplace_back(rs->from_passing.value_or(0), rs->until_passing.value_or(0));
+    }
+    return got;
+  };
+  // GIVEN passings 1 and 6 (2..5 missed), and the RESEND for them
+  h.on_tcp_data(t0_us + 1'000'000, "decoder:d1", passing_frame(1, 8, t0_us + 900'000, 11));
+  h.on_tcp_data(t0_us + 2'000'000, "decoder:d1", passing_frame(6, 8, t0_us + 1'900'000, 11));
+  REQUIRE(resends() == std::vector<std::pair<std::uint32_t, std::uint32_t>>{{2, 5}});
+  // WHEN only 2 and 3 come back
+  for (std::uint32_t n : {2u, 3u})
+    h.on_tcp_data(t0_us + 2'100'000, "decoder:d1", passing_frame(n, 8, t0_us + 1'000'000 + n * 10'000, 11));
+  // THEN 3 s after the request 4..5 are asked again; nothing earlier
+  h.advance_to(t0_us + 4'900'000);
+  CHECK(resends().size() == 1);
+  h.advance_to(t0_us + 5'100'000);
+  REQUIRE(resends().size() == 2);
+  CHECK(resends()[1] == std::pair<std::uint32_t, std::uint32_t>{4, 5});
+  // AND once they come nothing more is asked
+  for (std::uint32_t n : {4u, 5u})
+    h.on_tcp_data(t0_us + 5'200'000, "decoder:d1", passing_frame(n, 8, t0_us + 1'000'000 + n * 10'000, 11));
+  for (std::int64_t t = t0_us + 5'200'000; t < t0_us + 60'000'000; t += 100'000) h.advance_to(t);
+  CHECK(resends().size() == 2);
+  CHECK(out.of(core::message_kind::passing).size() == 6);
+  const auto m = h.metrics_text();
+  CHECK(m.find("rinknav_resend_requests_total{outcome=\"sent\"} 1\n") != std::string::npos);
+  CHECK(m.find("rinknav_resend_requests_total{outcome=\"retried\"} 1\n") != std::string::npos);
+  CHECK(m.find("rinknav_resend_requests_total{outcome=\"filled\"} 1\n") != std::string::npos);
+  // WHEN a gap is never filled (the decoder no longer has those passings)
+  out.sent.clear();
+  h.on_tcp_data(t0_us + 60'000'000, "decoder:d1", passing_frame(9, 8, t0_us + 59'900'000, 11));
+  for (std::int64_t t = t0_us + 60'000'000; t < t0_us + 200'000'000; t += 100'000) h.advance_to(t);
+  // THEN it is asked 4 times in all (3, 6 and 12 s apart), then given up and counted
+  const auto asked = resends();
+  CHECK(asked.size() == 4);
+  for (const auto& a : asked) CHECK(a == std::pair<std::uint32_t, std::uint32_t>{7, 8});
+  CHECK(h.metrics_text().find("rinknav_resend_requests_total{outcome=\"abandoned\"} 1\n") != std::string::npos);
+}

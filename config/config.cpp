@@ -305,6 +305,8 @@ config read_config(const json& root) {
     c.skaters.push_back(std::move(s));
   }
   c.record_dir = top.str("record_dir", c.record_dir);
+  c.record_keep_gb = top.number("record_keep_gb", c.record_keep_gb, 0, 1e6);
+  c.record_keep_days = top.number("record_keep_days", c.record_keep_days, 0, 36500);
   if (const json* f = top.get("fusion")) read_fusion(*f, c.fusion);
   top.finish();
   return c;

@@ -104,6 +104,11 @@ struct config {
   std::vector<decoder_config> decoders;
   std::vector<skater_config> skaters;
   std::string record_dir = "sessions";
+  /// Retention: the oldest session files are deleted while all of them together are over
+  /// record_keep_gb (0: no limit), and any older than record_keep_days (0: kept). The file
+  /// being written is never deleted.
+  double record_keep_gb = 50;
+  double record_keep_days = 0;
   /// The estimator's tuning (optional section `fusion`: `{"still": {"max_rate_rad_s": 0.1}}`,
   /// every name as in server/fusion/params.hpp); what is not given keeps its default.
   fusion::params fusion;

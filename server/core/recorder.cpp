@@ -6,7 +6,9 @@
 #include <sys/statvfs.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <ctime>
 #include <filesystem>
@@ -97,6 +99,43 @@ void recorder::flush() {
     spdlog::info("recording {}: {} MB, continued in the next file", path_, file_bytes_ >> 20);
     next_file();
   }
+}
+
+std::vector<std::string> prune_recordings(const std::string& dir, std::uint64_t keep_bytes, std::int64_t keep_age_us,
+                                          const std::string& current) {
+  namespace fs = std::filesystem;
+  struct session_file {
+    fs::file_time_type written;
+    std::uint64_t bytes;
+    fs::path path;
+  };
+  std::vector<session_file> files;
+  std::uint64_t total = 0;
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const auto name = it->path().filename().string();
+    if (name.rfind("session-", 0) != 0 || !name.ends_with(".jsonl") || !it->is_regular_file(ec)) continue;
+    std::error_code e2;
+    const auto bytes = it->file_size(e2);
+    const auto written = it->last_write_time(e2);
+    if (e2) continue;
+    total += bytes;
+    if (fs::equivalent(it->path(), current, e2)) continue;  // counted, never deleted
+    files.push_back({written, bytes, it->path()});
+  }
+  std::sort(files.begin(), files.end(), [](const auto& a, const auto& b) { return a.written < b.written; });
+  const auto now = fs::file_time_type::clock::now();
+  std::vector<std::string> deleted;
+  for (const auto& f : files) {
+    const bool too_much = keep_bytes && total > keep_bytes;
+    const bool too_old = keep_age_us && now - f.written > std::chrono::microseconds(keep_age_us);
+    if (!too_much && !too_old) continue;
+    if (fs::remove(f.path, ec)) {
+      total -= f.bytes;
+      deleted.push_back(f.path.string());
+    }
+  }
+  return deleted;
 }
 
 bool write_file_atomically(const std::string& path, std::string_view text) {

@@ -9,6 +9,7 @@
 #include <span>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "protocol/recording.hpp"
 
@@ -53,6 +54,12 @@ class recorder {
 };
 
 using protocol::recorded_event;
+
+/// Deletes session files (`session-*.jsonl`) in dir, oldest first by modification time, while
+/// they total over keep_bytes (0: no limit), and those last written over keep_age_us ago (0:
+/// none); `current` (the file being written) is never deleted. Returns the files deleted.
+std::vector<std::string> prune_recordings(const std::string& dir, std::uint64_t keep_bytes, std::int64_t keep_age_us,
+                                          const std::string& current);
 
 /// Replaces the file at path with text, whole or not at all (written beside it, synced, then
 /// renamed over it: a crash leaves the old file or the new one). False on any error.

@@ -93,6 +93,7 @@ class daemon final : public core::outputs {
     }
     hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
     restore_decoder_memory();
+    prune_recordings();
     hub_->cpu_seconds = [] {
       return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
     };
@@ -303,6 +304,9 @@ class daemon final : public core::outputs {
     o += "# HELP rinknav_wall_clock_steps_total Times the system clock was seen set away from the daemon's.\n"
          "# TYPE rinknav_wall_clock_steps_total counter\nrinknav_wall_clock_steps_total " +
          std::to_string(steps) + "\n";
+    o += "# HELP rinknav_recordings_deleted_total Session files deleted by retention (record_keep_gb, "
+         "record_keep_days).\n# TYPE rinknav_recordings_deleted_total counter\nrinknav_recordings_deleted_total " +
+         std::to_string(recordings_deleted_) + "\n";
     o += "# HELP rinknav_bridge_refused_total Bridge links closed before their first record, by reason.\n"
          "# TYPE rinknav_bridge_refused_total counter\n";
     for (const auto& [why, n] : bridge_refused_)
@@ -440,6 +444,7 @@ class daemon final : public core::outputs {
       if (std::chrono::steady_clock::now() >= next_save) {
         save_decoder_memory();
         next_save += std::chrono::seconds(1);
+        if (++seconds_since_prune_ >= prune_every_s) prune_recordings();
       }
     }
   }
@@ -457,6 +462,17 @@ class daemon final : public core::outputs {
       spdlog::error("{}: {}; starting without it (passings replayed by a bridge may be published again)",
                     decoder_memory_path(), error);
     saved_memory_version_ = hub_->decoder_memory_version();
+  }
+  /// Retention (record_keep_gb, record_keep_days): at start and every few minutes.
+  void prune_recordings() {
+    seconds_since_prune_ = 0;
+    const auto keep_bytes = static_cast<std::uint64_t>(cfg_.record_keep_gb * 1e9);
+    const auto keep_age_us = static_cast<std::int64_t>(cfg_.record_keep_days * 86400e6);
+    for (const auto& f : core::prune_recordings(cfg_.record_dir, keep_bytes, keep_age_us, recorder_->path())) {
+      spdlog::info("recording {} deleted (record_keep_gb {}, record_keep_days {})", f, cfg_.record_keep_gb,
+                   cfg_.record_keep_days);
+      ++recordings_deleted_;
+    }
   }
   void save_decoder_memory() {
     if (hub_->decoder_memory_version() == saved_memory_version_) return;
@@ -483,6 +499,9 @@ class daemon final : public core::outputs {
   std::vector<asio::steady_timer*> backoff_timers_;
   std::uint64_t silent_links_cut_ = 0;
   std::uint64_t saved_memory_version_ = 0;
+  static constexpr int prune_every_s = 300;
+  int seconds_since_prune_ = 0;
+  std::uint64_t recordings_deleted_ = 0;
   bool memory_save_failed_ = false;
   std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
   std::map<std::string, std::uint64_t> bridge_refused_;

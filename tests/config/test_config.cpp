@@ -98,6 +98,8 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
        "config: listen.allow.bridge_tcp: empty: nobody could connect (leave it out to allow any)"},
       {"allow list for no port", [](auto& j) { j["listen"]["allow"]["udp"] = {"10.0.0.0/8"}; },
        "config: listen.allow.udp: unknown key"},
+      {"negative retention", [](auto& j) { j["record_keep_days"] = -1; },
+       "config: record_keep_days: must be between 0 and 36500 (got -1)"},
       {"short token", [](auto& j) { j["listen"]["token"] = "secret"; },
        "config: listen.token: must be 16 to 128 characters"},
       {"token with a space", [](auto& j) { j["listen"]["token"] = "correct horse battery"; },

@@ -828,3 +828,25 @@ TEST_CASE("rinknavd: the system clock set back or forward an hour changes nothin
   CHECK(metric(d.http_port(), "rinknav_wall_clock_steps_total") == 2);
   std::filesystem::remove(offset_file);
 }
+
+TEST_CASE("rinknavd: recordings past record_keep_days are deleted at start, the new one kept", "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  auto cfg = base_config(dec.port());
+  const auto dir = std::filesystem::temp_directory_path() / ("rinknav-keep-" + std::to_string(rinknav::utc_now_us()));
+  std::filesystem::create_directories(dir);
+  const auto old_session = dir / "session-20250101-100000.jsonl", recent = dir / "session-20261201-100000.jsonl";
+  std::ofstream(old_session) << "{}\n";
+  std::ofstream(recent) << "{}\n";
+  std::filesystem::last_write_time(old_session,
+                                   std::filesystem::file_time_type::clock::now() - std::chrono::hours(24 * 40));
+  cfg["record_dir"] = dir.string();
+  cfg["record_keep_days"] = 30;
+  {
+    daemon_process d(cfg);
+    CHECK(metric(d.http_port(), "rinknav_recordings_deleted_total") == 1);
+    CHECK_FALSE(std::filesystem::exists(old_session));
+    CHECK(std::filesystem::exists(recent));
+    CHECK(std::filesystem::exists(d.recording()));
+  }
+  std::filesystem::remove_all(dir);
+}

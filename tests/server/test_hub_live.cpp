@@ -712,3 +712,41 @@ TEST_CASE("Hub: a RESEND that does not bring everything is asked again for what 
   for (const auto& a : asked) CHECK(a == std::pair<std::uint32_t, std::uint32_t>{7, 8});
   CHECK(h.metrics_text().find("rinknav_resend_requests_total{outcome=\"abandoned\"} 1\n") != std::string::npos);
 }
+
+TEST_CASE(
+    "Recorder: retention deletes the oldest sessions over the size limit and those past the age, never the current",
+    "[server][recorder]") {
+  namespace fs = std::filesystem;
+  const auto dir = fs::temp_directory_path() / "rinknav-retention";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  // GIVEN five sessions of 1000 bytes written a day apart (the newest being written now), and
+  // files that are not sessions
+  const auto now = fs::file_time_type::clock::now();
+  std::vector<fs::path> sessions;
+  for (int age_days = 4; age_days >= 0; --age_days) {
+    const auto p = dir / ("session-2026120" + std::to_string(5 - age_days) + "-100000.jsonl");
+    std::ofstream(p) << std::string(1000, 'x');
+    fs::last_write_time(p, now - std::chrono::hours(24 * age_days));
+    sessions.push_back(p);
+  }
+  std::ofstream(dir / "decoders.state.json") << std::string(5000, 'y');
+  std::ofstream(dir / "notes.txt") << std::string(5000, 'z');
+  fs::last_write_time(dir / "notes.txt", now - std::chrono::hours(24 * 30));
+  const std::string current = sessions.back().string();
+  // WHEN they may total 2500 bytes
+  auto deleted = core::prune_recordings(dir.string(), 2500, 0, current);
+  // THEN the three oldest go, oldest first; the rest stays
+  CHECK(deleted == std::vector<std::string>{sessions[0].string(), sessions[1].string(), sessions[2].string()});
+  CHECK(fs::exists(sessions[3]));
+  CHECK(fs::exists(sessions[4]));
+  CHECK(fs::exists(dir / "decoders.state.json"));
+  CHECK(fs::exists(dir / "notes.txt"));
+  // AND with no size limit and 12 hours' age, the day-old one goes; the current one stays
+  // even when it alone is over the limit
+  deleted = core::prune_recordings(dir.string(), 0, 12LL * 3600 * 1'000'000, current);
+  CHECK(deleted == std::vector<std::string>{sessions[3].string()});
+  CHECK(core::prune_recordings(dir.string(), 10, 1, current).empty());
+  CHECK(fs::exists(sessions[4]));
+  fs::remove_all(dir);
+}

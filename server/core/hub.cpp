@@ -18,7 +18,10 @@ namespace {
 constexpr std::int64_t tick_us = 100'000;  ///< loops-only estimates at 10 Hz
 constexpr std::int64_t status_every_us = 2'000'000;
 constexpr std::int64_t unknown_device_ttl_us = 60'000'000;
-constexpr double min_imu_spacing_s = 0.001;        ///< 1 kHz: faster than any phone samples
+constexpr double min_imu_spacing_s = 0.001;  ///< 1 kHz: faster than any phone samples
+/// A sample this much older (in the phone's time) than the newest taken is one Wi-Fi held
+/// back, and dropped (the filter has moved past it); further back, the phone restarted.
+constexpr double max_late_sample_s = 5.0;
 constexpr std::size_t max_unknown_devices = 256;   ///< a scan of junk senders cannot grow memory
 constexpr std::size_t max_csv_sources = 1024;      ///< same bound for per-sender CSV header state
 constexpr std::int64_t phone_silent_us = 500'000;  ///< after this, ticks predict the skater
@@ -118,6 +121,12 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
   skater& sk = skaters_[it->second];
   if (!sk.dedup.accept(s)) {
     ++imu_dropped_[drop_duplicate];
+    return;
+  }
+  // Before the clock sees it: a held-back datagram a second old would read as a restart.
+  if (sk.last_acc_time_s && s.has_acc && s.acc_time_s < *sk.last_acc_time_s &&
+      s.acc_time_s > *sk.last_acc_time_s - max_late_sample_s) {
+    ++imu_dropped_[drop_late];
     return;
   }
   if (sk.last_seen_us == 0) spdlog::info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);

@@ -166,6 +166,7 @@ class hub {
     drop_duplicate,
     drop_incomplete,
     drop_too_dense,  ///< under 1 ms after the previous, in the phone's time: no phone samples at 1 kHz
+    drop_late,       ///< older than one already taken, by under a restart's jump: Wi-Fi held it
     drop_reason_count
   };
   struct unknown_device {

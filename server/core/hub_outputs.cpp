@@ -13,8 +13,8 @@ using protocol::errc;
 using protocol::errc_name;
 
 namespace {
-constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate", "incomplete",
-                                             "too_dense"};
+constexpr const char* drop_reason_names[] = {"unknown_device", "unknown_device_cap", "duplicate",
+                                             "incomplete",     "too_dense",          "late"};
 
 /// A Prometheus label value, escaped.
 std::string label(std::string_view v) {

@@ -2,6 +2,7 @@
 // dashboards over WebSocket. GIVEN/WHEN/THEN in the comments; every wait is bounded.
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -849,4 +850,43 @@ TEST_CASE("rinknavd: recordings past record_keep_days are deleted at start, the 
     CHECK(std::filesystem::exists(d.recording()));
   }
   std::filesystem::remove_all(dir);
+}
+
+TEST_CASE("rinknavd: killed (SIGKILL) mid-session, its recording replays: whole lines, at most the last second lost",
+          "[server][daemon]") {
+  fake_decoder dec(two_hours_us, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  dec.send_passing(7, ada_transponder, dec.rtc_now_us() - 500000);
+  REQUIRE(ws.wait_for(is_type("passing"), 5s).is_object());
+  // GIVEN a phone streaming at full rate when the daemon is killed without warning
+  for (int k = 0; k < 300; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", 200.0 + k * 0.01, 0.4));
+    if (k % 10 == 0) std::this_thread::sleep_for(10ms);
+  }
+  std::this_thread::sleep_for(1200ms);  // a flush happened (every second)
+  for (int k = 300; k < 400; ++k) send_udp(d.udp_port(), sensorlog_record("ada-iphone", 200.0 + k * 0.01, 0.4));
+  kill(d.pid(), SIGKILL);
+  std::this_thread::sleep_for(200ms);
+  // THEN its file holds whole lines only, with the passing and the samples before the flush
+  std::ifstream rec(d.recording());
+  std::size_t lines = 0, bad_lines = 0, udp = 0;
+  for (std::string line; std::getline(rec, line); ++lines) {
+    const auto j = json::parse(line, nullptr, false);
+    if (j.is_discarded())
+      ++bad_lines;
+    else if (j.value("ev", "") == "udp")
+      ++udp;
+  }
+  CHECK(bad_lines == 0);
+  CHECK(udp >= 300);
+  // AND --replay reads it without a complaint and derives the passing and estimates again
+  std::string out, err;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknavd", "--config", (d.dir() / "config.json").string(),
+                       "--replay", d.recording(), "--speed", "0"},
+                      out, err) == 0);
+  CHECK(err.find("malformed") == std::string::npos);
+  CHECK(out.find("\"passing_number\":7") != std::string::npos);
+  CHECK(std::count(out.begin(), out.end(), '\n') > 100);
 }

@@ -750,3 +750,35 @@ TEST_CASE(
   CHECK(fs::exists(sessions[4]));
   fs::remove_all(dir);
 }
+
+TEST_CASE("Hub: a phone that stalls 5 s and then restarts (its clock from 0) is followed again at once",
+          "[server][hub][imu]") {
+  rink_hub r({"d1"});
+  auto& [cfg, out, h] = r;
+  const std::string src = "udp:10.0.0.5:50000";
+  // GIVEN Ada's phone streaming 2 s at 100 Hz, its clock at 1000 s
+  std::int64_t t = t0_us;
+  for (int k = 0; k < 200; ++k, t += 10'000) h.on_udp(t, src, bytes_of(sensorlog(1000.0 + k * 0.01)));
+  // WHEN it stalls 5 s (Wi-Fi gone), then comes back having restarted: its clock at 3 s, and
+  // two of its datagrams repeated and one late, as Wi-Fi does
+  t += 5'000'000;
+  h.advance_to(t);
+  const std::int64_t back_us = t;
+  for (int k = 0; k < 200; ++k, t += 10'000) {
+    h.on_udp(t, src, bytes_of(sensorlog(3.0 + k * 0.01)));
+    if (k == 50 || k == 120) h.on_udp(t + 2'000, src, bytes_of(sensorlog(3.0 + k * 0.01)));
+  }
+  h.on_udp(t, src, bytes_of(sensorlog(3.0 + 100 * 0.01)));  // late, already had
+  h.advance_to(t + 2'100'000);
+  // THEN every new sample is taken, the repeats and the late one counted (not taken for a
+  // restart of its clock), and the phone's clock is the new one
+  const auto metrics = h.metrics_text();
+  CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-phone\"} 400\n") != std::string::npos);
+  CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"duplicate\"} 2\n") != std::string::npos);
+  CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"late\"} 1\n") != std::string::npos);
+  const auto status = out.of(core::message_kind::status);
+  REQUIRE_FALSE(status.empty());
+  const auto& device = status.back()["devices"][0];
+  CHECK(device["device"] == "ada-phone");
+  CHECK_THAT(device["clock_offset_s"].get<double>(), WithinAbs(static_cast<double>(back_us) / 1e6 - 3.0, 0.05));
+}

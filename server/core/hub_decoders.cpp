@@ -80,9 +80,17 @@ void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
     it->second.dialed->connected = false;
     spdlog::warn("decoder {} lost", it->second.dialed->cfg->id);
   } else {
+    bool carried = false;
     for (auto& d : decoders_)
-      if (d.link == source) d.connected = false;
-    spdlog::warn("bridge {} lost", source.substr(7));
+      if (d.link == source) {
+        d.connected = false;
+        carried = true;
+      }
+    // A link that never carried a decoder is no loss (a port scan would fill the log).
+    if (carried)
+      spdlog::warn("bridge {} lost", source.substr(7));
+    else
+      spdlog::debug("bridge {} closed", source.substr(7));
   }
   tcp_.erase(it);
 }

@@ -36,6 +36,10 @@ tcp::endpoint resolve(asio::io_context& ioc, const config::endpoint& ep) {
 constexpr auto connect_timeout = std::chrono::seconds(5);
 /// With listen.token a bridge says hello at once; a link silent this long is closed.
 constexpr auto bridge_hello_timeout = std::chrono::seconds(10);
+/// Without a token: a bridge's first bytes (a decoder's STATUS) come within seconds.
+constexpr auto bridge_first_bytes_timeout = std::chrono::seconds(60);
+constexpr std::size_t max_bridge_links = 64;
+constexpr std::size_t max_bridge_links_per_address = 8;
 
 /// TCP keepalive after 10 s idle, 3 probes 5 s apart: a bridge whose host vanished (no FIN)
 /// is noticed within 25 s, not the kernel's 2 h.
@@ -345,6 +349,13 @@ class daemon final : public core::outputs {
         s.close(ec);
         continue;
       }
+      // A timing PC has one bridge (two while one restarts); idle links must not fill the port.
+      if (bridge_links_->total >= max_bridge_links ||
+          bridge_links_->by_address[remote.address()] >= max_bridge_links_per_address) {
+        ++bridge_refused_["too_many"];
+        s.close(ec);
+        continue;
+      }
       spawn(bridge_link(std::make_shared<tcp_link>(std::move(s)),
                         source_name("bridge", remote.address(), remote.port())));
     }
@@ -353,24 +364,34 @@ class daemon final : public core::outputs {
   /// A bridge's link: its hello first (required with listen.token, taken off without), then
   /// what follows goes to the hub. A link refused never reaches the hub or the recording.
   awaitable<void> bridge_link(std::shared_ptr<tcp_link> link, std::string source) {
+    boost::system::error_code remote_ec;
+    const auto address = link->socket.remote_endpoint(remote_ec).address();
+    ++bridge_links_->total;
+    ++bridge_links_->by_address[address];
+    // Counted until this link ends, however it ends (also when the io_context destroys the
+    // coroutine after the daemon's members: the counts live as long as the last link).
+    const auto release = std::shared_ptr<void>(nullptr, [counts = bridge_links_, address](void*) {
+      --counts->total;
+      if (--counts->by_address[address] == 0) counts->by_address.erase(address);
+    });
     std::vector<std::uint8_t> head;
     std::string token;
     protocol::errc st = protocol::errc::need_more;
     std::size_t hello_bytes = 0;
+    // The first bytes: a hello at once when a token is asked; else a decoder's STATUS within
+    // seconds of the bridge reaching it. A link that says nothing holds a slot for nothing.
     asio::steady_timer deadline(ioc_);
-    if (cfg_.listen.token) {
-      deadline.expires_after(bridge_hello_timeout);
-      deadline.async_wait([link](boost::system::error_code e) {
-        if (!e) link->socket.close(e);  // the read below ends
-      });
-    }
+    deadline.expires_after(cfg_.listen.token ? bridge_hello_timeout : bridge_first_bytes_timeout);
+    deadline.async_wait([link](boost::system::error_code e) {
+      if (!e) link->socket.close(e);  // the read below ends
+    });
     while (st == protocol::errc::need_more) {
       std::array<std::uint8_t, protocol::max_bridge_hello_bytes> buf;
       boost::system::error_code ec;
       const auto n = co_await link->socket.async_read_some(asio::buffer(buf), asio::redirect_error(use_awaitable, ec));
       if (ec) {
-        if (cfg_.listen.token) ++bridge_refused_[std::string("no_hello")];
-        co_return;  // gone before saying anything (nothing to record)
+        ++bridge_refused_[std::string(cfg_.listen.token ? "no_hello" : "silent")];
+        co_return;  // gone, or silent too long, before saying anything (nothing to record)
       }
       head.insert(head.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
       hello_bytes = protocol::parse_bridge_hello(head, token, st);
@@ -505,6 +526,11 @@ class daemon final : public core::outputs {
   bool memory_save_failed_ = false;
   std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
   std::map<std::string, std::uint64_t> bridge_refused_;
+  struct link_counts {
+    std::size_t total = 0;
+    std::map<asio::ip::address, std::size_t> by_address;
+  };
+  std::shared_ptr<link_counts> bridge_links_ = std::make_shared<link_counts>();
   struct task_state {
     bool running = false;
     std::uint64_t restarts = 0;

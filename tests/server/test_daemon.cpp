@@ -890,3 +890,40 @@ TEST_CASE("rinknavd: killed (SIGKILL) mid-session, its recording replays: whole 
   CHECK(out.find("\"passing_number\":7") != std::string::npos);
   CHECK(std::count(out.begin(), out.end(), '\n') > 100);
 }
+
+TEST_CASE("rinknavd: idle links cannot fill the bridge port: 8 per address, the 9th closed at once",
+          "[server][daemon][security]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  asio::io_context ioc;
+  const tcp::endpoint bridge_at(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port()));
+  std::vector<std::unique_ptr<tcp::socket>> idle;
+  for (int i = 0; i < 8; ++i) {
+    idle.push_back(std::make_unique<tcp::socket>(ioc));
+    idle.back()->connect(bridge_at);
+  }
+  CHECK(metric(d.http_port(), "rinknav_bridge_refused_total{reason=\"too_many\"}") < 1);  // all 8 taken
+  tcp::socket ninth(ioc);
+  ninth.connect(bridge_at);
+  std::array<std::uint8_t, 16> buf{};
+  boost::system::error_code ec;
+  ninth.read_some(asio::buffer(buf), ec);
+  CHECK((ec == asio::error::eof || ec == asio::error::connection_reset));
+  CHECK(metric(d.http_port(), "rinknav_bridge_refused_total{reason=\"too_many\"}") == 1);
+  // AND once one goes, a real bridge gets its place
+  idle.front()->close();
+  idle.erase(idle.begin());
+  ws_client ws(d.http_port());
+  REQUIRE(ws.wait_for(is_type("hello"), 5s).is_object());
+  const auto passing = rinknav::protocol::p3::encode_passing(
+      {.passing_number = 900, .transponder = 5, .rtc_time_us = static_cast<std::uint64_t>(rinknav::utc_now_us())},
+      786641);
+  CHECK(wait_until(
+      [&] {
+        tcp::socket bridge(ioc);
+        bridge.connect(bridge_at);
+        asio::write(bridge, asio::buffer(passing));
+        return ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 900; }, 1s).is_object();
+      },
+      5s));
+}

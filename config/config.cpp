@@ -391,6 +391,9 @@ std::optional<config> parse(std::string_view text, std::string& error) {
     } catch (const json::parse_error& e) {
       error = "config: (syntax): invalid JSON at byte " + std::to_string(e.byte);
       return std::nullopt;
+    } catch (const json::exception&) {  // out_of_range 406: a number beyond a double (found by fuzz_config)
+      error = "config: (syntax): a number too large for a double";
+      return std::nullopt;
     }
     error = "config: (syntax): invalid JSON";
     return std::nullopt;

@@ -205,6 +205,15 @@ TEST_CASE("Config: the fusion section sets the estimator's parameters by name", 
   CHECK(plain->fusion.still.rest_us == defaults.still.rest_us);
 }
 
+TEST_CASE("Config: text that is not JSON is refused by where it breaks, never thrown", "[config]") {
+  std::string err;
+  CHECK_FALSE(config::parse(R"({"rink": {"name": "T",})", err));
+  CHECK(err == "config: (syntax): invalid JSON at byte 23");  // the "}" after the comma
+  // A number beyond a double threw nlohmann's out_of_range through parse() (fuzz_config found it)
+  CHECK_FALSE(config::parse(R"({"record_keep_gb": 888e888888})", err));
+  CHECK(err == "config: (syntax): a number too large for a double");
+}
+
 TEST_CASE("Config: allow lists match their networks, IPv4 and IPv6, and nothing else", "[config][security]") {
   auto j = base();
   j["listen"]["allow"]["http"] = {"192.168.10.0/24", "10.1.2.3", "fd00::/8"};

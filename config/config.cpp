@@ -4,6 +4,7 @@
 
 #include <cstring>
 
+#include <cctype>
 #include <charconv>
 #include <cmath>
 #include <fstream>
@@ -209,11 +210,12 @@ config read_config(const json& root) {
     }
     if (r.get("token")) {
       const auto t = r.str("token");
-      // Carried in a URL and a text line: printable ASCII without space, '&', '#' or '%'.
+      // Carried in a URL and a text line: only what a URL never encodes (RFC 3986 unreserved),
+      // so a page's ?token= reaches the server as typed.
       if (t.size() < 16 || t.size() > 128) fail(r.path("token"), "must be 16 to 128 characters");
       for (const char ch : t)
-        if (ch <= ' ' || ch > '~' || ch == '&' || ch == '#' || ch == '%')
-          fail(r.path("token"), "only printable ASCII without spaces, '&', '#' or '%'");
+        if (!std::isalnum(static_cast<unsigned char>(ch)) && ch != '-' && ch != '.' && ch != '_' && ch != '~')
+          fail(r.path("token"), "only letters, digits and - . _ ~");
       c.listen.token = t;
     }
     r.finish();

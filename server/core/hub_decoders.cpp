@@ -194,13 +194,14 @@ void hub::handle_ammc_line(std::int64_t now_us, const std::string& source, std::
   const errc e = protocol::ammc::parse(line, msgs);
   if (e != errc::ok) count_rejected("bridge", errc_name(e));
   for (const auto& m : msgs) {
-    if (m.kind != protocol::ammc::message_kind::passing || !m.transponder || !m.rtc_time_us) continue;
+    const bool passing = m.kind == protocol::ammc::message_kind::passing && m.transponder && m.rtc_time_us;
     decoder* d = m.decoder_id_value ? decoder_by_p3_id(*m.decoder_id_value) : nullptr;
     if (!d) {
-      count_rejected("bridge", "unknown_decoder");
+      if (passing) count_rejected("bridge", "unknown_decoder");
       continue;
     }
-    if (!carried_by(now_us, *d, source, true)) continue;
+    // A STATUS says its link still carries the decoder, as a passing does.
+    if (!carried_by(now_us, *d, source, true) || !passing) continue;
     handle_passing(now_us, *d, m.passing_number, *m.transponder, static_cast<std::uint64_t>(*m.rtc_time_us), source);
   }
 }
@@ -309,7 +310,7 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
         if (n == until) break;
       }
       d.resend_pending.push_back(std::move(req));
-      if (d.resend_pending.size() > 16) d.resend_pending.pop_front();
+      if (d.resend_pending.size() > 4) d.resend_pending.pop_front();  // up to 10 000 numbers each
     }
   }
   if (!d.last_passing_number || number > *d.last_passing_number) d.last_passing_number = number;

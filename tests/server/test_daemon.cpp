@@ -632,7 +632,7 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
   const auto metric_has = [&](const std::string& line) {
     return wait_until([&] { return http_get(d.http_port(), "/metrics").second.find(line) != std::string::npos; }, 5s);
   };
-  CHECK(metric_has("port=\"bridge\",reason=\"other_link\"} 2"));
+  CHECK(metric_has("port=\"bridge\",reason=\"other_link\"} 3"));  // two passings and a STATUS
   // WHEN the relay goes away, and the AMMC bridge sends again
   raw.close();
   CHECK(metric_has("rinknav_decoder_connected{decoder=\"d2\"} 0"));

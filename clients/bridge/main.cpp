@@ -321,13 +321,17 @@ int main(int argc, char** argv) {
       bytes = bytes.subspan(from_server.put(bytes, st));
       if (st != protocol::errc::ok) continue;
       protocol::p3::record rec;
-      if (protocol::p3::decode(from_server.record(), rec) == protocol::errc::ok && rec.decoder_id) {
-        const auto* rs = std::get_if<protocol::p3::resend>(&rec.body);
-        if (const auto at = link_of_decoder.find(*rec.decoder_id); at != link_of_decoder.end()) {
-          if (rs && rs->from_passing && rs->until_passing)
-            decoder_links[at->second]->send(protocol::p3::encode_resend(*rs->from_passing, *rs->until_passing));
-          continue;
-        }
+      const auto* rs = protocol::p3::decode(from_server.record(), rec) == protocol::errc::ok
+                           ? std::get_if<protocol::p3::resend>(&rec.body)
+                           : nullptr;
+      if (rs && rec.decoder_id && rs->from_passing && rs->until_passing) {
+        // As a decoder's own client sends it; to every decoder if that one has not spoken yet.
+        const auto plain = protocol::p3::encode_resend(*rs->from_passing, *rs->until_passing);
+        if (const auto at = link_of_decoder.find(*rec.decoder_id); at != link_of_decoder.end())
+          decoder_links[at->second]->send(plain);
+        else
+          for (auto& d : decoder_links) d->send(plain);
+        continue;
       }
       auto wire = protocol::p3::escape(from_server.record());
       for (auto& d : decoder_links) d->send(wire);

@@ -355,8 +355,9 @@ int main(int argc, char** argv) {
     ports["decoders"] = nlohmann::json::object();
     for (std::size_t i = 0; i < cfg->decoders.size(); ++i)
       if (server_of[i]) ports["decoders"][cfg->decoders[i].id] = server_of[i]->port();
-    std::ofstream(port_file + ".tmp") << ports.dump() << "\n";
-    std::rename((port_file + ".tmp").c_str(), port_file.c_str());  // readers never see half a file
+    // Readers never see half a file.
+    if (!core::write_file_atomically(port_file, ports.dump() + "\n"))
+      std::fprintf(stderr, "rinknav-sim: cannot write %s\n", port_file.c_str());
   }
   udp::socket udp_socket(io, udp::v4());
   udp::endpoint imu_ep(asio::ip::make_address(server_host), imu_port.value_or(cfg->listen.imu_udp.port));

@@ -123,12 +123,13 @@ class daemon final : public core::outputs {
                  cfg_.listen.imu_udp.host, udp_->local_endpoint().port(), cfg_.listen.bridge_tcp.host,
                  bridge_->local_endpoint().port());
     if (!opt_.port_file.empty()) {
-      std::ofstream pf(opt_.port_file + ".tmp");
-      pf << "{\"http\":" << http_->port() << ",\"imu_udp\":" << udp_->local_endpoint().port()
-         << ",\"bridge_tcp\":" << bridge_->local_endpoint().port() << ",\"recording\":\"" << recorder_->path()
-         << "\"}\n";
-      pf.close();
-      std::rename((opt_.port_file + ".tmp").c_str(), opt_.port_file.c_str());  // readers never see half a file
+      std::string ports = "{\"http\":" + std::to_string(http_->port()) +
+                          ",\"imu_udp\":" + std::to_string(udp_->local_endpoint().port()) +
+                          ",\"bridge_tcp\":" + std::to_string(bridge_->local_endpoint().port()) + ",\"recording\":";
+      protocol::msg::append_json_string(ports, recorder_->path());
+      ports += "}\n";
+      // Readers never see half a file.
+      if (!core::write_file_atomically(opt_.port_file, ports)) spdlog::error("cannot write {}", opt_.port_file);
     }
     supervise("udp", [this] { return udp_loop(); });
     supervise("bridge_accept", [this] { return bridge_accept_loop(); });
@@ -356,16 +357,14 @@ class daemon final : public core::outputs {
         s.close(ec);
         continue;
       }
-      spawn(bridge_link(std::make_shared<tcp_link>(std::move(s)),
+      spawn(bridge_link(std::make_shared<tcp_link>(std::move(s)), remote.address(),
                         source_name("bridge", remote.address(), remote.port())));
     }
   }
 
   /// A bridge's link: its hello first (required with listen.token, taken off without), then
   /// what follows goes to the hub. A link refused never reaches the hub or the recording.
-  awaitable<void> bridge_link(std::shared_ptr<tcp_link> link, std::string source) {
-    boost::system::error_code remote_ec;
-    const auto address = link->socket.remote_endpoint(remote_ec).address();
+  awaitable<void> bridge_link(std::shared_ptr<tcp_link> link, asio::ip::address address, std::string source) {
     ++bridge_links_->total;
     ++bridge_links_->by_address[address];
     // Counted until this link ends, however it ends (also when the io_context destroys the

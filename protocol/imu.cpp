@@ -94,8 +94,10 @@ field lookup(std::string_view name) noexcept {
   while (!name.empty() && (name.front() == ' ' || name.front() == '"')) name.remove_prefix(1);
   if (name.empty() || name.size() > 48) return f_none;
   char buf[48];
-  for (std::size_t i = 0; i < name.size(); ++i)
-    buf[i] = static_cast<char>(std::tolower(static_cast<unsigned char>(name[i])));
+  for (std::size_t i = 0; i < name.size(); ++i) {  // ASCII only (std::tolower is a libc call per byte)
+    const char c = name[i];
+    buf[i] = c >= 'A' && c <= 'Z' ? static_cast<char>(c - 'A' + 'a') : c;
+  }
   const std::string_view lower(buf, name.size());
   const auto* end = std::end(field_table);
   const auto* it = std::lower_bound(std::begin(field_table), end, lower,

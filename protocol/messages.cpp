@@ -91,6 +91,19 @@ void append_json_number(std::string& out, double v) {
   out.append(buf, ec == std::errc{} ? p : buf);
 }
 
+void append_json_fixed(std::string& out, double v, int decimals) {
+  if (!std::isfinite(v)) v = 0;
+  char buf[48];
+  auto [p, ec] = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::fixed, decimals);
+  if (ec != std::errc{}) return append_json_number(out, v);  // beyond 1e40: not a rink value
+  if (decimals > 0) {                                        // 12.500 -> 12.5, 3.000 -> 3
+    while (p[-1] == '0') --p;
+    if (p[-1] == '.') --p;
+  }
+  if (p - buf == 2 && buf[0] == '-' && buf[1] == '0') return out.push_back('0');  // -0.0001 rounds to 0
+  out.append(buf, p);
+}
+
 namespace {
 
 /// Minimal object writer: keeps the commas right, nothing else.
@@ -108,6 +121,11 @@ class object_writer {
   object_writer& str(std::string_view k, std::string_view v) {
     key(k);
     append_json_string(out_, v);
+    return *this;
+  }
+  object_writer& fixed(std::string_view k, double v, int decimals) {
+    key(k);
+    append_json_fixed(out_, v, decimals);
     return *this;
   }
   object_writer& num(std::string_view k, double v) {
@@ -170,20 +188,34 @@ void write(std::string& out, const estimate& m) {
   object_writer w(out);
   w.str("type", "estimate")
       .str("skater", m.skater)
-      .num("t", m.t)
-      .num("x", m.x)
-      .num("y", m.y)
-      .num("s", m.s)
+      // To what the numbers mean (time to the µs, metres and m/s to the mm, angles to 0.1 mrad):
+      // half the bytes of the shortest round trip, and a frame of 500 skaters 25 times a second
+      // to 50 dashboards is mostly these.
+      .fixed("t", m.t, 6)
+      .fixed("x", m.x, 3)
+      .fixed("y", m.y, 3)
+      .fixed("s", m.s, 3)
       .integer("lap", m.lap)
-      .num("distance_m", m.distance_m)
-      .num("speed", m.speed)
-      .num("vx", m.vx)
-      .num("vy", m.vy)
-      .num("heading", m.heading)
-      .num("sigma_pos", m.sigma_pos)
-      .num("sigma_speed", m.sigma_speed)
-      .str("source", source_name(m.src))
-      .opt_num("stroke_rate_hz", m.stroke_rate_hz);
+      .fixed("distance_m", m.distance_m, 3)
+      .fixed("speed", m.speed, 3)
+      .fixed("vx", m.vx, 3)
+      .fixed("vy", m.vy, 3)
+      .fixed("heading", m.heading, 4)
+      .fixed("sigma_pos", m.sigma_pos, 3)
+      .fixed("sigma_speed", m.sigma_speed, 3)
+      .str("source", source_name(m.src));
+  if (m.stroke_rate_hz) w.fixed("stroke_rate_hz", *m.stroke_rate_hz, 3);
+}
+
+void write_estimates_frame(std::string& out, double t, std::span<const std::string_view> estimates) {
+  out += "{\"type\":\"estimates\",\"t\":";
+  append_json_number(out, t);
+  out += ",\"estimates\":[";
+  for (std::size_t i = 0; i < estimates.size(); ++i) {
+    if (i) out.push_back(',');
+    out += estimates[i];
+  }
+  out += "]}";
 }
 
 void write(std::string& out, const passing& m) {
@@ -322,35 +354,57 @@ errc parse_message(std::string_view text, std::string_view type, Read&& read) no
 
 }  // namespace
 
+namespace {
+void read_estimate(field_reader& f, estimate& m) {
+  std::string src;
+  f.str("skater", m.skater);
+  f.num("t", m.t);
+  f.num("x", m.x);
+  f.num("y", m.y);
+  f.num("s", m.s);
+  f.integer("lap", m.lap);
+  f.num("distance_m", m.distance_m);
+  f.num("speed", m.speed);
+  f.num("vx", m.vx);
+  f.num("vy", m.vy);
+  f.num("heading", m.heading);
+  f.num("sigma_pos", m.sigma_pos);
+  f.num("sigma_speed", m.sigma_speed);
+  f.str("source", src);
+  f.opt_num("stroke_rate_hz", m.stroke_rate_hz);
+  if (src == "fused")
+    m.src = source::fused;
+  else if (src == "imu")
+    m.src = source::imu;
+  else if (src == "loops")
+    m.src = source::loops;
+  else
+    f.fail();
+}
+}  // namespace
+
 errc parse(std::string_view text, estimate& out) noexcept {
   estimate m;
-  const errc e = parse_message(text, "estimate", [&](const nlohmann::json&, field_reader& f) {
-    std::string src;
-    f.str("skater", m.skater);
-    f.num("t", m.t);
-    f.num("x", m.x);
-    f.num("y", m.y);
-    f.num("s", m.s);
-    f.integer("lap", m.lap);
-    f.num("distance_m", m.distance_m);
-    f.num("speed", m.speed);
-    f.num("vx", m.vx);
-    f.num("vy", m.vy);
-    f.num("heading", m.heading);
-    f.num("sigma_pos", m.sigma_pos);
-    f.num("sigma_speed", m.sigma_speed);
-    f.str("source", src);
-    f.opt_num("stroke_rate_hz", m.stroke_rate_hz);
-    if (src == "fused")
-      m.src = source::fused;
-    else if (src == "imu")
-      m.src = source::imu;
-    else if (src == "loops")
-      m.src = source::loops;
-    else
-      f.fail();
-  });
+  const errc e = parse_message(text, "estimate", [&](const nlohmann::json&, field_reader& f) { read_estimate(f, m); });
   if (e == errc::ok) out = std::move(m);
+  return e;
+}
+
+errc parse(std::string_view text, std::vector<estimate>& out) noexcept {
+  std::vector<estimate> all;
+  const errc e = parse_message(text, "estimates", [&](const nlohmann::json& doc, field_reader& f) {
+    const auto list = doc.find("estimates");
+    if (list == doc.end() || !list->is_array()) return f.fail();
+    for (const auto& item : *list) {
+      if (!item.is_object() || item.value("type", "") != "estimate") return f.fail();
+      field_reader one(item);
+      estimate m;
+      read_estimate(one, m);
+      if (!one.ok()) return f.fail();
+      all.push_back(std::move(m));
+    }
+  });
+  if (e == errc::ok) out = std::move(all);
   return e;
 }
 
@@ -413,6 +467,10 @@ errc parse_subscribe(std::string_view text, subscribe& out) noexcept {
       } else {
         return errc::bad_value;
       }
+    }
+    if (auto it = doc.find("frames"); it != doc.end()) {
+      if (!it->is_boolean()) return errc::bad_value;
+      s.frames = it->get<bool>();
     }
     if (auto it = doc.find("rate_hz"); it != doc.end()) {
       if (!it->is_number()) return errc::bad_value;

@@ -5,6 +5,7 @@
 /// writer emits 0 for it rather than invalid JSON.
 #include <cstdint>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -116,6 +117,10 @@ void write(std::string& out, const passing& m);
 void write(std::string& out, const lap& m);
 void write(std::string& out, const split& m);
 void write(std::string& out, const status& m);
+/// `{"type":"estimates","t":T,"estimates":[E,...]}`: each E an estimate message as written
+/// above (what a subscriber with "frames" gets, one frame per tick instead of one message per
+/// estimate).
+void write_estimates_frame(std::string& out, double t, std::span<const std::string_view> estimates);
 
 /// Reading back what the server sends (watch, analyze, bench: one way to read a message).
 /// bad_json for text that is not a JSON object; bad_value when "type" is another message's or
@@ -124,12 +129,18 @@ void write(std::string& out, const status& m);
 errc parse(std::string_view text, estimate& out) noexcept;
 errc parse(std::string_view text, passing& out) noexcept;
 errc parse(std::string_view text, lap& out) noexcept;
+/// An estimates frame: every estimate in it, or an error if any of them is unusable.
+errc parse(std::string_view text, std::vector<estimate>& out) noexcept;
 
-/// `{"type":"subscribe","skaters":"*"|["id",...],"rate_hz":N}`; rate 0 = every filter step.
+/// `{"type":"subscribe","skaters":"*"|["id",...],"rate_hz":N,"frames":true}`. Without frames:
+/// one estimate message per skater at up to rate_hz (0 = every filter step). With frames: one
+/// estimates message per tick at rate_hz (at most 25 Hz; 0 = 25), each skater's latest in it,
+/// what a dashboard drawing many skaters wants.
 struct subscribe {
   bool all_skaters = true;
   std::vector<std::string> skaters;  ///< at most max_skaters, each a config id (≤ 63 bytes)
   double rate_hz = 10;
+  bool frames = false;
   static constexpr std::size_t max_skaters = 64;
 };
 /// Parses a client message; bad_json, or bad_value naming nothing more (it is logged).
@@ -139,5 +150,7 @@ errc parse_subscribe(std::string_view text, subscribe& out) noexcept;
 void append_json_string(std::string& out, std::string_view s);
 /// Appends a finite double in shortest round-trip form (0 if not finite).
 void append_json_number(std::string& out, double v);
+/// Appends a finite double rounded to `decimals`, trailing zeros dropped (0 if not finite).
+void append_json_fixed(std::string& out, double v, int decimals);
 
 }  // namespace rinknav::protocol::msg

@@ -16,9 +16,13 @@ void append_recorded_line(std::string& out, std::int64_t t_us, std::string_view 
   out += ",\"src\":";
   msg::append_json_string(out, src);  // "decoder:ID" carries a config id
   out += ",\"hex\":\"";
+  // Sized once, then written: every datagram passes here (100 a second a phone).
+  const std::size_t at = out.size();
+  out.resize(at + 2 * bytes.size());
+  char* p = out.data() + at;
   for (auto b : bytes) {
-    out.push_back(hex[b >> 4]);
-    out.push_back(hex[b & 15]);
+    *p++ = hex[b >> 4];
+    *p++ = hex[b & 15];
   }
   out += "\"}\n";
 }

@@ -39,7 +39,7 @@ FUZZ_DIR="$ROOT/build-fuzz"
 
 # Configures (once) and builds the fuzz targets with clang into $FUZZ_DIR.
 build_fuzz() {
-  ensure_packages clang-14 libclang-rt-14-dev
+  ensure_packages "${BUILD_PACKAGES[@]}" clang-14 libclang-rt-14-dev
   if [ ! -f "$FUZZ_DIR/build.ninja" ]; then
     CXX=clang++-14 cmake -S "$ROOT" -B "$FUZZ_DIR" -G Ninja -DCMAKE_BUILD_TYPE=Debug -DRINKNAV_FUZZ=ON -DRINKNAV_TESTS=OFF
   fi

@@ -18,6 +18,7 @@
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <fstream>
 #include <map>
 #include <string>
 #include <type_traits>
@@ -27,6 +28,7 @@
 #include <nlohmann/json.hpp>
 
 #include "clients/bench/holdout.hpp"
+#include "clients/bench/load_daemon.hpp"
 #include "clients/bench/stats.hpp"
 #include "clients/calibrate/six_position.hpp"
 #include "clients/sim/arena.hpp"
@@ -547,8 +549,9 @@ int sensitivity(int argc, char** argv) {
   return 0;
 }
 
-/// Fans each published message out to N subscriber queues, as the WebSocket layer does
-/// (one shared string, a pointer per subscriber).
+/// Fans messages out to N subscriber queues as the WebSocket layer does for dashboards taking
+/// frames (one shared string, a pointer per subscriber): events and 25 Hz frames, no single
+/// estimates.
 struct fan_out final : core::outputs {
   explicit fan_out(std::size_t n) : queues(n) {}
   std::vector<std::vector<std::shared_ptr<const std::string>>> queues;
@@ -560,11 +563,14 @@ struct fan_out final : core::outputs {
       if (q.size() > 256) q.clear();  // the writer drains them
     }
   }
+  bool wants_estimate(const std::string&, std::int64_t) override { return false; }
+  bool wants_frames() override { return true; }
+  void publish_frame(const core::estimates_frame& f) override { publish(core::message_kind::estimate, "", f.json); }
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
 };
 
 int load(int argc, char** argv) {
-  int phones = 500, subscribers = 50;
+  int phones = 500, subscribers = 50, repeats = 3;
   double seconds = 10;
   for (int i = 2; i + 1 < argc; i += 2) {
     const std::string a = argv[i];
@@ -574,6 +580,8 @@ int load(int argc, char** argv) {
       subscribers = std::atoi(argv[i + 1]);
     else if (a == "--seconds")
       seconds = std::atof(argv[i + 1]);
+    else if (a == "--repeat")
+      repeats = std::max(1, std::atoi(argv[i + 1]));
     else {
       std::fprintf(stderr, "rinknav-bench load: unknown argument %s\n", a.c_str());
       return 2;
@@ -627,35 +635,56 @@ int load(int argc, char** argv) {
     feed(events);
     hub.advance_to(t);
   }
-  std::vector<std::pair<std::int64_t, std::vector<sim::event>>> batches;
-  for (std::int64_t t = start_us + 15'000'000; t < start_us + 15'000'000 + static_cast<std::int64_t>(seconds * 1e6);
-       t += 10'000) {
-    batches.emplace_back(t, std::vector<sim::event>{});
-    arena.run_until(t, batches.back().second, nullptr);
-  }
-  std::uint64_t sent = 0;
-  const std::uint64_t messages_before = out.messages;
-  const auto cpu0 = std::clock();
-  const auto wall0 = std::chrono::steady_clock::now();
-  for (const auto& [t, evs] : batches) {
-    feed(evs);
-    hub.advance_to(t);
-    for (const auto& e : evs) sent += e.type == sim::event::kind::udp;
-  }
-  const std::uint64_t published = out.messages - messages_before;
-  const double cpu_s = static_cast<double>(std::clock() - cpu0) / CLOCKS_PER_SEC;
-  const double wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
-  std::printf("load: %d phones x 100 Hz for %.0f s of session time, %d subscribers, one thread\n", phones, seconds,
-              subscribers);
-  std::printf("  %llu datagrams in %.2f s CPU (%.2f s wall): %.0f datagrams/s, %.1f us each\n",
-              static_cast<unsigned long long>(sent), cpu_s, wall_s, static_cast<double>(sent) / cpu_s,
-              1e6 * cpu_s / static_cast<double>(sent));
+  // Three timed runs on the session's next `seconds` each: their spread says whether two
+  // builds can be compared on this machine today; the CPU time stolen by the hypervisor
+  // (/proc/stat) says why when they cannot.
+  const auto steal_ticks = [] {
+    std::ifstream stat("/proc/stat");
+    std::string cpu;
+    std::uint64_t v[8] = {};
+    stat >> cpu >> v[0] >> v[1] >> v[2] >> v[3] >> v[4] >> v[5] >> v[6] >> v[7];
+    return std::pair<std::uint64_t, std::uint64_t>{v[7], v[0] + v[1] + v[2] + v[3] + v[4] + v[5] + v[6] + v[7]};
+  };
   std::printf(
-      "  at 50 000 datagrams/s this is %.0f %% of one core; %llu messages (estimates, passings, status) fanned out to "
-      "%d queues\n",
-      100.0 * 50000 * cpu_s / static_cast<double>(sent), static_cast<unsigned long long>(published), subscribers);
+      "load: %d phones x 100 Hz, %.0f s of session time a run, %d subscribers taking 25 Hz frames, one "
+      "thread\n",
+      phones, seconds, subscribers);
+  std::vector<double> us_each;
+  std::int64_t from_us = start_us + 15'000'000;
+  for (int run = 0; run < repeats; ++run) {
+    std::vector<std::pair<std::int64_t, std::vector<sim::event>>> batches;
+    for (std::int64_t t = from_us; t < from_us + static_cast<std::int64_t>(seconds * 1e6); t += 10'000) {
+      batches.emplace_back(t, std::vector<sim::event>{});
+      arena.run_until(t, batches.back().second, nullptr);
+    }
+    from_us += static_cast<std::int64_t>(seconds * 1e6);
+    std::uint64_t sent = 0;
+    const std::uint64_t messages_before = out.messages;
+    const auto [steal0, total0] = steal_ticks();
+    const auto cpu0 = std::clock();
+    for (const auto& [t, evs] : batches) {
+      feed(evs);
+      hub.advance_to(t);
+      for (const auto& e : evs) sent += e.type == sim::event::kind::udp;
+    }
+    const double cpu_s = static_cast<double>(std::clock() - cpu0) / CLOCKS_PER_SEC;
+    const auto [steal1, total1] = steal_ticks();
+    us_each.push_back(1e6 * cpu_s / static_cast<double>(sent));
+    std::printf(
+        "  run %d: %llu datagrams in %.2f s CPU, %.2f us each (%.0f %% of one core at 50 000/s); %llu messages; "
+        "%.1f %% of the machine's CPU time stolen by the hypervisor meanwhile\n",
+        run + 1, static_cast<unsigned long long>(sent), cpu_s, us_each.back(), 5e4 * us_each.back() / 1e4,
+        static_cast<unsigned long long>(out.messages - messages_before),
+        100.0 * static_cast<double>(steal1 - steal0) / std::max<double>(1, static_cast<double>(total1 - total0)));
+  }
+  const auto [lo, hi] = std::minmax_element(us_each.begin(), us_each.end());
+  std::printf("  spread %.0f %% (max/min - 1): %s\n", 100.0 * (*hi / *lo - 1),
+              *hi / *lo - 1 <= 0.10
+                  ? "runs agree within 10 %, builds can be compared"
+                  : "over 10 %: this machine is noisy now, compare builds run in turn (scripts/bench-compare)");
   std::printf(
-      "  (in process: parsing, routing, clock alignment, the EKF, serialising once, fan-out; not the sockets)\n");
+      "  (in process: parsing, routing, clock alignment, the EKF, the frames, fan-out; not the sockets, not "
+      "the recording)\n");
   return 0;
 }
 
@@ -664,7 +693,11 @@ int load(int argc, char** argv) {
 int main(int argc, char** argv) {
   const std::string mode = argc > 1 ? argv[1] : "";
   if (mode == "accuracy") return accuracy(argc, argv);
-  if (mode == "load") return load(argc, argv);
+  if (mode == "load") {
+    for (int i = 2; i < argc; ++i)
+      if (std::string(argv[i]) == "--daemon") return bench::load_daemon(argc, argv, embedded_config);
+    return load(argc, argv);
+  }
   if (mode == "holdout") return bench::holdout(argc, argv);
   if (mode == "sensitivity") return sensitivity(argc, argv);
   std::fprintf(stderr,

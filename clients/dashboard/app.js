@@ -226,6 +226,9 @@ function onMessage(m) {
       document.getElementById('rink-name').textContent = m.rink.name;
       m.skaters.forEach(s => skater(s.id, s.name));
       break;
+    case 'estimates':  // one frame: every skater's latest
+      m.estimates.forEach(onMessage);
+      break;
     case 'estimate': {
       const sk = skater(m.skater);
       const arrival = Date.now();
@@ -286,7 +289,8 @@ function connect() {
   state.ws = ws;
   ws.onopen = () => {
     conn.textContent = 'live'; conn.className = 'live';
-    ws.send(JSON.stringify({ type: 'subscribe', skaters: '*', rate_hz: 10 }));
+    // One frame of every skater 10 times a second (not one message per skater and estimate).
+    ws.send(JSON.stringify({ type: 'subscribe', skaters: '*', rate_hz: 10, frames: true }));
   };
   ws.onclose = () => {
     conn.textContent = 'connection to rinknavd lost — reconnecting…'; conn.className = 'down';

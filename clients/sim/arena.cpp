@@ -419,18 +419,32 @@ void arena::emit_imu(skater_sim& sk, std::size_t index, std::int64_t t_us, const
 
   // SensorLog's iOS convention: acceleration in G, the negative of the specific force.
   const double sensor_s = sk.boot_s + tt * (1 + sk.clock_ppm * 1e-6);
+  const std::string stamp = logging_time(t_us + static_cast<std::int64_t>(sk.wall_offset_s * 1e6));
   std::string j;
   j.reserve(420);
-  j += "{\"loggingTime\":\"" + logging_time(t_us + static_cast<std::int64_t>(sk.wall_offset_s * 1e6)) + "\",";
-  j += "\"deviceID\":\"" + sk.device + "\",";
-  j += "\"accelerometerTimestamp_sinceReboot\":\"" + format_number(sensor_s, 6) + "\",";
-  j += "\"accelerometerAccelerationX\":\"" + format_number(-f(0) / g_mps2, 6) + "\",";
-  j += "\"accelerometerAccelerationY\":\"" + format_number(-f(1) / g_mps2, 6) + "\",";
-  j += "\"accelerometerAccelerationZ\":\"" + format_number(-f(2) / g_mps2, 6) + "\",";
-  j += "\"gyroTimestamp_sinceReboot\":\"" + format_number(sensor_s + 0.0004, 6) + "\",";
-  j += "\"gyroRotationX\":\"" + format_number(w(0), 6) + "\",";
-  j += "\"gyroRotationY\":\"" + format_number(w(1), 6) + "\",";
-  j += "\"gyroRotationZ\":\"" + format_number(w(2), 6) + "\"}";
+  if (sk.spec.csv) {
+    if (t_us >= sk.csv_header_due_us) {
+      j += "loggingTime(txt),deviceID(txt),accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),"
+           "accelerometerAccelerationY(G),accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),"
+           "gyroRotationX(rad/s),gyroRotationY(rad/s),gyroRotationZ(rad/s)\n";
+      sk.csv_header_due_us = t_us + 5'000'000;
+    }
+    j += stamp + "," + sk.device + "," + format_number(sensor_s, 6) + "," + format_number(-f(0) / g_mps2, 6) + "," +
+         format_number(-f(1) / g_mps2, 6) + "," + format_number(-f(2) / g_mps2, 6) + "," +
+         format_number(sensor_s + 0.0004, 6) + "," + format_number(w(0), 6) + "," + format_number(w(1), 6) + "," +
+         format_number(w(2), 6) + "\n";
+  } else {
+    j += "{\"loggingTime\":\"" + stamp + "\",";
+    j += "\"deviceID\":\"" + sk.device + "\",";
+    j += "\"accelerometerTimestamp_sinceReboot\":\"" + format_number(sensor_s, 6) + "\",";
+    j += "\"accelerometerAccelerationX\":\"" + format_number(-f(0) / g_mps2, 6) + "\",";
+    j += "\"accelerometerAccelerationY\":\"" + format_number(-f(1) / g_mps2, 6) + "\",";
+    j += "\"accelerometerAccelerationZ\":\"" + format_number(-f(2) / g_mps2, 6) + "\",";
+    j += "\"gyroTimestamp_sinceReboot\":\"" + format_number(sensor_s + 0.0004, 6) + "\",";
+    j += "\"gyroRotationX\":\"" + format_number(w(0), 6) + "\",";
+    j += "\"gyroRotationY\":\"" + format_number(w(1), 6) + "\",";
+    j += "\"gyroRotationZ\":\"" + format_number(w(2), 6) + "\"}";
+  }
   pending_.push({deliver, event::kind::udp, index, std::vector<std::uint8_t>(j.begin(), j.end())});
 }
 

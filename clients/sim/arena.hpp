@@ -34,6 +34,9 @@ struct skater_spec {
   double start_station_m = -3.0;  ///< where the skater stands (behind the start loop)
   bool phone = true;
   double phone_join_s = 0;  ///< the phone starts streaming at this time
+  /// SensorLog CSV instead of JSON: one row a datagram, the header line before the first row
+  /// and again every 5 s (a server started later learns the columns).
+  bool csv = false;
 };
 
 struct scenario {
@@ -131,6 +134,7 @@ class arena {
     double boot_s = 0, clock_ppm = 0, wall_offset_s = 0;
     std::int64_t stall_until_us = 0;
     std::int64_t last_deliver_us = 0;
+    std::int64_t csv_header_due_us = 0;
     std::vector<double> last_cross_s;  ///< per loop: last passing time (no double reads)
     double prev_ankle_s = 0;
   };

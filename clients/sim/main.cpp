@@ -8,6 +8,9 @@
 #include <boost/asio.hpp>
 #include <nlohmann/json.hpp>
 
+#include <sys/socket.h>
+
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -33,15 +36,19 @@ namespace {
 void usage() {
   std::fprintf(stderr,
                "usage: rinknav-sim [--config FILE] [--server HOST] [--imu-port PORT] [--seed N] [--duration S]\n"
-               "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone]]... [--dead DECODER]...\n"
+               "                   [--skater ID=PATTERN[:MOUNT][:SPEED_MPS][:nophone][:csv]]... [--dead DECODER]...\n"
                "                   [--truth FILE.csv] [--session FILE.jsonl] [--calibration-recording ID=FILE.csv]\n"
-               "                   [--port-file FILE] [--imu-port-file FILE]\n"
+               "                   [--port-file FILE] [--imu-port-file FILE] [--mirror-imu-port PORT]\n"
+               "                   [--start-spacing S]\n"
                "  PATTERN training|race|box, MOUNT back|arm|flat. Without --skater: the config's first four\n"
                "  skaters as race, training, the pushed box and a skater without phone; a skater is the box\n"
                "  if and only if its config says \"carrier\": \"box\".\n"
                "  --session writes the inputs as a rinknavd session (no sockets, simulated time).\n"
                "  --calibration-recording writes ID's phone (the one this seed simulates) lying still in\n"
                "  the study's six positions, for rinknav-calibrate, and exits.\n"
+               "  --skater skaters start at 3 s, one every --start-spacing seconds (2) after the other.\n"
+               "  :csv streams that phone as SensorLog CSV from its own UDP port (the others share one).\n"
+               "  --mirror-imu-port sends every datagram also to that port (rinknav-bench's bare receiver).\n"
                "  --port-file writes the decoders' ports as {\"decoders\":{\"ID\":PORT}} (port 0 in the config:\n"
                "  the kernel's choice); --imu-port-file sends the phones to the imu_udp port of a rinknavd\n"
                "  --port-file, read once it exists (phones stay silent until then).\n");
@@ -142,14 +149,74 @@ class decoder_server {
   std::vector<std::shared_ptr<client>> clients_;
 };
 
+/// The phones' datagrams of one tick, sent with sendmmsg (the sender must not be what limits
+/// a load test): JSON phones share one socket, each CSV phone has its own, since the server
+/// keeps a CSV column map per sender address.
+class phone_sender {
+ public:
+  phone_sender(asio::io_context& io, const sim::scenario& sc) : shared_{udp::socket(io, udp::v4()), {}} {
+    for (std::size_t i = 0; i < sc.skaters.size(); ++i)
+      if (sc.skaters[i].csv) own_.emplace(i, socket_batch{udp::socket(io, udp::v4()), {}});
+  }
+  void add(std::size_t skater, const std::vector<std::uint8_t>& bytes) {
+    auto it = own_.find(skater);
+    (it == own_.end() ? shared_ : it->second).datagrams.push_back(&bytes);
+  }
+  /// Sends this tick's datagrams to `to`; returns how many were given to the kernel.
+  std::size_t send(const udp::endpoint& to) {
+    std::size_t n = send(shared_, to);
+    for (auto& [i, b] : own_) n += send(b, to);
+    return n;
+  }
+  void clear() {
+    shared_.datagrams.clear();
+    for (auto& [i, b] : own_) b.datagrams.clear();
+  }
+
+ private:
+  struct socket_batch {
+    udp::socket socket;
+    std::vector<const std::vector<std::uint8_t>*> datagrams;
+  };
+  std::size_t send(socket_batch& b, const udp::endpoint& to) {
+    const std::size_t n = b.datagrams.size();
+    if (n == 0) return 0;
+    iov_.resize(n);
+    msgs_.assign(n, mmsghdr{});
+    for (std::size_t k = 0; k < n; ++k) {
+      iov_[k] = {const_cast<std::uint8_t*>(b.datagrams[k]->data()), b.datagrams[k]->size()};
+      msgs_[k].msg_hdr.msg_name = const_cast<sockaddr*>(to.data());
+      msgs_[k].msg_hdr.msg_namelen = static_cast<socklen_t>(to.size());
+      msgs_[k].msg_hdr.msg_iov = &iov_[k];
+      msgs_[k].msg_hdr.msg_iovlen = 1;
+    }
+    std::size_t done = 0;
+    while (done < n) {
+      const int r = ::sendmmsg(b.socket.native_handle(), msgs_.data() + done, static_cast<unsigned>(n - done), 0);
+      if (r > 0)
+        done += static_cast<std::size_t>(r);
+      else if (r < 0 && errno == EINTR)
+        continue;
+      else
+        ++done;  // refused (no server yet) or full: that datagram is lost, as on Wi-Fi
+    }
+    return n;
+  }
+  socket_batch shared_;
+  std::map<std::size_t, socket_batch> own_;
+  std::vector<iovec> iov_;
+  std::vector<mmsghdr> msgs_;
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::string config_path = RINKNAV_SOURCE_DIR "/config/sormarka.json", server_host = "127.0.0.1", truth_path,
               session_path;
-  std::optional<std::uint16_t> imu_port;
+  std::optional<std::uint16_t> imu_port, mirror_port;
   std::uint64_t seed = 1;
-  double duration_s = 1e7;  // the demo runs until stopped
+  double duration_s = 1e7;       // the demo runs until stopped
+  double start_spacing_s = 2.0;  // --skater starts: 3 s, then one every this
   std::vector<std::string> skater_args, dead;
   std::string calibration_arg;  // ID=FILE
   std::string port_file, imu_port_file;
@@ -186,6 +253,10 @@ int main(int argc, char** argv) {
       port_file = value();
     else if (a == "--imu-port-file")
       imu_port_file = value();
+    else if (a == "--start-spacing")
+      start_spacing_s = std::stod(value());
+    else if (a == "--mirror-imu-port")
+      mirror_port = static_cast<std::uint16_t>(std::stoi(value()));
     else if (a == "--help" || a == "-h") {
       usage();
       return 0;
@@ -227,6 +298,8 @@ int main(int argc, char** argv) {
           spec.mount = *m;
         else if (parts[p] == "nophone")
           spec.phone = false;
+        else if (parts[p] == "csv")
+          spec.csv = true;
         else {
           char* end = nullptr;
           spec.cruise_mps = std::strtod(parts[p].c_str(), &end);
@@ -237,7 +310,8 @@ int main(int argc, char** argv) {
       for (const auto& c : cfg->skaters) known |= c.id == spec.id;
       if (!ok || !known) {
         std::fprintf(stderr,
-                     "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone] with "
+                     "rinknav-sim: --skater %s: expected ID=training|race|box[:back|arm|flat][:SPEED][:nophone][:csv] "
+                     "with "
                      "an ID from the config\n",
                      s.c_str());
         return 2;
@@ -247,7 +321,7 @@ int main(int argc, char** argv) {
           std::fprintf(stderr, "rinknav-sim: warning: %s is simulated %s, but the config's \"carrier\" says %s\n",
                        spec.id.c_str(), spec.kind == sim::pattern::box ? "on a box" : "as a skater",
                        c.carrier == config::carrier::box ? "box" : "skater");
-      spec.start_s = 3.0 + 2.0 * static_cast<double>(sc.skaters.size());
+      spec.start_s = 3.0 + start_spacing_s * static_cast<double>(sc.skaters.size());
       sc.skaters.push_back(spec);
     }
   }
@@ -359,7 +433,7 @@ int main(int argc, char** argv) {
     if (!core::write_file_atomically(port_file, ports.dump() + "\n"))
       std::fprintf(stderr, "rinknav-sim: cannot write %s\n", port_file.c_str());
   }
-  udp::socket udp_socket(io, udp::v4());
+  phone_sender phones(io, sc);
   udp::endpoint imu_ep(asio::ip::make_address(server_host), imu_port.value_or(cfg->listen.imu_udp.port));
   bool imu_port_known = imu_port_file.empty();
   // The daemon's port file, once it is there: {"http":N,"imu_udp":N,...} (rinknavd --port-file).
@@ -390,15 +464,16 @@ int main(int argc, char** argv) {
     if (!imu_port_known) read_imu_port();
     for (const auto& e : events) {
       if (e.type == sim::event::kind::udp) {
-        if (!imu_port_known) continue;
-        boost::system::error_code ec;
-        udp_socket.send_to(asio::buffer(e.bytes), imu_ep, 0, ec);  // loopback; a refused send is not fatal
-        ++sent;
+        if (imu_port_known) phones.add(e.index, e.bytes);
       } else if (server_of[e.index]) {
         server_of[e.index]->send(e.bytes);
       }
     }
-    timer.expires_after(std::chrono::milliseconds(10));
+    sent += phones.send(imu_ep);
+    if (mirror_port) phones.send(udp::endpoint(imu_ep.address(), *mirror_port));
+    phones.clear();
+    // Each datagram near its delivery time: 1 ms, not bursts of 10 ms of every phone at once.
+    timer.expires_after(std::chrono::milliseconds(1));
     timer.async_wait([&](boost::system::error_code ec) {
       if (!ec) tick();
     });

@@ -101,7 +101,8 @@ int main(int argc, char** argv) {
       beast::websocket::stream<tcp::socket> ws(io);
       asio::connect(ws.next_layer(), resolver.resolve(host, port));
       ws.handshake(hostport, target);
-      json sub = {{"type", "subscribe"}, {"rate_hz", as_json ? 0 : 5}};
+      // The table: one frame of every skater 5 times a second; --json: each estimate as made.
+      json sub = {{"type", "subscribe"}, {"rate_hz", as_json ? 0 : 5}, {"frames", !as_json}};
       sub["skaters"] = only ? json::array({*only}) : json("*");
       ws.write(asio::buffer(sub.dump()));
       backoff_s = 0.5;
@@ -126,15 +127,18 @@ int main(int argc, char** argv) {
             if (!rows.count(id)) order.push_back(id);
             rows[id].name = s.value("name", id);
           }
-        } else if (protocol::msg::estimate e;
-                   type == "estimate" && protocol::msg::parse(text, e) == protocol::errc::ok && rows.count(e.skater)) {
-          row& r = rows[e.skater];
-          r.seen = true;
-          r.lap = static_cast<long>(e.lap);
-          r.speed_mps = e.speed;
-          r.sigma_pos = e.sigma_pos;
-          r.source = protocol::msg::source_name(e.src);
-          r.stroke_hz = e.stroke_rate_hz;
+        } else if (std::vector<protocol::msg::estimate> frame;
+                   type == "estimates" && protocol::msg::parse(text, frame) == protocol::errc::ok) {
+          for (const auto& e : frame) {
+            if (!rows.count(e.skater)) continue;
+            row& r = rows[e.skater];
+            r.seen = true;
+            r.lap = static_cast<long>(e.lap);
+            r.speed_mps = e.speed;
+            r.sigma_pos = e.sigma_pos;
+            r.source = protocol::msg::source_name(e.src);
+            r.stroke_hz = e.stroke_rate_hz;
+          }
         } else if (protocol::msg::lap l;
                    type == "lap" && protocol::msg::parse(text, l) == protocol::errc::ok && rows.count(l.skater)) {
           rows[l.skater].last_lap_s = l.lap_time;

@@ -176,6 +176,7 @@ void hub::advance_to(std::int64_t now_us) {
     next_tick_us_ = (now_us / tick_us + 1) * tick_us;
     next_status_us_ = (now_us / status_every_us + 1) * status_every_us;
     next_flush_us_ = now_us + 1'000'000;
+    next_frame_us_ = (now_us / frame_every_us + 1) * frame_every_us;
   }
   while (next_tick_us_ <= now_us) {
     // Skaters without a phone (or whose phone went silent) are predicted to the present.
@@ -186,6 +187,10 @@ void hub::advance_to(std::int64_t now_us) {
       publish_estimate(sk, next_tick_us_);
     }
     next_tick_us_ += tick_us;
+  }
+  if (next_frame_us_ <= now_us) {
+    if (out_.wants_frames()) publish_frame(next_frame_us_);
+    while (next_frame_us_ <= now_us) next_frame_us_ += frame_every_us;
   }
   if (next_status_us_ <= now_us) {
     std::erase_if(unknown_devices_,
@@ -204,6 +209,7 @@ void hub::advance_to(std::int64_t now_us) {
   if (rec_ && next_flush_us_ <= now_us) {
     rec_->flush();
     next_flush_us_ = now_us + 1'000'000;
+    next_frame_us_ = (now_us / frame_every_us + 1) * frame_every_us;
   }
 }
 

@@ -17,6 +17,7 @@
 
 #include "config/config.hpp"
 #include "protocol/imu.hpp"
+#include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
 #include "server/core/recorder.hpp"
 #include "server/core/splits.hpp"
@@ -28,17 +29,40 @@ namespace rinknav::core {
 
 enum class message_kind { estimate, passing, lap, split, status };
 
+/// Every skater's latest estimate at one moment (`{"type":"estimates",...}`), and each of them
+/// serialised on its own, for subscribers to some skaters only.
+struct estimates_frame {
+  std::int64_t t_us = 0;
+  std::shared_ptr<const std::string> json;
+  std::vector<std::pair<const std::string*, std::shared_ptr<const std::string>>> estimates;  ///< (skater id, message)
+};
+
 /// Where the hub's results go (the network layer, or stdout in replay).
 struct outputs {
   virtual ~outputs() = default;
   /// A serialised message; `skater` is the skater id for estimates (empty otherwise).
   virtual void publish(message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) = 0;
+  /// Whether an estimate of this skater at this time is taken on its own (the hub serialises
+  /// and publishes it only then; a live daemon asks its subscribers, the rest take each).
+  virtual bool wants_estimate(const std::string& /*skater*/, std::int64_t /*t_us*/) { return true; }
+  /// An estimate wanted (its time given for subscribers' rate grids); by default published.
+  virtual void publish_estimate(const std::string& skater, std::int64_t /*t_us*/,
+                                std::shared_ptr<const std::string> json) {
+    publish(message_kind::estimate, skater, std::move(json));
+  }
+  /// Whether anyone takes frames (the hub builds them, every frame_every_us, only then).
+  virtual bool wants_frames() { return false; }
+  virtual void publish_frame(const estimates_frame& /*frame*/) {}
   /// Bytes to send back on a TCP source (GET_TIME, RESEND). May be dropped if it is gone.
   virtual void send_to(const std::string& source, std::vector<std::uint8_t> bytes) = 0;
 };
 
 class hub {
  public:
+  /// Frames at 25 Hz of hub time: what a dashboard draws; slower subscribers take every n-th.
+  static constexpr std::int64_t frame_every_us = 40'000;
+  /// A skater is in the frames while her latest estimate is younger than this.
+  static constexpr std::int64_t frame_keep_us = 2'000'000;
   /// `rec` may be null (replay). `live` makes the hub schedule GET_TIME requests itself; in
   /// replay the recorded "tx" events stand for them.
   hub(const config::config& cfg, outputs& out, recorder* rec, bool live);
@@ -101,6 +125,11 @@ class hub {
     std::int64_t rate_window_start_us = 0;
     std::uint32_t rate_window_count = 0;
     bool arrival_clock_only = false;
+    // The latest estimate (frames take it), serialised once when first wanted.
+    protocol::msg::estimate latest;
+    std::uint64_t latest_seq = 0, latest_json_seq = 0;
+    std::int64_t latest_at_us = 0;  ///< hub time it was made
+    std::shared_ptr<const std::string> latest_json;
   };
   struct decoder {
     explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}
@@ -195,6 +224,8 @@ class hub {
   void to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::int64_t utc_us);
   void append_skater_metrics(std::string& out) const;
   void publish_estimate(skater& sk, std::int64_t t_us);
+  const std::shared_ptr<const std::string>& latest_json(skater& sk);
+  void publish_frame(std::int64_t t_us);
   void publish_split(const protocol::msg::split& m);
   void publish_status(std::int64_t now_us);
   void count_rejected(const std::string& port, std::string_view reason);
@@ -219,7 +250,7 @@ class hub {
   std::map<std::string, udp_source, std::less<>> udp_;  ///< CSV column maps per sender, expired like unknown devices
   std::map<std::string, unknown_device, std::less<>> unknown_devices_;
   std::int64_t now_us_ = 0;
-  std::int64_t next_tick_us_ = 0, next_status_us_ = 0, next_flush_us_ = 0;
+  std::int64_t next_tick_us_ = 0, next_status_us_ = 0, next_flush_us_ = 0, next_frame_us_ = 0;
   std::string scratch_;
 
   // metrics

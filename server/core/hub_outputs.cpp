@@ -63,10 +63,38 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   if (st.imu) e.stroke_rate_hz = sk.pipeline->stroke_rate_hz();
   if (sk.arrival_clock_only)
     e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
-  scratch_.clear();
-  protocol::msg::write(scratch_, e);
-  out_.publish(message_kind::estimate, sk.cfg->id, std::make_shared<const std::string>(scratch_));
+  sk.latest = std::move(e);
+  ++sk.latest_seq;
+  sk.latest_at_us = now_us_;
+  // Serialised only if someone takes it now (or a frame later): at 100 Hz a skater, most
+  // estimates of a 25 Hz dashboard's skaters are never sent.
+  if (out_.wants_estimate(sk.cfg->id, st.t_us)) out_.publish_estimate(sk.cfg->id, st.t_us, latest_json(sk));
   for (const auto& split : sk.splits.on_state(st)) publish_split(split);
+}
+
+const std::shared_ptr<const std::string>& hub::latest_json(skater& sk) {
+  if (sk.latest_json_seq != sk.latest_seq) {
+    scratch_.clear();
+    protocol::msg::write(scratch_, sk.latest);
+    sk.latest_json = std::make_shared<const std::string>(scratch_);
+    sk.latest_json_seq = sk.latest_seq;
+  }
+  return sk.latest_json;
+}
+
+void hub::publish_frame(std::int64_t t_us) {
+  estimates_frame f;
+  f.t_us = t_us;
+  std::vector<std::string_view> parts;
+  for (auto& sk : skaters_) {
+    if (sk.latest_seq == 0 || t_us - sk.latest_at_us > frame_keep_us) continue;
+    f.estimates.emplace_back(&sk.cfg->id, latest_json(sk));
+    parts.emplace_back(*f.estimates.back().second);
+  }
+  scratch_.clear();
+  protocol::msg::write_estimates_frame(scratch_, seconds(t_us), parts);
+  f.json = std::make_shared<const std::string>(scratch_);
+  out_.publish_frame(f);
 }
 
 void hub::publish_split(const protocol::msg::split& m) {

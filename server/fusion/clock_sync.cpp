@@ -22,17 +22,21 @@ bool phone_clock::observe(double sensor_s, std::int64_t receive_us) noexcept {
   }
   last_sensor_s_ = std::max(last_sensor_s_, sensor_s);
   const auto second = static_cast<std::int64_t>(std::floor(sensor_s));
+  // The fit depends on the bins only: refit when one changed (most samples of a second are
+  // not its best, so most samples leave the fit as it is).
+  bool changed = false;
   if (!bins_.empty() && bins_.back().second == second) {
-    if (off < bins_.back().offset_s) bins_.back() = {second, sensor_s, off};
+    if (off < bins_.back().offset_s) bins_.back() = {second, sensor_s, off}, changed = true;
   } else if (bins_.empty() || second > bins_.back().second) {
     bins_.push_back({second, sensor_s, off});
     while (bins_.size() > window_bins) bins_.pop_front();
+    changed = true;
   } else {
     // A late, reordered datagram from an earlier second: fold it into that bin.
     for (auto& b : bins_)
-      if (b.second == second && off < b.offset_s) b = {second, sensor_s, off};
+      if (b.second == second && off < b.offset_s) b = {second, sensor_s, off}, changed = true;
   }
-  refit();
+  if (changed) refit();
   return restarted;
 }
 

@@ -1,6 +1,7 @@
 #include "server/fusion/skater_ekf.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 namespace rinknav::fusion {
@@ -84,6 +85,18 @@ double skater_ekf::station_factor(bool curve) const noexcept {
   return curve ? r / (r + l_) : 1.0;
 }
 
+skater_ekf::mat skater_ekf::propagate_covariance(const mat& F, const mat& P) {
+  // F is the identity but in the rows predict() sets (station, distance, speed, attitude,
+  // lateral): F·P·Fᵀ from those rows and columns alone, a third of the dense product's work
+  // at 100 Hz a skater, equal to it to rounding (the identity rows contribute exactly).
+  constexpr std::array<int, 7> moved{S, D, V, TH, TH + 1, TH + 2, L};
+  mat FP = P;
+  for (const int r : moved) FP.row(r).noalias() = F.row(r) * P;
+  mat out = FP;
+  for (const int c : moved) out.col(c).noalias() = FP * F.row(c).transpose();
+  return out;
+}
+
 void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const Eigen::Vector3d& w_rad_s) {
   if (!initialized_ || t_us <= t_us_) return;
   const double dt_total = static_cast<double>(t_us - t_us_) / 1e6;
@@ -133,7 +146,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   l_ = std::clamp(l_ + lateral_rate * dt, params_.min_lateral_m, params_.max_lateral_m);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
 
-  P_ = F * P_ * F.transpose();
+  P_ = propagate_covariance(F, P_);
   add_process_noise(dt_total, coast, seg.curve);
 }
 

@@ -97,6 +97,8 @@ class skater_ekf {
   static constexpr int S = 0, V = 1, L = 2, TH = 3, BG = 6, BA = 9, D = 12;
   using vec = Eigen::Matrix<double, N, 1>;
   using mat = Eigen::Matrix<double, N, N>;
+  /// F·P·Fᵀ for the transition predict() builds (identity but for its few moved rows).
+  static mat propagate_covariance(const mat& F, const mat& P);
 
   struct start {
     std::int64_t t_us = 0;

@@ -6,7 +6,11 @@
 #include <netinet/tcp.h>
 #include <sys/socket.h>
 
+#include <time.h>
+
+#include <algorithm>
 #include <array>
+#include <cstring>
 #include <deque>
 #include <fstream>
 #include <map>
@@ -14,6 +18,7 @@
 #include "protocol/bridge_hello.hpp"
 #include "protocol/messages.hpp"
 #include "server/core/hub.hpp"
+#include "server/core/latency_histogram.hpp"
 #include "server/core/recorder.hpp"
 #include "server/net/access.hpp"
 #include "server/net/http_server.hpp"
@@ -105,6 +110,8 @@ class daemon final : public core::outputs {
       udp_.emplace(ioc_, udp::endpoint(asio::ip::make_address(cfg_.listen.imu_udp.host), cfg_.listen.imu_udp.port));
       // Phones burst after Wi-Fi stalls: a large receive buffer keeps those datagrams.
       udp_->set_option(asio::socket_base::receive_buffer_size(4 * 1024 * 1024));
+      const int on = 1;  // kernel receive timestamps (udp_loop)
+      ::setsockopt(udp_->native_handle(), SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
       bridge_.emplace(ioc_, resolve(ioc_, cfg_.listen.bridge_tcp));
       http_ = std::make_unique<http_server>(
           ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
@@ -151,6 +158,15 @@ class daemon final : public core::outputs {
   void publish(core::message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) override {
     http_->broadcast(kind, skater, json);
   }
+  bool wants_estimate(const std::string& skater, std::int64_t t_us) override {
+    return http_->wants_estimate(skater, t_us);
+  }
+  void publish_estimate(const std::string& skater, std::int64_t t_us,
+                        std::shared_ptr<const std::string> json) override {
+    http_->broadcast_estimate(skater, t_us, json);
+  }
+  bool wants_frames() override { return http_->wants_frames(); }
+  void publish_frame(const core::estimates_frame& frame) override { http_->broadcast_frame(frame); }
   void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
     auto it = links_.find(source);
     if (it != links_.end()) it->second->send(std::move(bytes));
@@ -243,29 +259,93 @@ class daemon final : public core::outputs {
     });
   }
 
+  /// Datagrams in batches (recvmmsg, up to 64 a system call) once the socket is readable; each
+  /// timed by the kernel's receive timestamp, so its arrival is when it reached the machine,
+  /// not when the daemon got to it, and the ingest-to-publish metric covers the socket queue.
   awaitable<void> udp_loop() {
-    // 64 KiB: the largest UDP payload; SensorLog records are ~2 KiB.
-    std::array<std::uint8_t, 65536> buf;
-    udp::endpoint from;
-    std::string source;
+    constexpr std::size_t batch = 64;
+    // 64 KiB each: the largest UDP payload (SensorLog records are ~0.4–2 KiB). Pages are
+    // touched only as far as datagrams fill them.
+    std::vector<std::uint8_t> bufs(batch * 65536);
+    std::array<mmsghdr, batch> msgs{};
+    std::array<iovec, batch> iov{};
+    std::array<sockaddr_storage, batch> names{};
+    std::array<std::array<char, CMSG_SPACE(sizeof(timespec))>, batch> control{};
+    const int fd = udp_->native_handle();
     while (!stopping_) {
       boost::system::error_code ec;
-      const auto n =
-          co_await udp_->async_receive_from(asio::buffer(buf), from, asio::redirect_error(use_awaitable, ec));
+      co_await udp_->async_wait(udp::socket::wait_read, asio::redirect_error(use_awaitable, ec));
       if (ec) {
         if (stopping_) co_return;
         continue;
       }
-      if (!allowed(cfg_.listen.allow_imu_udp, from.address())) {
-        ++not_allowed_udp_;  // not recorded either: an open port's junk must not fill the disk
-        continue;
+      for (;;) {  // drain what is queued, then wait again
+        for (std::size_t k = 0; k < batch; ++k) {
+          iov[k] = {bufs.data() + k * 65536, 65536};
+          auto& h = msgs[k].msg_hdr;
+          h.msg_name = &names[k];
+          h.msg_namelen = sizeof names[k];
+          h.msg_iov = &iov[k];
+          h.msg_iovlen = 1;
+          h.msg_control = control[k].data();
+          h.msg_controllen = control[k].size();
+          h.msg_flags = 0;
+        }
+        const int n = ::recvmmsg(fd, msgs.data(), batch, MSG_DONTWAIT, nullptr);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) break;  // EAGAIN: the queue is empty
+        const std::int64_t batch_utc_us = utc_now_us();
+        const std::int64_t batch_rt_ns = realtime_ns();
+        for (int k = 0; k < n; ++k) {
+          auto& h = msgs[static_cast<std::size_t>(k)].msg_hdr;
+          const auto from = endpoint_of(names[static_cast<std::size_t>(k)], h.msg_namelen);
+          if (!allowed(cfg_.listen.allow_imu_udp, from.address())) {
+            ++not_allowed_udp_;  // not recorded either: an open port's junk must not fill the disk
+            continue;
+          }
+          ++udp_datagrams_;
+          // Its wait in the socket queue: 0 without a kernel timestamp, or if it says under 0 or
+          // over 1 s (the system clock was set in between: arrivals must not move with it).
+          std::int64_t received_rt_ns = kernel_timestamp_ns(h).value_or(batch_rt_ns);
+          if (batch_rt_ns - received_rt_ns < 0 || batch_rt_ns - received_rt_ns > 1'000'000'000)
+            received_rt_ns = batch_rt_ns;
+          const std::int64_t queued_us = (batch_rt_ns - received_rt_ns) / 1000;
+          hub_->on_udp(batch_utc_us - queued_us, udp_source_name(from),
+                       {bufs.data() + static_cast<std::size_t>(k) * 65536, msgs[static_cast<std::size_t>(k)].msg_len});
+          ingest_to_publish_.observe(static_cast<double>(realtime_ns() - received_rt_ns) * 1e-9);
+        }
+        if (static_cast<std::size_t>(n) < batch) break;
       }
-      source.assign("udp:");
-      source += from.address().to_string();
-      source += ':';
-      source += std::to_string(from.port());
-      hub_->on_udp(utc_now_us(), source, {buf.data(), n});
     }
+  }
+
+  static std::int64_t realtime_ns() {
+    timespec ts{};
+    ::clock_gettime(CLOCK_REALTIME, &ts);
+    return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+  }
+  /// SO_TIMESTAMPNS: the kernel's CLOCK_REALTIME at the datagram's arrival.
+  static std::optional<std::int64_t> kernel_timestamp_ns(msghdr& h) {
+    for (cmsghdr* c = CMSG_FIRSTHDR(&h); c; c = CMSG_NXTHDR(&h, c))
+      if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+        timespec ts{};
+        std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+        return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+      }
+    return std::nullopt;
+  }
+  static udp::endpoint endpoint_of(const sockaddr_storage& a, socklen_t len) {
+    udp::endpoint e;
+    std::memcpy(e.data(), &a, std::min<std::size_t>(len, sizeof(sockaddr_storage)));
+    e.resize(len);
+    return e;
+  }
+  /// "udp:IP:PORT", built once per sender (a phone sends 100 a second), not per datagram.
+  const std::string& udp_source_name(const udp::endpoint& from) {
+    auto it = udp_names_.find(from);
+    if (it != udp_names_.end()) return it->second;
+    if (udp_names_.size() >= 4096) udp_names_.clear();  // junk from many ports must not grow it
+    return udp_names_.emplace(from, source_name("udp", from.address(), from.port())).first->second;
   }
 
   /// Reads a link until it drops; a dialed decoder's (silence given) is cut when it has sent
@@ -301,6 +381,12 @@ class daemon final : public core::outputs {
     o += "rinknav_not_allowed_total{port=\"http\"} " + std::to_string(not_allowed_http_) + "\n";
     o += "rinknav_not_allowed_total{port=\"imu_udp\"} " + std::to_string(not_allowed_udp_) + "\n";
     o += "rinknav_not_allowed_total{port=\"bridge_tcp\"} " + std::to_string(not_allowed_bridge_) + "\n";
+    o += "# HELP rinknav_udp_datagrams_total Datagrams taken from the IMU port (within listen.allow).\n"
+         "# TYPE rinknav_udp_datagrams_total counter\nrinknav_udp_datagrams_total " +
+         std::to_string(udp_datagrams_) + "\n";
+    ingest_to_publish_.append_text(o, "rinknav_ingest_to_publish_seconds",
+                                   "From a datagram's arrival at the machine (kernel timestamp) to the end of its "
+                                   "processing, when the estimate it gives is published.");
     const auto [step_us, steps] = wall_clock_step();
     o += "# HELP rinknav_wall_clock_step_seconds The system clock minus the daemon's (monotonic) one while they differ "
          "by over 1 s: the system clock was set, and the daemon keeps its own time.\n"
@@ -456,7 +542,7 @@ class daemon final : public core::outputs {
   awaitable<void> tick_loop() {
     auto next_save = std::chrono::steady_clock::now();
     while (!stopping_) {
-      tick_.expires_after(std::chrono::milliseconds(50));
+      tick_.expires_after(std::chrono::milliseconds(20));  // frames at 25 Hz even without input
       boost::system::error_code ec;
       co_await tick_.async_wait(asio::redirect_error(use_awaitable, ec));
       if (stopping_) co_return;
@@ -524,6 +610,9 @@ class daemon final : public core::outputs {
   std::uint64_t recordings_deleted_ = 0;
   bool memory_save_failed_ = false;
   std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
+  std::uint64_t udp_datagrams_ = 0;
+  std::map<udp::endpoint, std::string> udp_names_;
+  core::latency_histogram ingest_to_publish_;
   std::map<std::string, std::uint64_t> bridge_refused_;
   struct link_counts {
     std::size_t total = 0;

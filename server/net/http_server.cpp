@@ -10,9 +10,11 @@
 #include <deque>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
+#include <unordered_map>
 
 #include "protocol/messages.hpp"
 #include "server/net/access.hpp"
@@ -26,6 +28,8 @@ namespace websocket = beast::websocket;
 
 namespace {
 
+/// Frames come from the hub at 25 Hz (core::hub::frame_every_us); a client asks for that or less.
+constexpr double max_frame_rate_hz = 1e6 / static_cast<double>(core::hub::frame_every_us);
 constexpr std::size_t queue_soft_cap = 256;   ///< estimates beyond this replace older ones
 constexpr std::size_t queue_hard_cap = 4096;  ///< events beyond this: the client is gone
 constexpr auto stall_limit = std::chrono::seconds(10);
@@ -50,6 +54,16 @@ struct http_server::impl : std::enable_shared_from_this<impl> {
   std::string www;
   handlers h;
   std::map<ws_session*, std::weak_ptr<ws_session>> weak;  ///< the live sessions
+  /// Sessions by mode (recounted when one joins, leaves or subscribes anew).
+  std::size_t estimate_sessions = 0, frame_sessions = 0;
+  /// Per skater: when a session next wants one of its estimates, and the last time offered
+  /// (earlier than that: time went back, offer again). Cleared when subscriptions change.
+  struct estimate_due {
+    std::int64_t at_us = 0;
+    std::int64_t last_t_us = 0;
+  };
+  std::unordered_map<std::string, estimate_due> due_by_skater;
+  void subscriptions_changed();
   std::map<asio::ip::address, std::size_t> connections_by_address;
   std::size_t connections = 0;
   std::uint64_t refused_connections = 0;
@@ -95,6 +109,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     auto self = shared_from_this();
     ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
     ws_.read_message_max(ws_read_message_max);  // larger: Beast closes with 1009 (too big)
+    ws_.auto_fragment(false);                   // a frame of every skater is one WebSocket frame, one write
     beast::error_code ec;
     beast::get_lowest_layer(ws_).socket().set_option(asio::socket_base::send_buffer_size(ws_send_buffer_bytes), ec);
     co_await ws_.async_accept(req, asio::redirect_error(use_awaitable, ec));
@@ -109,39 +124,53 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     close();
   }
 
-  /// Subscription filter and rate limit, then the bounded queue.
-  void offer(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json) {
-    if (closed_) return;
-    if (kind != core::message_kind::estimate) {
-      enqueue_event(json);
+  /// Events: every client.
+  void offer_event(const std::shared_ptr<const std::string>& json) {
+    if (!closed_) enqueue_event(json);
+  }
+
+  bool takes_frames() const noexcept { return sub_.frames; }
+
+  /// An estimate one by one: the subscription's skaters at up to rate_hz, on a grid of
+  /// estimate time. Returns the estimate time from which this session wants the skater's
+  /// next (max: never).
+  std::int64_t offer_estimate(const std::string& skater, std::int64_t t_us,
+                              const std::shared_ptr<const std::string>& json) {
+    constexpr auto never = std::numeric_limits<std::int64_t>::max();
+    if (closed_ || sub_.frames) return never;
+    if (!sub_.all_skaters && std::find(sub_.skaters.begin(), sub_.skaters.end(), skater) == sub_.skaters.end())
+      return never;
+    std::int64_t next_us = t_us;  // rate 0: every one
+    if (sub_.rate_hz > 0) {
+      const auto period_us = static_cast<std::int64_t>(1e6 / sub_.rate_hz);
+      const std::int64_t slot = t_us / period_us;
+      next_us = (slot + 1) * period_us;
+      auto [it, fresh] = last_slot_.try_emplace(skater, slot);
+      if (!fresh && it->second == slot) return next_us;
+      it->second = slot;
+    }
+    enqueue_replaceable(entry::kind::estimate, skater, json);
+    return next_us;
+  }
+
+  /// A frame, if this session takes frames and one is due at its rate (all its skaters'
+  /// estimates in one message; a subset rebuilt from the frame's parts).
+  void offer_frame(const core::estimates_frame& f) {
+    if (closed_ || !sub_.frames) return;
+    const double rate_hz = sub_.rate_hz <= 0 ? max_frame_rate_hz : std::min(sub_.rate_hz, max_frame_rate_hz);
+    const std::int64_t slot = f.t_us / static_cast<std::int64_t>(1e6 / rate_hz);
+    if (slot == last_frame_slot_) return;
+    last_frame_slot_ = slot;
+    if (sub_.all_skaters) {
+      enqueue_replaceable(entry::kind::frame, {}, f.json);
       return;
     }
-    if (!sub_.all_skaters && std::find(sub_.skaters.begin(), sub_.skaters.end(), skater) == sub_.skaters.end()) return;
-    const auto now = std::chrono::steady_clock::now();
-    if (sub_.rate_hz > 0) {
-      auto& last = last_sent_[skater];
-      if (now - last < std::chrono::duration<double>(1.0 / sub_.rate_hz) * 0.95) return;
-      last = now;
-    }
-    // Full: a newer estimate replaces the oldest queued one of the same skater.
-    if (queue_.size() >= queue_soft_cap) {
-      for (auto& e : queue_) {
-        if (e.is_estimate && e.skater == skater) {
-          e.json = json;
-          server_->h.on_drops(1);
-          return;
-        }
-      }
-      for (auto it = queue_.begin(); it != queue_.end(); ++it) {
-        if (it->is_estimate) {
-          queue_.erase(it);
-          server_->h.on_drops(1);
-          break;
-        }
-      }
-    }
-    queue_.push_back({true, skater, json});
-    wake_.cancel_one();
+    std::vector<std::string_view> mine;
+    for (const auto& [id, json] : f.estimates)
+      if (std::find(sub_.skaters.begin(), sub_.skaters.end(), *id) != sub_.skaters.end()) mine.emplace_back(*json);
+    std::string out;
+    protocol::msg::write_estimates_frame(out, static_cast<double>(f.t_us) / 1e6, mine);
+    enqueue_replaceable(entry::kind::frame, {}, std::make_shared<const std::string>(std::move(out)));
   }
 
   void close() {
@@ -156,10 +185,34 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
 
  private:
   struct entry {
-    bool is_estimate;
-    std::string skater;
+    enum class kind { event, estimate, frame } what;
+    std::string skater;  ///< estimates only
     std::shared_ptr<const std::string> json;
   };
+
+  /// Estimates and frames: when the queue is full a newer one replaces the queued one of the
+  /// same skater (or the queued frame), else the oldest such; events are never replaced.
+  void enqueue_replaceable(entry::kind what, const std::string& skater,
+                           const std::shared_ptr<const std::string>& json) {
+    if (queue_.size() >= queue_soft_cap) {
+      for (auto& e : queue_) {
+        if (e.what == what && e.skater == skater) {
+          e.json = json;
+          server_->h.on_drops(1);
+          return;
+        }
+      }
+      for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+        if (it->what != entry::kind::event) {
+          queue_.erase(it);
+          server_->h.on_drops(1);
+          break;
+        }
+      }
+    }
+    queue_.push_back({what, skater, json});
+    wake_.cancel_one();
+  }
 
   void enqueue_event(const std::shared_ptr<const std::string>& json) {
     if (queue_.size() >= queue_hard_cap) {
@@ -167,7 +220,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       close();
       return;
     }
-    queue_.push_back({false, {}, json});
+    queue_.push_back({entry::kind::event, {}, json});
     wake_.cancel_one();
   }
 
@@ -194,7 +247,9 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       protocol::msg::subscribe s;
       if (protocol::msg::parse_subscribe(text, s) == protocol::errc::ok) {
         sub_ = std::move(s);
-        last_sent_.clear();
+        last_slot_.clear();
+        last_frame_slot_ = -1;
+        server_->subscriptions_changed();
       } else {
         ++server_->ws_bad_request;
         spdlog::info("websocket client sent an unusable message ({} bytes), ignored", text.size());
@@ -246,7 +301,8 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   asio::steady_timer watchdog_;
   std::deque<entry> queue_;
   protocol::msg::subscribe sub_;
-  std::map<std::string, std::chrono::steady_clock::time_point> last_sent_;
+  std::unordered_map<std::string, std::int64_t> last_slot_;  ///< per skater: the rate grid slot last sent
+  std::int64_t last_frame_slot_ = -1;
   std::chrono::steady_clock::time_point last_write_done_ = std::chrono::steady_clock::now();
   bool closed_ = false;
 };
@@ -254,11 +310,20 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
 void http_server::impl::joined(const std::shared_ptr<ws_session>& s) {
   weak[s.get()] = s;
   h.on_clients(weak.size());
+  subscriptions_changed();
+}
+
+void http_server::impl::subscriptions_changed() {
+  estimate_sessions = frame_sessions = 0;
+  for (auto& [p, w] : weak)
+    if (auto s = w.lock()) ++(s->takes_frames() ? frame_sessions : estimate_sessions);
+  due_by_skater.clear();
 }
 
 void http_server::impl::left(ws_session* s) {
   weak.erase(s);
   h.on_clients(weak.size());
+  subscriptions_changed();
 }
 
 namespace {
@@ -417,14 +482,38 @@ http_server::~http_server() { close(); }
 
 std::uint16_t http_server::port() const { return impl_->acceptor.local_endpoint().port(); }
 
-void http_server::broadcast(core::message_kind kind, const std::string& skater,
-                            const std::shared_ptr<const std::string>& json) {
-  // Snapshot first: offer() may close a session, which edits the set.
+namespace {
+/// The live sessions, snapshot first: an offer may close a session, which edits the set.
+std::vector<std::shared_ptr<ws_session>> live_sessions(const http_server::impl& impl) {
   std::vector<std::shared_ptr<ws_session>> live;
-  live.reserve(impl_->weak.size());
-  for (auto& [p, w] : impl_->weak)
+  live.reserve(impl.weak.size());
+  for (auto& [p, w] : impl.weak)
     if (auto s = w.lock()) live.push_back(std::move(s));
-  for (auto& s : live) s->offer(kind, skater, json);
+  return live;
+}
+}  // namespace
+
+void http_server::broadcast(core::message_kind, const std::string&, const std::shared_ptr<const std::string>& json) {
+  for (auto& s : live_sessions(*impl_)) s->offer_event(json);
+}
+
+bool http_server::wants_estimate(const std::string& skater, std::int64_t t_us) {
+  if (impl_->estimate_sessions == 0) return false;
+  const auto it = impl_->due_by_skater.find(skater);
+  return it == impl_->due_by_skater.end() || t_us >= it->second.at_us || t_us < it->second.last_t_us;
+}
+
+void http_server::broadcast_estimate(const std::string& skater, std::int64_t t_us,
+                                     const std::shared_ptr<const std::string>& json) {
+  std::int64_t next_us = std::numeric_limits<std::int64_t>::max();
+  for (auto& s : live_sessions(*impl_)) next_us = std::min(next_us, s->offer_estimate(skater, t_us, json));
+  impl_->due_by_skater[skater] = {next_us, t_us};
+}
+
+bool http_server::wants_frames() const { return impl_->frame_sessions > 0; }
+
+void http_server::broadcast_frame(const core::estimates_frame& frame) {
+  for (auto& s : live_sessions(*impl_)) s->offer_frame(frame);
 }
 
 void http_server::close() {

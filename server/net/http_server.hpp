@@ -30,8 +30,15 @@ class http_server {
   http_server(asio::io_context& ioc, const tcp::endpoint& at, std::string www_dir, handlers h, access a = {});
   ~http_server();
   std::uint16_t port() const;
-  /// Queues a message for every client whose subscription wants it (serialised once).
+  /// Queues an event (passing, lap, split, status) for every client.
   void broadcast(core::message_kind kind, const std::string& skater, const std::shared_ptr<const std::string>& json);
+  /// Whether a client taking estimates one by one wants this skater's at this time (its rate
+  /// on a grid of estimate time, so clients at one rate take the same ones).
+  bool wants_estimate(const std::string& skater, std::int64_t t_us);
+  void broadcast_estimate(const std::string& skater, std::int64_t t_us, const std::shared_ptr<const std::string>& json);
+  /// Whether a client takes estimates frames, and one for those due.
+  bool wants_frames() const;
+  void broadcast_frame(const core::estimates_frame& frame);
   /// Stops accepting and closes every session.
   void close();
 

@@ -450,3 +450,21 @@ TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[f
   control.fuse_stroke_means(cycle_of(control, crossing_force, {0, 0, turn}));
   CHECK(control.gyro_bias().norm() > 1e-3);
 }
+
+TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·Fᵀ", "[fusion][ekf]") {
+  using ekf = fusion::skater_ekf;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n01(0, 1);
+  for (int trial = 0; trial < 20; ++trial) {
+    // GIVEN a covariance and a transition moved where predict() moves it
+    ekf::mat A = ekf::mat::NullaryExpr([&](Eigen::Index, Eigen::Index) { return n01(rng); });
+    const ekf::mat P = A * A.transpose();
+    ekf::mat F = ekf::mat::Identity();
+    for (const int r : {ekf::S, ekf::D, ekf::V, ekf::TH, ekf::TH + 1, ekf::TH + 2, ekf::L})
+      for (int c = 0; c < ekf::N; ++c)
+        if (n01(rng) > 0) F(r, c) += 0.01 * n01(rng);
+    // THEN the structured product is the dense one
+    const ekf::mat dense = F * P * F.transpose();
+    CHECK((ekf::propagate_covariance(F, P) - dense).cwiseAbs().maxCoeff() < 1e-12 * dense.cwiseAbs().maxCoeff());
+  }
+}

@@ -24,5 +24,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   (void)msg::parse(text, p);
   msg::lap l;
   (void)msg::parse(text, l);
+  std::vector<msg::estimate> frame;
+  (void)msg::parse(text, frame);
   return 0;
 }

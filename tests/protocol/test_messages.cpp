@@ -230,3 +230,79 @@ TEST_CASE("Outgoing JSON strings are valid UTF-8 whatever bytes came in", "[prot
     CHECK_NOTHROW(nlohmann::json::parse(written(in)));
   }
 }
+
+TEST_CASE("An estimates frame carries estimate messages and reads back", "[protocol][messages]") {
+  msg::estimate a, b;
+  a.skater = "s1";
+  a.t = 1765650000.01;
+  a.speed = 12.5;
+  a.src = msg::source::fused;
+  b.skater = "s2";
+  b.t = 1765650000.02;
+  b.speed = 9.25;
+  b.src = msg::source::loops;
+  std::string ja, jb, frame;
+  msg::write(ja, a);
+  msg::write(jb, b);
+  const std::vector<std::string_view> parts{ja, jb};
+  msg::write_estimates_frame(frame, 1765650000.04, parts);
+  const auto j = nlohmann::json::parse(frame);
+  CHECK(schema_violation(schema("estimates"), j) == "");
+  for (const auto& e : j["estimates"]) CHECK(schema_violation(schema("estimate"), e) == "");
+  std::vector<msg::estimate> back;
+  REQUIRE(msg::parse(frame, back) == errc::ok);
+  REQUIRE(back.size() == 2);
+  CHECK(back[0].skater == "s1");
+  CHECK(back[0].speed == 12.5);
+  CHECK(back[1].src == msg::source::loops);
+  CHECK(back[1].t == 1765650000.02);
+  // An empty frame is a frame; an estimate is not a frame, nor a frame with a bad element
+  frame.clear();
+  msg::write_estimates_frame(frame, 1, {});
+  CHECK(msg::parse(frame, back) == errc::ok);
+  CHECK(back.empty());
+  CHECK(msg::parse(ja, back) == errc::bad_value);
+  CHECK(msg::parse(R"({"type":"estimates","t":1,"estimates":[{"type":"lap"}]})", back) == errc::bad_value);
+  CHECK(msg::parse(R"({"type":"estimates","t":1,"estimates":[{"type":"estimate"}]})", back) == errc::bad_value);
+  CHECK(msg::parse(R"({"type":"estimates","t":1,"estimates":[1]})", back) == errc::bad_value);
+  CHECK(msg::parse("{", back) == errc::bad_json);
+  // A subscriber asks for frames with a boolean
+  msg::subscribe s;
+  REQUIRE(msg::parse_subscribe(R"({"type":"subscribe","skaters":"*","rate_hz":10,"frames":true})", s) == errc::ok);
+  CHECK(s.frames);
+  REQUIRE(msg::parse_subscribe(R"({"type":"subscribe","skaters":"*"})", s) == errc::ok);
+  CHECK_FALSE(s.frames);
+  CHECK(msg::parse_subscribe(R"({"type":"subscribe","frames":1})", s) == errc::bad_value);
+}
+
+TEST_CASE("Estimate numbers are written to what they mean, no more", "[protocol][messages]") {
+  const auto fixed = [](double v, int decimals) {
+    std::string s;
+    msg::append_json_fixed(s, v, decimals);
+    return s;
+  };
+  CHECK(fixed(45.769050839216064, 3) == "45.769");
+  CHECK(fixed(12.5, 3) == "12.5");
+  CHECK(fixed(3.0, 3) == "3");
+  CHECK(fixed(-0.0001, 3) == "0");
+  CHECK(fixed(-0.0, 3) == "0");
+  CHECK(fixed(-12.3456, 2) == "-12.35");
+  CHECK(fixed(1797713686.673384, 6) == "1797713686.673384");
+  CHECK(fixed(std::numeric_limits<double>::quiet_NaN(), 3) == "0");
+  CHECK(fixed(1e300, 3) != "");  // out of fixed range: still a number
+  CHECK(nlohmann::json::parse(fixed(1e300, 3)).get<double>() == 1e300);
+  msg::estimate e;
+  e.skater = "s1";
+  e.t = 1765650000.123456;
+  e.x = 45.769050839216064;
+  e.heading = 1.5707963267948966;
+  e.stroke_rate_hz = 1.4000000001;
+  std::string s;
+  msg::write(s, e);
+  CHECK(s.find("\"x\":45.769,") != std::string::npos);
+  CHECK(s.find("\"heading\":1.5708,") != std::string::npos);
+  CHECK(s.find("\"stroke_rate_hz\":1.4}") != std::string::npos);
+  msg::estimate back;
+  REQUIRE(msg::parse(s, back) == errc::ok);
+  CHECK(back.t == 1765650000.123456);
+}

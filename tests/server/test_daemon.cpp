@@ -6,12 +6,14 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <set>
 #include <sstream>
 #include <thread>
 
 #include "protocol/bridge_hello.hpp"
+#include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
 #include "server/daemon_harness.hpp"
 #include "support/schema_check.hpp"
@@ -294,6 +296,77 @@ TEST_CASE("rinknavd: junk is counted, a subscriber gets its skaters at its rate"
   CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"unknown_format\"} 8") != std::string::npos);
   CHECK(metrics.find("rinknav_rejected_total{port=\"imu_udp\",reason=\"json\"} 8") != std::string::npos);
   CHECK(metrics.find("rinknav_websocket_clients 2") != std::string::npos);
+}
+
+TEST_CASE("rinknavd: a dashboard asking for frames gets every skater's latest estimate in one message a tick",
+          "[server][daemon]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  // GIVEN a dashboard taking frames of everyone at 10 Hz, one taking frames of s1 at 25 Hz,
+  // and a client taking each of s1's estimates one by one
+  ws_client all(d.http_port(), R"({"type":"subscribe","skaters":"*","rate_hz":10,"frames":true})");
+  ws_client one(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":25,"frames":true})");
+  ws_client each(d.http_port(), R"({"type":"subscribe","skaters":["s1"],"rate_hz":0})");
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us());
+  dec.send_passing(2, 5, dec.rtc_now_us());
+  // WHEN s1's phone streams at 100 Hz for 2 s
+  const auto start_us = utc_now_us();
+  for (int k = 0; k < 200; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + k * 0.01, 0.3));
+    wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 10'000; }, 50ms);
+  }
+  REQUIRE(
+      wait_until([&] { return metric(d.http_port(), "rinknav_imu_samples_total{device=\"ada-iphone\"}") == 200; }, 5s));
+  std::this_thread::sleep_for(200ms);
+  // THEN the frames clients got frames and no single estimate, the events as they happened
+  const auto frames_of = [&](ws_client& c) {
+    std::vector<json> frames;
+    for (const auto& m : c.messages()) {
+      CHECK(m.value("type", "") != "estimate");
+      if (m.value("type", "") == "estimates" && m["t"].get<double>() >= start_us / 1e6) frames.push_back(m);
+    }
+    return frames;
+  };
+  const auto everyone = frames_of(all), only_s1 = frames_of(one);
+  CHECK(all.count([](const json& m) { return m.value("type", "") == "passing"; }) == 2);
+  // at their rate of frame time (25 Hz ticks; 10 Hz takes every 2nd or 3rd)
+  const auto rate_of = [](const std::vector<json>& f) {
+    return static_cast<double>(f.size() - 1) / (f.back()["t"].get<double>() - f.front()["t"].get<double>());
+  };
+  REQUIRE(everyone.size() >= 10);
+  REQUIRE(only_s1.size() >= 25);
+  CHECK(rate_of(everyone) <= 10 * 1.15);
+  CHECK(rate_of(everyone) >= 10 * 0.8);
+  CHECK(rate_of(only_s1) <= 25 * 1.15);
+  CHECK(rate_of(only_s1) >= 25 * 0.8);
+  // each frame of everyone holds both skaters (s2 from the loops), s1's only s1
+  const auto ids = [](const json& frame) {
+    std::set<std::string> s;
+    for (const auto& e : frame["estimates"]) s.insert(e["skater"].get<std::string>());
+    return s;
+  };
+  CHECK(ids(everyone.back()) == std::set<std::string>{"s1", "s2"});
+  for (const auto& f : only_s1) CHECK(ids(f) == std::set<std::string>{"s1"});
+  // and s1's estimate in a frame is one of those the one-by-one client got, the latest at the
+  // frame's time
+  std::map<double, json> single;
+  for (const auto& m : each.messages())
+    if (m.value("type", "") == "estimate") single[m["t"].get<double>()] = m;
+  REQUIRE(single.size() >= 150);
+  int matched = 0;
+  for (const auto& f : only_s1) {
+    const auto& e = f["estimates"][0];
+    std::vector<rinknav::protocol::msg::estimate> parsed;
+    REQUIRE(rinknav::protocol::msg::parse(f.dump(), parsed) == rinknav::protocol::errc::ok);
+    const auto it = single.find(e["t"].get<double>());
+    REQUIRE(it != single.end());
+    CHECK(it->second["x"] == e["x"]);
+    CHECK(it->second["speed"] == e["speed"]);
+    CHECK(e["t"].get<double>() <= f["t"].get<double>() + 0.011);  // made by the frame's tick
+    ++matched;
+  }
+  CHECK(matched == static_cast<int>(only_s1.size()));
 }
 
 TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the others keep theirs", "[server][daemon]") {

@@ -1,0 +1,584 @@
+// rinknav-bench load --daemon: the daemon as a rink runs it, measured from outside. rinknavd
+// (a real process, recording on) gets N phones at 100 Hz from rinknav-sim's moving skaters
+// (SensorLog JSON and CSV, sendmmsg, a separate process), one P3 decoder per loop with their
+// passings (late, as on a rink), and M WebSocket subscribers; a bare recvmmsg receiver gets the
+// same datagrams in the same run, so the daemon's cost can be put beside what the machine
+// allows. Figures from /metrics, /proc and the subscribers' sockets; nothing is asserted.
+#include "clients/bench/load_daemon.hpp"
+
+#include <fcntl.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/mman.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+extern char** environ;
+
+namespace rinknav::bench {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct options {
+  int phones = 200, subscribers = 10, csv_every = 2;
+  double rate_hz = 25, seconds = 15, warmup_s = 15;
+  bool frames = true, json = false;
+  std::string rinknavd, sim;
+};
+
+double wall_s() { return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count(); }
+
+pid_t spawn(const std::vector<std::string>& args, const std::string& log) {
+  std::vector<char*> argv;
+  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  pid_t pid = -1;
+  if (posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ) != 0) pid = -1;
+  posix_spawn_file_actions_destroy(&fa);
+  return pid;
+}
+
+void stop(pid_t pid) {
+  if (pid <= 0) return;
+  ::kill(pid, SIGTERM);
+  for (int i = 0; i < 100; ++i) {
+    if (::waitpid(pid, nullptr, WNOHANG) == pid) return;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ::kill(pid, SIGKILL);
+  ::waitpid(pid, nullptr, 0);
+}
+
+/// user + system CPU seconds and resident bytes of a process, from /proc.
+struct proc_usage {
+  double cpu_s = 0;
+  double rss_mb = 0;
+};
+proc_usage usage_of(pid_t pid) {
+  proc_usage u;
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
+  const auto close = text.rfind(')');  // the command name may hold spaces
+  if (close == std::string::npos) return u;
+  std::istringstream rest(text.substr(close + 2));
+  std::vector<std::string> f;
+  for (std::string x; rest >> x;) f.push_back(x);
+  // After the name: state(3) ... utime(14) stime(15) ... rss(24), counted from field 3.
+  if (f.size() > 21) {
+    const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
+    u.cpu_s = (std::stod(f[11]) + std::stod(f[12])) / tick;
+    u.rss_mb = std::stod(f[21]) * static_cast<double>(::sysconf(_SC_PAGESIZE)) / 1e6;
+  }
+  return u;
+}
+
+/// Datagrams the kernel dropped on a local UDP port (receive buffer full), from /proc/net/udp.
+std::uint64_t kernel_drops(std::uint16_t port) {
+  std::ifstream in("/proc/net/udp");
+  std::string line;
+  std::getline(in, line);
+  char want[8];
+  std::snprintf(want, sizeof want, ":%04X", port);
+  std::uint64_t drops = 0;
+  while (std::getline(in, line)) {
+    std::istringstream f(line);
+    std::vector<std::string> v;
+    for (std::string x; f >> x;) v.push_back(x);
+    if (v.size() >= 13 && v[1].size() > 5 && v[1].substr(v[1].size() - 5) == want) drops += std::stoull(v[12]);
+  }
+  return drops;
+}
+
+/// A TCP connection to 127.0.0.1:port, from 127.0.0.from_host (the daemon caps connections
+/// per address: the bench's many dashboards come from several, as tablets would).
+int connect_local(std::uint16_t port, int from_host = 1) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (from_host != 1) {
+    sockaddr_in local{};
+    local.sin_family = AF_INET;
+    local.sin_addr.s_addr = htonl(INADDR_LOOPBACK - 1 + static_cast<std::uint32_t>(from_host));
+    ::bind(fd, reinterpret_cast<sockaddr*>(&local), sizeof local);
+  }
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(port);
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+bool write_all(int fd, std::string_view s) {
+  while (!s.empty()) {
+    const auto n = ::write(fd, s.data(), s.size());
+    if (n <= 0) return false;
+    s.remove_prefix(static_cast<std::size_t>(n));
+  }
+  return true;
+}
+
+/// GET /metrics, parsed into name{labels} -> value.
+std::map<std::string, double> scrape(std::uint16_t http_port) {
+  std::map<std::string, double> m;
+  const int fd = connect_local(http_port);
+  if (fd < 0) return m;
+  write_all(fd, "GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n");
+  std::string body;
+  char buf[65536];
+  for (ssize_t n; (n = ::read(fd, buf, sizeof buf)) > 0;) body.append(buf, static_cast<std::size_t>(n));
+  ::close(fd);
+  std::istringstream in(body.substr(std::min(body.size(), body.find("\r\n\r\n") + 4)));
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line[0] == '#') continue;
+    const auto sp = line.rfind(' ');
+    if (sp == std::string::npos) continue;
+    m[line.substr(0, sp)] = std::atof(line.c_str() + sp + 1);
+  }
+  return m;
+}
+
+/// The quantile q of a Prometheus histogram's increase between two scrapes, as the upper
+/// bound of the bucket it falls in (seconds); -1 without observations.
+double histogram_quantile(const std::map<std::string, double>& a, const std::map<std::string, double>& b,
+                          const std::string& name, double q) {
+  std::vector<std::pair<double, double>> buckets;  // (le, cumulative increase)
+  const std::string prefix = name + "_bucket{le=\"";
+  for (auto it = b.lower_bound(prefix); it != b.end() && it->first.rfind(prefix, 0) == 0; ++it) {
+    const std::string le = it->first.substr(prefix.size(), it->first.size() - prefix.size() - 2);
+    const double bound = le == "+Inf" ? INFINITY : std::atof(le.c_str());
+    const auto before = a.find(it->first);
+    buckets.emplace_back(bound, it->second - (before == a.end() ? 0 : before->second));
+  }
+  std::sort(buckets.begin(), buckets.end());
+  if (buckets.empty() || buckets.back().second <= 0) return -1;
+  const double total = buckets.back().second;
+  for (const auto& [le, n] : buckets)
+    if (n >= q * total) return le;
+  return INFINITY;
+}
+
+double get(const std::map<std::string, double>& m, const std::string& k) {
+  const auto it = m.find(k);
+  return it == m.end() ? 0 : it->second;
+}
+
+/// A bare receiver (what the machine allows): recvmmsg in batches of 64, nothing else. Runs
+/// in a forked child; its count is in shared memory.
+struct bare_receiver {
+  pid_t pid = -1;
+  std::uint16_t port = 0;
+  std::atomic<std::uint64_t>* datagrams = nullptr;
+  void start() {
+    void* shared = ::mmap(nullptr, 4096, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+    datagrams = new (shared) std::atomic<std::uint64_t>(0);
+    const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
+    const int buf = 4 * 1024 * 1024;  // as the daemon's
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    socklen_t len = sizeof a;
+    ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+    port = ntohs(a.sin_port);
+    pid = ::fork();
+    if (pid == 0) {
+      constexpr unsigned batch = 64;
+      std::vector<char> bufs(batch * 65536);
+      std::vector<mmsghdr> msgs(batch);
+      std::vector<iovec> iov(batch);
+      for (;;) {
+        for (unsigned k = 0; k < batch; ++k) {
+          iov[k] = {bufs.data() + k * 65536, 65536};
+          msgs[k].msg_hdr = {};
+          msgs[k].msg_hdr.msg_iov = &iov[k];
+          msgs[k].msg_hdr.msg_iovlen = 1;
+        }
+        const int n = ::recvmmsg(fd, msgs.data(), batch, MSG_WAITFORONE, nullptr);
+        if (n > 0) datagrams->fetch_add(static_cast<std::uint64_t>(n), std::memory_order_relaxed);
+      }
+    }
+    ::close(fd);
+  }
+};
+
+/// WebSocket subscribers (RFC 6455 by hand: an upgrade, one masked subscribe, unmasked
+/// server frames read and counted) polled by one thread, as light as a client can be.
+struct subscribers {
+  struct client {
+    int fd = -1;
+    std::string in;
+    std::string message;  ///< a fragmented message so far
+    bool upgraded = false;
+    std::uint64_t messages = 0, estimates = 0, bytes = 0;
+  };
+  std::vector<client> clients;
+  std::atomic<bool> measuring{false}, done{false};
+  std::vector<double> ages_s;  ///< receive time minus each estimate's t, while measuring
+  std::uint64_t estimate_frames = 0, single_estimates = 0;
+
+  bool connect(int n, std::uint16_t port, const std::string& subscribe) {
+    for (int i = 0; i < n; ++i) {
+      client c;
+      c.fd = connect_local(port, 2 + i / 16);
+      if (c.fd < 0) return false;
+      write_all(c.fd,
+                "GET /ws HTTP/1.1\r\nHost: localhost\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n");
+      // The 101 first: a client sends no frame before it (RFC 6455 §4.1).
+      char b[4096];
+      while (c.in.find("\r\n\r\n") == std::string::npos) {
+        const auto n = ::read(c.fd, b, sizeof b);
+        if (n <= 0) return false;
+        c.in.append(b, static_cast<std::size_t>(n));
+      }
+      if (c.in.rfind("HTTP/1.1 101", 0) != 0) return false;
+      c.in.erase(0, c.in.find("\r\n\r\n") + 4);
+      c.upgraded = true;
+      // One masked text frame (mask 0: the payload as it is), its length in the shortest form
+      // (RFC 6455 §5.2: servers refuse others).
+      std::string frame;
+      frame += static_cast<char>(0x81);
+      if (subscribe.size() < 126) {
+        frame += static_cast<char>(0x80 | subscribe.size());
+      } else {
+        frame += static_cast<char>(0x80 | 126);
+        frame += static_cast<char>(subscribe.size() >> 8);
+        frame += static_cast<char>(subscribe.size() & 0xff);
+      }
+      frame += std::string(4, '\0');
+      frame += subscribe;
+      write_all(c.fd, frame);
+      ::fcntl(c.fd, F_SETFL, O_NONBLOCK);
+      clients.push_back(std::move(c));
+    }
+    return true;
+  }
+
+  void on_message(client& c, std::string_view m, double now_s) {
+    const bool measure = measuring.load(std::memory_order_relaxed);
+    if (measure) ++c.messages;
+    // An estimates frame, or single estimates: each "t" after an estimate's type is its time.
+    const bool frame = m.rfind("{\"type\":\"estimates\"", 0) == 0;
+    if (!frame && m.rfind("{\"type\":\"estimate\"", 0) != 0) return;
+    if (measure) (frame ? estimate_frames : single_estimates)++;
+    for (std::size_t p = 0; (p = m.find("{\"type\":\"estimate\"", p)) != std::string_view::npos; ++p) {
+      if (measure) ++c.estimates;
+      const auto t = m.find("\"t\":", p);
+      if (measure && t != std::string_view::npos && ages_s.size() < 20'000'000)
+        ages_s.push_back(now_s - std::atof(std::string(m.substr(t + 4, 24)).c_str()));
+    }
+  }
+
+  void run() {
+    std::vector<pollfd> fds;
+    for (auto& c : clients) fds.push_back({c.fd, POLLIN, 0});
+    std::vector<char> buf(1 << 20);
+    while (!done) {
+      if (::poll(fds.data(), fds.size(), 100) <= 0) continue;
+      const double now_s = wall_s();
+      for (std::size_t i = 0; i < fds.size(); ++i) {
+        if (!(fds[i].revents & POLLIN)) continue;
+        auto& c = clients[i];
+        const auto n = ::read(c.fd, buf.data(), buf.size());
+        if (n <= 0) continue;
+        if (measuring) c.bytes += static_cast<std::uint64_t>(n);
+        c.in.append(buf.data(), static_cast<std::size_t>(n));
+        std::size_t at = 0;
+        if (!c.upgraded) {
+          const auto end = c.in.find("\r\n\r\n");
+          if (end == std::string::npos) continue;
+          c.upgraded = true;
+          at = end + 4;
+        }
+        for (;;) {  // server frames: FIN+opcode, length (7, 16 or 64 bits), no mask
+          if (c.in.size() - at < 2) break;
+          const auto* h = reinterpret_cast<const unsigned char*>(c.in.data() + at);
+          std::size_t len = h[1] & 0x7f, head = 2;
+          if (len == 126) {
+            if (c.in.size() - at < 4) break;
+            len = (std::size_t{h[2]} << 8) | h[3];
+            head = 4;
+          } else if (len == 127) {
+            if (c.in.size() - at < 10) break;
+            len = 0;
+            for (int k = 0; k < 8; ++k) len = (len << 8) | h[2 + k];
+            head = 10;
+          }
+          if (c.in.size() - at < head + len) break;
+          const int opcode = h[0] & 0x0f;
+          const bool fin = h[0] & 0x80;
+          if (opcode == 1 || opcode == 0) {  // text, or its continuation
+            c.message.append(c.in, at + head, len);
+            if (fin) {
+              on_message(c, c.message, now_s);
+              c.message.clear();
+            }
+          }
+          at += head + len;
+        }
+        c.in.erase(0, at);
+      }
+    }
+    for (auto& c : clients) ::close(c.fd);
+  }
+};
+
+/// The bench's arena: the embedded rink with one skater per phone and one decoder per loop.
+nlohmann::json make_config(const options& o, const std::string& base_json, const fs::path& dir,
+                           const nlohmann::json& decoder_ports) {
+  auto cfg = nlohmann::json::parse(base_json);
+  cfg["skaters"] = nlohmann::json::array();
+  for (int i = 0; i < o.phones; ++i) {
+    const std::string n = std::to_string(i);  // (g++ 12 warns falsely on "k" + to_string)
+    cfg["skaters"].push_back({{"id", std::string("k").append(n)},
+                              {"name", std::string("Skater ").append(n)},
+                              {"transponder", 1000 + i},
+                              {"imu_device", std::string("phone-k").append(n)}});
+  }
+  for (auto& d : cfg["decoders"])
+    d["port"] = decoder_ports.is_object() ? decoder_ports.value(d["id"].get<std::string>(), 0) : 0;
+  cfg["record_dir"] = (dir / "sessions").string();
+  return cfg;
+}
+
+template <typename F>
+bool wait_for(F ready, double seconds) {
+  for (int i = 0; i < static_cast<int>(seconds * 20); ++i) {
+    if (ready()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return false;
+}
+
+nlohmann::json read_json(const fs::path& p) {
+  std::ifstream in(p);
+  return nlohmann::json::parse(in, nullptr, false);
+}
+
+}  // namespace
+
+int load_daemon(int argc, char** argv, const std::string& base_config_json) {
+  options o;
+  const fs::path self = fs::canonical("/proc/self/exe").parent_path();
+  o.rinknavd = (self / "rinknavd").string();
+  o.sim = (self / "rinknav-sim").string();
+  for (int i = 2; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&]() -> std::string { return i + 1 < argc ? argv[++i] : ""; };
+    if (a == "--daemon") continue;
+    if (a == "--phones")
+      o.phones = std::atoi(value().c_str());
+    else if (a == "--subscribers")
+      o.subscribers = std::atoi(value().c_str());
+    else if (a == "--rate")
+      o.rate_hz = std::atof(value().c_str());
+    else if (a == "--seconds")
+      o.seconds = std::atof(value().c_str());
+    else if (a == "--warmup")
+      o.warmup_s = std::atof(value().c_str());
+    else if (a == "--csv-every")
+      o.csv_every = std::atoi(value().c_str());
+    else if (a == "--per-estimate")
+      o.frames = false;
+    else if (a == "--json")
+      o.json = true;
+    else if (a == "--rinknavd")
+      o.rinknavd = value();
+    else if (a == "--sim")
+      o.sim = value();
+    else {
+      std::fprintf(stderr, "rinknav-bench load --daemon: unknown argument %s\n", a.c_str());
+      return 2;
+    }
+  }
+  const fs::path dir = fs::temp_directory_path() / ("rinknav-load-" + std::to_string(::getpid()));
+  fs::create_directories(dir / "sessions");
+
+  bare_receiver bare;
+  bare.start();
+
+  // The sim first (its decoders listen on ports of the kernel's choice), then the daemon
+  // dialing them; the phones start once the daemon's port file is there.
+  std::ofstream(dir / "sim.json") << make_config(o, base_config_json, dir, nullptr).dump(1);
+  std::vector<std::string> sim_args{o.sim,
+                                    "--config",
+                                    (dir / "sim.json").string(),
+                                    "--port-file",
+                                    (dir / "sim.ports").string(),
+                                    "--imu-port-file",
+                                    (dir / "daemon.ports").string(),
+                                    "--mirror-imu-port",
+                                    std::to_string(bare.port),
+                                    "--seed",
+                                    "7",
+                                    "--start-spacing",
+                                    std::to_string(10.0 / std::max(1, o.phones))};
+  for (int i = 0; i < o.phones; ++i) {
+    // Mostly training at 10–13 m/s, every fifth a race with its standing start; mounts mixed.
+    std::string spec = std::string("k").append(std::to_string(i));  // (g++ 12 warns falsely on "k" + ...)
+    spec.append("=").append(i % 5 == 4 ? "race" : "training").append(i % 2 ? ":arm:" : ":back:");
+    spec.append(std::to_string(10.0 + (i % 7) * 0.5));
+    if (o.csv_every > 0 && i % o.csv_every == o.csv_every - 1) spec += ":csv";
+    sim_args.push_back("--skater");
+    sim_args.push_back(spec);
+  }
+  const pid_t sim = spawn(sim_args, (dir / "sim.log").string());
+  nlohmann::json sim_ports;
+  if (sim < 0 || !wait_for(
+                     [&] {
+                       sim_ports = read_json(dir / "sim.ports");
+                       return !sim_ports.is_discarded() && sim_ports.contains("decoders");
+                     },
+                     10)) {
+    std::fprintf(stderr, "rinknav-bench: %s did not start (see %s)\n", o.sim.c_str(), (dir / "sim.log").c_str());
+    stop(sim);
+    stop(bare.pid);
+    return 1;
+  }
+  std::ofstream(dir / "daemon.json") << make_config(o, base_config_json, dir, sim_ports["decoders"]).dump(1);
+  const pid_t daemon = spawn({o.rinknavd, "--config", (dir / "daemon.json").string(), "--port-file",
+                              (dir / "daemon.ports.tmp").string(), "--log-level", "warn"},
+                             (dir / "daemon.log").string());
+  nlohmann::json ports;
+  const bool up = daemon > 0 && wait_for(
+                                    [&] {
+                                      ports = read_json(dir / "daemon.ports.tmp");
+                                      return !ports.is_discarded() && ports.contains("imu_udp");
+                                    },
+                                    10);
+  auto cleanup = [&] {
+    stop(sim);
+    stop(daemon);
+    stop(bare.pid);
+  };
+  if (!up) {
+    std::fprintf(stderr, "rinknav-bench: %s did not start (see %s)\n", o.rinknavd.c_str(),
+                 (dir / "daemon.log").c_str());
+    cleanup();
+    return 1;
+  }
+  const auto http_port = ports["http"].get<std::uint16_t>();
+  const auto imu_port = ports["imu_udp"].get<std::uint16_t>();
+  subscribers subs;
+  nlohmann::json sub = {{"type", "subscribe"}, {"skaters", "*"}, {"rate_hz", o.rate_hz}};
+  if (o.frames) sub["frames"] = true;
+  if (!subs.connect(o.subscribers, http_port, sub.dump())) {
+    std::fprintf(stderr, "rinknav-bench: cannot connect subscribers to port %u\n", http_port);
+    cleanup();
+    return 1;
+  }
+  std::thread reader([&] { subs.run(); });
+  fs::rename(dir / "daemon.ports.tmp", dir / "daemon.ports");  // now the phones may start
+
+  std::this_thread::sleep_for(std::chrono::duration<double>(o.warmup_s));
+  const auto m0 = scrape(http_port);
+  const auto d0 = usage_of(daemon), b0 = usage_of(bare.pid), s0 = usage_of(sim);
+  const auto bare0 = bare.datagrams->load(), kd0 = kernel_drops(imu_port), kb0 = kernel_drops(bare.port);
+  std::vector<std::uint64_t> msgs0, est0, bytes0;
+  subs.measuring = true;
+  const double t0 = wall_s();
+  std::this_thread::sleep_for(std::chrono::duration<double>(o.seconds));
+  subs.measuring = false;
+  const double elapsed = wall_s() - t0;
+  const auto m1 = scrape(http_port);
+  const auto d1 = usage_of(daemon), b1 = usage_of(bare.pid), s1 = usage_of(sim);
+  const auto bare1 = bare.datagrams->load(), kd1 = kernel_drops(imu_port), kb1 = kernel_drops(bare.port);
+  subs.done = true;
+  reader.join();
+  cleanup();
+
+  const double offered = static_cast<double>(bare1 - bare0 + (kb1 - kb0));
+  const double processed = get(m1, "rinknav_udp_datagrams_total") - get(m0, "rinknav_udp_datagrams_total");
+  const double daemon_us = 1e6 * (d1.cpu_s - d0.cpu_s) / std::max(1.0, processed);
+  const double bare_us = 1e6 * (b1.cpu_s - b0.cpu_s) / std::max(1.0, static_cast<double>(bare1 - bare0));
+  const double sim_us = 1e6 * (s1.cpu_s - s0.cpu_s) / std::max(1.0, offered);
+  const double p50 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.5);
+  const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
+  const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");
+  std::uint64_t estimates = 0, messages = 0, bytes = 0;
+  for (const auto& c : subs.clients) estimates += c.estimates, messages += c.messages, bytes += c.bytes;
+  std::sort(subs.ages_s.begin(), subs.ages_s.end());
+  const auto age = [&](double q) {
+    return subs.ages_s.empty() ? -1.0 : subs.ages_s[static_cast<std::size_t>(q * (subs.ages_s.size() - 1))];
+  };
+  std::map<std::string, double> dropped;
+  for (const auto& [k, v] : m1)
+    if (k.rfind("rinknav_imu_samples_dropped_total", 0) == 0 && v - get(m0, k) > 0) dropped[k] = v - get(m0, k);
+
+  if (o.json) {
+    nlohmann::json j = {{"phones", o.phones},
+                        {"subscribers", o.subscribers},
+                        {"offered_per_s", offered / elapsed},
+                        {"processed_per_s", processed / elapsed},
+                        {"kernel_drops", kd1 - kd0},
+                        {"daemon_us_per_datagram", daemon_us},
+                        {"bare_us_per_datagram", bare_us},
+                        {"ratio", daemon_us / bare_us},
+                        {"ingest_to_publish_p50_s", p50},
+                        {"ingest_to_publish_p99_s", p99},
+                        {"ingest_to_publish_max_s", max_s},
+                        {"estimate_age_p50_s", age(0.5)},
+                        {"estimate_age_p99_s", age(0.99)},
+                        {"rss_start_mb", d0.rss_mb},
+                        {"rss_end_mb", d1.rss_mb}};
+    std::printf("%s\n", j.dump().c_str());
+    return 0;
+  }
+  const auto ms = [](double s) { return s < 0 ? std::string("n/a") : std::to_string(s * 1e3).substr(0, 6) + " ms"; };
+  std::printf(
+      "load --daemon: %d phones x 100 Hz (every %d. CSV), decoders per loop, %d subscribers at %.0f Hz (%s),\n"
+      "  %.0f s measured after %.0f s (%s)\n",
+      o.phones, o.csv_every, o.subscribers, o.rate_hz, o.frames ? "frames" : "one message per estimate", elapsed,
+      o.warmup_s, o.rinknavd.c_str());
+  std::printf("  offered %.0f datagrams/s, processed %.0f/s (%.2f %%); dropped by the kernel: daemon %llu, bare %llu\n",
+              offered / elapsed, processed / elapsed, 100.0 * processed / std::max(1.0, offered),
+              static_cast<unsigned long long>(kd1 - kd0), static_cast<unsigned long long>(kb1 - kb0));
+  for (const auto& [k, v] : dropped) std::printf("  %s %.0f\n", k.c_str(), v);
+  std::printf("  daemon CPU %.2f us a datagram (user+system, /proc); bare recvmmsg receiver %.2f us: %.1fx\n",
+              daemon_us, bare_us, daemon_us / bare_us);
+  std::printf("  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max %s\n",
+              ms(p50).c_str(), ms(p99).c_str(), ms(max_s).c_str());
+  std::printf(
+      "  subscribers: %.0f messages/s and %.0f estimates/s each, %.1f MB/s in all; estimate age at the "
+      "client\n  (receipt minus the estimate's t, phone Wi-Fi delay included) p50 %s, p99 %s, max %s\n",
+      static_cast<double>(messages) / elapsed / std::max(1, o.subscribers),
+      static_cast<double>(estimates) / elapsed / std::max(1, o.subscribers), static_cast<double>(bytes) / elapsed / 1e6,
+      ms(age(0.5)).c_str(), ms(age(0.99)).c_str(), ms(age(1.0)).c_str());
+  std::printf("  (%llu frames, %llu single estimates)\n", static_cast<unsigned long long>(subs.estimate_frames),
+              static_cast<unsigned long long>(subs.single_estimates));
+  std::printf(
+      "  daemon resident memory %.1f MB -> %.1f MB; sender %.2f us a datagram (not the limit under 1 core: "
+      "%.0f %%)\n",
+      d0.rss_mb, d1.rss_mb, sim_us, 100.0 * (s1.cpu_s - s0.cpu_s) / elapsed);
+  fs::remove_all(dir);
+  return 0;
+}
+
+}  // namespace rinknav::bench

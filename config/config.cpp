@@ -193,6 +193,62 @@ void read_fusion(const json& j, fusion::params& p) {
   top.finish();
 }
 
+/// "Sørmarka Arena" -> "sormarka-arena": a topic level and a client id of plain ASCII (the
+/// Nordic letters spelled out, anything else not a letter or digit a dash).
+std::string slug(std::string_view name) {
+  std::string ascii;
+  for (std::size_t i = 0; i < name.size(); ++i) {
+    static constexpr std::pair<std::string_view, std::string_view> nordic[] = {
+        {"ø", "o"}, {"Ø", "o"}, {"æ", "ae"}, {"Æ", "ae"}, {"å", "a"}, {"Å", "a"}, {"ä", "a"}, {"ö", "o"}, {"ü", "u"}};
+    bool spelled = false;
+    for (const auto& [from, to] : nordic)
+      if (name.substr(i).starts_with(from)) {
+        ascii += to;
+        i += from.size() - 1;
+        spelled = true;
+        break;
+      }
+    if (!spelled) ascii.push_back(name[i]);
+  }
+  std::string s;
+  for (const char ch : ascii) {
+    const auto u = static_cast<unsigned char>(ch);
+    if (std::isalnum(u) && u < 0x80)
+      s.push_back(static_cast<char>(std::tolower(u)));
+    else if (!s.empty() && s.back() != '-')
+      s.push_back('-');
+  }
+  while (!s.empty() && s.back() == '-') s.pop_back();
+  return s.empty() ? "rink" : s;
+}
+
+mqtt_config read_mqtt(const json& j, const std::string& rink_name) {
+  object_reader r(j, "mqtt");
+  mqtt_config m;
+  const auto url = r.str("url");
+  constexpr std::string_view scheme = "mqtt://";
+  if (!url.starts_with(scheme)) fail(r.path("url"), "expected mqtt://HOST[:PORT]");
+  const std::string rest = url.substr(scheme.size());
+  if (rest.find(':') != std::string::npos) {  // HOST:PORT or [IPV6]:PORT
+    const auto ep = parse_endpoint(rest);
+    if (!ep) fail(r.path("url"), "expected mqtt://HOST[:PORT] with a port of 1 to 65535");
+    m.host = ep->host;
+    m.port = ep->port;
+  } else {
+    m.host = rest;
+  }
+  if (m.host.empty() || m.host.find('/') != std::string::npos) fail(r.path("url"), "expected mqtt://HOST[:PORT]");
+  if (m.port == 0) fail(r.path("url"), "port 0 is no broker's");
+  m.topic = r.str("topic", "rinknav/" + slug(rink_name));
+  if (m.topic.find_first_of("#+") != std::string::npos || m.topic.back() == '/' || m.topic.front() == '/')
+    fail(r.path("topic"), "a topic prefix: no wildcards (# +), no leading or trailing /");
+  m.rate_hz = r.number("rate_hz", m.rate_hz, 1, 25);
+  m.client_id = r.str("client_id", "rinknavd-" + slug(rink_name));
+  if (m.client_id.size() > 23) m.client_id.resize(23);  // MQTT 3.1's limit, which brokers still apply
+  r.finish();
+  return m;
+}
+
 config read_config(const json& root) {
   config c;
   object_reader top(root, "");
@@ -306,6 +362,7 @@ config read_config(const json& root) {
       fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
     c.skaters.push_back(std::move(s));
   }
+  if (const json* m = top.get("mqtt")) c.mqtt = read_mqtt(*m, c.rink.name);
   c.record_dir = top.str("record_dir", c.record_dir);
   c.record_keep_gb = top.number("record_keep_gb", c.record_keep_gb, 0, 1e6);
   c.record_keep_days = top.number("record_keep_days", c.record_keep_days, 0, 36500);

@@ -97,8 +97,18 @@ struct skater_config {
   config::carrier carrier = config::carrier::skater;  ///< "carrier": "skater" (default) or "box"
 };
 
+/// Optional `mqtt`: the same JSON messages to a broker, for a central view of several rinks.
+struct mqtt_config {
+  std::string host;  ///< from `url`: mqtt://HOST[:PORT] (1883)
+  std::uint16_t port = 1883;
+  std::string topic;      ///< prefix; `{topic}/{skater}/estimate` etc. (default rinknav/{rink slug})
+  double rate_hz = 5;     ///< estimates a skater a second (1–25), QoS 0; events QoS 1
+  std::string client_id;  ///< default rinknavd-{rink slug}
+};
+
 struct config {
   listen_config listen;
+  std::optional<mqtt_config> mqtt;
   rink_config rink;
   std::vector<loop_config> loops;
   std::vector<decoder_config> decoders;

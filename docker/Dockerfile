@@ -4,7 +4,7 @@
 # libraries, the binaries, the dashboard and the example config; it runs as a non-root user.
 FROM debian:bookworm AS build
 RUN apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
-      g++ cmake ninja-build pkg-config libboost1.74-dev libeigen3-dev nlohmann-json3-dev libspdlog-dev catch2 \
+      g++ cmake ninja-build pkg-config libboost1.74-dev libeigen3-dev nlohmann-json3-dev libspdlog-dev catch2 libmosquitto-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY CMakeLists.txt ./
@@ -17,9 +17,9 @@ RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DRINKNAV_TESTS=OFF 
     && cmake --build build --target rinknavd rinknav-bridge rinknav-watch rinknav-sim rinknav-decode rinknav-analyze rinknav-calibrate
 
 FROM debian:bookworm-slim
-# spdlog/fmt are the only shared libraries beyond libstdc++; curl is for the health check.
+# spdlog/fmt and libmosquitto are the only shared libraries beyond libstdc++; curl is for the health check.
 RUN apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends \
-      libspdlog1.10 libfmt9 curl ca-certificates \
+      libspdlog1.10 libfmt9 libmosquitto1 curl ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home /var/lib/rinknav --create-home rinknav
 COPY --from=build /src/build/bin/ /usr/local/bin/

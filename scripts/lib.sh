@@ -5,7 +5,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD_DIR="${BUILD_DIR:-$ROOT/build}"
 JOBS="${JOBS:-$(nproc)}"
 
-BUILD_PACKAGES=(g++ cmake ninja-build pkg-config libboost1.74-dev libeigen3-dev nlohmann-json3-dev
+BUILD_PACKAGES=(g++ cmake ninja-build pkg-config libboost1.74-dev libeigen3-dev nlohmann-json3-dev libmosquitto-dev
                 libspdlog-dev catch2 xz-utils)  # xz: the arena sessions in tests/data are compressed
 
 as_root() {

@@ -6,9 +6,9 @@ target_include_directories(rinknav_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_core PUBLIC rinknav_fusion rinknav_protocol rinknav_config spdlog::spdlog)
 
 # Network shell (Asio; Beast only in net/http_server.cpp) and the daemon.
-add_library(rinknav_net STATIC net/daemon.cpp net/http_server.cpp net/static_files.cpp)
+add_library(rinknav_net STATIC net/daemon.cpp net/http_server.cpp net/static_files.cpp net/mqtt_output.cpp)
 target_include_directories(rinknav_net PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(rinknav_net PUBLIC rinknav_core Boost::headers Threads::Threads)
+target_link_libraries(rinknav_net PUBLIC rinknav_core Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
 
 add_executable(rinknavd main.cpp)
 target_compile_definitions(rinknavd PRIVATE RINKNAV_DASHBOARD_DIR="${PROJECT_SOURCE_DIR}/clients/dashboard")

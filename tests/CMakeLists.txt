@@ -39,7 +39,7 @@ endforeach()
 
 # Integration tests: the real daemon on loopback, on the wall clock (REALTIME: run serially).
 rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp server/test_splits.cpp server/test_utc_clock.cpp LIBS rinknav_sim_hub rinknav_calibration)
-rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
+rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
 add_dependencies(test_daemon rinknavd)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_parts.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_fusion)
 

@@ -515,7 +515,18 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   cleanup();
 
   const double offered = static_cast<double>(bare1 - bare0 + (kb1 - kb0));
-  const double processed = get(m1, "rinknav_udp_datagrams_total") - get(m0, "rinknav_udp_datagrams_total");
+  // Datagrams the daemon took: its counter, or for a daemon before it (scripts/bench-compare)
+  // the samples it fused, dropped or rejected (one a datagram here).
+  const auto taken = [](const std::map<std::string, double>& m) {
+    if (m.count("rinknav_udp_datagrams_total")) return m.at("rinknav_udp_datagrams_total");
+    double n = 0;
+    for (const auto& [k, v] : m)
+      if (k.rfind("rinknav_imu_samples_total{", 0) == 0 || k.rfind("rinknav_imu_samples_dropped_total{", 0) == 0 ||
+          k.rfind("rinknav_rejected_total{port=\"imu_udp\"", 0) == 0)
+        n += v;
+    return n;
+  };
+  const double processed = taken(m1) - taken(m0);
   const double daemon_us = 1e6 * (d1.cpu_s - d0.cpu_s) / std::max(1.0, processed);
   const double bare_us = 1e6 * (b1.cpu_s - b0.cpu_s) / std::max(1.0, static_cast<double>(bare1 - bare0));
   const double sim_us = 1e6 * (s1.cpu_s - s0.cpu_s) / std::max(1.0, offered);

@@ -40,7 +40,8 @@ struct estimates_frame {
 /// Where the hub's results go (the network layer, or stdout in replay).
 struct outputs {
   virtual ~outputs() = default;
-  /// A serialised message; `skater` is the skater id for estimates (empty otherwise).
+  /// A serialised message; `skater` is its skater's id (empty for status, and for a passing
+  /// of a transponder no skater has).
   virtual void publish(message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) = 0;
   /// Whether an estimate of this skater at this time is taken on its own (the hub serialises
   /// and publishes it only then; a live daemon asks its subscribers, the rest take each).

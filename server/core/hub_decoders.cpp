@@ -368,7 +368,7 @@ void hub::deliver_passing(std::int64_t now_us, decoder& d, const decoder::held_p
   if (sit != skater_by_transponder_.end()) pm.skater = skaters_[sit->second].cfg->id;
   scratch_.clear();
   protocol::msg::write(scratch_, pm);
-  out_.publish(message_kind::passing, "", std::make_shared<const std::string>(scratch_));
+  out_.publish(message_kind::passing, pm.skater.value_or(""), std::make_shared<const std::string>(scratch_));
   if (sit == skater_by_transponder_.end() || !d.loop) return;
 
   fuse_passing(now_us, skaters_[sit->second], d, rtc_us, utc_us);
@@ -382,7 +382,7 @@ void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::u
   if (done.lap) {
     scratch_.clear();
     protocol::msg::write(scratch_, *done.lap);
-    out_.publish(message_kind::lap, "", std::make_shared<const std::string>(scratch_));
+    out_.publish(message_kind::lap, done.lap->skater, std::make_shared<const std::string>(scratch_));
   }
   if (done.split) publish_split(*done.split);
 }

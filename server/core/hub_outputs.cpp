@@ -100,7 +100,7 @@ void hub::publish_frame(std::int64_t t_us) {
 void hub::publish_split(const protocol::msg::split& m) {
   scratch_.clear();
   protocol::msg::write(scratch_, m);
-  out_.publish(message_kind::split, "", std::make_shared<const std::string>(scratch_));
+  out_.publish(message_kind::split, m.skater, std::make_shared<const std::string>(scratch_));
 }
 
 void hub::publish_status(std::int64_t now_us) {

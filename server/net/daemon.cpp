@@ -22,6 +22,7 @@
 #include "server/core/recorder.hpp"
 #include "server/net/access.hpp"
 #include "server/net/http_server.hpp"
+#include "server/net/mqtt_output.hpp"
 #include "server/net/net.hpp"
 
 namespace rinknav::net {
@@ -100,6 +101,7 @@ class daemon final : public core::outputs {
       spdlog::error("cannot write recordings to {} (record_dir)", recorder_->path());
       return 1;
     }
+    if (cfg_.mqtt) mqtt_ = std::make_unique<mqtt_output>(*cfg_.mqtt);
     hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
     restore_decoder_memory();
     prune_recordings();
@@ -157,6 +159,7 @@ class daemon final : public core::outputs {
 
   void publish(core::message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) override {
     http_->broadcast(kind, skater, json);
+    if (mqtt_) mqtt_->publish_event(kind, skater, *json);
   }
   bool wants_estimate(const std::string& skater, std::int64_t t_us) override {
     return http_->wants_estimate(skater, t_us);
@@ -165,8 +168,11 @@ class daemon final : public core::outputs {
                         std::shared_ptr<const std::string> json) override {
     http_->broadcast_estimate(skater, t_us, json);
   }
-  bool wants_frames() override { return http_->wants_frames(); }
-  void publish_frame(const core::estimates_frame& frame) override { http_->broadcast_frame(frame); }
+  bool wants_frames() override { return http_->wants_frames() || mqtt_; }
+  void publish_frame(const core::estimates_frame& frame) override {
+    http_->broadcast_frame(frame);
+    if (mqtt_) mqtt_->publish_frame(frame);
+  }
   void send_to(const std::string& source, std::vector<std::uint8_t> bytes) override {
     auto it = links_.find(source);
     if (it != links_.end()) it->second->send(std::move(bytes));
@@ -402,6 +408,7 @@ class daemon final : public core::outputs {
          "# TYPE rinknav_bridge_refused_total counter\n";
     for (const auto& [why, n] : bridge_refused_)
       o += "rinknav_bridge_refused_total{reason=\"" + why + "\"} " + std::to_string(n) + "\n";
+    if (mqtt_) o += mqtt_->metrics();
     return o;
   }
 
@@ -611,6 +618,7 @@ class daemon final : public core::outputs {
   bool memory_save_failed_ = false;
   std::uint64_t not_allowed_http_ = 0, not_allowed_udp_ = 0, not_allowed_bridge_ = 0;
   std::uint64_t udp_datagrams_ = 0;
+  std::unique_ptr<mqtt_output> mqtt_;  ///< config mqtt, if given
   std::map<udp::endpoint, std::string> udp_names_;
   core::latency_histogram ingest_to_publish_;
   std::map<std::string, std::uint64_t> bridge_refused_;

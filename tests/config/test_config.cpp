@@ -64,6 +64,25 @@ TEST_CASE("Config defaults and values", "[config]") {
   REQUIRE(minimal);
   CHECK(minimal->listen.imu_udp.port == 56204);
   CHECK(minimal->record_dir == "sessions");
+  CHECK_FALSE(minimal->mqtt);
+  // MQTT: the topic and the client id from the rink's name unless given
+  auto m = base();
+  m["rink"]["name"] = "Sørmarka Arena";
+  m["mqtt"] = {{"url", "mqtt://broker.example"}};
+  auto mq = config::parse(m.dump(), err);
+  REQUIRE(mq);
+  REQUIRE(mq->mqtt);
+  CHECK(mq->mqtt->host == "broker.example");
+  CHECK(mq->mqtt->port == 1883);
+  CHECK(mq->mqtt->topic == "rinknav/sormarka-arena");
+  CHECK(mq->mqtt->client_id == "rinknavd-sormarka-arena");
+  CHECK(mq->mqtt->rate_hz == 5);
+  m["mqtt"] = {{"url", "mqtt://[::1]:1884"}, {"topic", "federation/oslo"}, {"rate_hz", 2}};
+  mq = config::parse(m.dump(), err);
+  REQUIRE(mq);
+  CHECK(mq->mqtt->host == "::1");
+  CHECK(mq->mqtt->port == 1884);
+  CHECK(mq->mqtt->topic == "federation/oslo");
 }
 
 TEST_CASE("Config errors name the JSON path and why", "[config]") {
@@ -100,6 +119,21 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
        "config: listen.allow.udp: unknown key"},
       {"negative retention", [](auto& j) { j["record_keep_days"] = -1; },
        "config: record_keep_days: must be between 0 and 36500 (got -1)"},
+      {"mqtt without url", [](auto& j) { j["mqtt"] = nlohmann::json::object(); }, "config: mqtt.url: required"},
+      {"mqtt url of another scheme", [](auto& j) { j["mqtt"]["url"] = "tcp://broker:1883"; },
+       "config: mqtt.url: expected mqtt://HOST[:PORT]"},
+      {"mqtt url with a bad port", [](auto& j) { j["mqtt"]["url"] = "mqtt://broker:99999"; },
+       "config: mqtt.url: expected mqtt://HOST[:PORT] with a port of 1 to 65535"},
+      {"mqtt wildcard topic",
+       [](auto& j) {
+         j["mqtt"] = {{"url", "mqtt://broker"}, {"topic", "rinks/#"}};
+       },
+       "config: mqtt.topic: a topic prefix: no wildcards (# +), no leading or trailing /"},
+      {"mqtt rate",
+       [](auto& j) {
+         j["mqtt"] = {{"url", "mqtt://broker"}, {"rate_hz", 100}};
+       },
+       "config: mqtt.rate_hz: must be between 1 and 25 (got 100)"},
       {"short token", [](auto& j) { j["listen"]["token"] = "secret"; },
        "config: listen.token: must be 16 to 128 characters"},
       {"token with a space", [](auto& j) { j["listen"]["token"] = "correct horse battery"; },

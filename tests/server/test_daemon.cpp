@@ -12,6 +12,14 @@
 #include <sstream>
 #include <thread>
 
+#include <mosquitto.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <mutex>
+
 #include "protocol/bridge_hello.hpp"
 #include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
@@ -367,6 +375,134 @@ TEST_CASE("rinknavd: a dashboard asking for frames gets every skater's latest es
     ++matched;
   }
   CHECK(matched == static_cast<int>(only_s1.size()));
+}
+
+namespace {
+/// A real mosquitto broker on a free loopback port (scripts/test installs the package).
+struct mosquitto_broker {
+  int port = 0;
+  pid_t pid = -1;
+  mosquitto_broker() {
+    asio::io_context io;
+    tcp::acceptor probe(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+    port = probe.local_endpoint().port();
+  }
+  void start() {
+    const std::string p = std::to_string(port);
+    pid = ::fork();
+    if (pid == 0) {
+      ::execl("/usr/sbin/mosquitto", "mosquitto", "-p", p.c_str(), static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+  }
+  ~mosquitto_broker() {
+    if (pid > 0) {
+      ::kill(pid, SIGTERM);
+      ::waitpid(pid, nullptr, 0);
+    }
+  }
+};
+
+/// A subscriber to topic/# (QoS 1): each message's topic, delivered QoS and payload.
+struct mqtt_subscriber {
+  struct message {
+    std::string topic;
+    int qos;
+    std::string payload;
+  };
+  std::mutex mu;
+  std::vector<message> got;
+  mosquitto* mosq = nullptr;
+  std::atomic<bool> subscribed{false};
+  mqtt_subscriber(int port, const std::string& topic) {
+    mosquitto_lib_init();
+    mosq = mosquitto_new(nullptr, true, this);
+    mosquitto_connect_callback_set(mosq, [](mosquitto* m, void* self, int rc) {
+      if (rc == 0) mosquitto_subscribe(m, nullptr, static_cast<mqtt_subscriber*>(self)->filter.c_str(), 1);
+    });
+    mosquitto_subscribe_callback_set(mosq, [](mosquitto*, void* self, int, int, const int*) {
+      static_cast<mqtt_subscriber*>(self)->subscribed = true;
+    });
+    mosquitto_message_callback_set(mosq, [](mosquitto*, void* self, const mosquitto_message* m) {
+      auto* me = static_cast<mqtt_subscriber*>(self);
+      std::lock_guard lock(me->mu);
+      me->got.push_back({m->topic, m->qos, std::string(static_cast<const char*>(m->payload), m->payloadlen)});
+    });
+    filter = topic + "/#";
+    mosquitto_connect_async(mosq, "127.0.0.1", port, 30);
+    mosquitto_loop_start(mosq);
+  }
+  ~mqtt_subscriber() {
+    mosquitto_disconnect(mosq);
+    mosquitto_loop_stop(mosq, true);
+    mosquitto_destroy(mosq);
+  }
+  std::vector<message> messages() {
+    std::lock_guard lock(mu);
+    return got;
+  }
+  std::string filter;
+};
+}  // namespace
+
+TEST_CASE("rinknavd: with mqtt.url its messages reach a real broker, per skater, and a broker started later is found",
+          "[server][daemon][mqtt]") {
+  fake_decoder dec(0, 786640);
+  mosquitto_broker broker;
+  // GIVEN a daemon publishing to a broker that is not there yet
+  auto cfg = base_config(dec.port());
+  cfg["mqtt"] = {{"url", "mqtt://127.0.0.1:" + std::to_string(broker.port)}, {"topic", "rinks/test"}, {"rate_hz", 5}};
+  daemon_process d(cfg);
+  REQUIRE(wait_until([&] { return metric(d.http_port(), "rinknav_mqtt_connected") == 0; }, 5s));
+  // WHEN the broker starts, a client subscribes, and passings and a phone's samples come
+  broker.start();
+  REQUIRE(wait_until([&] { return metric(d.http_port(), "rinknav_mqtt_connected") == 1; }, 20s));
+  mqtt_subscriber sub(broker.port, "rinks/test");
+  REQUIRE(wait_until([&] { return sub.subscribed.load(); }, 5s));
+  REQUIRE(wait_until([&] { return dec.get_time_requests > 0; }, 5s));
+  dec.send_passing(1, ada_transponder, dec.rtc_now_us());
+  dec.send_passing(2, 77, dec.rtc_now_us());  // nobody's transponder
+  const auto start_us = utc_now_us();
+  for (int k = 0; k < 200; ++k) {
+    send_udp(d.udp_port(), sensorlog_record("ada-iphone", 50.0 + k * 0.01, 0.3));
+    wait_until([&] { return utc_now_us() >= start_us + (k + 1) * 10'000; }, 50ms);
+  }
+  // THEN the broker carries her passing (QoS 1), the unassigned one, her estimates at 5 Hz
+  // (QoS 0) and the status, each the daemon's JSON message
+  REQUIRE(wait_until(
+      [&] {
+        for (const auto& m : sub.messages())
+          if (m.topic == "rinks/test/status") return true;
+        return false;
+      },
+      5s));
+  std::vector<double> estimate_t;
+  int passings = 0, unassigned = 0;
+  for (const auto& m : sub.messages()) {
+    if (m.topic == "rinks/test/s1/passing") {
+      ++passings;
+      CHECK(m.qos == 1);
+      rinknav::protocol::msg::passing p;
+      REQUIRE(rinknav::protocol::msg::parse(m.payload, p) == rinknav::protocol::errc::ok);
+      CHECK(p.skater == "s1");
+    } else if (m.topic == "rinks/test/unassigned/passing") {
+      ++unassigned;
+      CHECK(m.qos == 1);
+    } else if (m.topic == "rinks/test/s1/estimate") {
+      CHECK(m.qos == 0);
+      rinknav::protocol::msg::estimate e;
+      REQUIRE(rinknav::protocol::msg::parse(m.payload, e) == rinknav::protocol::errc::ok);
+      if (e.t >= start_us / 1e6) estimate_t.push_back(e.t);
+    }
+  }
+  CHECK(passings == 1);
+  CHECK(unassigned == 1);
+  REQUIRE(estimate_t.size() >= 6);
+  const double rate_hz = static_cast<double>(estimate_t.size() - 1) / (estimate_t.back() - estimate_t.front());
+  INFO(estimate_t.size() << " estimates at " << rate_hz << " Hz");
+  CHECK(rate_hz <= 5 * 1.25);
+  CHECK(rate_hz >= 5 * 0.6);
+  CHECK(metric(d.http_port(), "rinknav_mqtt_messages_total{qos=\"1\",outcome=\"sent\"}") >= 2);
 }
 
 TEST_CASE("rinknavd: a dashboard that stops reading is closed after 10 s, the others keep theirs", "[server][daemon]") {

@@ -560,6 +560,7 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"rss_start_mb", d0.rss_mb},
                         {"rss_end_mb", d1.rss_mb}};
     std::printf("%s\n", j.dump().c_str());
+    fs::remove_all(dir);  // its recording is hundreds of MB
     return 0;
   }
   const auto ms = [](double s) { return s < 0 ? std::string("n/a") : std::to_string(s * 1e3).substr(0, 6) + " ms"; };

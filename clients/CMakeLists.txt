@@ -31,5 +31,16 @@ target_link_libraries(rinknav_calibration PUBLIC rinknav_protocol rinknav_config
 add_executable(rinknav-calibrate calibrate/main.cpp)
 target_link_libraries(rinknav-calibrate PRIVATE rinknav_calibration nlohmann_json::nlohmann_json)
 
-add_executable(rinknav-analyze analyze/main.cpp)
-target_link_libraries(rinknav-analyze PRIVATE rinknav_core)
+# The review page's files compiled in, for one self-contained report (--html).
+set(REVIEW_PAGE_FILES review.html review.css review.js rink.js vendor/uplot/uPlot.iife.min.js vendor/uplot/uPlot.min.css)
+list(TRANSFORM REVIEW_PAGE_FILES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/dashboard/ OUTPUT_VARIABLE REVIEW_PAGE_PATHS)
+list(JOIN REVIEW_PAGE_FILES "|" REVIEW_PAGE_FILES_ARG)
+add_custom_command(
+  OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/embedded_files.cpp
+  COMMAND ${CMAKE_COMMAND} -DBASE=${CMAKE_CURRENT_SOURCE_DIR}/dashboard -DFILES=${REVIEW_PAGE_FILES_ARG}
+          -DOUT=${CMAKE_CURRENT_BINARY_DIR}/embedded_files.cpp -P ${CMAKE_CURRENT_SOURCE_DIR}/analyze/embed_files.cmake
+  DEPENDS ${REVIEW_PAGE_PATHS} ${CMAKE_CURRENT_SOURCE_DIR}/analyze/embed_files.cmake
+  COMMENT "Embedding the review page in rinknav-analyze"
+  VERBATIM)
+add_executable(rinknav-analyze analyze/main.cpp analyze/html_report.cpp ${CMAKE_CURRENT_BINARY_DIR}/embedded_files.cpp)
+target_link_libraries(rinknav-analyze PRIVATE rinknav_analysis)

@@ -40,7 +40,7 @@ endforeach()
 # Integration tests: the real daemon on loopback, on the wall clock (REALTIME: run serially).
 rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp server/test_splits.cpp server/test_utc_clock.cpp LIBS rinknav_sim_hub rinknav_calibration)
 rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
-add_dependencies(test_daemon rinknavd)
+add_dependencies(test_daemon rinknavd rinknav-sim)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_parts.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_fusion)
 
 # The coach dashboard in Debian's Chromium (playwright-core from tests/browser, installed by
@@ -49,6 +49,11 @@ find_program(NODE node)
 add_test(NAME "browser: dashboard with rinknavd and rinknav-sim"
   COMMAND ${NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/dashboard.mjs ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties("browser: dashboard with rinknavd and rinknav-sim" PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
+# The coach's review: /review over the arena sessions and a fresh simulated one, and the
+# self-contained report of rinknav-analyze --html offline; plots checked by their pixels. ~15 s.
+add_test(NAME "browser: review of recorded sessions"
+  COMMAND ${NODE} ${CMAKE_CURRENT_SOURCE_DIR}/browser/review.mjs ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties("browser: review of recorded sessions" PROPERTIES TIMEOUT 300 RUN_SERIAL TRUE)
 
 # Accuracy regression: the benchmark's quick scenarios (deterministic: seeded, simulated time),
 # each bound about 20 % over the figure measured when it was last set, so that losing a fifth
@@ -77,5 +82,5 @@ add_test(NAME "bench: dead loops after a missed passing regression"
 rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)
 
-rinknav_test(test_tools SOURCES clients/test_tools.cpp server/daemon_harness.cpp LIBS rinknav_config rinknav_protocol rinknav_sim Boost::headers Threads::Threads)
+rinknav_test(test_tools SOURCES clients/test_tools.cpp server/test_review.cpp server/daemon_harness.cpp LIBS rinknav_analysis rinknav_config rinknav_protocol rinknav_sim Boost::headers Threads::Threads)
 add_dependencies(test_tools rinknav-calibrate rinknav-analyze rinknav-sim)

@@ -4,7 +4,10 @@
 'use strict';
 
 const COLORS = ['#d9480f', '#1971c2', '#2f9e44', '#9c36b5', '#e8590c', '#0c8599', '#c2255c', '#5f3dc4'];
-const TRAIL_S = 4, CHART_S = 60, RENDER_DELAY_MS = 150;
+const TRAIL_S = 4, CHART_S = 60, RENDER_DELAY_MS = 150, LABEL_LINE_PX = 15;
+
+// `/?skater=ID`: one skater's big numbers, for a phone handed to her (the rest hidden).
+const soloId = new URLSearchParams(location.search).get('skater');
 
 const state = {
   rink: null, loops: [], skaters: new Map(), order: [], selected: null,
@@ -28,58 +31,13 @@ function skater(id, name) {
   return state.skaters.get(id);
 }
 
-// ---- rink geometry (README "Rink frame": station along the measurement line) -----------------
-function rinkAt(s, lateral) {
-  const r = state.rink, R = r.inner_radius_m + 0.5, L = r.straight_m, curve = Math.PI * R, lap = 2 * L + 2 * curve;
-  let w = ((s % lap) + lap) % lap;
-  const rr = R + (lateral || 0), half = L / 2;
-  if (w < L) return [-half + w, -rr];
-  if (w < L + curve) { const phi = -Math.PI / 2 + (w - L) / R; return [half + rr * Math.cos(phi), rr * Math.sin(phi)]; }
-  if (w < 2 * L + curve) return [half - (w - L - curve), rr];
-  const phi = Math.PI / 2 + (w - 2 * L - curve) / R; return [-half + rr * Math.cos(phi), rr * Math.sin(phi)];
-}
-
+// ---- rink (geometry and drawing in rink.js) --------------------------------------------------
 let rinkBackground = null;
-function view(canvas) {
-  const r = state.rink, lanes = 2, outer = r.inner_radius_m + lanes * r.lane_width_m + 1;
-  const w = r.straight_m + 2 * outer, h = 2 * outer;
-  const scale = Math.min(canvas.width / (w + 4), canvas.height / (h + 4));
-  return { scale, toPx: (x, y) => [canvas.width / 2 + x * scale, canvas.height / 2 - y * scale] };
-}
-
 function drawRinkBackground(canvas) {
   const off = document.createElement('canvas');
   off.width = canvas.width; off.height = canvas.height;
-  const g = off.getContext('2d'), v = view(canvas), r = state.rink;
-  const path = (radius) => {
-    g.beginPath();
-    const half = r.straight_m / 2;
-    let [x, y] = v.toPx(-half, -radius); g.moveTo(x, y);
-    [x, y] = v.toPx(half, -radius); g.lineTo(x, y);
-    const [cx, cy] = v.toPx(half, 0); g.arc(cx, cy, radius * v.scale, Math.PI / 2, -Math.PI / 2, true);
-    [x, y] = v.toPx(-half, radius); g.lineTo(x, y);
-    const [dx, dy] = v.toPx(-half, 0); g.arc(dx, dy, radius * v.scale, -Math.PI / 2, Math.PI / 2, true);
-    g.closePath();
-  };
-  // Lanes: inner edge, lane boundary, outer edge (ISU: two 4 m lanes).
-  g.lineWidth = 1.5; g.strokeStyle = '#8aa2b8';
-  for (let k = 0; k <= 2; ++k) { path(r.inner_radius_m + k * r.lane_width_m); g.stroke(); }
-  g.setLineDash([6, 6]); g.strokeStyle = '#50708d';
-  path(r.inner_radius_m + 0.5); g.stroke(); g.setLineDash([]);
-  // Loops: lines across the track at their station, with names.
-  g.font = '12px system-ui, sans-serif'; g.fillStyle = '#2b3a48'; g.strokeStyle = '#2b3a48'; g.lineWidth = 2;
-  for (const loop of state.loops) {
-    const [x0, y0] = v.toPx(...rinkAt(loop.s_m, -0.5)), [x1, y1] = v.toPx(...rinkAt(loop.s_m, 2 * r.lane_width_m - 0.5));
-    g.beginPath(); g.moveTo(x0, y0); g.lineTo(x1, y1); g.stroke();
-    const [lx, ly] = v.toPx(...rinkAt(loop.s_m, -4));
-    g.textAlign = 'center'; g.fillText(loop.name, lx, ly);
-  }
+  Rink.drawBackground(off.getContext('2d'), state.rink, state.loops, Rink.view(state.rink, canvas));
   rinkBackground = off;
-}
-
-function speedColor(mps, lo, hi) {
-  const t = Math.max(0, Math.min(1, (mps - lo) / Math.max(0.1, hi - lo)));
-  return `hsl(${(1 - t) * 220}, 85%, 45%)`;
 }
 
 function interpolated(sk, nowServerMs) {
@@ -103,19 +61,15 @@ function render() {
   if (state.rink) {
     if (!rinkBackground) drawRinkBackground(canvas);
     g.drawImage(rinkBackground, 0, 0);
-    const v = view(canvas);
+    const v = Rink.view(state.rink, canvas);
     const nowServerMs = state.clockOffsetMs === null ? 0 : Date.now() - state.clockOffsetMs - RENDER_DELAY_MS;
     const sel = state.selected ? state.skaters.get(state.selected) : null;
     if (sel && sel.lapTrace.length > 1) {  // the current lap coloured by speed
       const speeds = sel.lapTrace.map(p => p.speed);
-      const lo = Math.min(...speeds), hi = Math.max(...speeds);
-      g.lineWidth = 4;
-      for (let i = 1; i < sel.lapTrace.length; ++i) {
-        const a = sel.lapTrace[i - 1], b = sel.lapTrace[i];
-        g.strokeStyle = speedColor(b.speed, lo, hi);
-        g.beginPath(); g.moveTo(...v.toPx(a.x, a.y)); g.lineTo(...v.toPx(b.x, b.y)); g.stroke();
-      }
+      Rink.drawSpeedTrace(g, v, sel.lapTrace.map(p => [p.x, p.y, p.speed]), Math.min(...speeds), Math.max(...speeds));
     }
+    const labels = [];  // placed name boxes: a name that would cover another is stacked below it
+    g.font = 'bold 13px system-ui, sans-serif'; g.textAlign = 'left';
     for (const id of state.order) {
       const sk = state.skaters.get(id);
       const p = interpolated(sk, nowServerMs);
@@ -125,10 +79,34 @@ function render() {
       g.stroke(); g.globalAlpha = 1;
       const [x, y] = v.toPx(p.x, p.y);
       g.fillStyle = sk.color; g.beginPath(); g.arc(x, y, id === state.selected ? 8 : 6, 0, 2 * Math.PI); g.fill();
-      g.fillStyle = '#111'; g.font = 'bold 13px system-ui, sans-serif'; g.textAlign = 'left'; g.fillText(sk.name, x + 9, y - 8);
+      const box = { x: x + 9, y: y - 8, w: g.measureText(sk.name).width, h: LABEL_LINE_PX };
+      while (labels.some((b) => box.x < b.x + b.w && b.x < box.x + box.w && box.y - box.h < b.y && b.y - b.h < box.y)) box.y += LABEL_LINE_PX;
+      labels.push(box);
+      if (box.y !== y - 8) {  // moved: a thin line from the dot to its name
+        g.strokeStyle = sk.color; g.lineWidth = 1; g.beginPath(); g.moveTo(x, y); g.lineTo(box.x, box.y - 4); g.stroke();
+      }
+      g.fillStyle = '#111'; g.fillText(sk.name, box.x, box.y);
+      sk.labelBox = box;
     }
   }
   requestAnimationFrame(render);
+}
+
+// ---- one skater, big (/?skater=ID) ------------------------------------------------------------
+function renderSolo(estimate) {
+  if (!soloId) return;
+  const sk = state.skaters.get(soloId);
+  const known = !!sk;
+  document.getElementById('solo-name').textContent = known ? sk.name : `no skater "${soloId}" at this rink`;
+  if (!known) return;
+  if (estimate) {
+    document.getElementById('solo-kmh').textContent = (estimate.speed * 3.6).toFixed(1);
+    document.getElementById('solo-lap').textContent = estimate.lap;
+  }
+  document.getElementById('solo-laptime').textContent = sk.lastLap === null ? '–' : sk.lastLap.toFixed(2);
+  const split = state.splits.filter((r) => r.skater === soloId).at(-1);
+  document.getElementById('solo-split').textContent = split ? `${split.time.toFixed(2)} s` : '–';
+  document.getElementById('solo-split-where').textContent = split ? `${split.from} → ${split.to}` : '';
 }
 
 // ---- tables -------------------------------------------------------------------------------
@@ -158,6 +136,7 @@ function select(id) {
 function fmtTime(t) { return new Date(t * 1000).toLocaleTimeString([], { hour12: false }); }
 
 function renderSplits() {
+  if (state.loadingHistory) return;  // once, after the history's events
   const body = document.querySelector('#splits tbody');
   body.textContent = '';
   const rows = state.splits.filter(r => !state.selected || r.skater === state.selected).slice(-200).reverse();
@@ -225,6 +204,20 @@ function onMessage(m) {
       state.rink = m.rink; state.loops = m.loops; rinkBackground = null;
       document.getElementById('rink-name').textContent = m.rink.name;
       m.skaters.forEach(s => skater(s.id, s.name));
+      renderSolo();
+      break;
+    case 'history':  // right after hello: the session so far (laps, splits, the last 60 s of speed)
+      state.loadingHistory = true;
+      state.splits = [];
+      for (const h of m.skaters) {
+        const sk = skater(h.skater);
+        sk.speeds = h.speeds.slice();
+        h.events.forEach(onMessage);
+      }
+      state.splits.sort((a, b) => a.t - b.t);
+      state.loadingHistory = false;
+      renderSplits();
+      renderSolo();
       break;
     case 'estimates':  // one frame: every skater's latest
       m.estimates.forEach(onMessage);
@@ -252,6 +245,7 @@ function onMessage(m) {
       r.querySelector('.strokes').textContent = m.stroke_rate_hz !== undefined ? m.stroke_rate_hz.toFixed(2) : '–';
       r.querySelector('.src').textContent = m.source;
       r.querySelector('.sig').textContent = m.sigma_pos.toFixed(1);
+      if (m.skater === soloId) renderSolo(m);
       break;
     }
     case 'lap': {
@@ -260,12 +254,14 @@ function onMessage(m) {
       sk.row.querySelector('.lastlap').textContent = m.lap_time.toFixed(2);
       state.splits.push({ t: m.t, skater: m.skater, kind: 'lap', from: 'lap ' + (m.lap - 1), to: 'lap ' + m.lap, time: m.lap_time });
       renderSplits();
+      if (m.skater === soloId && !state.loadingHistory) renderSolo();
       break;
     }
     case 'split':
       state.splits.push({ t: m.t, skater: m.skater, kind: m.source === 'fused' ? '100 m' : 'loops', from: m.from_loop, to: m.loop, time: m.split_time });
       if (state.splits.length > 5000) state.splits.shift();
       renderSplits();
+      if (m.skater === soloId && !state.loadingHistory) renderSolo();
       break;
     case 'status': {
       const dec = m.decoders.map(d => `${d.id} ${d.connected ? 'connected' : 'DOWN'}` +
@@ -290,7 +286,7 @@ function connect() {
   ws.onopen = () => {
     conn.textContent = 'live'; conn.className = 'live';
     // One frame of every skater 10 times a second (not one message per skater and estimate).
-    ws.send(JSON.stringify({ type: 'subscribe', skaters: '*', rate_hz: 10, frames: true }));
+    ws.send(JSON.stringify({ type: 'subscribe', skaters: soloId ? [soloId] : '*', rate_hz: 10, frames: true }));
   };
   ws.onclose = () => {
     conn.textContent = 'connection to rinknavd lost — reconnecting…'; conn.className = 'down';
@@ -300,5 +296,10 @@ function connect() {
 }
 
 document.getElementById('export').addEventListener('click', exportCsv);
+if (soloId) document.body.classList.add('solo');
+{
+  const token = new URLSearchParams(location.search).get('token');
+  if (token) document.getElementById('to-review').href = 'review?token=' + encodeURIComponent(token);
+}
 connect();
 requestAnimationFrame(render);

@@ -85,7 +85,7 @@ void hub::on_udp(std::int64_t now_us, const std::string& source, std::span<const
       n = us->csv.parse(rest, s, st);
       if (st == errc::no_header && !us->warned_header) {
         us->warned_header = true;
-        spdlog::warn("{}: SensorLog CSV without a header; dropping lines until one arrives", source);
+        logger->warn("{}: SensorLog CSV without a header; dropping lines until one arrives", source);
       }
     }
     rest.remove_prefix(std::max<std::size_t>(n, 1));
@@ -111,7 +111,7 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
         ++imu_dropped_[drop_unknown_device_cap];
         return;
       }
-      spdlog::info("unknown IMU device \"{}\" from {} (assign it to a skater's imu_device)", key, source);
+      logger->info("unknown IMU device \"{}\" from {} (assign it to a skater's imu_device)", key, source);
       u = unknown_devices_.emplace(std::string(key), unknown_device{}).first;
     }
     u->second.last_seen_us = now_us;
@@ -129,11 +129,11 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
     ++imu_dropped_[drop_late];
     return;
   }
-  if (sk.last_seen_us == 0) spdlog::info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
+  if (sk.last_seen_us == 0) logger->info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
   sk.last_seen_us = now_us;
   if (!sk.clock) sk.clock.emplace();
   if (sk.clock->observe(s.sensor_time_s(), now_us))
-    spdlog::warn("device \"{}\": sensor clock jumped back (phone restart?), clock re-estimated", key);
+    logger->warn("device \"{}\": sensor clock jumped back (phone restart?), clock re-estimated", key);
   if (s.has_gyro) {
     sk.last_rate_rad_s = s.rate_rad_s;
     sk.has_rate = true;
@@ -225,7 +225,7 @@ void hub::replay(const recorded_event& e) {
     on_tcp_close(e.t_us, e.src);
   else if (e.ev == "state") {
     std::string error;  // what the live hub restored at its start
-    if (!restore_decoder_memory(e.t_us, e.bytes, error)) spdlog::warn("replay: decoder state not restored: {}", error);
+    if (!restore_decoder_memory(e.t_us, e.bytes, error)) logger->warn("replay: decoder state not restored: {}", error);
   } else if (e.ev == "tx") {
     advance_to(e.t_us);
     // A GET_TIME request went out at this time: its reply is matched against it.

@@ -15,6 +15,8 @@
 #include <unordered_map>
 #include <vector>
 
+#include <spdlog/spdlog.h>
+
 #include "config/config.hpp"
 #include "protocol/imu.hpp"
 #include "protocol/messages.hpp"
@@ -78,6 +80,12 @@ class hub {
   void advance_to(std::int64_t now_us);
 
   std::string hello_json() const;
+  /// The session so far, for a dashboard that connects mid-session (sent after the hello, as
+  /// gpsd's watchers get the current state first): each skater's laps and splits as they were
+  /// published (the last events_kept), and her speed over the last speeds_kept_s at 4 Hz.
+  std::string history_json() const;
+  static constexpr std::size_t events_kept = 600;
+  static constexpr double speeds_kept_s = 60;
   std::string metrics_text() const;
   /// Each configured decoder's id, and whether a link carries it now (for /healthz).
   std::vector<std::pair<std::string, bool>> decoder_links() const;
@@ -131,6 +139,9 @@ class hub {
     std::uint64_t latest_seq = 0, latest_json_seq = 0;
     std::int64_t latest_at_us = 0;  ///< hub time it was made
     std::shared_ptr<const std::string> latest_json;
+    // The session so far (history_json): laps and splits as sent, speeds (t, m/s) at 4 Hz.
+    std::deque<std::shared_ptr<const std::string>> events_so_far;
+    std::deque<std::pair<double, double>> recent_speeds;
   };
   struct decoder {
     explicit decoder(const config::decoder_config& c) : cfg(&c), clock(c.clock_offset_s) {}
@@ -227,7 +238,9 @@ class hub {
   void publish_estimate(skater& sk, std::int64_t t_us);
   const std::shared_ptr<const std::string>& latest_json(skater& sk);
   void publish_frame(std::int64_t t_us);
-  void publish_split(const protocol::msg::split& m);
+  void publish_split(skater& sk, const protocol::msg::split& m);
+  /// A lap or split of hers: to the outputs, and kept for dashboards that connect later.
+  void publish_event(skater& sk, message_kind kind, std::shared_ptr<const std::string> json);
   void publish_status(std::int64_t now_us);
   void count_rejected(const std::string& port, std::string_view reason);
   void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);
@@ -271,6 +284,9 @@ class hub {
   /// Monotonic processing-time source for the filter-step metric (set by the daemon; the hub
   /// never reads a clock itself). Null in replay.
   std::function<double()> cpu_seconds;
+  /// Where the hub logs (decoders lost, passings refused …): the daemon's log. A review
+  /// replaying an old session gives its own (those lines are about the past, not the rink now).
+  std::shared_ptr<spdlog::logger> logger = spdlog::default_logger();
 };
 
 }  // namespace rinknav::core

@@ -59,10 +59,10 @@ void hub::on_tcp_open(std::int64_t now_us, const std::string& source) {
       ts.dialed->link_heard_us = now_us;
       ts.kind = tcp_source::mode::p3;
     }
-    spdlog::info("decoder {} connected", source.substr(8));
+    logger->info("decoder {} connected", source.substr(8));
   } else {
     ts.is_bridge = true;
-    spdlog::info("bridge connected from {}", source.substr(7));
+    logger->info("bridge connected from {}", source.substr(7));
   }
   if (live_ && ts.kind == tcp_source::mode::p3) send_get_time(now_us, source, ts);
 }
@@ -78,7 +78,7 @@ void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
     if (d.link == source) release_held(now_us, d);
   if (it->second.dialed) {
     it->second.dialed->connected = false;
-    spdlog::warn("decoder {} lost", it->second.dialed->cfg->id);
+    logger->warn("decoder {} lost", it->second.dialed->cfg->id);
   } else {
     bool carried = false;
     for (auto& d : decoders_)
@@ -88,9 +88,9 @@ void hub::on_tcp_close(std::int64_t now_us, const std::string& source) {
       }
     // A link that never carried a decoder is no loss (a port scan would fill the log).
     if (carried)
-      spdlog::warn("bridge {} lost", source.substr(7));
+      logger->warn("bridge {} lost", source.substr(7));
     else
-      spdlog::debug("bridge {} closed", source.substr(7));
+      logger->debug("bridge {} closed", source.substr(7));
   }
   tcp_.erase(it);
 }
@@ -115,7 +115,7 @@ void hub::on_tcp_data(std::int64_t now_us, const std::string& source, std::span<
     // A bridge relays raw P3 (first byte 0x8E) or AMMC JSON lines.
     const auto first = bytes[0];
     ts.kind = first == p3::start_of_record ? tcp_source::mode::p3 : tcp_source::mode::ammc;
-    spdlog::info("{}: {} stream", source, ts.kind == tcp_source::mode::p3 ? "raw P3" : "AMMC JSON");
+    logger->info("{}: {} stream", source, ts.kind == tcp_source::mode::p3 ? "raw P3" : "AMMC JSON");
     if (live_ && ts.kind == tcp_source::mode::p3) send_get_time(now_us, source, ts);
   }
   if (ts.kind == tcp_source::mode::ammc) {
@@ -138,14 +138,14 @@ void hub::on_tcp_data(std::int64_t now_us, const std::string& source, std::span<
     if (st == errc::need_more) break;
     if (st != errc::ok) {
       count_rejected(port, errc_name(st));
-      spdlog::debug("{}: rejected P3 fragment: {}", source, errc_name(st));
+      logger->debug("{}: rejected P3 fragment: {}", source, errc_name(st));
       continue;
     }
     p3::record rec;
     const errc e = p3::decode(ts.splitter.record(), rec);
     if (e != errc::ok) {
       count_rejected(port, errc_name(e));
-      spdlog::debug("{}: rejected P3 record: {}", source, errc_name(e));
+      logger->debug("{}: rejected P3 record: {}", source, errc_name(e));
       continue;
     }
     handle_p3(now_us, source, ts, rec);
@@ -167,7 +167,7 @@ void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& 
     if (gt->rtc_time_us && ts.get_time_sent_us && d->answered_request_us != ts.get_time_sent_us &&
         now_us - *ts.get_time_sent_us < 5'000'000) {
       if (const auto step_s = d->clock.observe_get_time(*ts.get_time_sent_us, now_us, *gt->rtc_time_us))
-        spdlog::warn("decoder {}: clock stepped by {:.3f} s (rebooted or set); timing from the new clock", d->cfg->id,
+        logger->warn("decoder {}: clock stepped by {:.3f} s (rebooted or set); timing from the new clock", d->cfg->id,
                      *step_s);
       d->answered_request_us = ts.get_time_sent_us;
       ts.clock_answered.insert(d);
@@ -220,7 +220,7 @@ void hub::retry_resends(std::int64_t now_us) {
     for (auto& r : d.resend_pending) {
       if (now_us < r.next_try_us || !d.connected) continue;
       if (r.tries >= resend_tries) {
-        spdlog::warn("decoder {}: passings {}..{} never came after {} RESEND requests", d.cfg->id, *r.missing.begin(),
+        logger->warn("decoder {}: passings {}..{} never came after {} RESEND requests", d.cfg->id, *r.missing.begin(),
                      *r.missing.rbegin(), r.tries);
         ++resend_outcomes_["abandoned"];
         r.missing.clear();
@@ -241,14 +241,14 @@ bool hub::carried_by(std::int64_t now_us, decoder& d, const std::string& source,
     if (d.connected && now_us - d.link_heard_us < silence_us) {
       count_rejected(bridge ? "bridge" : "decoder", "other_link");
       if (!d.warned_other_link)
-        spdlog::warn("decoder {}: records from {} refused, {} carries it", d.cfg->id, source, d.link);
+        logger->warn("decoder {}: records from {} refused, {} carries it", d.cfg->id, source, d.link);
       d.warned_other_link = true;
       return false;
     }
     if (d.connected)
-      spdlog::warn("decoder {}: {} silent, now carried by {}", d.cfg->id, d.link, source);
+      logger->warn("decoder {}: {} silent, now carried by {}", d.cfg->id, d.link, source);
     else
-      spdlog::info("decoder {} seen through {}", d.cfg->id, source);
+      logger->info("decoder {} seen through {}", d.cfg->id, source);
     d.link = source;
     d.connected = true;
     d.warned_other_link = false;
@@ -280,7 +280,7 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
   // Below the highest, new and not asked for: the decoder numbers from the start again (it
   // rebooted); count on from here.
   if (d.last_passing_number && number < *d.last_passing_number) {
-    spdlog::warn("decoder {}: passing {} after {}: numbered from the start again (rebooted?)", d.cfg->id, number,
+    logger->warn("decoder {}: passing {} after {}: numbered from the start again (rebooted?)", d.cfg->id, number,
                  *d.last_passing_number);
     ++passing_outcomes_["renumbered"];
     d.last_passing_number = number;
@@ -296,12 +296,12 @@ bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, 
     const std::uint32_t from =
         std::max(*d.last_passing_number + 1, number > max_resend_passings ? number - max_resend_passings : 1u);
     if (from > *d.last_passing_number + 1)
-      spdlog::warn("decoder {}: passings {}..{} missed, too many to ask for", d.cfg->id, *d.last_passing_number + 1,
+      logger->warn("decoder {}: passings {}..{} missed, too many to ask for", d.cfg->id, *d.last_passing_number + 1,
                    from - 1);
     d.resend_asked.emplace_back(from, until);
     if (d.resend_asked.size() > 64) d.resend_asked.erase(d.resend_asked.begin());
     if (live_) {
-      spdlog::warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
+      logger->warn("decoder {}: passings {}..{} missed, asking RESEND", d.cfg->id, from, until);
       send_resend(now_us, d, from, until);
       ++resend_outcomes_["sent"];
       decoder::resend_request req{{}, now_us + resend_retry_us, 1};
@@ -337,7 +337,7 @@ void hub::release_held(std::int64_t now_us, decoder& d) {
 void hub::release_overdue(std::int64_t now_us) {
   for (auto& d : decoders_)
     if (!d.held.empty() && now_us - d.held.front().arrival_us >= hold_passings_us) {
-      spdlog::warn("decoder {}: no GET_TIME reply within {} s, {} passings timed by arrival", d.cfg->id,
+      logger->warn("decoder {}: no GET_TIME reply within {} s, {} passings timed by arrival", d.cfg->id,
                    seconds(hold_passings_us), d.held.size());
       release_held(now_us, d);
     }
@@ -382,9 +382,9 @@ void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::u
   if (done.lap) {
     scratch_.clear();
     protocol::msg::write(scratch_, *done.lap);
-    out_.publish(message_kind::lap, done.lap->skater, std::make_shared<const std::string>(scratch_));
+    publish_event(sk, message_kind::lap, std::make_shared<const std::string>(scratch_));
   }
-  if (done.split) publish_split(*done.split);
+  if (done.split) publish_split(sk, *done.split);
 }
 
 void hub::to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::int64_t utc_us) {
@@ -400,11 +400,11 @@ void hub::to_pipeline(std::int64_t now_us, skater& sk, const decoder& d, std::in
     case fusion::skater_pipeline::passing_result::initialised: ++passing_outcomes_["initialised"]; break;
     case fusion::skater_pipeline::passing_result::gated:
       ++passing_outcomes_["gated"];
-      spdlog::warn("skater {}: passing at {} rejected by the gate (far from the estimate)", sk.cfg->id, loop_name);
+      logger->warn("skater {}: passing at {} rejected by the gate (far from the estimate)", sk.cfg->id, loop_name);
       break;
     case fusion::skater_pipeline::passing_result::too_old:
       ++passing_outcomes_["too_old"];
-      spdlog::warn("skater {}: passing at {} older than the {} s history, not fused", sk.cfg->id, loop_name,
+      logger->warn("skater {}: passing at {} older than the {} s history, not fused", sk.cfg->id, loop_name,
                    seconds(sk.pipeline->loops_history_us()));
       break;
   }
@@ -460,7 +460,7 @@ bool hub::restore_decoder_memory(std::int64_t now_us, std::string_view text, std
       const std::pair key{r[0].get<std::uint32_t>(), r[1].get<std::uint64_t>()};
       if (d.recent_set.insert(key).second) d.recent_numbers.push_back(key);
     }
-    spdlog::info("decoder {}: last passing {} before the restart, {} recent kept", d.cfg->id, *d.last_passing_number,
+    logger->info("decoder {}: last passing {} before the restart, {} recent kept", d.cfg->id, *d.last_passing_number,
                  d.recent_numbers.size());
   }
   return true;

@@ -69,7 +69,13 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   // Serialised only if someone takes it now (or a frame later): at 100 Hz a skater, most
   // estimates of a 25 Hz dashboard's skaters are never sent.
   if (out_.wants_estimate(sk.cfg->id, st.t_us)) out_.publish_estimate(sk.cfg->id, st.t_us, latest_json(sk));
-  for (const auto& split : sk.splits.on_state(st)) publish_split(split);
+  auto& speeds = sk.recent_speeds;
+  if (speeds.empty() || sk.latest.t >= speeds.back().first + 0.25 || sk.latest.t < speeds.back().first - 1) {
+    if (!speeds.empty() && sk.latest.t < speeds.back().first) speeds.clear();  // time went back: a new clock
+    speeds.emplace_back(sk.latest.t, sk.latest.speed);
+    while (speeds.back().first - speeds.front().first > speeds_kept_s) speeds.pop_front();
+  }
+  for (const auto& split : sk.splits.on_state(st)) publish_split(sk, split);
 }
 
 const std::shared_ptr<const std::string>& hub::latest_json(skater& sk) {
@@ -97,10 +103,46 @@ void hub::publish_frame(std::int64_t t_us) {
   out_.publish_frame(f);
 }
 
-void hub::publish_split(const protocol::msg::split& m) {
+void hub::publish_split(skater& sk, const protocol::msg::split& m) {
   scratch_.clear();
   protocol::msg::write(scratch_, m);
-  out_.publish(message_kind::split, m.skater, std::make_shared<const std::string>(scratch_));
+  publish_event(sk, message_kind::split, std::make_shared<const std::string>(scratch_));
+}
+
+void hub::publish_event(skater& sk, message_kind kind, std::shared_ptr<const std::string> json) {
+  sk.events_so_far.push_back(json);
+  if (sk.events_so_far.size() > events_kept) sk.events_so_far.pop_front();
+  out_.publish(kind, sk.cfg->id, std::move(json));
+}
+
+std::string hub::history_json() const {
+  std::string out = "{\"type\":\"history\",\"t\":";
+  protocol::msg::append_json_fixed(out, seconds(now_us_), 6);
+  out += ",\"skaters\":[";
+  bool first = true;
+  for (const auto& sk : skaters_) {
+    if (sk.events_so_far.empty() && sk.recent_speeds.empty()) continue;
+    if (!first) out += ',';
+    first = false;
+    out += "{\"skater\":";
+    protocol::msg::append_json_string(out, sk.cfg->id);
+    out += ",\"speeds\":[";
+    for (std::size_t i = 0; i < sk.recent_speeds.size(); ++i) {
+      out += i ? ",[" : "[";
+      protocol::msg::append_json_fixed(out, sk.recent_speeds[i].first, 6);  // as the estimate's t
+      out += ',';
+      protocol::msg::append_json_fixed(out, sk.recent_speeds[i].second, 3);
+      out += ']';
+    }
+    out += "],\"events\":[";
+    for (std::size_t i = 0; i < sk.events_so_far.size(); ++i) {
+      if (i) out += ',';
+      out += *sk.events_so_far[i];  // each a whole lap or split message, as it was sent
+    }
+    out += "]}";
+  }
+  out += "]}";
+  return out;
 }
 
 void hub::publish_status(std::int64_t now_us) {

@@ -101,6 +101,11 @@ void recorder::flush() {
   }
 }
 
+std::string review_cache_path(const std::string& session_path) {
+  const std::string_view stem(session_path);
+  return std::string(stem.ends_with(".jsonl") ? stem.substr(0, stem.size() - 6) : stem) + ".review.json";
+}
+
 std::vector<std::string> prune_recordings(const std::string& dir, std::uint64_t keep_bytes, std::int64_t keep_age_us,
                                           const std::string& current) {
   namespace fs = std::filesystem;
@@ -133,6 +138,7 @@ std::vector<std::string> prune_recordings(const std::string& dir, std::uint64_t 
     if (fs::remove(f.path, ec)) {
       total -= f.bytes;
       deleted.push_back(f.path.string());
+      fs::remove(review_cache_path(f.path.string()), ec);
     }
   }
   return deleted;

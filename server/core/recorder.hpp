@@ -55,6 +55,10 @@ class recorder {
 
 using protocol::recorded_event;
 
+/// Where a session's review (server/analysis) is kept: the file's name without .jsonl, then
+/// .review.json. Deleted with its session.
+std::string review_cache_path(const std::string& session_path);
+
 /// Deletes session files (`session-*.jsonl`) in dir, oldest first by modification time, while
 /// they total over keep_bytes (0: no limit), and those last written over keep_age_us ago (0:
 /// none); `current` (the file being written) is never deleted. Returns the files deleted.

@@ -17,6 +17,7 @@
 
 #include "protocol/bridge_hello.hpp"
 #include "protocol/messages.hpp"
+#include "server/analysis/session_catalog.hpp"
 #include "server/core/hub.hpp"
 #include "server/core/latency_histogram.hpp"
 #include "server/core/recorder.hpp"
@@ -105,6 +106,7 @@ class daemon final : public core::outputs {
     hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
     restore_decoder_memory();
     prune_recordings();
+    sessions_ = std::make_unique<analysis::session_catalog>(cfg_, cfg_.record_dir);
     hub_->cpu_seconds = [] {
       return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
     };
@@ -120,7 +122,9 @@ class daemon final : public core::outputs {
           http_server::handlers{
               [this] { return hub_->hello_json(); }, [this] { return hub_->metrics_text() + own_metrics(); },
               [this](std::size_t n) { hub_->set_ws_clients(n); }, [this](std::uint64_t n) { hub_->add_queue_drops(n); },
-              [this] { return health(); }, [this] { ++not_allowed_http_; }},
+              [this] { return health(); }, [this] { ++not_allowed_http_; },
+              [this](const http_server::api_request& req, http_server::api_reply reply) { api(req, std::move(reply)); },
+              [this] { return hub_->history_json(); }},
           http_server::access{cfg_.listen.allow_http, cfg_.listen.token});
     } catch (const std::exception& e) {
       spdlog::error("cannot listen: {}", e.what());
@@ -155,6 +159,40 @@ class daemon final : public core::outputs {
     recorder_->flush();
     spdlog::info("stopped; recording {}", recorder_->path());
     return 0;
+  }
+
+  /// /api/sessions (the list), /api/sessions/NAME/review, DELETE /api/sessions/NAME (only with
+  /// listen.token: the HTTP layer has checked it by then). The review page's data.
+  void api(const http_server::api_request& req, const http_server::api_reply& reply) {
+    const auto error = [&](unsigned status, std::string_view what) {
+      std::string body = "{\"error\":";
+      protocol::msg::append_json_string(body, what);
+      reply(status, body + "}");
+    };
+    constexpr std::string_view list = "/api/sessions", one = "/api/sessions/", review = "/review";
+    const std::string_view path = req.path;
+    if (path == list) {
+      if (req.method != "GET") return error(405, "GET only");
+      return reply(200, sessions_->list_json(recorder_->path(), cfg_.listen.token.has_value()));
+    }
+    if (!path.starts_with(one)) return error(404, "no such API: " + req.path);
+    const auto rest = path.substr(one.size());
+    if (rest.ends_with(review)) {
+      if (req.method != "GET") return error(405, "GET only");
+      return sessions_->review(std::string(rest.substr(0, rest.size() - review.size())), recorder_->path(), reply);
+    }
+    if (req.method != "DELETE") return error(405, "DELETE, or GET " + req.path + "/review");
+    if (!cfg_.listen.token) return error(403, "deleting a session needs listen.token set in the config");
+    switch (sessions_->remove(std::string(rest), recorder_->path())) {
+      case analysis::session_catalog::removal::deleted: {
+        std::string body = "{\"deleted\":";
+        protocol::msg::append_json_string(body, rest);
+        return reply(200, body + "}");
+      }
+      case analysis::session_catalog::removal::not_found: return error(404, "no session " + std::string(rest));
+      case analysis::session_catalog::removal::recording: return error(409, "this session is being recorded");
+      case analysis::session_catalog::removal::failed: return error(500, "cannot delete " + std::string(rest));
+    }
   }
 
   void publish(core::message_kind kind, const std::string& skater, std::shared_ptr<const std::string> json) override {
@@ -633,6 +671,8 @@ class daemon final : public core::outputs {
   };
   std::map<std::string, task_state> tasks_;  ///< the supervised loops, for /healthz
   bool stopping_ = false;
+  /// record_dir for /review (declared last: its thread stops before the rest goes).
+  std::unique_ptr<analysis::session_catalog> sessions_;
 };
 
 }  // namespace

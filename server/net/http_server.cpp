@@ -84,13 +84,16 @@ struct http_server::impl : std::enable_shared_from_this<impl> {
     o += "rinknav_websocket_rejected_total{reason=\"binary\"} " + std::to_string(ws_binary) + "\n";
     o += "rinknav_websocket_rejected_total{reason=\"bad_request\"} " + std::to_string(ws_bad_request) + "\n";
     o += "rinknav_websocket_rejected_total{reason=\"token\"} " + std::to_string(ws_bad_token) + "\n";
+    o += "# HELP rinknav_api_rejected_total /api requests refused for want of the token (listen.token).\n";
+    o += "# TYPE rinknav_api_rejected_total counter\n";
+    o += "rinknav_api_rejected_total " + std::to_string(api_bad_token) + "\n";
     return o;
   }
 
   impl(asio::io_context& io, const tcp::endpoint& at, std::string dir, handlers hh, access a)
       : ioc(io), acceptor(io, at), www(std::move(dir)), h(std::move(hh)), rules(std::move(a)) {}
   access rules;
-  std::uint64_t ws_bad_token = 0;
+  std::uint64_t ws_bad_token = 0, api_bad_token = 0;
   awaitable<void> accept_loop();
   void joined(const std::shared_ptr<ws_session>& s);
   void left(ws_session* s);
@@ -116,6 +119,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     if (ec) co_return;
     server_->joined(self);
     enqueue_event(std::make_shared<const std::string>(server_->h.hello()));
+    if (server_->h.history) enqueue_event(std::make_shared<const std::string>(server_->h.history()));
     asio::co_spawn(
         ws_.get_executor(), [self] { return self->writer(); }, asio::detached);
     asio::co_spawn(
@@ -362,6 +366,48 @@ std::string given_token(const http::request<http::string_body>& req) {
   return {};
 }
 
+/// /api/…: the token (when listen.token is set) as for /ws, then the handler, whose answer
+/// may come from another thread: it is posted back here and this coroutine waits on a timer
+/// the answer cancels.
+awaitable<http::response<http::string_body>> api_response(http_server::impl& server,
+                                                          const http::request<http::string_body>& req,
+                                                          std::string_view target_path) {
+  const auto version = req.version();
+  const bool keep = req.keep_alive();
+  if (server.rules.token && !token_matches(*server.rules.token, given_token(req))) {
+    ++server.api_bad_token;
+    co_return text_response(http::status::unauthorized, "{\"error\":\"token required (listen.token)\"}",
+                            "application/json", version, keep);
+  }
+  const auto path = url_decode(target_path);
+  if (!server.h.api || !path) {
+    co_return text_response(http::status::not_found, "{\"error\":\"not found\"}", "application/json", version, keep);
+  }
+  struct pending {
+    explicit pending(asio::any_io_executor ex) : done(std::move(ex)) {
+      done.expires_at(std::chrono::steady_clock::time_point::max());
+    }
+    asio::steady_timer done;
+    std::optional<std::pair<unsigned, std::string>> answer;
+  };
+  auto wait = std::make_shared<pending>(co_await asio::this_coro::executor);
+  const auto method = req.method() == http::verb::head ? std::string("GET") : std::string(req.method_string());
+  server.h.api({method, *path}, [wait, ex = wait->done.get_executor()](unsigned status, std::string body) {
+    asio::post(ex, [wait, status, body = std::move(body)]() mutable {
+      wait->answer.emplace(status, std::move(body));
+      wait->done.cancel();
+    });
+  });
+  while (!wait->answer) {
+    beast::error_code ec;
+    co_await wait->done.async_wait(asio::redirect_error(use_awaitable, ec));
+  }
+  auto res = text_response(static_cast<http::status>(wait->answer->first), std::move(wait->answer->second),
+                           "application/json", version, keep);
+  res.set(http::field::cache_control, "no-store");
+  co_return res;
+}
+
 awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::impl> server) {
   beast::tcp_stream stream(std::move(socket));
   beast::flat_buffer buffer;
@@ -396,7 +442,10 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     }
     const bool keep = req.keep_alive();
     http::response<http::string_body> res;
-    if (req.method() != http::verb::get && req.method() != http::verb::head) {
+    const std::string_view path = std::string_view(target).substr(0, target.find('?'));
+    if (path.starts_with("/api/")) {
+      res = co_await api_response(*server, req, path);
+    } else if (req.method() != http::verb::get && req.method() != http::verb::head) {
       res = text_response(http::status::method_not_allowed, "GET only\n", "text/plain", req.version(), keep);
     } else if (target == "/healthz") {
       const auto [healthy, body] = server->h.health();
@@ -405,7 +454,7 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
     } else if (target == "/metrics") {
       res = text_response(http::status::ok, server->h.metrics() + server->own_metrics(), "text/plain; version=0.0.4",
                           req.version(), keep);
-    } else if (auto file = resolve_static(server->www, target)) {
+    } else if (auto file = resolve_static(server->www, path == "/review" ? std::string_view("/review.html") : target)) {
       std::ifstream in(*file, std::ios::binary);
       std::stringstream ss;
       ss << in.rdbuf();

@@ -1,5 +1,5 @@
 #pragma once
-/// HTTP and WebSocket for dashboards: static files, /healthz, /metrics, /ws. Beast stays in
+/// HTTP and WebSocket for dashboards: static files, /review, /api/…, /healthz, /metrics, /ws. Beast stays in
 /// http_server.cpp (it compiles slowly); this header exposes only Asio types.
 #include <functional>
 #include <memory>
@@ -12,6 +12,14 @@ namespace rinknav::net {
 
 class http_server {
  public:
+  /// A request to /api/… (the review's sessions): its method, and its path percent-decoded.
+  struct api_request {
+    std::string method;  ///< "GET", "HEAD", "DELETE", …
+    std::string path;
+  };
+  /// The answer, given at once or later from any thread (the server posts it to its own).
+  using api_reply = std::function<void(unsigned status, std::string json_body)>;
+
   struct handlers {
     std::function<std::string()> hello;    ///< first message on every WebSocket
     std::function<std::string()> metrics;  ///< Prometheus text
@@ -19,10 +27,12 @@ class http_server {
     std::function<void(std::uint64_t dropped)> on_drops;
     /// /healthz: whether the daemon works (else 503) and a JSON body saying what is alive.
     std::function<std::pair<bool, std::string>()> health;
-    std::function<void()> on_not_allowed;  ///< a connection from outside the allow list, closed
+    std::function<void()> on_not_allowed;                    ///< a connection from outside the allow list, closed
+    std::function<void(const api_request&, api_reply)> api;  ///< null: /api is 404
+    std::function<std::string()> history;                    ///< second message on every WebSocket
   };
-  /// Who may connect (empty: anyone), and the token WebSocket subscribers must give (none: no
-  /// token asked) as `/ws?token=T` or `Authorization: Bearer T`.
+  /// Who may connect (empty: anyone), and the token WebSocket subscribers and /api requests
+  /// must give (none: no token asked) as `?token=T` or `Authorization: Bearer T`.
   struct access {
     config::allow_list allow;
     std::optional<std::string> token;

@@ -1,37 +1,16 @@
 // The coach dashboard in a real browser: rinknavd and rinknav-sim on loopback, Debian's
 // Chromium driven by playwright-core. Checks what a coach relies on: skaters named and moving
-// with speeds shown, the status bar, a lap in the lap table, CSV export, and the page noticing
-// a lost connection and reconnecting by itself. Saves a screenshot.
+// with speeds shown, the status bar, a lap in the lap table, CSV export, a page opened
+// mid-session showing the session so far (tables fitting 1280 px, names never over each
+// other), the one-skater page, and the page noticing a lost connection and reconnecting by
+// itself. Saves screenshots.
 //   node dashboard.mjs BIN_DIR SOURCE_DIR OUT_DIR
-import { spawn } from 'node:child_process';
-import { mkdtempSync, readFileSync, writeFileSync, existsSync } from 'node:fs';
+import { mkdtempSync, readFileSync, writeFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
+import { sleep, until, readJson, launchChromium, programs } from './harness.mjs';
 
-let chromium;
-try {
-  ({ chromium } = await import('playwright-core'));
-} catch {
-  console.error('playwright-core is missing: run `npm ci` in tests/browser (scripts/test does)');
-  process.exit(1);
-}
 const [binDir, sourceDir, outDir] = process.argv.slice(2);
-const chromiumPath = process.env.CHROMIUM || '/usr/bin/chromium';
-if (!existsSync(chromiumPath)) {
-  console.error(`no browser at ${chromiumPath}: apt-get install chromium (scripts/test does)`);
-  process.exit(1);
-}
-
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-async function until(what, fn, timeoutMs) {
-  const end = Date.now() + timeoutMs;
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() > end) throw new Error(`timed out waiting for ${what}`);
-    await sleep(250);
-  }
-}
 
 const dir = mkdtempSync(join(tmpdir(), 'rinknav-browser-'));
 const cfg = JSON.parse(readFileSync(join(sourceDir, 'config/sormarka.json'), 'utf8'));
@@ -44,16 +23,8 @@ cfg.record_dir = join(dir, 'sessions');
 const simCfgPath = join(dir, 'sim-config.json'), cfgPath = join(dir, 'config.json');
 const simPorts = join(dir, 'sim-ports.json'), daemonPorts = join(dir, 'daemon-ports.json');
 writeFileSync(simCfgPath, JSON.stringify(cfg, null, 2));
-const readJson = (path) => (existsSync(path) ? JSON.parse(readFileSync(path, 'utf8')) : null);
-const children = [];
-function start(name, args) {
-  const p = spawn(join(binDir, name), args, { stdio: ['ignore', 'ignore', 'pipe'] });
-  let log = '';
-  p.stderr.on('data', (b) => { log += b; });
-  p.log = () => log;
-  children.push(p);
-  return p;
-}
+const procs = programs(binDir);
+const start = procs.start;
 const www = join(sourceDir, 'clients/dashboard');
 let daemon, httpPort;
 let browser;
@@ -69,13 +40,9 @@ try {
   // The restarted daemon binds the same ports, as a restarted server at a rink does.
   cfg.listen = { http: `127.0.0.1:${ports.http}`, imu_udp: `127.0.0.1:${ports.imu_udp}`, bridge_tcp: `127.0.0.1:${ports.bridge_tcp}` };
   writeFileSync(cfgPath, JSON.stringify(cfg, null, 2));
-  browser = await chromium.launch({
-    executablePath: chromiumPath,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-           '--disable-component-update', '--disable-sync'],
-  });
-  const page = await (await browser.newContext({ viewport: { width: 1400, height: 950 }, acceptDownloads: true })).newPage();
+  browser = await launchChromium();
   const errors = [];
+  const page = await (await browser.newContext({ viewport: { width: 1400, height: 950 }, acceptDownloads: true })).newPage();
   page.on('pageerror', (e) => errors.push(String(e)));
   await until('the page to load', async () => {
     try { await page.goto(`http://127.0.0.1:${httpPort}/`, { timeout: 2000 }); return true; } catch { return false; }
@@ -140,6 +107,45 @@ try {
   if (!(lapTime > 20 && lapTime < 60)) throw new Error(`implausible lap: ${lapRow}`);
   await until('a fused 100 m split', async () => (await page.$$('#splits tr.kind-100m')).length > 0, 30000);
 
+  // A coach who opens the page now (at 1280×800) sees the session so far at once: the laps
+  // table, every last lap, the speed chart's last minute; the tables fit; no name covers another.
+  const late = await (await browser.newContext({ viewport: { width: 1280, height: 800 } })).newPage();
+  late.on('pageerror', (e) => errors.push(String(e)));
+  await late.goto(`http://127.0.0.1:${httpPort}/`);
+  await until('the late page to have the laps so far', async () => (await late.$$('#splits tr.kind-lap')).length > 0, 3000);
+  const lateLaps = await late.$$eval('#skaters tbody tr .lastlap', (els) => els.map((e) => e.textContent));
+  const earlyLaps = await page.$$eval('#skaters tbody tr .lastlap', (els) => els.map((e) => e.textContent));
+  if (JSON.stringify(lateLaps) !== JSON.stringify(earlyLaps)) throw new Error(`last laps: late page ${lateLaps}, first page ${earlyLaps}`);
+  const lateChart = await late.evaluate(() => Math.max(...state.order.map((id) => state.skaters.get(id).speeds.length)));
+  if (lateChart < 100) throw new Error(`the late page's chart has ${lateChart} speeds of the last minute`);
+  const overflow = await late.evaluate(() => ['#skaters-panel', '#laps-panel'].map((id) => {
+    const el = document.querySelector(id);
+    return el.scrollWidth - el.clientWidth;
+  }));
+  if (overflow.some((px) => px > 1)) throw new Error(`tables cut off at 1280 px: ${overflow} px over`);
+  await late.waitForTimeout(300);
+  const overlaps = await late.evaluate(() => {
+    const boxes = state.order.map((id) => state.skaters.get(id).labelBox).filter(Boolean);
+    let n = 0;
+    for (let i = 0; i < boxes.length; ++i) for (let j = 0; j < i; ++j) {
+      const a = boxes[i], b = boxes[j];
+      if (a.x < b.x + b.w && b.x < a.x + a.w && a.y - a.h < b.y && b.y - b.h < a.y) ++n;
+    }
+    return { n, boxes: boxes.length };
+  });
+  if (overlaps.n || overlaps.boxes < 4) throw new Error(`skater names on the rink: ${JSON.stringify(overlaps)}`);
+  await late.screenshot({ path: join(outDir, 'dashboard-1280.png') });
+  // The page for one skater (a phone handed to her): name, big speed, her last lap.
+  const solo = await (await browser.newContext({ viewport: { width: 390, height: 844 } })).newPage();
+  solo.on('pageerror', (e) => errors.push(String(e)));
+  await solo.goto(`http://127.0.0.1:${httpPort}/?skater=s1`);
+  await until('the skater page', async () => /^\d+\.\d$/.test(await solo.textContent('#solo-kmh')), 5000);
+  if ((await solo.textContent('#solo-name')) !== 'Ada') throw new Error('the skater page names someone else');
+  if (!/^\d+\.\d\d$/.test(await solo.textContent('#solo-laptime'))) throw new Error(`solo last lap: ${await solo.textContent('#solo-laptime')}`);
+  if (!(await solo.isVisible('#solo-kmh')) || (await solo.isVisible('#rink'))) throw new Error('the skater page shows the coach\'s panels');
+  await solo.screenshot({ path: join(outDir, 'dashboard-skater.png') });
+  await late.close(); await solo.close();
+
   // The dot is where the server's x, y say: with the daemon paused, the page keeps its last
   // estimates on screen, and the canvas pixel at one of the server's last positions of each
   // skater (the rink frame mapped as README "Rink frame" and the page's fit-to-canvas scale
@@ -172,6 +178,18 @@ try {
       }, { who: id, positions });
       if (!hit) throw new Error(`no dot of ${id} at the server's last positions ${JSON.stringify(positions.slice(-3))}`);
     }
+    // Two skaters at one spot (as at the finish loop): their names are stacked, not printed over
+    // each other. Bjørn is put where Ada is (the daemon paused, nothing moves them).
+    const stacked = await page.evaluate(async () => {
+      const ada = state.skaters.get('s1'), bjorn = state.skaters.get('s2');
+      bjorn.est = ada.est.map((e) => Object.assign({}, e, { skater: 's2' }));
+      bjorn.trail = [];
+      await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
+      return [ada.labelBox, bjorn.labelBox];
+    });
+    const [la, lb] = stacked;
+    if (la.x < lb.x + lb.w && lb.x < la.x + la.w && la.y - la.h < lb.y && lb.y - lb.h < la.y)
+      throw new Error(`names of two skaters at one spot overlap: ${JSON.stringify(stacked)}`);
   } finally {
     process.kill(daemon.pid, 'SIGCONT');
   }
@@ -201,9 +219,9 @@ try {
 } catch (e) {
   failed = true;
   console.error(`FAILED: ${e.message}`);
-  for (const c of children) console.error(`--- ${c.spawnargs[0]} stderr (tail)\n${c.log().slice(-2000)}`);
+  procs.printLogs();
 } finally {
   if (browser) await browser.close();
-  for (const c of children) c.kill('SIGTERM');
+  procs.stopAll();
 }
 process.exit(failed ? 1 : 0);

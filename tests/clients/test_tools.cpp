@@ -13,6 +13,8 @@
 #include <sstream>
 #include <tuple>
 
+#include <nlohmann/json.hpp>
+
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
 #include "server/daemon_harness.hpp"
@@ -148,16 +150,29 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
               {bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg, "--out", (dir / "out").string()},
               o, e) == 0);
   INFO(o << e);
-  // THEN the lap table has laps from decoder times and 100 m splits of the smoothed track
+  // THEN the lap table has laps from decoder times and, for the laps the smoothed track covers
+  // whole, 100 m splits that add up to the lap, two curves and the fastest and slowest 50 m
   std::ifstream laps(dir / "out" / "laps.csv");
   std::string line;
-  int lap_rows = 0, split_rows = 0;
+  std::getline(laps, line);
+  CHECK(line == "skater,lap,kind,from_m,to_m,t_utc_s,time_s,speed_mps,entry_mps,exit_mps,best");
+  std::map<std::string, int> rows;  // by kind, Bjørn's
+  std::map<std::string, double> split_sum, lap_time;
   while (std::getline(laps, line)) {
-    lap_rows += line.rfind("s2,lap,", 0) == 0;
-    split_rows += line.rfind("s2,100 m,", 0) == 0;
+    std::stringstream ss(line);
+    std::string f[11];
+    for (auto& x : f) std::getline(ss, x, ',');
+    if (f[0] != "s2") continue;
+    ++rows[f[2]];
+    if (f[2] == "100 m") split_sum[f[1]] += std::stod(f[6]);
+    if (f[2] == "lap") lap_time[f[1]] = std::stod(f[6]);
   }
-  CHECK(lap_rows >= 2);
-  CHECK(split_rows >= 8);
+  CHECK(rows["lap"] >= 2);
+  CHECK(rows["100 m"] >= 4);
+  CHECK(rows["curve"] == 2 * rows["fastest 50 m"]);
+  CHECK(rows["fastest 50 m"] >= 1);
+  CHECK(rows["slowest 50 m"] == rows["fastest 50 m"]);
+  for (const auto& [lap, sum] : split_sum) CHECK_THAT(sum, WithinAbs(lap_time[lap], 0.5));
   // AND the smoothed track follows the truth (loose bounds: a regression guard, not the benchmark)
   std::map<std::string, std::vector<std::array<double, 4>>> truth;  // t, x, y, speed
   std::ifstream tin(dir / "truth.csv");
@@ -190,6 +205,52 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
     CHECK(std::sqrt(pos2 / n) < max_pos);
     CHECK(std::sqrt(speed2 / n) < max_speed);
   }
+  fs::remove_all(dir);
+}
+
+TEST_CASE("rinknav-analyze --html: one self-contained page with the review in it", "[tools]") {
+  const auto dir = temp_dir("rinknav-analyze-html");
+  const std::string bin = RINKNAV_BIN_DIR, cfg = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";
+  std::string o, e;
+  // GIVEN a session where a skater's name needs escaping in HTML: "</script>" in it
+  auto config_text = [&] {
+    std::ifstream in(cfg);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }();
+  const auto at = config_text.find("\"Bjørn");
+  REQUIRE(at != std::string::npos);
+  config_text.replace(at, 7, "\"Bjørn </script><b>");
+  std::ofstream(dir / "config.json") << config_text;
+  const auto cfg2 = (dir / "config.json").string();
+  REQUIRE(run_program({bin + "/rinknav-sim", "--config", cfg2, "--seed", "5", "--duration", "75", "--skater",
+                       "s2=training:arm", "--session", (dir / "s.jsonl").string()},
+                      o, e) == 0);
+  // WHEN writing the report
+  REQUIRE(run_program({bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg2, "--html",
+                       (dir / "report.html").string()},
+                      o, e) == 0);
+  INFO(o << e);
+  std::ifstream in(dir / "report.html");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const auto html = ss.str();
+  // THEN nothing is fetched: no script or stylesheet from a URL, uPlot and the page inlined
+  CHECK(html.find("<script src=") == std::string::npos);
+  CHECK(html.find("<link rel=\"stylesheet\"") == std::string::npos);
+  CHECK(html.find("uPlot") != std::string::npos);
+  CHECK(html.find("function showReview") != std::string::npos);
+  // AND the review is in it as JSON the page reads, the name unbroken and not closing the script
+  const std::string open_tag = "<script id=\"review-data\" type=\"application/json\">";
+  const auto from = html.find(open_tag);
+  REQUIRE(from != std::string::npos);
+  const auto to = html.find("</script>", from);
+  const auto review = nlohmann::json::parse(html.substr(from + open_tag.size(), to - from - open_tag.size()));
+  CHECK(review["type"] == "review");
+  REQUIRE(review["skaters"].size() == 1);
+  CHECK(review["skaters"][0]["name"] == "Bjørn </script><b>");
+  CHECK(review["skaters"][0]["laps"].size() >= 1);
   fs::remove_all(dir);
 }
 

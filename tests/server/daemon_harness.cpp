@@ -302,11 +302,14 @@ void send_udp(int port, const std::string& payload) {
             asio::ip::udp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
 }
 
-std::pair<int, std::string> http_get(int port, const std::string& target) {
+std::pair<int, std::string> http_get(int port, const std::string& target) { return http_request(port, "GET", target); }
+
+std::pair<int, std::string> http_request(int port, const std::string& method, const std::string& target,
+                                         const std::string& headers) {
   asio::io_context ioc;
   tcp::socket s(ioc);
   s.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(port)));
-  const std::string req = "GET " + target + " HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n";
+  const std::string req = method + " " + target + " HTTP/1.1\r\nHost: x\r\nConnection: close\r\n" + headers + "\r\n";
   asio::write(s, asio::buffer(req));
   std::string resp;
   boost::system::error_code ec;

@@ -121,6 +121,9 @@ class ws_client {
 void send_udp(int port, const std::string& payload);
 /// Plain HTTP GET over loopback; returns "STATUS\n\nBODY".
 std::pair<int, std::string> http_get(int port, const std::string& target);
+/// Any method; `headers` are whole lines ("Authorization: Bearer T\r\n").
+std::pair<int, std::string> http_request(int port, const std::string& method, const std::string& target,
+                                         const std::string& headers = "");
 /// One sample of /metrics ("name{labels}" exactly as exported), or -1 if it is not there.
 double metric(int http_port, const std::string& name);
 

@@ -132,6 +132,26 @@ TEST_CASE("rinknavd: hello, passings through a decoder clock 2 h off, laps", "[s
   REQUIRE(est.is_object());
   CHECK(est["source"] == "loops");
   CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/estimate.schema.json"), est) == "");
+  // AND a dashboard that connects now gets, right after the hello, the session so far: her lap
+  // as it was sent, and her speed of the last seconds (not an empty page)
+  ws_client late(d.http_port());
+  REQUIRE(late.wait_for(is_type("history"), 5s).is_object());
+  const auto first_two = late.messages();
+  REQUIRE(first_two.size() >= 2);
+  CHECK(first_two[0]["type"] == "hello");
+  const auto history = first_two[1];
+  CHECK(history["type"] == "history");
+  CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/history.schema.json"), history) == "");
+  REQUIRE(history["skaters"].size() == 1);  // Bo and the unknown transponder have nothing to show
+  const auto& ada = history["skaters"][0];
+  CHECK(ada["skater"] == "s1");
+  bool lap_kept = false;
+  for (const auto& ev : ada["events"]) lap_kept = lap_kept || ev == lap;
+  CHECK(lap_kept);
+  REQUIRE(!ada["speeds"].empty());
+  CHECK(ada["speeds"].back()[0].get<double>() == est["t"].get<double>());  // her estimate, at 4 Hz at most
+  for (std::size_t i = 1; i < ada["speeds"].size(); ++i)
+    CHECK(ada["speeds"][i][0].get<double>() - ada["speeds"][i - 1][0].get<double>() >= 0.25 - 1e-6);
 }
 
 TEST_CASE("rinknavd: a decoder that drops and comes back loses no passing (RESEND)", "[server][daemon]") {
@@ -1135,4 +1155,79 @@ TEST_CASE("rinknavd: idle links cannot fill the bridge port: 8 per address, the 
         return ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 900; }, 1s).is_object();
       },
       5s));
+}
+
+TEST_CASE("rinknavd /review: sessions listed and reviewed over HTTP, and with listen.token /api needs it and deletes",
+          "[server][daemon][review]") {
+  // GIVEN a record_dir holding a session rinknav-sim wrote (60 s, two skaters)
+  const auto dir = std::filesystem::temp_directory_path() / ("rinknav-review-http-" + std::to_string(utc_now_us()));
+  std::filesystem::create_directories(dir / "sessions");
+  const std::string sormarka = std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json";
+  std::string o, e;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-sim", "--config", sormarka, "--seed", "4", "--duration",
+                       "60", "--skater", "s1=training:back", "--skater", "s3=race", "--session",
+                       (dir / "sessions" / "session-20261201-100000.jsonl").string()},
+                      o, e) == 0);
+  auto cfg = load_json_file(sormarka);
+  cfg["listen"] = {{"http", "127.0.0.1:0"}, {"imu_udp", "127.0.0.1:0"}, {"bridge_tcp", "127.0.0.1:0"}};
+  for (auto& d : cfg["decoders"]) d.erase("host");
+  cfg["record_dir"] = (dir / "sessions").string();
+  const std::string token = "coach-token-0123456789";
+  const std::string bearer = "Authorization: Bearer " + token + "\r\n";
+  const std::string name = "session-20261201-100000.jsonl";
+  {
+    // WHEN the daemon runs without a token
+    daemon_process d(cfg);
+    const auto [st, body] = http_get(d.http_port(), "/api/sessions");
+    REQUIRE(st == 200);
+    const auto list = json::parse(body);
+    CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/sessions.schema.json"), list) == "");
+    // THEN the list has the session and the daemon's own recording (newest first), and no delete
+    REQUIRE(list["sessions"].size() == 2);
+    CHECK(list["sessions"][0]["recording"] == true);
+    CHECK(list["sessions"][1]["name"] == name);
+    CHECK(list["sessions"][1]["duration_s"].get<double>() == Approx(60).margin(2));
+    CHECK(list["can_delete"] == false);
+    CHECK(http_request(d.http_port(), "DELETE", "/api/sessions/" + name).first == 403);
+    // AND the review page is served, and the review is a schema-valid review of both skaters
+    const auto page = http_get(d.http_port(), "/review");
+    CHECK(page.first == 200);
+    CHECK(page.second.find("review.js") != std::string::npos);
+    const auto review = http_get(d.http_port(), "/api/sessions/" + name + "/review");
+    REQUIRE(review.first == 200);
+    const auto r = json::parse(review.second);
+    CHECK(schema_violation(load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/review.schema.json"), r) == "");
+    CHECK(r["skaters"].size() == 2);
+    CHECK(http_get(d.http_port(), "/api/sessions/nope.jsonl/review").first == 404);
+    CHECK(http_get(d.http_port(), "/api/sessions/..%2F..%2Fconfig.json/review").first == 404);
+    CHECK(http_get(d.http_port(), "/api/nothing").first == 404);
+    CHECK(http_request(d.http_port(), "POST", "/api/sessions").first == 405);
+    // AND the list now says what the review found
+    const auto after = json::parse(http_get(d.http_port(), "/api/sessions").second);
+    CHECK(after["sessions"][1]["reviewed"] == true);
+    CHECK(after["sessions"][1]["skaters"].size() == 2);
+  }
+  {
+    // WHEN the daemon asks for a token
+    cfg["listen"]["token"] = token;
+    daemon_process d(cfg);
+    // THEN /api without it is refused and counted; with it (header or query) it answers
+    CHECK(http_get(d.http_port(), "/api/sessions").first == 401);
+    CHECK(http_request(d.http_port(), "DELETE", "/api/sessions/" + name).first == 401);
+    CHECK(metric(d.http_port(), "rinknav_api_rejected_total") == 2);
+    CHECK(std::filesystem::exists(dir / "sessions" / name));
+    const auto list = json::parse(http_request(d.http_port(), "GET", "/api/sessions", bearer).second);
+    CHECK(list["can_delete"] == true);
+    CHECK(http_get(d.http_port(), "/api/sessions/" + name + "/review?token=" + token).first == 200);
+    // AND the session being recorded cannot be deleted; the other one goes, with its review
+    const auto recording = std::filesystem::path(d.recording()).filename().string();
+    CHECK(http_request(d.http_port(), "DELETE", "/api/sessions/" + recording, bearer).first == 409);
+    const auto cached = dir / "sessions" / "session-20261201-100000.review.json";
+    CHECK(std::filesystem::exists(cached));
+    CHECK(http_request(d.http_port(), "DELETE", "/api/sessions/" + name, bearer).first == 200);
+    CHECK(!std::filesystem::exists(dir / "sessions" / name));
+    CHECK(!std::filesystem::exists(cached));
+    CHECK(http_request(d.http_port(), "GET", "/api/sessions/" + name + "/review", bearer).first == 404);
+  }
+  std::filesystem::remove_all(dir);
 }

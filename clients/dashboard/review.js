@@ -20,6 +20,11 @@ function api(path, options) {
   return fetch(path, Object.assign({ headers, cache: 'no-store' }, options || {}));
 }
 function setStatus(text) { $('#status').textContent = text; }
+// The daemon's errors are {"error": "..."}: the sentence, not the JSON.
+async function errorText(res) {
+  const text = (await res.text()).trim();
+  try { return JSON.parse(text).error || text; } catch { return text || res.statusText; }
+}
 const kmh = (mps) => (mps * 3.6).toFixed(1);
 const secs = (s) => s.toFixed(2);
 function duration(s) {
@@ -48,7 +53,7 @@ async function showList() {
   let list;
   try {
     const res = await api('/api/sessions');
-    if (!res.ok) throw new Error((await res.text()).trim() || res.statusText);
+    if (!res.ok) throw new Error(await errorText(res));
     list = await res.json();
   } catch (e) { setStatus('cannot list the sessions: ' + e.message); return; }
   state.canDelete = list.can_delete;
@@ -81,7 +86,7 @@ async function showList() {
 async function deleteSession(name) {
   if (!confirm(`Delete ${name} and its review? The raw recording cannot be recovered.`)) return;
   const res = await api('/api/sessions/' + encodeURIComponent(name), { method: 'DELETE' });
-  setStatus(res.ok ? `${name} deleted` : `not deleted: ${(await res.text()).trim()}`);
+  setStatus(res.ok ? `${name} deleted` : `not deleted: ${await errorText(res)}`);
   if (res.ok) showList();
 }
 
@@ -92,7 +97,7 @@ async function openSession(name) {
   setStatus(`reviewing ${name}… (a long session takes a while the first time)`);
   try {
     const res = await api('/api/sessions/' + encodeURIComponent(name) + '/review');
-    if (!res.ok) throw new Error((await res.text()).trim() || res.statusText);
+    if (!res.ok) throw new Error(await errorText(res));
     showReview(await res.json());
   } catch (e) { setStatus(`cannot review ${name}: ${e.message}`); }
 }
@@ -259,7 +264,7 @@ function lapsCsv(s) {
 }
 
 function skaterCard(s, si) {
-  const r = state.review, card = $('#skater-template').content.firstElementChild.cloneNode(true);
+  const card = $('#skater-template').content.firstElementChild.cloneNode(true);
   card.dataset.skater = s.id;
   $('.skater-name', card).textContent = s.name;
   const best = s.laps.find((l) => l.best);
@@ -296,6 +301,7 @@ function fillSkater(card, s, si) {
   const [lo, hi] = speedRange([bestLap]);
   drawLapMap($('canvas.best-map', card), bestLap, lo, hi);
   $('.best-caption', card).textContent = bestLap ? 'Best lap on the rink, blue slow → red fast: ' + mapCaption(s, bestLap) : 'No complete lap.';
+  $('button.map-png', card).addEventListener('click', () => saveCanvasPng($('canvas.best-map', card), `${s.id}-best-lap`));
   if (!profiled.length) { $('.plot.overlay', card).textContent = 'No lap the smoothed track covers whole.'; return; }
   const el = $('.plot.overlay', card), readout = $('.overlay-readout', card);
   const series = profiled.map((l, i) => ({ label: 'lap ' + l.lap, stroke: lapColor(i, profiled.length), width: l.best ? 3.5 : 1.5 }));
@@ -321,7 +327,7 @@ function fillSkater(card, s, si) {
       }],
     },
   });
-  $('button.png', card).addEventListener('click', () => savePng(u, `${s.id}-laps`));
+  $('.plot-head button.png', card).addEventListener('click', () => savePng(u, `${s.id}-laps`));
 }
 
 // ---- the comparison --------------------------------------------------------------------------
@@ -348,10 +354,10 @@ function setupComparison() {
   $('#plot-diff-speed').textContent = ''; $('#plot-diff-time').textContent = '';
   state.diffSpeed = mk($('#plot-diff-speed'), 'km/h', '#1971c2');
   state.diffTime = mk($('#plot-diff-time'), 's', '#d9480f');
-  for (const btn of document.querySelectorAll('#compare-panel button.png'))
+  for (const btn of document.querySelectorAll('#compare-panel button.png[data-plot]'))
     btn.onclick = () => savePng(btn.dataset.plot === 'diff-speed' ? state.diffSpeed : state.diffTime, 'compare-' + btn.dataset.plot);
-  $('#map-a').onclick = () => saveCanvasPng($('#map-a'), 'lap-a');
-  $('#map-b').onclick = () => saveCanvasPng($('#map-b'), 'lap-b');
+  for (const btn of document.querySelectorAll('#compare-panel button.png[data-map]'))
+    btn.onclick = () => saveCanvasPng($('#' + btn.dataset.map), btn.dataset.map === 'map-a' ? 'lap-a' : 'lap-b');
   updateComparison();
 }
 
@@ -381,7 +387,7 @@ function updateComparison() {
   }
   const end = A.l.elapsed_s[grid.length - 1] - B.l.elapsed_s[grid.length - 1];
   $('#compare-readout').textContent = `At the finish A is ${Math.abs(end).toFixed(2)} s ${end <= 0 ? 'ahead of' : 'behind'} B ` +
-    `(smoothed track; decoder lap times ${A.l.lap_time_s.toFixed(3)} and ${B.l.lap_time_s.toFixed(3)} s).`;
+    `(lap times ${A.l.lap_time_s.toFixed(3)} and ${B.l.lap_time_s.toFixed(3)} s, from the decoder).`;
 }
 
 function compareReadout(u) {

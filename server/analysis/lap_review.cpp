@@ -11,6 +11,11 @@ namespace {
 /// decoder disagree, and a profile would be a lap shifted along the track.
 constexpr double max_finish_mismatch_m = 30;
 constexpr double stretch_m = 50;
+/// A passing pins the lap's time at its loop only if the smoothed track is this close to it
+/// (further: another lap's crossing, or a read the filter did not believe either).
+constexpr double max_anchor_offset_s = 0.5;
+/// Loops this near the finish line are the lap's ends, which the lap's own crossings pin.
+constexpr double min_anchor_gap_m = 2;
 constexpr double split_m = 100;
 
 /// Linear interpolation of values on the grid at m (the grid is increasing).
@@ -31,7 +36,7 @@ std::vector<double> lap_grid_m(double lap_m) {
 }
 
 lap_review measure_lap(const fusion::track& track, double finish_s_m, const std::vector<track_sample>& samples,
-                       const lap_crossing& crossing) {
+                       const std::vector<passing_at>& passings, const lap_crossing& crossing) {
   lap_review r;
   r.lap = crossing.lap;
   r.end_t = crossing.t;
@@ -71,9 +76,32 @@ lap_review measure_lap(const fusion::track& track, double finish_s_m, const std:
     r.y_m[i] = p.y_m;
     r.stroke_rate_hz[i] = (f < 0.5 ? a : b).stroke_rate_hz;
   }
+  // The loops pin the times: each passing in the lap (and the lap's two finish crossings) is
+  // the time at its loop's line, within milliseconds; between them the smoothed track's shape
+  // is kept (its time offset interpolated along the lap). So the splits add up to the decoder's
+  // lap time, and a comparison ends on the decoders' difference.
+  const double lap_m = track.lap_m();
+  std::vector<std::pair<double, double>> anchors{{0, r.start_t - t.front()}, {lap_m, r.end_t - t.back()}};
+  for (const auto& p : passings) {
+    if (p.t <= r.start_t || p.t >= r.end_t) continue;
+    const double d = track.wrap(p.s_m - finish_s_m);
+    if (d < min_anchor_gap_m || d > lap_m - min_anchor_gap_m) continue;  // the finish loop: the lap's ends
+    const double offset = p.t - on_grid(grid, t, d);
+    if (std::abs(offset) > max_anchor_offset_s) continue;  // not where the track says: no anchor
+    anchors.emplace_back(d, offset);
+  }
+  std::sort(anchors.begin(), anchors.end());
+  std::size_t a = 0;
+  for (std::size_t i = 0; i < grid.size(); ++i) {
+    while (a + 2 < anchors.size() && anchors[a + 1].first <= grid[i]) ++a;
+    const auto& [d0, o0] = anchors[a];
+    const auto& [d1, o1] = anchors[a + 1];
+    const double f = d1 > d0 ? std::clamp((grid[i] - d0) / (d1 - d0), 0.0, 1.0) : 0.0;
+    t[i] += o0 + f * (o1 - o0);
+    if (i > 0) t[i] = std::max(t[i], t[i - 1] + 1e-4);  // time only goes forward along the lap
+  }
   r.elapsed_s.resize(grid.size());
   for (std::size_t i = 0; i < grid.size(); ++i) r.elapsed_s[i] = t[i] - t[0];
-  const double lap_m = track.lap_m();
   for (double from = 0; from < lap_m - 1e-6; from += split_m) {
     const double to = std::min(lap_m, from + split_m);
     r.splits_100m.push_back({from, to, on_grid(grid, r.elapsed_s, to) - on_grid(grid, r.elapsed_s, from)});

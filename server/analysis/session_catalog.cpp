@@ -82,16 +82,31 @@ bool session_catalog::valid_name(const std::string& name) {
          name.find_first_of("/\\") == std::string::npos && name.find('\0') == std::string::npos;
 }
 
+/// The cache file: one line of what the list shows and what makes it valid (the review's
+/// version, the recording's size), then the review as sent. The list reads the first line
+/// only, a visit sends the rest as it is: neither parses megabytes on the network thread.
+std::optional<session_catalog::cache_header> session_catalog::read_cache_header(std::istream& in) {
+  std::string line;
+  if (!std::getline(in, line)) return std::nullopt;
+  const auto j = json::parse(line, nullptr, false);
+  if (!j.is_object()) return std::nullopt;
+  cache_header h;
+  h.version = j.value("version", 0);
+  h.bytes = j.value("bytes", std::uint64_t{0});
+  h.laps = j.value("laps", std::size_t{0});
+  for (const auto& n : j.value("skaters", json::array()))
+    if (n.is_string()) h.skaters.push_back(n.get<std::string>());
+  return h;
+}
+
 std::optional<std::string> session_catalog::cached_review(const std::string& path, std::uint64_t bytes) {
   std::ifstream in(core::review_cache_path(path), std::ios::binary);
-  if (!in) return std::nullopt;
-  std::stringstream ss;
-  ss << in.rdbuf();
-  auto text = ss.str();
-  const auto j = json::parse(text, nullptr, false);
-  if (j.is_discarded() || j.value("version", 0) != review_version || j.value("bytes", std::uint64_t{0}) != bytes)
+  const auto header = read_cache_header(in);
+  if (!header || header->version != review_version || header->bytes != bytes)
     return std::nullopt;  // another version's review, or of the file before it grew: redone
-  return text;
+  std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (body.empty()) return std::nullopt;
+  return body;
 }
 
 session_catalog::summary& session_catalog::summary_of(const std::string& name, std::uint64_t bytes) {
@@ -108,16 +123,10 @@ session_catalog::summary& session_catalog::summary_of(const std::string& name, s
       s.start_t = s.end_t =
           std::chrono::duration<double>(std::chrono::file_clock::to_sys(written).time_since_epoch()).count();
   }
-  if (const auto text = cached_review(path.string(), bytes)) {
-    const auto j = json::parse(*text, nullptr, false);
-    std::vector<std::string> names;
-    std::size_t laps = 0;
-    for (const auto& sk : j.value("skaters", json::array())) {
-      names.push_back(sk.value("name", std::string()));
-      laps += sk.value("laps", json::array()).size();
-    }
-    s.skaters = std::move(names);
-    s.laps = laps;
+  std::ifstream in(core::review_cache_path(path.string()), std::ios::binary);
+  if (const auto h = read_cache_header(in); h && h->version == review_version && h->bytes == bytes) {
+    s.skaters = h->skaters;
+    s.laps = h->laps;
   }
   return s;
 }
@@ -201,8 +210,17 @@ void session_catalog::run() {
       body = review_json(*result, fusion::track(cfg_.rink));
       spdlog::info("review of {}: {} skaters in {:.1f} s", name, result->skaters.size(),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count());
-      if (cache && !core::write_file_atomically(core::review_cache_path(path), body))
-        spdlog::warn("cannot keep the review beside {} (it is redone next time)", path);
+      if (cache) {
+        json header = {{"version", review_version}, {"bytes", result->bytes}, {"laps", 0}};
+        header["skaters"] = json::array();
+        for (const auto& sk : result->skaters) {
+          header["skaters"].push_back(sk.name);
+          header["laps"] = header["laps"].get<std::size_t>() + sk.laps.size();
+        }
+        const auto text = header.dump(-1, ' ', false, json::error_handler_t::replace) + "\n" + body;
+        if (!core::write_file_atomically(core::review_cache_path(path), text))
+          spdlog::warn("cannot keep the review beside {} (it is redone next time)", path);
+      }
     } else {
       status = 500;
       body = error_json(err);

@@ -1,13 +1,15 @@
 #pragma once
 /// The recordings in record_dir, for the daemon's /review: the list (date, duration, size,
 /// and skaters and laps once reviewed), a session's review (cached beside the recording as
-/// NAME.review.json, so a second visit is instant) and deletion. Reviews run one at a time on
+/// NAME.review.json: a line of its own, then the review — so a second visit is instant) and
+/// deletion. Reviews run one at a time on
 /// a thread of the catalog's own, never on the network thread. No sockets.
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
 #include <functional>
+#include <istream>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -56,6 +58,13 @@ class session_catalog {
     bool cache;
     std::vector<reply> waiting;
   };
+  struct cache_header {  ///< the first line of NAME.review.json
+    int version = 0;
+    std::uint64_t bytes = 0;  ///< the recording's size when reviewed
+    std::vector<std::string> skaters;
+    std::size_t laps = 0;
+  };
+  static std::optional<cache_header> read_cache_header(std::istream& in);
   void run();
   std::optional<std::string> cached_review(const std::string& path, std::uint64_t bytes);
   summary& summary_of(const std::string& name, std::uint64_t bytes);

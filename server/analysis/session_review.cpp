@@ -171,9 +171,11 @@ std::optional<session_review> review_session(const config::config& cfg, const st
     s.phone = std::any_of(est.begin(), est.end(), [](const live_estimate& e) { return !e.from_loops; });
     s.passings = cap.passings[sk.id].size();
     if (est.empty() && cap.laps[sk.id].empty()) continue;  // not on the ice in this session
-    s.samples = smooth_track(track, est, cap.passings[sk.id]);
+    auto& passings = cap.passings[sk.id];
+    std::sort(passings.begin(), passings.end(), [](const auto& a, const auto& b) { return a.t < b.t; });
+    s.samples = smooth_track(track, est, passings);
     for (const auto& crossing : cap.laps[sk.id])
-      s.laps.push_back(measure_lap(track, review.finish_s_m, s.samples, crossing));
+      s.laps.push_back(measure_lap(track, review.finish_s_m, s.samples, passings, crossing));
     const auto best = std::min_element(s.laps.begin(), s.laps.end(),
                                        [](const auto& a, const auto& b) { return a.lap_time_s < b.lap_time_s; });
     if (best != s.laps.end()) best->best = true;

@@ -72,9 +72,11 @@ struct lap_review {
 /// The grid of every lap profile: 0, 1, 2 … metres after the finish line, and the lap's end.
 std::vector<double> lap_grid_m(double lap_m);
 
-/// Measures the lap [start_t, end_t] on the smoothed track (the finish line at finish_s_m).
+/// Measures the lap [start_t, end_t] on the smoothed track (the finish line at finish_s_m):
+/// positions and speeds from the track, times pinned to her passings (each loop's line at the
+/// decoder's time) with the track's shape between them.
 lap_review measure_lap(const fusion::track& track, double finish_s_m, const std::vector<track_sample>& samples,
-                       const lap_crossing& crossing);
+                       const std::vector<passing_at>& passings, const lap_crossing& crossing);
 
 struct skater_review {
   std::string id, name;

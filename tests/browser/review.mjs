@@ -133,9 +133,12 @@ try {
   const csv = readFileSync(await csvDownload.path(), 'utf8').split('\n');
   check(csv[0].startsWith('skater_id,skater,lap,lap_time_s,best,start_utc,split_0_100_m_s'), `CSV header: ${csv[0]}`);
   check(csv.filter((l) => l.startsWith('"gus","Gus",')).length === gus.length, `CSV rows: ${csv.join('|')}`);
-  const [pngDownload] = await Promise.all([page.waitForEvent('download'), page.click('.skater[data-skater="gus"] button.png')]);
-  const png = readFileSync(await pngDownload.path());
-  check(png.subarray(1, 4).toString() === 'PNG' && png.length > 5000, `PNG export: ${png.length} bytes`);
+  for (const button of ['.skater[data-skater="gus"] .plot-head button.png', '.skater[data-skater="gus"] button.map-png',
+                        '#compare-panel button[data-plot="diff-time"]', '#compare-panel button[data-map="map-b"]']) {
+    const [pngDownload] = await Promise.all([page.waitForEvent('download'), page.click(button)]);
+    const png = readFileSync(await pngDownload.path());
+    check(png.subarray(1, 4).toString() === 'PNG' && png.length > 5000, `PNG export of ${button}: ${png.length} bytes`);
+  }
   await page.mouse.move(box.x + box.width * 0.62, box.y + box.height * 0.45);
   await (await page.$('.skater[data-skater="gus"]')).screenshot({ path: join(shots, 'review-laps-1280.png') });
   await (await page.$('#compare-panel')).screenshot({ path: join(shots, 'review-compare-1280.png') });

@@ -172,7 +172,7 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
   CHECK(rows["curve"] == 2 * rows["fastest 50 m"]);
   CHECK(rows["fastest 50 m"] >= 1);
   CHECK(rows["slowest 50 m"] == rows["fastest 50 m"]);
-  for (const auto& [lap, sum] : split_sum) CHECK_THAT(sum, WithinAbs(lap_time[lap], 0.5));
+  for (const auto& [lap, sum] : split_sum) CHECK_THAT(sum, WithinAbs(lap_time[lap], 0.005));  // pinned to the loops
   // AND the smoothed track follows the truth (loose bounds: a regression guard, not the benchmark)
   std::map<std::string, std::vector<std::array<double, 4>>> truth;  // t, x, y, speed
   std::ifstream tin(dir / "truth.csv");

@@ -65,12 +65,12 @@ TEST_CASE("review: a lap at 12 m/s has 100 m in 8.33 s, equal curve entry and ex
       finish - 30, 2.5 * lap / 12, [](double) { return 12.0; }, 1.4, 1.2);
   const double start_t = time_at(samples, finish), end_t = time_at(samples, finish + lap);
   // WHEN the lap between her finish crossings is measured (decoder lap time a little off)
-  const auto r = analysis::measure_lap(track, finish, samples, {end_t, end_t - start_t + 0.01, 1});
+  const auto r = analysis::measure_lap(track, finish, samples, {}, {end_t, end_t - start_t + 0.01, 1});
   // THEN the profile covers the lap, and the figures are those of 12 m/s
   REQUIRE(r.has_profile());
   CHECK(r.lap_time_s == Approx(end_t - start_t + 0.01));  // the decoder's, not the track's
   REQUIRE(r.elapsed_s.size() == analysis::lap_grid_m(lap).size());
-  CHECK_THAT(r.elapsed_s.back(), WithinAbs(lap / 12, 0.01));
+  CHECK(r.elapsed_s.back() == Approx(r.lap_time_s));  // the lap's times pinned to its crossings
   REQUIRE(r.splits_100m.size() == 4);
   for (int i = 0; i < 3; ++i) CHECK_THAT(r.splits_100m[i].time_s, WithinAbs(100.0 / 12, 0.01));
   CHECK_THAT(r.splits_100m[3].to_m - r.splits_100m[3].from_m, WithinAbs(lap - 300, 1e-9));
@@ -103,9 +103,11 @@ TEST_CASE("review: the slowest 50 m is found where the skater slowed, the fastes
     const double m = track.wrap(s);
     return m >= 200 && m < 250 ? 9.0 : m >= 300 && m < 350 ? 14.0 : 12.0;
   };
+  // (and the decoder's crossings 0.25 s before the track has her at the line, 3 m: the lap is
+  // measured from the line, not from where the track was at the crossing)
   const auto samples = skate(-20, 2.2 * lap / 12, speed);
-  const double start_t = time_at(samples, 0), end_t = time_at(samples, lap);
-  const auto r = analysis::measure_lap(track, 0, samples, {end_t, end_t - start_t, 3});
+  const double start_t = time_at(samples, 0) - 0.25, end_t = time_at(samples, lap) - 0.25;
+  const auto r = analysis::measure_lap(track, 0, samples, {}, {end_t, end_t - start_t, 3});
   REQUIRE(r.has_profile());
   // THEN the stretches are those 50 m (to the metre), and their times those speeds'
   CHECK_THAT(r.slowest_50m.from_m, WithinAbs(200, 1.0));
@@ -117,12 +119,41 @@ TEST_CASE("review: the slowest 50 m is found where the skater slowed, the fastes
   CHECK(!r.stroke_rate_straights_hz);  // no phone: no stroke rate, not a zero
 }
 
+TEST_CASE("review: the loops pin the lap's times, the smoothed track gives the shape between them", "[review]") {
+  const fusion::track track(rink);
+  const double lap = track.lap_m();
+  // GIVEN a smoothed track at 12 m/s, and her passings: the finish at the lap's ends, a loop at
+  // 150 m crossed 0.2 s later than the track has it, a loop at 300 m as the track has it, and a
+  // read 2 s off at 250 m (another lap's, or a misread)
+  const auto samples = skate(-20, 2.2 * lap / 12, [](double) { return 12.0; });
+  const double start_t = time_at(samples, 0), end_t = time_at(samples, lap);
+  const std::vector<analysis::passing_at> passings{{start_t, 0},
+                                                   {time_at(samples, 150) + 0.2, 150},
+                                                   {time_at(samples, 250) + 2.0, 250},
+                                                   {time_at(samples, 300), 300},
+                                                   {end_t, 0}};
+  const auto r = analysis::measure_lap(track, 0, samples, passings, {end_t, end_t - start_t, 1});
+  REQUIRE(r.has_profile());
+  // THEN at each believed loop the lap's time is the decoder's; between, the offset is shared
+  CHECK_THAT(r.elapsed_s[150], WithinAbs(150.0 / 12 + 0.2, 1e-6));
+  CHECK_THAT(r.elapsed_s[300], WithinAbs(300.0 / 12, 1e-6));
+  CHECK_THAT(r.elapsed_s[75], WithinAbs(75.0 / 12 + 0.1, 1e-6));
+  CHECK_THAT(r.elapsed_s[225], WithinAbs(225.0 / 12 + 0.1, 1e-6));  // the read 2 s off is no anchor
+  CHECK(r.elapsed_s.back() == Approx(end_t - start_t));
+  // AND the splits add up to the decoder's lap time
+  double sum = 0;
+  for (const auto& sp : r.splits_100m) sum += sp.time_s;
+  CHECK_THAT(sum, WithinAbs(r.lap_time_s, 1e-9));
+  // AND speeds are the track's, not bent by the anchors
+  CHECK_THAT(r.speed_mps[200], WithinAbs(12, 1e-9));
+}
+
 TEST_CASE("review: a lap the smoothed track does not cover keeps its decoder time and has no profile", "[review]") {
   const fusion::track track(rink);
   // GIVEN a track that starts 100 m after the finish line (the phone joined mid-lap)
   const auto samples = skate(100, 60, [](double) { return 12.0; });
   const double end_t = time_at(samples, track.lap_m());
-  const auto r = analysis::measure_lap(track, 0, samples, {end_t, 33.3, 1});
+  const auto r = analysis::measure_lap(track, 0, samples, {}, {end_t, 33.3, 1});
   CHECK(!r.has_profile());
   CHECK(r.lap_time_s == 33.3);
   CHECK(r.start_t == Approx(end_t - 33.3));
@@ -213,15 +244,29 @@ TEST_CASE_METHOD(catalog_fixture, "review catalog: a session listed, reviewed on
   CHECK(row["reviewed"] == true);
   CHECK(row["laps"] == laps);
   CHECK(row["skaters"].size() == 2);
+  // AND the cache's first line says what the list shows and what it is valid for
+  std::string header_line;
+  {
+    std::ifstream in(cache);
+    std::getline(in, header_line);
+  }
+  auto header = nlohmann::json::parse(header_line);
+  CHECK(header["version"] == analysis::review_version);
+  CHECK(header["bytes"] == fs::file_size(dir / "sessions" / "session-a.jsonl"));
+  CHECK(header["laps"] == laps);
   // AND a second review is the cached file (a marked copy is what comes back)
   auto marked = j;
   marked["file"] = "from-the-cache";
-  std::ofstream(cache) << marked.dump();
+  std::ofstream(cache) << header.dump() << "\n" << marked.dump();
   CHECK(nlohmann::json::parse(review(catalog, "session-a.jsonl").second)["file"] == "from-the-cache");
-  // AND a cache of another version is not taken
-  marked["version"] = analysis::review_version + 1;
-  std::ofstream(cache) << marked.dump();
-  CHECK(nlohmann::json::parse(review(catalog, "session-a.jsonl").second)["file"] == "session-a.jsonl");
+  // AND a cache of another version, or of the recording at another size, is not taken
+  for (const auto& [key, value] : {std::pair<std::string, nlohmann::json>{"version", analysis::review_version + 1},
+                                   {"bytes", header["bytes"].get<std::uint64_t>() - 1}}) {
+    auto stale = header;
+    stale[key] = value;
+    std::ofstream(cache) << stale.dump() << "\n" << marked.dump();
+    CHECK(nlohmann::json::parse(review(catalog, "session-a.jsonl").second)["file"] == "session-a.jsonl");
+  }
 }
 
 TEST_CASE_METHOD(catalog_fixture, "review catalog: names outside the folder are no session, the recording stays",

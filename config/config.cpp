@@ -467,6 +467,14 @@ std::optional<config> parse(std::string_view text, std::string& error) {
   return std::nullopt;
 }
 
+std::optional<std::string> for_recording(std::string_view json_text) {
+  auto j = json::parse(json_text, nullptr, false);
+  if (!j.is_object()) return std::nullopt;
+  j.erase("listen");
+  j.erase("mqtt");
+  return j.dump(-1, ' ', false, json::error_handler_t::replace);
+}
+
 std::optional<config> load(const std::string& path, std::string& error) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {

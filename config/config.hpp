@@ -130,6 +130,12 @@ std::optional<config> parse(std::string_view json_text, std::string& error);
 /// Reads the file, then parse(); a file that cannot be read is reported the same way.
 std::optional<config> load(const std::string& path, std::string& error);
 
+/// The config as a recording keeps it (rinknavd writes it first in every session file, so a
+/// session is reviewed with the rink, loops, skaters and tuning it was recorded with): the
+/// JSON without `listen` and `mqtt` (addresses and the token are no part of a session). Nullopt
+/// if the text is not a JSON object.
+std::optional<std::string> for_recording(std::string_view json_text);
+
 /// Lap length along the measurement line 0.5 m outside the inner edge.
 double lap_length_m(const rink_config& r) noexcept;
 

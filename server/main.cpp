@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <optional>
 #include <string>
@@ -103,5 +104,8 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
     return 0;
   }
-  return rinknav::net::run_daemon(*cfg, {www, port_file});
+  // The config goes into every session file, so that a review uses the rink it was recorded at.
+  std::ifstream config_file(config_path, std::ios::binary);
+  const std::string config_text((std::istreambuf_iterator<char>(config_file)), std::istreambuf_iterator<char>());
+  return rinknav::net::run_daemon(*cfg, {www, port_file, rinknav::config::for_recording(config_text).value_or("")});
 }

@@ -1,5 +1,5 @@
 // rinknav-analyze: the after-training review of a recorded session.
-//   rinknav-analyze SESSION --config CONFIG [--out DIR] [--html REPORT.html] [--json REVIEW.json]
+//   rinknav-analyze SESSION [--config CONFIG] [--out DIR] [--html REPORT.html] [--json REVIEW.json]
 // Replays the session through the daemon's hub (the same code as live, as fast as it runs),
 // smooths each skater's track with the future (server/analysis: the passings correct the
 // metres before them as well as after) and measures every lap. Writes DIR/<skater>.csv (t, s,
@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <string>
 
 #include <spdlog/spdlog.h>
@@ -21,7 +22,9 @@ using namespace rinknav;
 
 namespace {
 constexpr const char* usage =
-    "usage: rinknav-analyze SESSION --config CONFIG [--out DIR] [--html REPORT.html] [--json REVIEW.json]\n";
+    "usage: rinknav-analyze SESSION [--config CONFIG] [--out DIR] [--html REPORT.html] [--json REVIEW.json]\n"
+    "  The session is reviewed with the config it begins with (rinknavd records its own); --config\n"
+    "  for sessions without one (rinknav-sim's, older recordings).\n";
 
 bool write_text(const std::filesystem::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary);
@@ -51,15 +54,22 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  if (session.empty() || config_path.empty()) {
+  if (session.empty()) {
     std::fputs(usage, stderr);
     return 2;
   }
   if (out_dir.empty() && html_path.empty() && json_path.empty()) out_dir = "analysis";
   std::string err;
-  auto cfg = config::load(config_path, err);
-  if (!cfg) {
-    std::fprintf(stderr, "rinknav-analyze: %s\n", err.c_str());
+  std::optional<config::config> cfg;
+  if (!config_path.empty()) {
+    cfg = config::load(config_path, err);
+    if (!cfg) {
+      std::fprintf(stderr, "rinknav-analyze: %s\n", err.c_str());
+      return 2;
+    }
+  } else if (!(cfg = analysis::recorded_config(session))) {
+    std::fprintf(stderr, "rinknav-analyze: %s begins with no config (not recorded by rinknavd): give --config\n",
+                 session.c_str());
     return 2;
   }
   spdlog::set_level(spdlog::level::warn);
@@ -73,15 +83,17 @@ int main(int argc, char** argv) {
   if (review->unreadable)
     std::fprintf(stderr, "rinknav-analyze: %llu estimates or passings did not read back (a bug: please report)\n",
                  static_cast<unsigned long long>(review->unreadable));
-  const fusion::track track(cfg->rink);
+  if (!config_path.empty() && review->recorded_config)
+    std::fprintf(stderr, "rinknav-analyze: reviewed with the config recorded in the session, not %s\n",
+                 config_path.c_str());
   bool ok = true;
   if (!out_dir.empty()) {
     std::filesystem::create_directories(out_dir);
     ok &= write_text(std::filesystem::path(out_dir) / "laps.csv", analysis::laps_csv(*review));
     for (const auto& sk : review->skaters)
-      ok &= write_text(std::filesystem::path(out_dir) / (sk.id + ".csv"), analysis::track_csv(sk, track));
+      ok &= write_text(std::filesystem::path(out_dir) / (sk.id + ".csv"), analysis::track_csv(*review, sk));
   }
-  const auto json = analysis::review_json(*review, track);
+  const auto json = analysis::review_json(*review);
   if (!json_path.empty()) ok &= write_text(json_path, json);
   if (!html_path.empty()) {
     const auto html = analyze::self_contained_html(json, err);
@@ -95,7 +107,7 @@ int main(int argc, char** argv) {
     std::printf("%s (%s): %zu s smoothed, %zu passings, %zu laps\n", sk.name.c_str(), sk.id.c_str(),
                 sk.samples.size() / 10, sk.passings, sk.laps.size());
     for (const auto& l : sk.laps) {
-      std::printf("  lap %ld  %.3f s  (%.1f km/h)%s", l.lap, l.lap_time_s, track.lap_m() / l.lap_time_s * 3.6,
+      std::printf("  lap %ld  %.3f s  (%.1f km/h)%s", l.lap, l.lap_time_s, review->lap_m / l.lap_time_s * 3.6,
                   l.best ? "  best" : "");
       if (l.has_profile())
         std::printf("  fastest 50 m %.0f-%.0f m %.2f s, slowest %.0f-%.0f m %.2f s", l.fastest_50m.from_m,

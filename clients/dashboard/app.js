@@ -11,7 +11,7 @@ const soloId = new URLSearchParams(location.search).get('skater');
 
 const state = {
   rink: null, loops: [], skaters: new Map(), order: [], selected: null,
-  splits: [], clockOffsetMs: null, ws: null, chart: null,
+  splits: [], clockOffsetMs: null, ws: null, chart: null, histories: 0,
 };
 
 function skater(id, name) {
@@ -198,6 +198,15 @@ setInterval(() => { if (state.chart) state.chart.setData(chartData(state.chartId
 window.addEventListener('resize', () => rebuildChart());
 
 // ---- messages -----------------------------------------------------------------------------
+// A lap or split the page has already shown (the history after a reconnect repeats them).
+const seenEvents = new Set();
+function seenBefore(m) {
+  const key = [m.type, m.skater, m.t, m.loop, m.from_loop, m.lap].join('|');
+  if (seenEvents.has(key)) return true;
+  seenEvents.add(key);
+  return false;
+}
+
 function onMessage(m) {
   switch (m.type) {
     case 'hello':
@@ -207,15 +216,17 @@ function onMessage(m) {
       renderSolo();
       break;
     case 'history':  // right after hello: the session so far (laps, splits, the last 60 s of speed)
+      // Merged with what the page has (after a reconnect the daemon may have restarted with
+      // nothing): events it already shows are skipped, speeds before the history's kept.
       state.loadingHistory = true;
-      state.splits = [];
       for (const h of m.skaters) {
         const sk = skater(h.skater);
-        sk.speeds = h.speeds.slice();
+        if (h.speeds.length) sk.speeds = sk.speeds.filter((p) => p[0] < h.speeds[0][0]).concat(h.speeds);
         h.events.forEach(onMessage);
       }
       state.splits.sort((a, b) => a.t - b.t);
       state.loadingHistory = false;
+      ++state.histories;
       renderSplits();
       renderSolo();
       break;
@@ -249,6 +260,7 @@ function onMessage(m) {
       break;
     }
     case 'lap': {
+      if (seenBefore(m)) break;
       const sk = skater(m.skater);
       sk.lastLap = m.lap_time;
       sk.row.querySelector('.lastlap').textContent = m.lap_time.toFixed(2);
@@ -258,6 +270,7 @@ function onMessage(m) {
       break;
     }
     case 'split':
+      if (seenBefore(m)) break;
       state.splits.push({ t: m.t, skater: m.skater, kind: m.source === 'fused' ? '100 m' : 'loops', from: m.from_loop, to: m.loop, time: m.split_time });
       if (state.splits.length > 5000) state.splits.shift();
       renderSplits();

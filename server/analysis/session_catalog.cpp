@@ -63,10 +63,19 @@ bool is_session_file(const fs::path& path) {
   return fs::symlink_status(path, ec).type() == fs::file_type::regular;
 }
 
+/// FNV-1a of the config text, in hex: the same on every build (std::hash need not be).
+std::string fingerprint(std::string_view text) {
+  std::uint64_t h = 14695981039346656037ull;
+  for (const unsigned char c : text) h = (h ^ c) * 1099511628211ull;
+  char out[17];
+  std::snprintf(out, sizeof out, "%016llx", static_cast<unsigned long long>(h));
+  return out;
+}
+
 }  // namespace
 
-session_catalog::session_catalog(config::config cfg, std::string dir)
-    : cfg_(std::move(cfg)), dir_(std::move(dir)), worker_([this] { run(); }) {}
+session_catalog::session_catalog(config::config cfg, std::string dir, std::string_view cfg_text)
+    : cfg_(std::move(cfg)), dir_(std::move(dir)), cfg_fingerprint_(fingerprint(cfg_text)), worker_([this] { run(); }) {}
 
 session_catalog::~session_catalog() {
   {
@@ -94,16 +103,23 @@ std::optional<session_catalog::cache_header> session_catalog::read_cache_header(
   h.version = j.value("version", 0);
   h.bytes = j.value("bytes", std::uint64_t{0});
   h.laps = j.value("laps", std::size_t{0});
+  h.given_config = j.value("given_config", std::string());
   for (const auto& n : j.value("skaters", json::array()))
     if (n.is_string()) h.skaters.push_back(n.get<std::string>());
   return h;
 }
 
+/// A cached review is of this version of the review, of the recording at this size, and (if it
+/// was made with the daemon's config, the recording having none) with the daemon's config now.
+bool session_catalog::still_valid(const std::optional<cache_header>& h, std::uint64_t bytes) const {
+  return h && h->version == review_version && h->bytes == bytes &&
+         (h->given_config.empty() || h->given_config == cfg_fingerprint_);
+}
+
 std::optional<std::string> session_catalog::cached_review(const std::string& path, std::uint64_t bytes) {
   std::ifstream in(core::review_cache_path(path), std::ios::binary);
   const auto header = read_cache_header(in);
-  if (!header || header->version != review_version || header->bytes != bytes)
-    return std::nullopt;  // another version's review, or of the file before it grew: redone
+  if (!still_valid(header, bytes)) return std::nullopt;  // redone
   std::string body((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (body.empty()) return std::nullopt;
   return body;
@@ -124,7 +140,7 @@ session_catalog::summary& session_catalog::summary_of(const std::string& name, s
           std::chrono::duration<double>(std::chrono::file_clock::to_sys(written).time_since_epoch()).count();
   }
   std::ifstream in(core::review_cache_path(path.string()), std::ios::binary);
-  if (const auto h = read_cache_header(in); h && h->version == review_version && h->bytes == bytes) {
+  if (const auto h = read_cache_header(in); still_valid(h, bytes)) {
     s.skaters = h->skaters;
     s.laps = h->laps;
   }
@@ -207,11 +223,12 @@ void session_catalog::run() {
     unsigned status = 200;
     std::string body;
     if (result) {
-      body = review_json(*result, fusion::track(cfg_.rink));
+      body = review_json(*result);
       spdlog::info("review of {}: {} skaters in {:.1f} s", name, result->skaters.size(),
                    std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count());
       if (cache) {
         json header = {{"version", review_version}, {"bytes", result->bytes}, {"laps", 0}};
+        if (!result->recorded_config) header["given_config"] = cfg_fingerprint_;
         header["skaters"] = json::array();
         for (const auto& sk : result->skaters) {
           header["skaters"].push_back(sk.name);

@@ -14,6 +14,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -23,8 +24,9 @@ namespace rinknav::analysis {
 
 class session_catalog {
  public:
-  /// cfg: the rink, loops and skaters every session is reviewed with (the daemon's own).
-  session_catalog(config::config cfg, std::string dir);
+  /// cfg: the rink, loops and skaters a session without its own config is reviewed with (the
+  /// daemon's); cfg_text: its text (config::for_recording), which such a cached review is for.
+  session_catalog(config::config cfg, std::string dir, std::string_view cfg_text);
   ~session_catalog();
   session_catalog(const session_catalog&) = delete;
   session_catalog& operator=(const session_catalog&) = delete;
@@ -60,17 +62,20 @@ class session_catalog {
   };
   struct cache_header {  ///< the first line of NAME.review.json
     int version = 0;
-    std::uint64_t bytes = 0;  ///< the recording's size when reviewed
+    std::uint64_t bytes = 0;   ///< the recording's size when reviewed
+    std::string given_config;  ///< the fingerprint of the config given, if not the recorded one
     std::vector<std::string> skaters;
     std::size_t laps = 0;
   };
   static std::optional<cache_header> read_cache_header(std::istream& in);
   void run();
   std::optional<std::string> cached_review(const std::string& path, std::uint64_t bytes);
+  bool still_valid(const std::optional<cache_header>& h, std::uint64_t bytes) const;
   summary& summary_of(const std::string& name, std::uint64_t bytes);
 
   const config::config cfg_;
   const std::string dir_;
+  const std::string cfg_fingerprint_;
   std::mutex mutex_;
   std::condition_variable wake_;
   std::deque<job> jobs_;

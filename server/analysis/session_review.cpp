@@ -4,12 +4,14 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <map>
 
 #include <spdlog/sinks/null_sink.h>
 #include <nlohmann/json.hpp>
 
 #include "protocol/messages.hpp"
+#include "protocol/recording.hpp"
 #include "server/core/hub.hpp"
 #include "server/core/recorder.hpp"
 
@@ -121,9 +123,24 @@ namespace {
 struct cancelled {};
 }  // namespace
 
-std::optional<session_review> review_session(const config::config& cfg, const std::string& path, std::string& err,
+std::optional<config::config> recorded_config(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string line;
+  for (int i = 0; i < 4 && std::getline(in, line); ++i) {  // first, before the decoders' state
+    protocol::recorded_event e;
+    if (protocol::parse_recorded_line(line, e) != protocol::errc::ok || e.ev != "config") continue;
+    std::string err;
+    return config::parse(e.bytes, err);
+  }
+  return std::nullopt;
+}
+
+std::optional<session_review> review_session(const config::config& given, const std::string& path, std::string& err,
                                              const std::atomic<bool>* cancel) {
+  const auto recorded = recorded_config(path);
+  const config::config& cfg = recorded ? *recorded : given;
   session_review review;
+  review.recorded_config = recorded.has_value();
   std::error_code ec;
   review.file = std::filesystem::path(path).filename().string();
   review.bytes = std::filesystem::file_size(path, ec);
@@ -184,7 +201,8 @@ std::optional<session_review> review_session(const config::config& cfg, const st
   return review;
 }
 
-std::string review_json(const session_review& r, const fusion::track& track) {
+std::string review_json(const session_review& r) {
+  const fusion::track track(r.rink);
   json j = {{"type", "review"},
             {"version", review_version},
             {"file", r.file},
@@ -193,6 +211,7 @@ std::string review_json(const session_review& r, const fusion::track& track) {
             {"end_t", round_to(r.end_t, 0.001)},
             {"duration_s", round_to(r.end_t - r.start_t, 0.1)},
             {"bad_lines", r.bad_lines},
+            {"config", r.recorded_config ? "recorded" : "given"},
             {"rink",
              {{"name", r.rink.name},
               {"straight_m", r.rink.straight_m},
@@ -225,7 +244,8 @@ std::string review_json(const session_review& r, const fusion::track& track) {
   return j.dump(-1, ' ', false, json::error_handler_t::replace);
 }
 
-std::string track_csv(const skater_review& s, const fusion::track& track) {
+std::string track_csv(const session_review& r, const skater_review& s) {
+  const fusion::track track(r.rink);
   std::string out = "t_utc_s,s_m,lap,x_m,y_m,speed_mps,stroke_rate_hz\n";
   std::size_t li = 0;
   long lap = 0;

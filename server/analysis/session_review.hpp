@@ -94,23 +94,29 @@ struct session_review {
   std::vector<config::loop_config> loops;
   double start_t = 0, end_t = 0;  ///< first and last recorded input, UTC seconds
   std::size_t bad_lines = 0;      ///< recorded lines that did not read (a crash mid-line)
+  bool recorded_config = false;   ///< reviewed with the config in the file (else the one given)
   std::uint64_t unreadable = 0;   ///< published messages that did not read back (a bug)
   std::vector<skater_review> skaters;
 };
 
-/// Replays the session at path with cfg (its rink, loops and skaters) and reviews it. Nullopt
+/// Replays the session at path with the config it begins with (rinknavd records its own), else
+/// with `given` (sessions of other recorders), and reviews it. Nullopt
 /// with err set when the file cannot be read or holds no input, or when *cancel turns true
 /// (checked between recorded inputs: a daemon shutting down does not wait for a long session).
-std::optional<session_review> review_session(const config::config& cfg, const std::string& path, std::string& err,
+std::optional<session_review> review_session(const config::config& given, const std::string& path, std::string& err,
                                              const std::atomic<bool>* cancel = nullptr);
 
+/// The config a session file begins with (`"ev":"config"` in its first lines), if it has one
+/// that parses.
+std::optional<config::config> recorded_config(const std::string& path);
+
 /// The review as JSON (`{"type":"review","version":…}`; protocol/README.md "Review").
-std::string review_json(const session_review& review, const fusion::track& track);
+std::string review_json(const session_review& review);
 /// Bump when the review's figures or JSON change: cached reviews of an older version are redone.
-inline constexpr int review_version = 1;
+inline constexpr int review_version = 2;
 
 /// CSV: every skater's smoothed track at 10 Hz, and the laps table (laps, 100 m splits, curves).
-std::string track_csv(const skater_review& skater, const fusion::track& track);
+std::string track_csv(const session_review& review, const skater_review& skater);
 std::string laps_csv(const session_review& review);
 
 }  // namespace rinknav::analysis

@@ -52,6 +52,10 @@ void recorder::next_file() {
     const auto candidate = (std::filesystem::path(dir_) / (name + ".jsonl")).string();
     if (!std::filesystem::exists(candidate)) {
       open_file(candidate);
+      if (!file_header_.empty()) {  // ahead of whatever is pending (flush empties it before a rotation)
+        pending_.insert(0, file_header_);
+        ++pending_lines_;
+      }
       return;
     }
   }
@@ -62,6 +66,14 @@ void recorder::append(std::int64_t t_us, std::string_view ev, std::string_view s
   protocol::append_recorded_line(pending_, t_us, ev, src, bytes);  // straight into the pending lines: no copy
   ++pending_lines_;
   if (pending_.size() >= 1u << 20) flush();  // a burst: write now rather than hold it
+}
+
+void recorder::begin_files_with(std::int64_t t_us, std::string_view ev, std::string_view src,
+                                std::span<const std::uint8_t> bytes) {
+  file_header_.clear();
+  protocol::append_recorded_line(file_header_, t_us, ev, src, bytes);
+  pending_ += file_header_;
+  ++pending_lines_;
 }
 
 void recorder::flush() {

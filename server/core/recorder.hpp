@@ -1,6 +1,7 @@
 #pragma once
 /// Session recording: every raw input with its receive time and source, as JSON lines
-/// (`{"t_us":..,"ev":"udp|open|data|close|tx|state","src":"..","hex":".."}`; "state" is the
+/// (`{"t_us":..,"ev":"udp|open|data|close|tx|state|config","src":"..","hex":".."}`; "config" is
+/// the daemon's config the file begins with (config::for_recording), "state" is the
 /// decoders' memory restored at start). A line is complete or
 /// absent (whole lines per write(2)), so a crash loses at most the last unflushed second.
 /// Replay reads the same lines.
@@ -29,6 +30,10 @@ class recorder {
   bool ok() const noexcept { return fd_ >= 0 && !failing_; }
   const std::string& path() const noexcept { return path_; }
   void append(std::int64_t t_us, std::string_view ev, std::string_view src, std::span<const std::uint8_t> bytes);
+  /// A line every file of this session begins with (the daemon's config: a part after a
+  /// rotation is reviewed with it too). Appended now, and first in each next file.
+  void begin_files_with(std::int64_t t_us, std::string_view ev, std::string_view src,
+                        std::span<const std::uint8_t> bytes);
   /// Writes the lines appended since the last flush, whole lines only: a crash loses at most
   /// them, never half a line. A failed write (a full disk) is undone, counted, logged once;
   /// recording goes on at the next flush that succeeds.
@@ -47,7 +52,8 @@ class recorder {
   int fd_ = -1;
   std::uint64_t file_bytes_ = 0, max_file_bytes_ = 0;
   int file_index_ = 0;
-  std::string pending_;  ///< whole lines not yet written (its capacity reused: no allocation per record once warm)
+  std::string file_header_;  ///< begin_files_with's line
+  std::string pending_;      ///< whole lines not yet written (its capacity reused: no allocation per record once warm)
   std::size_t pending_lines_ = 0;
   bool failing_ = false;
   std::uint64_t write_errors_ = 0, lines_lost_ = 0;

@@ -102,11 +102,15 @@ class daemon final : public core::outputs {
       spdlog::error("cannot write recordings to {} (record_dir)", recorder_->path());
       return 1;
     }
+    if (!opt_.config_text.empty()) {
+      const auto* text = reinterpret_cast<const std::uint8_t*>(opt_.config_text.data());
+      recorder_->begin_files_with(utc_now_us(), "config", "rinknavd", {text, opt_.config_text.size()});
+    }
     if (cfg_.mqtt) mqtt_ = std::make_unique<mqtt_output>(*cfg_.mqtt);
     hub_ = std::make_unique<core::hub>(cfg_, *this, recorder_.get(), true);
     restore_decoder_memory();
     prune_recordings();
-    sessions_ = std::make_unique<analysis::session_catalog>(cfg_, cfg_.record_dir);
+    sessions_ = std::make_unique<analysis::session_catalog>(cfg_, cfg_.record_dir, opt_.config_text);
     hub_->cpu_seconds = [] {
       return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
     };

@@ -10,7 +10,8 @@ namespace rinknav::net {
 
 struct daemon_options {
   std::string www_dir;
-  std::string port_file;  ///< if set, the bound ports are written there as JSON (tests)
+  std::string port_file;    ///< if set, the bound ports are written there as JSON (tests)
+  std::string config_text;  ///< config::for_recording of the config file: first in every session file
 };
 
 /// Runs until SIGINT/SIGTERM; returns the process exit code.

@@ -464,6 +464,8 @@ awaitable<void> http_session(tcp::socket socket, std::shared_ptr<http_server::im
       res = text_response(http::status::not_found, "not found\n", "text/plain", req.version(), keep);
     }
     if (req.method() == http::verb::head) res.body().clear();
+    // A deadline of its own: the one set for the read has passed if a review took long.
+    stream.expires_after(std::chrono::seconds(30));
     co_await http::async_write(stream, res, asio::redirect_error(use_awaitable, ec));
     if (ec || !keep) co_return;
   }

@@ -206,6 +206,17 @@ try {
   await sleep(1500);  // not a wait for anything: the lap trace and chart get a few more points for the picture
   await page.screenshot({ path: join(outDir, 'dashboard.png') });
 
+  // The connection drops and comes back (Wi-Fi): the history it gets again repeats laps the page
+  // shows; none is shown twice.
+  const lapRowKeys = () => page.$$eval('#splits tr.kind-lap', (rows) => rows.map((r) => r.cells[1].textContent + r.cells[4].textContent));
+  const before = await lapRowKeys();
+  const histories = await page.evaluate(() => state.histories);
+  await page.evaluate(() => state.ws.close());
+  await until('the history after the reconnect', async () => page.evaluate((n) => state.histories > n, histories), 10000);
+  const after = await lapRowKeys();
+  if (new Set(after).size !== after.length || before.some((k) => !after.includes(k)))
+    throw new Error(`laps after a reconnect: ${JSON.stringify(before)} then ${JSON.stringify(after)}`);
+
   // The daemon goes away: the page says so; it comes back: the page is live again by itself.
   daemon.kill('SIGTERM');
   await until('the page to notice the lost connection', async () => /lost/.test(await page.textContent('#conn')), 10000);

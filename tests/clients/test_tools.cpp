@@ -145,6 +145,10 @@ TEST_CASE("rinknav-analyze: a simulated session smoothed against the simulator's
                        "s2=training:arm", "--skater", "s4=training:nophone", "--session", (dir / "s.jsonl").string(),
                        "--truth", (dir / "truth.csv").string()},
                       o, e) == 0);
+  // WHEN analysing it without a config: refused, saying why (rinknav-sim records none)
+  CHECK(run_program({bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--out", (dir / "none").string()}, o, e) ==
+        2);
+  CHECK(e.find("give --config") != std::string::npos);
   // WHEN analysing the session
   REQUIRE(run_program(
               {bin + "/rinknav-analyze", (dir / "s.jsonl").string(), "--config", cfg, "--out", (dir / "out").string()},

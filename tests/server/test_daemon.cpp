@@ -1175,9 +1175,12 @@ TEST_CASE("rinknavd /review: sessions listed and reviewed over HTTP, and with li
   const std::string token = "coach-token-0123456789";
   const std::string bearer = "Authorization: Bearer " + token + "\r\n";
   const std::string name = "session-20261201-100000.jsonl";
+  std::string first_recording;
   {
     // WHEN the daemon runs without a token
     daemon_process d(cfg);
+    first_recording = std::filesystem::path(d.recording()).filename().string();
+    REQUIRE(wait_until([&] { return std::filesystem::file_size(d.recording()) > 0; }, 5s));  // its config line
     const auto [st, body] = http_get(d.http_port(), "/api/sessions");
     REQUIRE(st == 200);
     const auto list = json::parse(body);
@@ -1208,9 +1211,32 @@ TEST_CASE("rinknavd /review: sessions listed and reviewed over HTTP, and with li
     CHECK(after["sessions"][1]["skaters"].size() == 2);
   }
   {
-    // WHEN the daemon asks for a token
+    // WHEN the daemon asks for a token, at a rink renamed since
     cfg["listen"]["token"] = token;
+    cfg["rink"]["name"] = "Elsewhere";
     daemon_process d(cfg);
+    // THEN its recording begins with its config, without the token or the addresses
+    REQUIRE(wait_until([&] { return std::filesystem::file_size(d.recording()) > 0; }, 5s));
+    std::string first_line;
+    std::getline(std::ifstream(d.recording()) >> std::ws, first_line);
+    const auto line = json::parse(first_line);
+    CHECK(line["ev"] == "config");
+    std::string config_text;
+    for (std::size_t i = 0; i + 1 < line["hex"].get<std::string>().size(); i += 2)
+      config_text += static_cast<char>(std::stoi(line["hex"].get<std::string>().substr(i, 2), nullptr, 16));
+    CHECK(config_text.find(token) == std::string::npos);
+    CHECK(json::parse(config_text).contains("listen") == false);
+    CHECK(json::parse(config_text)["rink"]["name"] == "Elsewhere");
+    // AND the first daemon's recording is reviewed with the rink it was recorded at; the
+    // simulator's session (no config in it) with this daemon's
+    const auto earlier =
+        json::parse(http_request(d.http_port(), "GET", "/api/sessions/" + first_recording + "/review", bearer).second);
+    CHECK(earlier["config"] == "recorded");
+    CHECK(earlier["rink"]["name"] == load_json_file(sormarka)["rink"]["name"]);
+    const auto simulated =
+        json::parse(http_request(d.http_port(), "GET", "/api/sessions/" + name + "/review", bearer).second);
+    CHECK(simulated["config"] == "given");
+    CHECK(simulated["rink"]["name"] == "Elsewhere");
     // THEN /api without it is refused and counted; with it (header or query) it answers
     CHECK(http_get(d.http_port(), "/api/sessions").first == 401);
     CHECK(http_request(d.http_port(), "DELETE", "/api/sessions/" + name).first == 401);

@@ -168,7 +168,7 @@ TEST_CASE("review JSON: straights and curves cover the lap from the finish line,
   r.lap_m = track.lap_m();
   r.finish_s_m = 20;
   r.loops = {{"finish", 20, "d1"}, {"L2", 10, "d2"}};
-  const auto j = nlohmann::json::parse(analysis::review_json(r, track));
+  const auto j = nlohmann::json::parse(analysis::review_json(r));
   CHECK(j["type"] == "review");
   CHECK(j["version"] == analysis::review_version);
   double at = 0;
@@ -215,7 +215,7 @@ struct catalog_fixture {
 
 TEST_CASE_METHOD(catalog_fixture, "review catalog: a session listed, reviewed once, then from its cache",
                  "[review][catalog]") {
-  analysis::session_catalog catalog(cfg, (dir / "sessions").string());
+  analysis::session_catalog catalog(cfg, (dir / "sessions").string(), "config text");
   // WHEN listing: the session with its times from its first and last lines, not yet reviewed
   auto list = nlohmann::json::parse(catalog.list_json("", false));
   REQUIRE(list["sessions"].size() == 1);
@@ -271,7 +271,7 @@ TEST_CASE_METHOD(catalog_fixture, "review catalog: a session listed, reviewed on
 
 TEST_CASE_METHOD(catalog_fixture, "review catalog: names outside the folder are no session, the recording stays",
                  "[review][catalog]") {
-  analysis::session_catalog catalog(cfg, (dir / "sessions").string());
+  analysis::session_catalog catalog(cfg, (dir / "sessions").string(), "config text");
   std::ofstream(dir / "secret.jsonl") << "{}\n";
   fs::create_symlink(dir / "secret.jsonl", dir / "sessions" / "link.jsonl");
   for (const auto* name : {"../secret.jsonl", "link.jsonl", ".hidden.jsonl", "config.json", "", "a/b.jsonl"}) {

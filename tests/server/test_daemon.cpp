@@ -356,7 +356,11 @@ TEST_CASE("rinknavd: a dashboard asking for frames gets every skater's latest es
     }
     return frames;
   };
-  const auto everyone = frames_of(all), only_s1 = frames_of(one);
+  const auto everyone = frames_of(all);
+  // s1's frames from the first that holds her: a frame holds the skaters heard from in the last
+  // 2 s, and her passing's estimate can age out before the phone's first one (a loaded machine)
+  auto only_s1 = frames_of(one);
+  while (!only_s1.empty() && only_s1.front()["estimates"].empty()) only_s1.erase(only_s1.begin());
   CHECK(all.count([](const json& m) { return m.value("type", "") == "passing"; }) == 2);
   // at their rate of frame time (25 Hz ticks; 10 Hz takes every 2nd or 3rd)
   const auto rate_of = [](const std::vector<json>& f) {
@@ -384,6 +388,7 @@ TEST_CASE("rinknavd: a dashboard asking for frames gets every skater's latest es
   REQUIRE(single.size() >= 150);
   int matched = 0;
   for (const auto& f : only_s1) {
+    REQUIRE(f["estimates"].size() == 1);
     const auto& e = f["estimates"][0];
     std::vector<rinknav::protocol::msg::estimate> parsed;
     REQUIRE(rinknav::protocol::msg::parse(f.dump(), parsed) == rinknav::protocol::errc::ok);

@@ -7,12 +7,15 @@
 // id), the server's requests (GET_TIME, RESEND) go to every decoder. Or reads an AMM
 // Converter WebSocket feed and forwards its passings as JSON lines. Both sides reconnect with
 // backoff (0.5 s doubling to 10 s). Every passing is written to the spool before it is sent;
-// after the server comes back, what it may have missed is sent again (everything since 10 s
-// before the link dropped: the server drops passings it already has by decoder and number).
+// the server acknowledges each second how many of the link's passings it keeps (saved for its
+// own restart), and after a lost link everything after those is sent again (the server drops
+// passings it already has by decoder and number). After a bridge restart the spool's last
+// hour is offered again.
 #include <utility>  // before Asio (STYLE.md, Boost 1.74 pitfall)
 
 #include <boost/asio.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <ctime>
@@ -51,19 +54,20 @@ class spool {
     std::int64_t t_us;
     std::vector<std::uint8_t> bytes;  ///< wire bytes as sent to the server
     std::string kind, source;
+    std::uint64_t seq;  ///< its place among this run's items, from 0
   };
   static constexpr std::size_t max_items = 200'000;
   static constexpr std::int64_t replay_us = 3'600'000'000LL;  ///< offered again after a restart
   static constexpr std::int64_t rotate_us = 24 * replay_us;   ///< a spool file's span
   explicit spool(std::optional<std::filesystem::path> dir) : dir_(std::move(dir)) {
-    unsent_from_us_ = utc_now_us();
     if (!dir_) return;
     std::filesystem::create_directories(*dir_);
     std::size_t bad = 0;
     core::read_session(
         path(),
         [&](const core::recorded_event& e) {
-          items_.push_back({e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end()), e.ev, e.src});
+          items_.push_back(
+              {e.t_us, std::vector<std::uint8_t>(e.bytes.begin(), e.bytes.end()), e.ev, e.src, next_seq_++});
           if (items_.size() > max_items) items_.pop_front();
         },
         bad);
@@ -71,7 +75,8 @@ class spool {
     // After a bridge restart the last hour is offered again (the server drops what it has);
     // older spooled passings stay on disk for the record but are not replayed live.
     const std::int64_t now = utc_now_us();
-    unsent_from_us_ = items_.empty() ? now : std::max<std::int64_t>(items_.front().t_us, now - replay_us);
+    first_unacked_ = next_seq_;
+    for (auto i = items_.rbegin(); i != items_.rend() && i->t_us >= now - replay_us; ++i) first_unacked_ = i->seq;
     if (!items_.empty())
       spdlog::info("spool: {} passings in {}, those of the last hour will be offered to the server", items_.size(),
                    path());
@@ -86,17 +91,24 @@ class spool {
       file_->append(t, kind, source, bytes);
       file_->flush();  // on disk before it is sent: a crash of the bridge loses nothing either
     }
-    items_.push_back({t, std::move(bytes), std::string(kind), std::string(source)});
+    items_.push_back({t, std::move(bytes), std::string(kind), std::string(source), next_seq_++});
     while (items_.size() > max_items) items_.pop_front();
   }
-  /// Passings received since t (what a server that went away at t + 10 s may have missed).
-  std::vector<const item*> since(std::int64_t t_us) const {
+  /// The passings the server has not acknowledged (of the last hour), in order: what a new
+  /// link sends first.
+  std::vector<const item*> unacknowledged() const {
     std::vector<const item*> out;
+    const std::int64_t oldest_us = utc_now_us() - replay_us;
     for (const auto& i : items_)
-      if (i.t_us >= t_us) out.push_back(&i);
+      if (i.seq >= first_unacked_ && i.t_us >= oldest_us) out.push_back(&i);
     return out;
   }
-  std::int64_t unsent_from_us_ = 0;  ///< the first passing the server has not surely seen
+  /// A link that began by sending unacknowledged() (and then every passing added) is told the
+  /// server keeps the first `passings` of them.
+  void acknowledge(std::uint64_t link_first_seq, std::uint64_t passings) {
+    first_unacked_ = std::max(first_unacked_, std::min(link_first_seq + passings, next_seq_));
+  }
+  std::uint64_t next_seq() const { return next_seq_; }
 
  private:
   std::string path() const { return (*dir_ / "passings.spool").string(); }
@@ -141,6 +153,8 @@ class spool {
   std::optional<core::recorder> file_;
   std::int64_t file_started_us_ = 0;  ///< the first passing in the current file
   std::deque<item> items_;
+  std::uint64_t next_seq_ = 0;
+  std::uint64_t first_unacked_ = 0;  ///< the first passing the server has not said it keeps
 };
 
 /// A TCP link that keeps itself connected (backoff 0.5 s doubling to 10 s).
@@ -309,8 +323,9 @@ int main(int argc, char** argv) {
   spool passings(spool_dir);
   std::shared_ptr<tcp_link> server_link;
   std::vector<std::shared_ptr<tcp_link>> decoder_links;
-  std::int64_t server_down_since_us = passings.unsent_from_us_;
   protocol::p3::stream_splitter from_server;
+  std::string ack_line;              // an acknowledgement's bytes so far, between P3 records
+  std::uint64_t link_first_seq = 0;  // the spool's first passing sent on this server link
 
   // Server → decoders: GET_TIME reaches every decoder; a RESEND that names its decoder (0x81)
   // goes to that one alone, without the id, as a decoder's own client would send it.
@@ -318,6 +333,25 @@ int main(int argc, char** argv) {
   auto on_server_bytes = [&](std::span<const std::uint8_t> bytes) {
     while (!bytes.empty()) {
       protocol::errc st;
+      // Between records, a line starting 'r' is the server's acknowledgement (no P3 byte
+      // 0x8E can be in it): collected to its newline, whatever the segments.
+      if (!from_server.in_record() && (!ack_line.empty() || bytes[0] == protocol::bridge_ack_word[0])) {
+        const auto nl = std::find(bytes.begin(), bytes.end(), std::uint8_t{'\n'});
+        const auto take = static_cast<std::size_t>(nl - bytes.begin()) + (nl != bytes.end());
+        ack_line.append(reinterpret_cast<const char*>(bytes.data()), std::min(take, protocol::max_bridge_ack_bytes));
+        bytes = bytes.subspan(take);
+        std::uint64_t kept = 0;
+        const std::span<const std::uint8_t> line(reinterpret_cast<const std::uint8_t*>(ack_line.data()),
+                                                 ack_line.size());
+        protocol::parse_bridge_ack(line, kept, st);
+        if (st == protocol::errc::need_more) continue;
+        if (st == protocol::errc::ok)
+          passings.acknowledge(link_first_seq, kept);
+        else
+          spdlog::warn("server: unreadable acknowledgement ({})", protocol::errc_name(st));
+        ack_line.clear();
+        continue;
+      }
       bytes = bytes.subspan(from_server.put(bytes, st));
       if (st != protocol::errc::ok) continue;
       protocol::p3::record rec;
@@ -338,27 +372,28 @@ int main(int argc, char** argv) {
     }
   };
   auto on_server_state = [&](bool up) {
-    if (!up) {
-      server_down_since_us = utc_now_us();
-      return;
-    }
-    // Back: offer what it may have missed; it drops what it already has.
-    const auto missed = passings.since(server_down_since_us - 10'000'000);
-    if (!missed.empty()) spdlog::info("server: sending {} spooled passings", missed.size());
+    ack_line.clear();
+    from_server = {};
+    if (!up) return;
+    // A new link: first what the server has not said it keeps; it drops what it already has.
+    const auto missed = passings.unacknowledged();
+    link_first_seq = missed.empty() ? passings.next_seq() : missed.front()->seq;
+    if (!missed.empty()) spdlog::info("server: sending {} passings it has not acknowledged", missed.size());
     for (const auto* i : missed) server_link->send(i->bytes);
   };
   server_link = std::make_shared<tcp_link>(io, "server", server_host, server_port, on_server_bytes, on_server_state);
+  protocol::bridge_hello hello{.token = {}, .acks = true};
   if (token_file) {
     std::ifstream in(*token_file);
-    std::string token;
+    std::string& token = hello.token;
     if (!in || !std::getline(in, token) || token.empty()) {
       std::fprintf(stderr, "rinknav-bridge: --token-file %s: cannot read a token from its first line\n",
                    token_file->c_str());
       return 2;
     }
     if (!token.empty() && token.back() == '\r') token.pop_back();
-    server_link->set_greeting(protocol::encode_bridge_hello(token));
   }
+  server_link->set_greeting(protocol::encode_bridge_hello(hello));
 
   // Decoders → server: records as they are; passings through the spool.
   std::vector<std::unique_ptr<protocol::p3::stream_splitter>> splitters;

@@ -75,6 +75,10 @@ class hub {
   void on_tcp_open(std::int64_t now_us, const std::string& source);
   void on_tcp_data(std::int64_t now_us, const std::string& source, std::span<const std::uint8_t> bytes);
   void on_tcp_close(std::int64_t now_us, const std::string& source);
+  /// Of the passing records a bridge link has carried since it opened (P3 passings and AMMC
+  /// lines, in order), how many the hub is done with: all but those still held for their
+  /// decoder's clock. What a bridge's acknowledgement counts (protocol/bridge_hello.hpp).
+  std::uint64_t passings_taken(const std::string& source) const;
   /// Brings time forward: loops-only estimates on 100 ms ticks, status every 2 s, GET_TIME
   /// every 10 s (live), expiry of unknown devices, recording flush.
   void advance_to(std::int64_t now_us);
@@ -183,7 +187,9 @@ class hub {
   struct tcp_source {
     enum class mode { unknown, p3, ammc } kind = mode::unknown;
     protocol::p3::stream_splitter splitter;
-    std::string line;  ///< AMMC text line buffer
+    std::string line;                   ///< AMMC text line buffer
+    bool skipping_line = false;         ///< the rest of a line over max_ammc_line
+    std::uint64_t passing_records = 0;  ///< P3 passings and AMMC lines received
     std::optional<std::int64_t> get_time_sent_us;
     /// The link's first request: passings wait for its reply only (a decoder that never
     /// answers GET_TIME must not hold its passings 2 s after every later request).

@@ -121,13 +121,16 @@ void hub::on_tcp_data(std::int64_t now_us, const std::string& source, std::span<
   if (ts.kind == tcp_source::mode::ammc) {
     for (auto b : bytes) {
       if (b == '\n') {
-        handle_ammc_line(now_us, source, ts.line);
+        ++ts.passing_records;  // as a bridge counts them: each line one
+        if (!ts.skipping_line) handle_ammc_line(now_us, source, ts.line);
         ts.line.clear();
+        ts.skipping_line = false;
       } else if (ts.line.size() < max_ammc_line) {
-        ts.line.push_back(static_cast<char>(b));
+        if (!ts.skipping_line) ts.line.push_back(static_cast<char>(b));
       } else {
         count_rejected(port, errc_name(errc::too_long));
         ts.line.clear();
+        ts.skipping_line = true;  // its tail is no line of its own
       }
     }
     return;
@@ -148,8 +151,18 @@ void hub::on_tcp_data(std::int64_t now_us, const std::string& source, std::span<
       logger->debug("{}: rejected P3 record: {}", source, errc_name(e));
       continue;
     }
+    if (std::holds_alternative<p3::passing>(rec.body)) ++ts.passing_records;
     handle_p3(now_us, source, ts, rec);
   }
+}
+
+std::uint64_t hub::passings_taken(const std::string& source) const {
+  const auto it = tcp_.find(source);
+  if (it == tcp_.end()) return 0;
+  std::uint64_t held = 0;
+  for (const auto& d : decoders_)
+    if (d.link == source) held += d.held.size();
+  return it->second.passing_records - std::min(held, it->second.passing_records);
 }
 
 void hub::handle_p3(std::int64_t now_us, const std::string& source, tcp_source& ts, const p3::record& r) {

@@ -12,6 +12,7 @@
 #include <array>
 #include <cstring>
 #include <deque>
+#include <filesystem>
 #include <fstream>
 #include <map>
 
@@ -67,6 +68,10 @@ struct tcp_link : std::enable_shared_from_this<tcp_link> {
   bool ended = false;
   std::deque<std::vector<std::uint8_t>> out;
   bool writing = false;
+  /// A bridge that said "+acks" in its hello: told each second how many of its passings are
+  /// kept (protocol/bridge_hello.hpp), so after a lost link it resends only what follows.
+  bool wants_acks = false;
+  std::uint64_t passings_acked = 0;
   void send(std::vector<std::uint8_t> bytes) {
     if (out.size() > 64) return;  // a link that does not drain gets no more requests
     out.push_back(std::move(bytes));
@@ -509,7 +514,7 @@ class daemon final : public core::outputs {
       if (--counts->by_address[address] == 0) counts->by_address.erase(address);
     });
     std::vector<std::uint8_t> head;
-    std::string token;
+    protocol::bridge_hello hello;
     protocol::errc st = protocol::errc::need_more;
     std::size_t hello_bytes = 0;
     // The first bytes: a hello at once when a token is asked; else a decoder's STATUS within
@@ -528,10 +533,10 @@ class daemon final : public core::outputs {
         co_return;  // gone, or silent too long, before saying anything (nothing to record)
       }
       head.insert(head.end(), buf.begin(), buf.begin() + static_cast<std::ptrdiff_t>(n));
-      hello_bytes = protocol::parse_bridge_hello(head, token, st);
+      hello_bytes = protocol::parse_bridge_hello(head, hello, st);
     }
     deadline.cancel();
-    if (cfg_.listen.token && (st != protocol::errc::ok || !token_matches(*cfg_.listen.token, token))) {
+    if (cfg_.listen.token && (st != protocol::errc::ok || !token_matches(*cfg_.listen.token, hello.token))) {
       const char* why = st == protocol::errc::ok ? "bad_token" : "no_hello";
       ++bridge_refused_[why];
       spdlog::warn("{}: refused ({}): listen.token is set", source, why);
@@ -546,6 +551,7 @@ class daemon final : public core::outputs {
       co_return;
     }
     head.erase(head.begin(), head.begin() + static_cast<std::ptrdiff_t>(hello_bytes));
+    link->wants_acks = hello.acks;
     co_await read_link(link, source, std::nullopt, std::move(head));
   }
 
@@ -598,6 +604,7 @@ class daemon final : public core::outputs {
       hub_->advance_to(utc_now_us());
       if (std::chrono::steady_clock::now() >= next_save) {
         save_decoder_memory();
+        acknowledge_bridges();
         next_save += std::chrono::seconds(1);
         if (++seconds_since_prune_ >= prune_every_s) prune_recordings();
       }
@@ -609,11 +616,20 @@ class daemon final : public core::outputs {
   /// publication, and a dialed decoder's downtime is asked for by RESEND.
   std::string decoder_memory_path() const { return cfg_.record_dir + "/decoders.state.json"; }
   void restore_decoder_memory() {
+    std::error_code ec;
+    const auto kind = std::filesystem::status(decoder_memory_path(), ec).type();
+    if (kind == std::filesystem::file_type::not_found) return;  // a first start
+    std::string text, error;
     std::ifstream in(decoder_memory_path(), std::ios::binary);
-    if (!in) return;  // a first start
-    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    std::string error;
-    if (!hub_->restore_decoder_memory(utc_now_us(), text, error))
+    if (kind != std::filesystem::file_type::regular || !in)
+      error = "not a file that can be read";
+    else
+      try {
+        text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    if (!error.empty() || !hub_->restore_decoder_memory(utc_now_us(), text, error))
       spdlog::error("{}: {}; starting without it (passings replayed by a bridge may be published again)",
                     decoder_memory_path(), error);
     saved_memory_version_ = hub_->decoder_memory_version();
@@ -627,6 +643,23 @@ class daemon final : public core::outputs {
       spdlog::info("recording {} deleted (record_keep_gb {}, record_keep_days {})", f, cfg_.record_keep_gb,
                    cfg_.record_keep_days);
       ++recordings_deleted_;
+    }
+  }
+  /// Each second, once the decoders' memory is on disk (a restart keeps what is acknowledged)
+  /// and the recording written: each bridge that asked is told how many of its passings are
+  /// kept. Nothing while the memory cannot be saved: the bridge then keeps them to resend.
+  void acknowledge_bridges() {
+    if (memory_save_failed_) return;
+    bool flushed = false;
+    for (const auto& [source, link] : links_) {
+      if (!link->wants_acks) continue;
+      const auto taken = hub_->passings_taken(source);
+      if (taken == link->passings_acked) continue;
+      if (!flushed) recorder_->flush();
+      flushed = true;
+      link->passings_acked = taken;
+      const auto line = protocol::encode_bridge_ack(taken);
+      link->send({line.begin(), line.end()});
     }
   }
   void save_decoder_memory() {

@@ -2,11 +2,16 @@
 // and the real rinknavd; the server is restarted while passings keep coming.
 #include <catch2/catch.hpp>
 
+#include <boost/beast/core.hpp>
+#include <boost/beast/websocket.hpp>
+
 #include <spawn.h>
 #include <sys/wait.h>
 #include <csignal>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <sstream>
 #include <thread>
 
@@ -47,36 +52,154 @@ struct child {
   pid_t pid = -1;
 };
 
+/// One bridged decoder (d1, decoder_id 786641 = 0xC00D1) at the finish, and Ada's transponder.
+json one_decoder_config() {
+  return json::parse(R"({
+    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
+    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
+    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
+    "decoders": [{"id": "d1", "decoder_id": 786641}],
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
+  })");
+}
+
+/// rinknavd that can be stopped and started again as a real one is: its recordings and its
+/// decoders' memory in one folder across restarts, and its bridge port (the kernel's choice at
+/// the first start, read back) bound again by every later start.
+class restartable_daemon {
+ public:
+  restartable_daemon(json config, const std::string& name)
+      : cfg_(std::move(config)),
+        record_dir_(std::filesystem::temp_directory_path() / ("rinknav-" + name + "-" + std::to_string(utc_now_us()))) {
+    cfg_["record_dir"] = record_dir_.string();
+    start();
+    bridge_port_ = process_->bridge_port();
+    cfg_["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port_);
+  }
+  ~restartable_daemon() {
+    process_.reset();
+    std::filesystem::remove_all(record_dir_);
+  }
+  void start() { process_ = std::make_unique<daemon_process>(cfg_); }
+  void stop() { process_.reset(); }
+  daemon_process* operator->() const { return process_.get(); }
+  int bridge_port() const { return bridge_port_; }
+  std::string bridge_address() const { return "127.0.0.1:" + std::to_string(bridge_port_); }
+  /// A hung host: the server stops without closing its links (the kernel still takes the
+  /// bytes, the bridge sees nothing wrong) while `passing(n)` makes passings 3 to 8 over 12 s;
+  /// only then it dies, and it comes back.
+  void hang_then_restart(const std::function<void(std::uint32_t)>& passing) {
+    kill(process_->pid(), SIGSTOP);
+    for (std::uint32_t n = 3; n <= 8; ++n) {
+      passing(n);
+      std::this_thread::sleep_for(2s);
+    }
+    kill(process_->pid(), SIGKILL);
+    stop();
+    start();
+  }
+
+ private:
+  json cfg_;
+  std::filesystem::path record_dir_;
+  std::unique_ptr<daemon_process> process_;
+  int bridge_port_ = 0;
+};
+
+/// An AMM Converter's WebSocket feed (`ammc-amb -w PORT`) on loopback: one client (the bridge),
+/// each send() one text message.
+class fake_ammc {
+ public:
+  fake_ammc() {
+    acceptor_.non_blocking(true);
+    thread_ = std::thread([this] {
+      while (!stopping_) {
+        tcp::socket s(io_);
+        boost::system::error_code ec;
+        acceptor_.accept(s, ec);
+        if (ec == asio::error::would_block || ec == asio::error::try_again) {
+          std::this_thread::sleep_for(10ms);
+          continue;
+        }
+        if (ec) return;
+        s.non_blocking(false);
+        auto ws = std::make_unique<boost::beast::websocket::stream<tcp::socket>>(std::move(s));
+        ws->accept(ec);
+        if (ec) continue;
+        ws->text(true);
+        std::lock_guard lock(mu_);
+        ws_ = std::move(ws);
+        return;
+      }
+    });
+  }
+  ~fake_ammc() {
+    stopping_ = true;
+    thread_.join();
+    std::lock_guard lock(mu_);
+    if (ws_) {
+      boost::system::error_code ec;
+      ws_->next_layer().close(ec);
+    }
+  }
+  int port() const { return acceptor_.local_endpoint().port(); }
+  bool connected() {
+    std::lock_guard lock(mu_);
+    return ws_ != nullptr;
+  }
+  void send(const std::string& text) {
+    std::lock_guard lock(mu_);
+    ws_->write(asio::buffer(text));
+  }
+  /// A PASSING as AMMC writes it, timed now (its rtc_time in UTC).
+  void send_passing(std::uint32_t decoder_id, std::uint32_t number, std::uint32_t transponder) {
+    const auto now_us = utc_now_us();
+    const std::time_t secs = static_cast<std::time_t>(now_us / 1'000'000);
+    std::tm tm{};
+    gmtime_r(&secs, &tm);
+    char when[64];
+    std::strftime(when, sizeof when, "%Y-%m-%d %H:%M:%S", &tm);
+    char msg[256];
+    std::snprintf(msg, sizeof msg,
+                  R"({"msg":"PASSING","decoder_id":"%X","passing_number":%u,"transponder":%u,)"
+                  R"("rtc_time":"%s.%06d +00:00"})",
+                  decoder_id, number, transponder, when, static_cast<int>(now_us % 1'000'000));
+    send(msg);
+  }
+
+ private:
+  asio::io_context io_;
+  tcp::acceptor acceptor_{io_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0)};
+  std::mutex mu_;
+  std::unique_ptr<boost::beast::websocket::stream<tcp::socket>> ws_;
+  std::atomic<bool> stopping_{false};
+  std::thread thread_;
+};
+
 }  // namespace
 
 TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server restart", "[bridge]") {
   // GIVEN a decoder that only the bridge can reach, and rinknavd expecting it through a bridge
   // that gives the token the server asks for (listen.token)
   fake_decoder dec(7200LL * 1'000'000, 786641);
-  json cfg = json::parse(R"({
-    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0",
-               "token": "arena-token-0123456789"},
-    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
-    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
-    "decoders": [{"id": "d1", "decoder_id": 786641}],
-    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
-  })");
-  // The server's recordings and its decoders' memory in one folder across its restart.
-  const auto record_dir =
-      std::filesystem::temp_directory_path() / ("rinknav-bridge-sessions-" + std::to_string(utc_now_us()));
-  cfg["record_dir"] = record_dir.string();
-  auto server = std::make_unique<daemon_process>(cfg);
-  // The kernel's port, read back; the restarted server binds the same one, as a real one does.
-  const int bridge_port = server->bridge_port();
-  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
+  json cfg = one_decoder_config();
+  cfg["listen"]["token"] = "arena-token-0123456789";
+  restartable_daemon server(cfg, "bridge-sessions");
   ws_client ws(server->http_port(), "", "/ws?token=arena-token-0123456789");
   const auto spool_dir =
       std::filesystem::temp_directory_path() / ("rinknav-bridge-spool-" + std::to_string(utc_now_us()));
   std::filesystem::create_directories(spool_dir);
   std::ofstream(spool_dir / "token") << "arena-token-0123456789\n";
-  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
-                "127.0.0.1:" + std::to_string(bridge_port), "--decoder", "d1=127.0.0.1:" + std::to_string(dec.port()),
-                "--spool", spool_dir.string(), "--token-file", (spool_dir / "token").string()});
+  const std::vector<std::string> bridge_argv{std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge",
+                                             "--server",
+                                             server.bridge_address(),
+                                             "--decoder",
+                                             "d1=127.0.0.1:" + std::to_string(dec.port()),
+                                             "--spool",
+                                             spool_dir.string(),
+                                             "--token-file",
+                                             (spool_dir / "token").string()};
+  auto bridge = std::make_unique<child>(bridge_argv);
 
   // WHEN the decoder reports two passings
   REQUIRE(wait_until([&] { return dec.connections.load() == 1; }, 10s));
@@ -95,9 +218,11 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
       },
       10s));
 
+  std::this_thread::sleep_for(1500ms);  // acknowledged (each second, once its memory is on disk)
+
   // WHEN the server goes away, two more passings happen, and the server comes back
   REQUIRE(server->terminate(5s) == 0);
-  server.reset();
+  server.stop();
   dec.send_passing(3, 1234, dec.rtc_now_us());
   dec.send_passing(4, 1234, dec.rtc_now_us());
   const auto spooled_passings = [&] {
@@ -109,66 +234,76 @@ TEST_CASE("rinknav-bridge: relays both ways and loses no passing across a server
   };
   // The bridge has them (in its spool) while nobody listens.
   REQUIRE(wait_until([&] { return spooled_passings() == 4; }, 5s));
-  server = std::make_unique<daemon_process>(cfg);
-  // THEN the new server gets every passing once: 3 and 4 from the spool, and 1 and 2, sent
-  // again, are known from before its restart (record_dir/decoders.state.json)
-  CHECK(wait_until(
-      [&] { return metric(server->http_port(), "rinknav_passing_outcomes_total{outcome=\"duplicate\"}") == 2; }, 20s));
-  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 5s));
+  server.start();
+  // THEN the new server gets 3 and 4 from the spool, and not 1 and 2 again (acknowledged)
+  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 20s));
+  std::this_thread::sleep_for(500ms);
+  CHECK(metric(server->http_port(), "rinknav_passing_outcomes_total{outcome=\"duplicate\"}") <= 0);  // -1: none
   CHECK(spooled_passings() == 4);
+  // WHEN the bridge restarts too: it offers its spool's last hour, all four
+  bridge.reset();
+  bridge = std::make_unique<child>(bridge_argv);
+  // THEN each is a duplicate: 3 and 4 this server published, 1 and 2 it knows from before its
+  // restart (record_dir/decoders.state.json)
+  CHECK(wait_until(
+      [&] { return metric(server->http_port(), "rinknav_passing_outcomes_total{outcome=\"duplicate\"}") == 4; }, 20s));
+  CHECK(metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2);
   // AND a passing after it is published as usual
   ws_client ws2(server->http_port(), "", "/ws?token=arena-token-0123456789");
   dec.send_passing(5, 1234, dec.rtc_now_us());
   CHECK(ws2.wait_for([](const json& m) { return m.value("passing_number", 0) == 5; }, 10s).is_object());
-  server.reset();
+  server.stop();
   std::filesystem::remove_all(spool_dir);
-  std::filesystem::remove_all(record_dir);
 }
 
 TEST_CASE("rinknav-bridge: a server link dead long before the bridge notices loses no passing", "[bridge]") {
   // GIVEN two bridged decoders, rinknavd, and the bridge between them
   fake_decoder dec(0, 786641), other(0, 786642);
-  json cfg = json::parse(R"({
-    "listen": {"http": "127.0.0.1:0", "imu_udp": "127.0.0.1:0", "bridge_tcp": "127.0.0.1:0"},
-    "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
-    "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}, {"name": "curve", "s_m": 152.06, "decoder": "d2"}],
-    "decoders": [{"id": "d1", "decoder_id": 786641}, {"id": "d2", "decoder_id": 786642}],
-    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}]
-  })");
-  const auto record_dir =
-      std::filesystem::temp_directory_path() / ("rinknav-bridge-late-" + std::to_string(utc_now_us()));
-  cfg["record_dir"] = record_dir.string();
-  auto server = std::make_unique<daemon_process>(cfg);
-  const int bridge_port = server->bridge_port();
-  cfg["listen"]["bridge_tcp"] = "127.0.0.1:" + std::to_string(bridge_port);
-  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server",
-                "127.0.0.1:" + std::to_string(bridge_port), "--decoder", "d1=127.0.0.1:" + std::to_string(dec.port()),
-                "--decoder", "d2=127.0.0.1:" + std::to_string(other.port())});
+  json cfg = one_decoder_config();
+  cfg["loops"].push_back({{"name", "curve"}, {"s_m", 152.06}, {"decoder", "d2"}});
+  cfg["decoders"].push_back({{"id", "d2"}, {"decoder_id", 786642}});
+  restartable_daemon server(cfg, "bridge-late");
+  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", server.bridge_address(), "--decoder",
+                "d1=127.0.0.1:" + std::to_string(dec.port()), "--decoder",
+                "d2=127.0.0.1:" + std::to_string(other.port())});
   REQUIRE(wait_until([&] { return dec.connections.load() == 1 && other.connections.load() == 1; }, 10s));
   dec.send_passing(1, 1234, dec.rtc_now_us());
   dec.send_passing(2, 1234, dec.rtc_now_us());
   REQUIRE(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 10s));
   std::this_thread::sleep_for(1500ms);  // its memory on disk (written each second)
-  // WHEN the server stops answering without closing (a hung host: the kernel still takes the
-  // bytes, the bridge sees nothing wrong) while 6 passings come over 12 s, and only then dies
-  kill(server->pid(), SIGSTOP);
-  for (std::uint32_t n = 3; n <= 8; ++n) {
-    dec.send_passing(n, 1234, dec.rtc_now_us());
-    std::this_thread::sleep_for(2s);
-  }
-  kill(server->pid(), SIGKILL);
-  server.reset();
-  // AND it comes back (the bridge replays only from 10 s before it noticed: 3 and 4 are not in it)
-  server = std::make_unique<daemon_process>(cfg);
-  // THEN the passings the bridge does not replay are found by their numbers and asked of that
-  // decoder (not of the other, whose numbers are its own): all six are published, once
-  CHECK(wait_until([&] { return dec.resend_requests.load() >= 1; }, 15s));
-  CHECK(other.resend_requests.load() == 0);
+  // WHEN the server hangs while 6 passings come, then dies, and comes back
+  server.hang_then_restart([&](std::uint32_t n) { dec.send_passing(n, 1234, dec.rtc_now_us()); });
+  // THEN the bridge sends again everything after what the server acknowledged (1 and 2): all
+  // six are published, once, without asking the decoder (a RESEND is for passings the bridge
+  // never had)
   CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6; }, 15s));
-  std::this_thread::sleep_for(500ms);
+  std::this_thread::sleep_for(1500ms);
   CHECK(metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6);
-  server.reset();
-  std::filesystem::remove_all(record_dir);
+  CHECK(dec.resend_requests.load() == 0);
+  CHECK(other.resend_requests.load() == 0);
+}
+
+TEST_CASE("rinknav-bridge: an AMMC feed loses no passing when the server link is dead long before it is noticed",
+          "[bridge]") {
+  // GIVEN an AMM Converter feed for decoder 0xC00D1 (no RESEND: only the bridge can resend),
+  // rinknavd, and the bridge between them
+  restartable_daemon server(one_decoder_config(), "bridge-ammc");
+  fake_ammc feed;
+  child bridge({std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge", "--server", server.bridge_address(), "--ammc",
+                "ws://127.0.0.1:" + std::to_string(feed.port())});
+  REQUIRE(wait_until([&] { return feed.connected(); }, 10s));
+  feed.send_passing(786641, 1, 1234);
+  feed.send_passing(786641, 2, 1234);
+  REQUIRE(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 2; }, 10s));
+  std::this_thread::sleep_for(1500ms);  // acknowledged (each second, once its memory is on disk)
+  // WHEN the server hangs while 6 passings come, then dies, and comes back
+  server.hang_then_restart([&](std::uint32_t n) { feed.send_passing(786641, n, 1234); });
+  // THEN every passing after the acknowledged ones is published, once, with its number: from
+  // 10 s before the link was noticed dead, 3 would be lost
+  CHECK(wait_until([&] { return metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6; }, 15s));
+  std::this_thread::sleep_for(1500ms);
+  CHECK(metric(server->http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 6);
+  CHECK(metric(server->http_port(), "rinknav_passing_outcomes_total{outcome=\"duplicate\"}") <= 0);  // -1: none yet
 }
 
 TEST_CASE("rinknav-bridge: a day-old spool is kept for the record, a new one starts with the last hour", "[bridge]") {

@@ -885,6 +885,91 @@ TEST_CASE("rinknavd: bridges relay raw P3 or AMMC JSON, matched to loops by deco
       5s));
 }
 
+TEST_CASE("rinknavd: a bridge that says +acks is told each second how many of its passings are kept",
+          "[server][daemon][bridge]") {
+  fake_decoder dec(0, 786640);
+  daemon_process d(base_config(dec.port()));
+  ws_client ws(d.http_port());
+  asio::io_context ioc;
+  const tcp::endpoint bridge_at(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(d.bridge_port()));
+  const auto rtc = static_cast<std::uint64_t>(rinknav::utc_now_us());
+  const auto passing = [&](std::uint32_t n) {
+    const auto b =
+        rinknav::protocol::p3::encode_passing({.passing_number = n, .transponder = 5, .rtc_time_us = rtc}, 786641);
+    return std::string(b.begin(), b.end());
+  };
+  // What the server sends on a link within `how_long`, stopping once `want` is among it.
+  const auto received = [](tcp::socket& s, const std::string& want, std::chrono::milliseconds how_long) {
+    s.non_blocking(true);
+    std::string got;
+    const auto until = std::chrono::steady_clock::now() + how_long;
+    while (got.find(want) == std::string::npos && std::chrono::steady_clock::now() < until) {
+      std::array<char, 512> buf;
+      boost::system::error_code ec;
+      const auto n = s.read_some(asio::buffer(buf), ec);
+      if (ec == asio::error::would_block) {
+        std::this_thread::sleep_for(20ms);
+        continue;
+      }
+      if (ec) break;
+      got.append(buf.data(), n);
+    }
+    return got;
+  };
+  // GIVEN a relay without the option: its passing is published, and it is sent P3 only
+  tcp::socket plain(ioc);
+  plain.connect(bridge_at);
+  asio::write(plain, asio::buffer(passing(1)));
+  REQUIRE(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 1; }, 5s).is_object());
+  CHECK(received(plain, "rinknav-ack", 2500ms).find("rinknav-ack") == std::string::npos);
+  plain.close();
+  // WHEN a bridge says +acks and sends two passings and a STATUS
+  tcp::socket acked(ioc);
+  acked.connect(bridge_at);
+  const auto status = rinknav::protocol::p3::encode_status({}, 786641);
+  asio::write(acked, asio::buffer(rinknav::protocol::encode_bridge_hello({.token = {}, .acks = true}) + passing(2) +
+                                  passing(3) + std::string(status.begin(), status.end())));
+  // THEN it is told the two passings are kept (the STATUS is no passing), once
+  CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 3; }, 5s).is_object());
+  const auto got = received(acked, "rinknav-ack 2\n", 5s);
+  CHECK(got.find("rinknav-ack 2\n") != std::string::npos);
+  CHECK(received(acked, "rinknav-ack", 2500ms).find("rinknav-ack") == std::string::npos);
+  acked.close();
+  // AND an AMMC bridge's lines count one each: a passing, an array, junk, and one over 64 KiB
+  // (whose tail is no line of its own)
+  tcp::socket ammc(ioc);
+  ammc.connect(bridge_at);
+  asio::write(
+      ammc,
+      asio::buffer(
+          rinknav::protocol::encode_bridge_hello({.token = {}, .acks = true}) +
+          R"({"msg":"PASSING","decoder_id":"C00D1","passing_number":4,"transponder":5,"rtc_time":"2026-12-13 10:00:00.25 UTC"})"
+          "\n"
+          R"([{"msg":"STATUS","decoder_id":"C00D1"},{"msg":"PASSING","decoder_id":"C00D1","passing_number":5,"transponder":5,"rtc_time":"2026-12-13 10:00:01.0 UTC"}])"
+          "\nnot json\n" +
+          std::string(70'000, 'x') + "\n"));
+  CHECK(received(ammc, "rinknav-ack 4\n", 5s).find("rinknav-ack 4\n") != std::string::npos);
+  CHECK(ws.wait_for([](const json& m) { return m.value("passing_number", 0) == 5; }, 5s).is_object());
+
+  // WHEN a daemon cannot save its decoders' memory (a folder where its file goes)
+  auto cfg = base_config(dec.port());
+  const auto record_dir =
+      std::filesystem::temp_directory_path() / ("rinknav-ack-" + std::to_string(rinknav::utc_now_us()));
+  std::filesystem::create_directories(record_dir / "decoders.state.json");
+  cfg["record_dir"] = record_dir.string();
+  daemon_process unsaved(cfg);
+  ws_client ws2(unsaved.http_port());
+  tcp::socket waiting(ioc);
+  waiting.connect(
+      tcp::endpoint(asio::ip::make_address("127.0.0.1"), static_cast<unsigned short>(unsaved.bridge_port())));
+  asio::write(waiting, asio::buffer(rinknav::protocol::encode_bridge_hello({.token = {}, .acks = true}) + passing(6)));
+  // THEN its passings are published but not acknowledged: after a restart it would not know
+  // them, so the bridge keeps them to send again
+  CHECK(ws2.wait_for([](const json& m) { return m.value("passing_number", 0) == 6; }, 5s).is_object());
+  CHECK(received(waiting, "rinknav-ack", 2500ms).find("rinknav-ack") == std::string::npos);
+  std::filesystem::remove_all(record_dir);
+}
+
 TEST_CASE("rinknavd: with listen.token, bridges and dashboards without it are refused before any record",
           "[server][daemon][security]") {
   // GIVEN a daemon asking for a token
@@ -919,13 +1004,13 @@ TEST_CASE("rinknavd: with listen.token, bridges and dashboards without it are re
   no_hello.connect(bridge_at);
   asio::write(no_hello, asio::buffer(passing(700)));
   wrong.connect(bridge_at);
-  const auto wrong_hello = rinknav::protocol::encode_bridge_hello("arena-token-0123456788");
+  const auto wrong_hello = rinknav::protocol::encode_bridge_hello({.token = "arena-token-0123456788"});
   asio::write(wrong, asio::buffer(wrong_hello));
   asio::write(wrong, asio::buffer(passing(701)));
   CHECK(closed_by_server(no_hello));
   CHECK(closed_by_server(wrong));
   right.connect(bridge_at);
-  auto hello_and_passing = rinknav::protocol::encode_bridge_hello(token);
+  auto hello_and_passing = rinknav::protocol::encode_bridge_hello({.token = token});
   const auto p702 = passing(702);
   hello_and_passing.append(p702.begin(), p702.end());  // in one segment: the P3 after it is kept
   asio::write(right, asio::buffer(hello_and_passing));

@@ -80,7 +80,7 @@ add_test(NAME "bench: dead loops after a missed passing regression"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.92,1.79,0.29,0.38)
 
 rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
-add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch)
+add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch rinknav-bench rinknav-sim)
 
 rinknav_test(test_tools SOURCES clients/test_tools.cpp server/test_review.cpp server/daemon_harness.cpp LIBS rinknav_analysis rinknav_config rinknav_protocol rinknav_sim Boost::headers Threads::Threads)
 add_dependencies(test_tools rinknav-calibrate rinknav-analyze rinknav-sim)

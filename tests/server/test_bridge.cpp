@@ -406,3 +406,27 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(out.find("source=loops") != std::string::npos);
   CHECK(out.find("Ada") == std::string::npos);
 }
+
+TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measures what it says", "[bench]") {
+  // GIVEN the benchmark as a person runs it: rinknavd, rinknav-sim as the arena, subscribers
+  // and the bare receiver, each its own process or thread — here 6 moving skaters for 4 s
+  std::string out, err;
+  const int rc = run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "load", "--daemon", "--phones", "6",
+                              "--subscribers", "2", "--warmup", "3", "--seconds", "4", "--json"},
+                             out, err);
+  INFO(err);
+  REQUIRE(rc == 0);
+  const auto r = json::parse(out);
+  // THEN what was offered was taken, the estimates reached the subscribers as frames, and
+  // every figure it prints was measured (a broken sim flag, port file or WebSocket reader
+  // would leave one at zero)
+  CHECK(r["offered_per_s"].get<double>() > 6 * 100 * 0.8);
+  CHECK(r["processed_per_s"].get<double>() > 0.95 * r["offered_per_s"].get<double>());
+  CHECK(r["frames"].get<double>() > 2 * 4 * 5);  // ≥ 5 Hz a subscriber
+  CHECK(r["subscriber_estimates"].get<double>() > 0);  // in the frames, once skaters are placed
+  CHECK(r["daemon_us_per_datagram"].get<double>() > 0);
+  CHECK(r["bare_us_per_datagram"].get<double>() > 0);
+  CHECK(r["ingest_to_publish_p99_s"].get<double>() > 0);
+  CHECK(r["ingest_to_publish_p99_s"].get<double>() < 1.0);  // loose: a regression, not a benchmark
+  CHECK(r["rss_end_mb"].get<double>() > 1);
+}

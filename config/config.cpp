@@ -362,7 +362,15 @@ config read_config(const json& root) {
       fail("skaters[" + std::to_string(i) + "]", "needs \"transponder\" and/or \"imu_device\"");
     c.skaters.push_back(std::move(s));
   }
-  if (const json* m = top.get("mqtt")) c.mqtt = read_mqtt(*m, c.rink.name);
+  if (const json* m = top.get("mqtt")) {
+    c.mqtt = read_mqtt(*m, c.rink.name);
+    // Each skater is a topic level ({topic}/ID/estimate): a '/' would make two, and a
+    // wildcard a topic no broker takes.
+    for (std::size_t i = 0; i < c.skaters.size(); ++i)
+      if (c.skaters[i].id.find_first_of("/+#") != std::string::npos)
+        fail("skaters[" + std::to_string(i) + "].id",
+             "contains / + or #, which an MQTT topic level cannot (mqtt is set)");
+  }
   c.record_dir = top.str("record_dir", c.record_dir);
   c.record_keep_gb = top.number("record_keep_gb", c.record_keep_gb, 0, 1e6);
   c.record_keep_days = top.number("record_keep_days", c.record_keep_days, 0, 36500);

@@ -120,6 +120,12 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
       {"negative retention", [](auto& j) { j["record_keep_days"] = -1; },
        "config: record_keep_days: must be between 0 and 36500 (got -1)"},
       {"mqtt without url", [](auto& j) { j["mqtt"] = nlohmann::json::object(); }, "config: mqtt.url: required"},
+      {"a skater id that is no MQTT topic level",
+       [](auto& j) {
+         j["mqtt"] = {{"url", "mqtt://broker"}};
+         j["skaters"][1]["id"] = "juniors/bo";
+       },
+       "config: skaters[1].id: contains / + or #, which an MQTT topic level cannot (mqtt is set)"},
       {"mqtt url of another scheme", [](auto& j) { j["mqtt"]["url"] = "tcp://broker:1883"; },
        "config: mqtt.url: expected mqtt://HOST[:PORT]"},
       {"mqtt url with a bad port", [](auto& j) { j["mqtt"]["url"] = "mqtt://broker:99999"; },

@@ -4,8 +4,8 @@
 /// way to walk back from a sample over a time window. The samples carry what the filters made
 /// of them, so that a late passing can replay them and the windows can be summed.
 #include <cstdint>
-#include <deque>
 #include <optional>
+#include <vector>
 
 #include <Eigen/Dense>
 
@@ -31,15 +31,16 @@ class imu_history {
   /// least). Returns its sequence number.
   std::uint64_t push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w);
 
-  bool empty() const noexcept { return entries_.empty(); }
-  std::size_t size() const noexcept { return entries_.size(); }
+  bool empty() const noexcept { return count_ == 0; }
+  std::size_t size() const noexcept { return count_; }
   std::uint64_t first_seq() const noexcept { return first_seq_; }
-  std::uint64_t end_seq() const noexcept { return first_seq_ + entries_.size(); }  ///< the next sample's
+  std::uint64_t end_seq() const noexcept { return first_seq_ + count_; }  ///< the next sample's
   std::uint64_t newest_seq() const noexcept { return end_seq() - 1; }
-  imu_entry& at(std::uint64_t seq) { return entries_[static_cast<std::size_t>(seq - first_seq_)]; }
-  const imu_entry& at(std::uint64_t seq) const { return entries_[static_cast<std::size_t>(seq - first_seq_)]; }
-  const imu_entry& oldest() const { return entries_.front(); }
-  const imu_entry& newest() const { return entries_.back(); }
+  /// A sample held (first_seq() ≤ seq < end_seq()); valid until the next push.
+  imu_entry& at(std::uint64_t seq) { return ring_[static_cast<std::size_t>(seq) & mask_]; }
+  const imu_entry& at(std::uint64_t seq) const { return ring_[static_cast<std::size_t>(seq) & mask_]; }
+  const imu_entry& oldest() const { return at(first_seq_); }
+  const imu_entry& newest() const { return at(newest_seq()); }
 
   /// Walking back from `seq`: the oldest sample of the unbroken run up to it whose samples
   /// all satisfy `keep` (seq + 1 when `seq` itself does not: an empty window).
@@ -63,8 +64,12 @@ class imu_history {
 
  private:
   std::int64_t span_us_;
-  std::deque<imu_entry> entries_;
-  std::uint64_t first_seq_ = 0;  ///< sequence number of entries_.front()
+  /// A ring: sample seq in slot seq & mask_ (the windows walk it at every sample; a deque's
+  /// index arithmetic and scattered blocks cost more). Grown by doubling, never shrunk.
+  std::vector<imu_entry> ring_;
+  std::size_t mask_ = 0;
+  std::size_t count_ = 0;
+  std::uint64_t first_seq_ = 0;  ///< the oldest sample held
 };
 
 }  // namespace rinknav::fusion

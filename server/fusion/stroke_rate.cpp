@@ -9,13 +9,12 @@
 namespace rinknav::fusion {
 
 namespace {
-// The grid: 2.5 s at 50 Hz (within the samples kept), lags 0.34–0.84 s (1.2–2.9 strokes/s),
-// and a 1 s moving mean taken off the device-frame force.
-constexpr std::size_t grid_n = 125;
+constexpr std::size_t grid_n = stroke_rate::grid_n;
+constexpr std::size_t max_lag = stroke_rate::max_lag;
+constexpr std::size_t min_lag = 17;
 constexpr std::int64_t grid_step_us = 20'000;
 constexpr double grid_hz = 50.0;
 constexpr std::size_t trend_half = 25;
-constexpr std::size_t min_lag = 17, max_lag = 43;
 }  // namespace
 
 void stroke_rate::add_sample(std::int64_t t_us, const imu_history& h, std::optional<double> ekf_speed_mps) {
@@ -55,19 +54,21 @@ std::optional<double> stroke_rate::estimate(const imu_history& h, std::optional<
     k = h.at_or_before(k, t_us).value_or(h.first_seq());
     at[i] = &h.at(k);
   }
-  std::array<Eigen::Vector3d, n> x{};
-  const bool along = at[0]->after_init;
-  for (std::size_t i = 0; i < n; ++i) x[i] = along ? Eigen::Vector3d(at[i]->view.along_mps2, 0, 0) : at[i]->f;
-  if (!along) {
-    std::array<Eigen::Vector3d, n> trend{};
-    for (std::size_t i = 0; i < n; ++i) {
-      const std::size_t a = i >= trend_half ? i - trend_half : 0, b = std::min(n, i + trend_half + 1);
-      Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-      for (std::size_t j = a; j < b; ++j) sum += x[j];
-      trend[i] = sum / static_cast<double>(b - a);
-    }
-    for (std::size_t i = 0; i < n; ++i) x[i] -= trend[i];
+  std::array<double, max_lag + 2> r{};
+  if (at[0]->after_init) {
+    if (!along_track_correlation(at, r)) return std::nullopt;
+    return best_lag_rate(r);
   }
+  std::array<Eigen::Vector3d, n> x{};
+  for (std::size_t i = 0; i < n; ++i) x[i] = at[i]->f;
+  std::array<Eigen::Vector3d, n> trend{};
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::size_t a = i >= trend_half ? i - trend_half : 0, b = std::min(n, i + trend_half + 1);
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (std::size_t j = a; j < b; ++j) sum += x[j];
+    trend[i] = sum / static_cast<double>(b - a);
+  }
+  for (std::size_t i = 0; i < n; ++i) x[i] -= trend[i];
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
   for (const auto& v : x) mean += v;
   mean /= n;
@@ -79,18 +80,44 @@ std::optional<double> stroke_rate::estimate(const imu_history& h, std::optional<
   const double var = c0.trace();
   if (var < n * (params_.min_rms_mps2 * params_.min_rms_mps2)) return std::nullopt;  // no strokes
   c0 += Eigen::Matrix3d::Identity() * (1e-3 * var);  // a direction without motion stays defined
-  std::array<double, max_lag + 2> r{};
   for (std::size_t lag = min_lag; lag < max_lag; ++lag) {
     Eigen::Matrix3d c = Eigen::Matrix3d::Zero();
     for (std::size_t i = lag; i < n; ++i) c += x[i] * x[i - lag].transpose();
     c = 0.5 * (c + c.transpose()) * (static_cast<double>(n) / static_cast<double>(n - lag));
-    if (along) {
-      r[lag] = c(0, 0) / c0(0, 0);
-    } else {
-      Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::Matrix3d> solver(c, c0, Eigen::EigenvaluesOnly);
-      r[lag] = solver.eigenvalues().maxCoeff();
-    }
+    Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::Matrix3d> solver(c, c0, Eigen::EigenvaluesOnly);
+    r[lag] = solver.eigenvalues().maxCoeff();
   }
+  return best_lag_rate(r);
+}
+
+bool stroke_rate::along_track_correlation(const std::array<const imu_entry*, grid_n>& at,
+                                          std::array<double, max_lag + 2>& r) const {
+  // One axis: the autocorrelation of a scalar, the same sums in the same order as the 3×3
+  // products' one non-zero element, at a ninth of the work (the common case: the EKF runs).
+  constexpr std::size_t n = grid_n;
+  std::array<double, n> x{};
+  for (std::size_t i = 0; i < n; ++i) x[i] = at[i]->view.along_mps2;
+  double mean = 0;
+  for (const double v : x) mean += v;
+  mean /= n;
+  double c0 = 0;
+  for (double& v : x) {
+    v -= mean;
+    c0 += v * v;
+  }
+  const double var = c0;
+  if (var < n * (params_.min_rms_mps2 * params_.min_rms_mps2)) return false;  // no strokes
+  c0 += 1e-3 * var;
+  for (std::size_t lag = min_lag; lag < max_lag; ++lag) {
+    double c = 0;
+    for (std::size_t i = lag; i < n; ++i) c += x[i] * x[i - lag];
+    c = 0.5 * (c + c) * (static_cast<double>(n) / static_cast<double>(n - lag));
+    r[lag] = c / c0;
+  }
+  return true;
+}
+
+std::optional<double> stroke_rate::best_lag_rate(const std::array<double, max_lag + 2>& r) const {
   std::size_t best = 0;
   for (std::size_t lag = min_lag + 1; lag < max_lag - 1; ++lag)
     if (r[lag] > r[lag - 1] && r[lag] >= r[lag + 1] && (best == 0 || r[lag] > r[best])) best = lag;

@@ -43,6 +43,37 @@ TEST_CASE("imu_history: sequence numbers stay a sample's own while old ones are 
   CHECK(h.window_back(300, 10'000'000) == 200);
 }
 
+TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what was written into it",
+          "[fusion][parts]") {
+  // GIVEN a 10 s history fed 100 Hz samples for 50 s, each marked as the filters mark them
+  fusion::imu_history h(10'000'000);
+  for (std::int64_t t = 0; t < 50'000'000; t += 10'000) {
+    const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
+    h.at(seq).station_m = static_cast<double>(seq);
+    // THEN at every size (it grows through 256, 512 and 1024 slots, and then wraps) the
+    // samples held are the last 10 s, each with its own time and mark
+    if (seq % 97 == 0 || (seq >= 250 && seq <= 260) || (seq >= 1020 && seq <= 1030)) {
+      INFO(seq);
+      REQUIRE(h.newest_seq() == seq);
+      CHECK(h.oldest().t_us == std::max<std::int64_t>(0, t - 10'000'000));
+      for (std::uint64_t s = h.first_seq(); s <= seq; ++s) {
+        if (h.at(s).t_us != static_cast<std::int64_t>(s) * 10'000 || h.at(s).station_m != static_cast<double>(s)) {
+          FAIL_CHECK("sample " << s << " is another's");
+          break;
+        }
+      }
+    }
+  }
+  CHECK(h.size() == 1001);
+  CHECK(h.first_seq() == 3999);  // 39.99 s … 49.99 s
+  // AND samples a microsecond apart are capped by count (1 kHz over the span, and 64)
+  fusion::imu_history flooded(1'000'000);
+  for (std::int64_t t = 0; t < 5000; ++t) flooded.push(t, gravity_up, Eigen::Vector3d::Zero());
+  CHECK(flooded.size() == 1064);
+  CHECK(flooded.oldest().t_us == 5000 - 1064);
+  CHECK(flooded.newest().t_us == 4999);
+}
+
 TEST_CASE("still_detector: a second without motion is a rest, and its end a start", "[fusion][parts]") {
   const fusion::params p;
   fusion::still_detector still(p.still);

@@ -66,6 +66,24 @@ TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what w
   }
   CHECK(h.size() == 1001);
   CHECK(h.first_seq() == 3999);  // 39.99 s … 49.99 s
+  // AND a phone that goes from 100 Hz to 1 kHz: the ring grows while it has wrapped, its
+  // oldest sample no longer in the first slot; right after each growth every sample is its own
+  fusion::imu_history faster(1'000'000);
+  std::int64_t t = 0;
+  const auto mark = [&](std::uint64_t seq) { faster.at(seq).station_m = static_cast<double>(faster.at(seq).t_us); };
+  for (; t < 5'000'000; t += 10'000) mark(faster.push(t, gravity_up, Eigen::Vector3d::Zero()));
+  bool all_own = true;
+  for (; t < 7'000'000 && all_own; t += 1000) {
+    mark(faster.push(t, gravity_up, Eigen::Vector3d::Zero()));
+    all_own = faster.oldest().t_us < t - 1'000'000 + 10'000;  // nothing of the last second lost
+    for (std::uint64_t s = faster.first_seq(); s <= faster.newest_seq(); ++s)
+      all_own = all_own && faster.at(s).station_m == static_cast<double>(faster.at(s).t_us) &&
+                (s == faster.first_seq() || faster.at(s).t_us > faster.at(s - 1).t_us);
+  }
+  CHECK(all_own);
+  CHECK(faster.size() == 1001);
+  CHECK(faster.oldest().t_us == 5'999'000);  // the last second up to 6.999 s
+
   // AND samples a microsecond apart are capped by count (1 kHz over the span, and 64)
   fusion::imu_history flooded(1'000'000);
   for (std::int64_t t = 0; t < 5000; ++t) flooded.push(t, gravity_up, Eigen::Vector3d::Zero());

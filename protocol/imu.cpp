@@ -93,6 +93,9 @@ field lookup(std::string_view name) noexcept {
   while (!name.empty() && name.back() == ' ') name.remove_suffix(1);
   while (!name.empty() && (name.front() == ' ' || name.front() == '"')) name.remove_prefix(1);
   if (name.empty() || name.size() > 48) return f_none;
+  // Every name in the table begins with a letter; a CSV data line's values (numbers, times)
+  // mostly do not, and every data line is first asked whether it is a header.
+  if (const char c0 = static_cast<char>(name.front() | 0x20); c0 < 'a' || c0 > 'z') return f_none;
   char buf[48];
   for (std::size_t i = 0; i < name.size(); ++i) {  // ASCII only (std::tolower is a libc call per byte)
     const char c = name[i];

@@ -1,16 +1,33 @@
 #include "protocol/recording.hpp"
 
+#include <array>
+#include <charconv>
+#include <cstring>
+
 #include <nlohmann/json.hpp>
 
 #include "protocol/messages.hpp"
 
 namespace rinknav::protocol {
 
+namespace {
+/// Two hex digits for each byte value: one copy a byte instead of two lookups.
+constexpr std::array<char, 512> hex_pairs = [] {
+  constexpr char digits[] = "0123456789abcdef";
+  std::array<char, 512> t{};
+  for (int b = 0; b < 256; ++b) {
+    t[2 * b] = digits[b >> 4];
+    t[2 * b + 1] = digits[b & 15];
+  }
+  return t;
+}();
+}  // namespace
+
 void append_recorded_line(std::string& out, std::int64_t t_us, std::string_view ev, std::string_view src,
                           std::span<const std::uint8_t> bytes) {
-  static constexpr char hex[] = "0123456789abcdef";
   out += "{\"t_us\":";
-  out += std::to_string(t_us);
+  char number[24];
+  out.append(number, std::to_chars(number, number + sizeof number, t_us).ptr);
   out += ",\"ev\":";
   msg::append_json_string(out, ev);
   out += ",\"src\":";
@@ -21,8 +38,8 @@ void append_recorded_line(std::string& out, std::int64_t t_us, std::string_view 
   out.resize(at + 2 * bytes.size());
   char* p = out.data() + at;
   for (auto b : bytes) {
-    *p++ = hex[b >> 4];
-    *p++ = hex[b & 15];
+    std::memcpy(p, &hex_pairs[2 * b], 2);
+    p += 2;
   }
   out += "\"}\n";
 }

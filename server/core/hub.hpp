@@ -12,6 +12,7 @@
 #include <set>
 #include <span>
 #include <string>
+#include <string_view>
 #include <unordered_map>
 #include <vector>
 
@@ -264,10 +265,18 @@ class hub {
   fusion::track track_;
   std::vector<skater> skaters_;
   std::vector<decoder> decoders_;
-  std::map<std::string, std::size_t, std::less<>> skater_by_device_;  ///< transparent: string_view lookups
+  /// Hashed by string_view (every datagram looks up its device and its sender; ordered maps
+  /// compared long common prefixes like "udp:10.0.0." nine times at 500 phones).
+  struct text_hash {
+    using is_transparent = void;
+    std::size_t operator()(std::string_view s) const noexcept { return std::hash<std::string_view>{}(s); }
+  };
+  template <class T>
+  using by_text = std::unordered_map<std::string, T, text_hash, std::equal_to<>>;
+  by_text<std::size_t> skater_by_device_;
   std::unordered_map<std::uint32_t, std::size_t> skater_by_transponder_;
   std::map<std::string, tcp_source> tcp_;
-  std::map<std::string, udp_source, std::less<>> udp_;  ///< CSV column maps per sender, expired like unknown devices
+  by_text<udp_source> udp_;  ///< CSV column maps per sender, expired like unknown devices
   std::map<std::string, unknown_device, std::less<>> unknown_devices_;
   std::int64_t now_us_ = 0;
   std::int64_t next_tick_us_ = 0, next_status_us_ = 0, next_flush_us_ = 0, next_frame_us_ = 0;

@@ -91,13 +91,15 @@ delayed_ekf::result delayed_ekf::insert(imu_history& h, const passing_input& in,
   if (snapshots_.empty() || t_us <= snapshots_.front().ekf.time_us()) return result::too_old;
   insert_passing(in);
   if (t_us > ekf_.time_us()) return result::accepted;  // fused when the samples reach it
-  // Rewind to the last snapshot before the passing and replay the samples after it.
-  auto snap =
-      std::find_if(snapshots_.rbegin(), snapshots_.rend(), [&](const snapshot& s) { return s.ekf.time_us() < t_us; });
-  ekf_ = snap->ekf;
-  gated_in_row_ = snap->gated_in_row;
-  const std::uint64_t snapshot_seq = snap->seq;
-  snapshots_.erase(snap.base(), snapshots_.end());
+  // Rewind to the last snapshot before the passing and replay the samples after it (the
+  // front one is before it: checked above).
+  std::size_t i = snapshots_.size() - 1;
+  while (snapshots_[i].ekf.time_us() >= t_us) --i;
+  const snapshot& snap = snapshots_[i];
+  ekf_ = snap.ekf;
+  gated_in_row_ = snap.gated_in_row;
+  const std::uint64_t snapshot_seq = snap.seq;
+  snapshots_.truncate(i + 1);
   replay_after(h, snapshot_seq, cycle_s);
   for (const auto& p : passings_)
     if (p.t_us == t_us && p.s_m == in.s_m) return p.used ? result::accepted : result::gated;

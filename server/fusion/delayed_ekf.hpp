@@ -14,6 +14,7 @@
 #include "server/fusion/imu_history.hpp"
 #include "server/fusion/params.hpp"
 #include "server/fusion/passing_input.hpp"
+#include "server/fusion/ring_queue.hpp"
 #include "server/fusion/skater_ekf.hpp"
 
 namespace rinknav::fusion {
@@ -61,7 +62,7 @@ class delayed_ekf {
   params params_;
   bool box_;
   skater_ekf ekf_;
-  std::deque<snapshot> snapshots_;      ///< 10 Hz, within the sample history
+  ring_queue<snapshot> snapshots_;      ///< 10 Hz, within the sample history
   std::deque<passing_input> passings_;  ///< within the sample history, time-ordered
   std::int64_t gated_in_row_ = 0;
   double path_offset_m_ = 0;

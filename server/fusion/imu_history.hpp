@@ -5,10 +5,10 @@
 /// of them, so that a late passing can replay them and the windows can be summed.
 #include <cstdint>
 #include <optional>
-#include <vector>
 
 #include <Eigen/Dense>
 
+#include "server/fusion/ring_queue.hpp"
 #include "server/fusion/skater_ekf.hpp"
 
 namespace rinknav::fusion {
@@ -31,14 +31,14 @@ class imu_history {
   /// least). Returns its sequence number.
   std::uint64_t push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w);
 
-  bool empty() const noexcept { return count_ == 0; }
-  std::size_t size() const noexcept { return count_; }
+  bool empty() const noexcept { return samples_.empty(); }
+  std::size_t size() const noexcept { return samples_.size(); }
   std::uint64_t first_seq() const noexcept { return first_seq_; }
-  std::uint64_t end_seq() const noexcept { return first_seq_ + count_; }  ///< the next sample's
+  std::uint64_t end_seq() const noexcept { return first_seq_ + samples_.size(); }  ///< the next sample's
   std::uint64_t newest_seq() const noexcept { return end_seq() - 1; }
   /// A sample held (first_seq() ≤ seq < end_seq()); valid until the next push.
-  imu_entry& at(std::uint64_t seq) { return ring_[static_cast<std::size_t>(seq) & mask_]; }
-  const imu_entry& at(std::uint64_t seq) const { return ring_[static_cast<std::size_t>(seq) & mask_]; }
+  imu_entry& at(std::uint64_t seq) { return samples_[static_cast<std::size_t>(seq - first_seq_)]; }
+  const imu_entry& at(std::uint64_t seq) const { return samples_[static_cast<std::size_t>(seq - first_seq_)]; }
   const imu_entry& oldest() const { return at(first_seq_); }
   const imu_entry& newest() const { return at(newest_seq()); }
 
@@ -64,12 +64,8 @@ class imu_history {
 
  private:
   std::int64_t span_us_;
-  /// A ring: sample seq in slot seq & mask_ (the windows walk it at every sample; a deque's
-  /// index arithmetic and scattered blocks cost more). Grown by doubling, never shrunk.
-  std::vector<imu_entry> ring_;
-  std::size_t mask_ = 0;
-  std::size_t count_ = 0;
-  std::uint64_t first_seq_ = 0;  ///< the oldest sample held
+  ring_queue<imu_entry> samples_;  ///< the windows walk it at every sample
+  std::uint64_t first_seq_ = 0;    ///< the oldest sample held
 };
 
 }  // namespace rinknav::fusion

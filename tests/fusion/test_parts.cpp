@@ -10,6 +10,7 @@
 #include "server/fusion/divergence_guard.hpp"
 #include "server/fusion/imu_history.hpp"
 #include "server/fusion/params.hpp"
+#include "server/fusion/ring_queue.hpp"
 #include "server/fusion/still_detector.hpp"
 #include "server/fusion/stroke_cycle.hpp"
 #include "server/fusion/stroke_rate.hpp"
@@ -23,6 +24,41 @@ namespace {
 const config::rink_config rink{"T", 110.43, 26.0, 4.0};
 const Eigen::Vector3d gravity_up{0, 0, 9.80665};
 }  // namespace
+
+TEST_CASE("ring_queue: first in first out through wraps, growth while wrapped and truncation", "[fusion][parts]") {
+  // GIVEN elements without a default constructor (as the EKF's snapshots are)
+  struct item {
+    explicit item(int v) : value(v) {}
+    int value;
+  };
+  fusion::ring_queue<item> q;
+  const auto holds = [&q](int first, int last) {  // exactly first … last, in order
+    if (q.size() != static_cast<std::size_t>(last - first + 1)) return false;
+    for (int i = first; i <= last; ++i)
+      if (q[static_cast<std::size_t>(i - first)].value != i) return false;
+    return q.front().value == first && q.back().value == last;
+  };
+  // WHEN 12 go in and 10 come out, so that the next ones wrap around the 16 slots
+  for (int i = 0; i < 12; ++i) q.push_back(item(i));
+  for (int i = 0; i < 10; ++i) q.pop_front();
+  for (int i = 12; i < 26; ++i) q.push_back(item(i));
+  // THEN 10 … 25 are held in order, their head no longer at slot 0
+  CHECK(holds(10, 25));
+  // AND one more grows it while wrapped: every element moved to its own new slot
+  q.push_back(item(26));
+  CHECK(holds(10, 26));
+  // AND truncating keeps the first ones, and the next push follows them
+  q.truncate(5);
+  CHECK(holds(10, 14));
+  q.push_back(item(15));
+  CHECK(holds(10, 15));
+  // AND emptied by popping, then cleared, it starts again
+  while (!q.empty()) q.pop_front();
+  q.push_back(item(7));
+  CHECK(holds(7, 7));
+  q.clear();
+  CHECK(q.empty());
+}
 
 TEST_CASE("imu_history: sequence numbers stay a sample's own while old ones are dropped", "[fusion][parts]") {
   // GIVEN a 1 s history fed 100 Hz samples for 3 s
@@ -50,7 +86,7 @@ TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what w
   for (std::int64_t t = 0; t < 50'000'000; t += 10'000) {
     const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
     h.at(seq).station_m = static_cast<double>(seq);
-    // THEN at every size (it grows through 256, 512 and 1024 slots, and then wraps) the
+    // THEN at every size (it grows through 16 … 1024 slots, and then wraps) the
     // samples held are the last 10 s, each with its own time and mark
     if (seq % 97 == 0 || (seq >= 250 && seq <= 260) || (seq >= 1020 && seq <= 1030)) {
       INFO(seq);

@@ -19,7 +19,7 @@ void delayed_ekf::start(const skater_ekf::start& st, std::uint64_t seq, imu_hist
   gated_in_row_ = 0;
   h.at(seq).after_init = true;
   h.at(seq).station_m = st.s_m;
-  snapshots_.push_back({seq, ekf_, 0});
+  snapshots_.emplace_back(seq, ekf_, 0);
   // Started at an earlier sample: the ones since, and the passings among them, are replayed.
   if (seq + 1 < h.end_seq()) {
     for (const auto& p : loops_passings)
@@ -32,7 +32,7 @@ void delayed_ekf::restart(const skater_ekf::start& st, double station_error_m, s
   path_offset_m_ += ekf_.path_m() - station_error_m;
   ekf_.init(st);
   ++restarts_;
-  snapshots_.push_back({newest_seq, ekf_, 0});
+  snapshots_.emplace_back(newest_seq, ekf_, 0);
 }
 
 void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us, double cycle_s) {
@@ -52,7 +52,7 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
   // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
   // walk about the lateral axis, which tilts gravity into the along-track acceleration.
   if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, params_.start.box_level_sigma_rad);
-  snapshots_.push_back({seq, ekf_, gated_in_row_});
+  snapshots_.emplace_back(seq, ekf_, gated_in_row_);
 }
 
 void delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {

@@ -4,7 +4,7 @@ namespace rinknav::fusion {
 
 std::uint64_t imu_history::push(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w) {
   const std::uint64_t seq = end_seq();
-  samples_.push_back(imu_entry{t_us, f, w});
+  samples_.emplace_back(t_us, f, w);
   // By time, and by count should anything before it let samples through denser than 1 kHz.
   const std::size_t max_entries = static_cast<std::size_t>(span_us_ / 1000) + 64;
   while (samples_.size() > 1 && (oldest().t_us < t_us - span_us_ || samples_.size() > max_entries)) {

@@ -27,10 +27,13 @@ class ring_queue {
   T& back() noexcept { return (*this)[count_ - 1]; }
   const T& back() const noexcept { return (*this)[count_ - 1]; }
 
-  void push_back(T value) {
+  /// Constructed in its slot (an EKF snapshot is 2 KB: copied once, not twice).
+  template <class... Args>
+  T& emplace_back(Args&&... args) {
     if (count_ == slots_.size()) grow();
-    slots_[(head_ + count_) & mask_] = std::move(value);
+    T& added = slots_[(head_ + count_) & mask_].emplace(std::forward<Args>(args)...);
     ++count_;
+    return added;
   }
   void pop_front() noexcept {
     head_ = (head_ + 1) & mask_;

@@ -87,13 +87,24 @@ double skater_ekf::station_factor(bool curve) const noexcept {
 
 skater_ekf::mat skater_ekf::propagate_covariance(const mat& F, const mat& P) {
   // F is the identity but in the rows predict() sets (station, distance, speed, attitude,
-  // lateral): F·P·Fᵀ from those rows and columns alone, a third of the dense product's work
-  // at 100 Hz a skater, equal to it to rounding (the identity rows contribute exactly).
+  // lateral), and those hold 2–4 entries each: F·P·Fᵀ from those rows and columns alone and
+  // their non-zero entries, a tenth of the dense product's work at 100 Hz a skater, equal to
+  // it to rounding (the identity rows and the zeros contribute exactly).
   constexpr std::array<int, 7> moved{S, D, V, TH, TH + 1, TH + 2, L};
   mat FP = P;
-  for (const int r : moved) FP.row(r).noalias() = F.row(r) * P;
+  for (const int r : moved) {
+    Eigen::Matrix<double, 1, N> row = Eigen::Matrix<double, 1, N>::Zero();
+    for (int c = 0; c < N; ++c)
+      if (F(r, c) != 0) row.noalias() += F(r, c) * P.row(c);
+    FP.row(r) = row;
+  }
   mat out = FP;
-  for (const int c : moved) out.col(c).noalias() = FP * F.row(c).transpose();
+  for (const int c : moved) {
+    vec col = vec::Zero();
+    for (int k = 0; k < N; ++k)
+      if (F(c, k) != 0) col.noalias() += F(c, k) * FP.col(k);
+    out.col(c) = col;
+  }
   return out;
 }
 

@@ -39,22 +39,22 @@ TEST_CASE("ring_queue: first in first out through wraps, growth while wrapped an
     return q.front().value == first && q.back().value == last;
   };
   // WHEN 12 go in and 10 come out, so that the next ones wrap around the 16 slots
-  for (int i = 0; i < 12; ++i) q.push_back(item(i));
+  for (int i = 0; i < 12; ++i) q.emplace_back(i);
   for (int i = 0; i < 10; ++i) q.pop_front();
-  for (int i = 12; i < 26; ++i) q.push_back(item(i));
+  for (int i = 12; i < 26; ++i) q.emplace_back(i);
   // THEN 10 … 25 are held in order, their head no longer at slot 0
   CHECK(holds(10, 25));
   // AND one more grows it while wrapped: every element moved to its own new slot
-  q.push_back(item(26));
+  q.emplace_back(26);
   CHECK(holds(10, 26));
   // AND truncating keeps the first ones, and the next push follows them
   q.truncate(5);
   CHECK(holds(10, 14));
-  q.push_back(item(15));
+  q.emplace_back(15);
   CHECK(holds(10, 15));
   // AND emptied by popping, then cleared, it starts again
   while (!q.empty()) q.pop_front();
-  q.push_back(item(7));
+  q.emplace_back(7);
   CHECK(holds(7, 7));
   q.clear();
   CHECK(q.empty());

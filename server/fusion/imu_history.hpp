@@ -25,7 +25,9 @@ struct imu_entry {
 
 class imu_history {
  public:
-  explicit imu_history(std::int64_t span_us) : span_us_(span_us) {}
+  /// Slots for the span at 100 Hz at first (a phone's rate; a faster one grows it).
+  explicit imu_history(std::int64_t span_us)
+      : span_us_(span_us), samples_(static_cast<std::size_t>(span_us / 10'000) + 1) {}
 
   /// Appends a sample and drops those more than the span older than it (keeping one at
   /// least). Returns its sequence number.

@@ -1,6 +1,6 @@
 #pragma once
 /// A first-in first-out queue in one array (PX4's RingBuffer, grown instead of sized once):
-/// element i from the front in slot (head + i) & mask. The estimator keeps seconds of samples
+/// element i from the front in slot (head + i) mod the slots. The estimator keeps seconds of samples
 /// and snapshots per skater and walks them at every sample; a std::deque allocates a block per
 /// element once they pass 512 bytes (a snapshot of the EKF does) and pays its index arithmetic
 /// on every walk. Grown by doubling, never shrunk: a skater's history reaches its size in the
@@ -17,11 +17,16 @@ namespace rinknav::fusion {
 template <class T>
 class ring_queue {
  public:
+  /// The slots taken at the first push: what the queue is expected to hold, so that it is not
+  /// grown through every size on the way (each growth leaves the smaller array behind in the
+  /// heap, 0.2 MB a skater) nor rounded up to a power of two (2 KB a snapshot).
+  explicit ring_queue(std::size_t first_capacity = 16) : first_capacity_(std::max<std::size_t>(first_capacity, 1)) {}
+
   bool empty() const noexcept { return count_ == 0; }
   std::size_t size() const noexcept { return count_; }
   /// Element i from the front (i < size()); valid until the next push_back.
-  T& operator[](std::size_t i) noexcept { return *slots_[(head_ + i) & mask_]; }
-  const T& operator[](std::size_t i) const noexcept { return *slots_[(head_ + i) & mask_]; }
+  T& operator[](std::size_t i) noexcept { return *slots_[slot(i)]; }
+  const T& operator[](std::size_t i) const noexcept { return *slots_[slot(i)]; }
   T& front() noexcept { return (*this)[0]; }
   const T& front() const noexcept { return (*this)[0]; }
   T& back() noexcept { return (*this)[count_ - 1]; }
@@ -31,12 +36,12 @@ class ring_queue {
   template <class... Args>
   T& emplace_back(Args&&... args) {
     if (count_ == slots_.size()) grow();
-    T& added = slots_[(head_ + count_) & mask_].emplace(std::forward<Args>(args)...);
+    T& added = slots_[slot(count_)].emplace(std::forward<Args>(args)...);
     ++count_;
     return added;
   }
   void pop_front() noexcept {
-    head_ = (head_ + 1) & mask_;
+    head_ = slot(1);
     --count_;
   }
   /// Keeps the first n (n ≤ size()).
@@ -46,15 +51,20 @@ class ring_queue {
  private:
   void grow() {
     // Twice the slots, each element moved to its new one (from the front, so the head is 0).
-    std::vector<std::optional<T>> bigger(std::max<std::size_t>(16, 2 * slots_.size()));
-    for (std::size_t i = 0; i < count_; ++i) bigger[i] = std::move(slots_[(head_ + i) & mask_]);
+    std::vector<std::optional<T>> bigger(slots_.empty() ? first_capacity_ : 2 * slots_.size());
+    for (std::size_t i = 0; i < count_; ++i) bigger[i] = std::move(slots_[slot(i)]);
     slots_ = std::move(bigger);
-    mask_ = slots_.size() - 1;
     head_ = 0;
   }
 
+  /// Element i's slot (head < slots and i ≤ size ≤ slots, so one subtraction wraps it).
+  std::size_t slot(std::size_t i) const noexcept {
+    const std::size_t k = head_ + i;
+    return k < slots_.size() ? k : k - slots_.size();
+  }
+
+  std::size_t first_capacity_;
   std::vector<std::optional<T>> slots_;  // optional: the EKF's snapshots have no default
-  std::size_t mask_ = 0;
   std::size_t head_ = 0;
   std::size_t count_ = 0;
 };

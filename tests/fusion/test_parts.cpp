@@ -58,6 +58,19 @@ TEST_CASE("ring_queue: first in first out through wraps, growth while wrapped an
   CHECK(holds(7, 7));
   q.clear();
   CHECK(q.empty());
+  // AND a queue sized for 3 (no power of two) wraps and grows the same way
+  fusion::ring_queue<item> three(3);
+  for (int i = 0; i < 3; ++i) three.emplace_back(i);
+  for (int i = 3; i < 40; ++i) {
+    three.pop_front();
+    three.emplace_back(i);
+    if (three.front().value != i - 2 || three.back().value != i || three.size() != 3) {
+      FAIL_CHECK("after " << i << ": " << three.front().value << " … " << three.back().value);
+      break;
+    }
+  }
+  three.emplace_back(40);  // grown to 6 while its head is not at slot 0
+  for (std::size_t i = 0; i < three.size(); ++i) CHECK(three[i].value == 37 + static_cast<int>(i));
 }
 
 TEST_CASE("imu_history: sequence numbers stay a sample's own while old ones are dropped", "[fusion][parts]") {
@@ -86,8 +99,8 @@ TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what w
   for (std::int64_t t = 0; t < 50'000'000; t += 10'000) {
     const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
     h.at(seq).station_m = static_cast<double>(seq);
-    // THEN at every size (it grows through 16 … 1024 slots, and then wraps) the
-    // samples held are the last 10 s, each with its own time and mark
+    // THEN before and after it wraps (its 1001 slots are 10 s at 100 Hz) the samples held
+    // are the last 10 s, each with its own time and mark
     if (seq % 97 == 0 || (seq >= 250 && seq <= 260) || (seq >= 1020 && seq <= 1030)) {
       INFO(seq);
       REQUIRE(h.newest_seq() == seq);

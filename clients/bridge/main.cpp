@@ -316,6 +316,13 @@ int main(int argc, char** argv) {
     usage();
     return 2;
   }
+  // rinknavd reads a bridge link as P3 or as AMMC lines, by its first bytes: one link, one kind.
+  if (!decoders.empty() && ammc_url) {
+    std::fprintf(stderr,
+                 "rinknav-bridge: --decoder and --ammc on one server link would mix P3 and AMMC lines: run one "
+                 "bridge for the decoders and another for the AMMC feed\n");
+    return 2;
+  }
   spdlog::set_level(spdlog::level::from_str(level));
   spdlog::set_pattern("[%Y-%m-%d %H:%M:%S.%e] [rinknav-bridge] [%l] %v");
 

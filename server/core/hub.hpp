@@ -229,8 +229,7 @@ class hub {
   void handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> passing_number,
                       std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link);
   /// False for a passing number already delivered; asks RESEND for a gap before it.
-  bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us,
-                      const std::string& link);
+  bool first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us);
   /// Whether a passing arriving now on link waits for the decoder's GET_TIME reply.
   bool awaiting_clock(std::int64_t now_us, const decoder& d, const std::string& link) const;
   void deliver_passing(std::int64_t now_us, decoder& d, const decoder::held_passing& p);

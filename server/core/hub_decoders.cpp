@@ -270,8 +270,7 @@ bool hub::carried_by(std::int64_t now_us, decoder& d, const std::string& source,
   return true;
 }
 
-bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us,
-                         const std::string& link) {
+bool hub::first_delivery(std::int64_t now_us, decoder& d, std::uint32_t number, std::uint64_t rtc_us) {
   // Once per passing: RESEND and reconnects deliver some again, with the same time.
   const std::pair key{number, rtc_us};
   if (d.recent_set.count(key)) {
@@ -358,7 +357,7 @@ void hub::release_overdue(std::int64_t now_us) {
 
 void hub::handle_passing(std::int64_t now_us, decoder& d, std::optional<std::uint32_t> number,
                          std::uint32_t transponder, std::uint64_t rtc_us, const std::string& link) {
-  if (number && !first_delivery(now_us, d, *number, rtc_us, link)) return;
+  if (number && !first_delivery(now_us, d, *number, rtc_us)) return;
   const decoder::held_passing p{now_us, number, transponder, rtc_us};
   if (awaiting_clock(now_us, d, link)) {
     d.held.push_back(p);

@@ -139,8 +139,15 @@ class hub {
     std::int64_t rate_window_start_us = 0;
     std::uint32_t rate_window_count = 0;
     bool arrival_clock_only = false;
-    // The latest estimate (frames take it), serialised once when first wanted.
-    protocol::msg::estimate latest;
+    // The latest estimate (frames take it): what it is made of, kept at every sample; made
+    // into a message and serialised once when first wanted (at 100 Hz a skater most are not).
+    struct estimate_inputs {
+      fusion::skater_state st;
+      int lap = 0;
+      double distance_m = 0;
+      bool recent_loop = false, arrival_clock_only = false;
+      std::optional<double> stroke_rate_hz;
+    } latest;
     std::uint64_t latest_seq = 0, latest_json_seq = 0;
     std::int64_t latest_at_us = 0;  ///< hub time it was made
     std::shared_ptr<const std::string> latest_json;
@@ -243,6 +250,8 @@ class hub {
   void append_skater_metrics(std::string& out) const;
   void publish_estimate(skater& sk, std::int64_t t_us);
   const std::shared_ptr<const std::string>& latest_json(skater& sk);
+  /// The message of a skater's latest estimate.
+  protocol::msg::estimate estimate_of(const skater& sk) const;
   void publish_frame(std::int64_t t_us);
   void publish_split(skater& sk, const protocol::msg::split& m);
   /// A lap or split of hers: to the outputs, and kept for dashboards that connect later.

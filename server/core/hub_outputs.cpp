@@ -41,7 +41,31 @@ void metric_line(std::string& o, const std::string& name_and_labels, double v) {
 // ---- outputs --------------------------------------------------------------------------------
 
 void hub::publish_estimate(skater& sk, std::int64_t t_us) {
-  const auto st = sk.pipeline->state_at(t_us);
+  auto& in = sk.latest;
+  in.st = sk.pipeline->state_at(t_us);
+  in.lap = sk.splits.laps();
+  in.distance_m = std::max(0.0, in.st.path_m - sk.origin_distance_m);
+  in.arrival_clock_only = sk.arrival_clock_only;
+  in.recent_loop = sk.pipeline->last_passing_us() && in.st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
+  in.stroke_rate_hz = in.st.imu ? sk.pipeline->stroke_rate_hz() : std::nullopt;
+  ++sk.latest_seq;
+  sk.latest_at_us = now_us_;
+  // Serialised only if someone takes it now (or a frame later): at 100 Hz a skater, most
+  // estimates of a 25 Hz dashboard's skaters are never sent.
+  if (out_.wants_estimate(sk.cfg->id, in.st.t_us)) out_.publish_estimate(sk.cfg->id, in.st.t_us, latest_json(sk));
+  auto& speeds = sk.recent_speeds;
+  const double t_s = seconds(in.st.t_us);
+  if (speeds.empty() || t_s >= speeds.back().first + 0.25 || t_s < speeds.back().first - 1) {
+    if (!speeds.empty() && t_s < speeds.back().first) speeds.clear();  // time went back: a new clock
+    speeds.emplace_back(t_s, in.st.speed_mps);
+    while (speeds.back().first - speeds.front().first > speeds_kept_s) speeds.pop_front();
+  }
+  for (const auto& split : sk.splits.on_state(in.st)) publish_split(sk, split);
+}
+
+protocol::msg::estimate hub::estimate_of(const skater& sk) const {
+  const auto& in = sk.latest;
+  const auto& st = in.st;
   const auto pt = track_.at(st.station_m, st.lateral_m);
   protocol::msg::estimate e;
   e.skater = sk.cfg->id;
@@ -49,39 +73,26 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   e.x = pt.x_m;
   e.y = pt.y_m;
   e.s = track_.wrap(st.station_m);
-  e.lap = sk.splits.laps();
-  e.distance_m = std::max(0.0, st.path_m - sk.origin_distance_m);
+  e.lap = in.lap;
+  e.distance_m = in.distance_m;
   e.speed = st.speed_mps;
   e.heading = pt.heading_rad;
   e.vx = st.speed_mps * std::cos(pt.heading_rad);
   e.vy = st.speed_mps * std::sin(pt.heading_rad);
   e.sigma_pos = st.sigma_pos_m;
   e.sigma_speed = st.sigma_speed_mps;
-  const bool recent_loop = sk.pipeline->last_passing_us() && st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
-  e.src =
-      st.imu ? (recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu) : protocol::msg::source::loops;
-  if (st.imu) e.stroke_rate_hz = sk.pipeline->stroke_rate_hz();
-  if (sk.arrival_clock_only)
+  e.src = st.imu ? (in.recent_loop ? protocol::msg::source::fused : protocol::msg::source::imu)
+                 : protocol::msg::source::loops;
+  e.stroke_rate_hz = in.stroke_rate_hz;
+  if (in.arrival_clock_only)
     e.sigma_pos = std::hypot(e.sigma_pos, 0.4 * st.speed_mps);  // clock from arrival times only
-  sk.latest = std::move(e);
-  ++sk.latest_seq;
-  sk.latest_at_us = now_us_;
-  // Serialised only if someone takes it now (or a frame later): at 100 Hz a skater, most
-  // estimates of a 25 Hz dashboard's skaters are never sent.
-  if (out_.wants_estimate(sk.cfg->id, st.t_us)) out_.publish_estimate(sk.cfg->id, st.t_us, latest_json(sk));
-  auto& speeds = sk.recent_speeds;
-  if (speeds.empty() || sk.latest.t >= speeds.back().first + 0.25 || sk.latest.t < speeds.back().first - 1) {
-    if (!speeds.empty() && sk.latest.t < speeds.back().first) speeds.clear();  // time went back: a new clock
-    speeds.emplace_back(sk.latest.t, sk.latest.speed);
-    while (speeds.back().first - speeds.front().first > speeds_kept_s) speeds.pop_front();
-  }
-  for (const auto& split : sk.splits.on_state(st)) publish_split(sk, split);
+  return e;
 }
 
 const std::shared_ptr<const std::string>& hub::latest_json(skater& sk) {
   if (sk.latest_json_seq != sk.latest_seq) {
     scratch_.clear();
-    protocol::msg::write(scratch_, sk.latest);
+    protocol::msg::write(scratch_, estimate_of(sk));
     sk.latest_json = std::make_shared<const std::string>(scratch_);
     sk.latest_json_seq = sk.latest_seq;
   }

@@ -73,13 +73,21 @@ void stop(pid_t pid) {
   ::waitpid(pid, nullptr, 0);
 }
 
-/// user + system CPU seconds and resident bytes of a process, from /proc.
+/// user + system CPU seconds and resident bytes of a process, from /proc: the CPU time from
+/// each thread's schedstat, in ns (stat's ticks are 10 ms: a few phones' bare receiver spends
+/// less than one in a short run).
 struct proc_usage {
   double cpu_s = 0;
   double rss_mb = 0;
 };
 proc_usage usage_of(pid_t pid) {
   proc_usage u;
+  std::error_code ec;
+  for (const auto& task : fs::directory_iterator("/proc/" + std::to_string(pid) + "/task", ec)) {
+    std::ifstream in(task.path() / "schedstat");
+    double on_cpu_ns = 0;
+    if (in >> on_cpu_ns) u.cpu_s += on_cpu_ns / 1e9;
+  }
   std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
   std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
   const auto close = text.rfind(')');  // the command name may hold spaces
@@ -87,13 +95,38 @@ proc_usage usage_of(pid_t pid) {
   std::istringstream rest(text.substr(close + 2));
   std::vector<std::string> f;
   for (std::string x; rest >> x;) f.push_back(x);
-  // After the name: state(3) ... utime(14) stime(15) ... rss(24), counted from field 3.
+  // After the name: state(3) ... rss(24), counted from field 3.
   if (f.size() > 21) {
-    const double tick = static_cast<double>(::sysconf(_SC_CLK_TCK));
-    u.cpu_s = (std::stod(f[11]) + std::stod(f[12])) / tick;
     u.rss_mb = std::stod(f[21]) * static_cast<double>(::sysconf(_SC_PAGESIZE)) / 1e6;
   }
   return u;
+}
+
+/// Seconds a process's main thread (the daemon's hub) has waited on a run queue for a CPU,
+/// from /proc/PID/schedstat: what the machine, not the daemon, adds to its latency.
+double run_queue_wait_s(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/schedstat");
+  double on_cpu_ns = 0, waiting_ns = 0;
+  if (!(in >> on_cpu_ns >> waiting_ns)) return 0;
+  return waiting_ns / 1e9;
+}
+
+/// The machine's CPU time so far, busy and in all (every CPU), from /proc/stat.
+struct machine_time {
+  double busy = 0, total = 0;
+};
+machine_time machine_now() {
+  std::ifstream in("/proc/stat");
+  std::string cpu;
+  machine_time m;
+  in >> cpu;
+  for (int i = 0; i < 8; ++i) {  // user nice system idle iowait irq softirq steal
+    double v = 0;
+    if (!(in >> v)) break;
+    m.total += v;
+    if (i != 3 && i != 4) m.busy += v;
+  }
+  return m;
 }
 
 /// Datagrams the kernel dropped on a local UDP port (receive buffer full), from /proc/net/udp.
@@ -500,6 +533,8 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   std::this_thread::sleep_for(std::chrono::duration<double>(o.warmup_s));
   const auto m0 = scrape(http_port);
   const auto d0 = usage_of(daemon), b0 = usage_of(bare.pid), s0 = usage_of(sim);
+  const double wait0 = run_queue_wait_s(daemon);
+  const auto machine0 = machine_now();
   const auto bare0 = bare.datagrams->load(), kd0 = kernel_drops(imu_port), kb0 = kernel_drops(bare.port);
   std::vector<std::uint64_t> msgs0, est0, bytes0;
   subs.measuring = true;
@@ -509,6 +544,8 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double elapsed = wall_s() - t0;
   const auto m1 = scrape(http_port);
   const auto d1 = usage_of(daemon), b1 = usage_of(bare.pid), s1 = usage_of(sim);
+  const double wait1 = run_queue_wait_s(daemon);
+  const auto machine1 = machine_now();
   const auto bare1 = bare.datagrams->load(), kd1 = kernel_drops(imu_port), kb1 = kernel_drops(bare.port);
   subs.done = true;
   reader.join();
@@ -530,6 +567,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double daemon_us = 1e6 * (d1.cpu_s - d0.cpu_s) / std::max(1.0, processed);
   const double bare_us = 1e6 * (b1.cpu_s - b0.cpu_s) / std::max(1.0, static_cast<double>(bare1 - bare0));
   const double sim_us = 1e6 * (s1.cpu_s - s0.cpu_s) / std::max(1.0, offered);
+  // The hub's thread ready to run but not running, and how busy the machine was meanwhile.
+  const double run_wait_share = (wait1 - wait0) / elapsed;
+  const double machine_busy_share = (machine1.busy - machine0.busy) / std::max(1.0, machine1.total - machine0.total);
   const double p50 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.5);
   const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
   const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");
@@ -560,6 +600,8 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"frames", subs.estimate_frames},
                         {"estimate_age_p50_s", age(0.5)},
                         {"estimate_age_p99_s", age(0.99)},
+                        {"run_queue_wait_share", run_wait_share},
+                        {"machine_busy_share", machine_busy_share},
                         {"rss_start_mb", d0.rss_mb},
                         {"rss_end_mb", d1.rss_mb}};
     std::printf("%s\n", j.dump().c_str());
@@ -580,6 +622,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
               daemon_us, bare_us, daemon_us / bare_us);
   std::printf("  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max %s\n",
               ms(p50).c_str(), ms(p99).c_str(), ms(max_s).c_str());
+  std::printf(
+      "  the daemon's thread waited for a CPU %.1f %% of the time (/proc schedstat); the machine was %.0f %% busy "
+      "(all %u CPUs)\n",
+      100.0 * run_wait_share, 100.0 * machine_busy_share, std::thread::hardware_concurrency());
   std::printf(
       "  subscribers: %.0f messages/s and %.0f estimates/s each, %.1f MB/s in all; estimate age at the "
       "client\n  (receipt minus the estimate's t, phone Wi-Fi delay included) p50 %s, p99 %s, max %s\n",

@@ -5,7 +5,6 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/websocket.hpp>
 
-#include <fcntl.h>
 #include <spawn.h>
 #include <sys/wait.h>
 #include <csignal>
@@ -52,36 +51,6 @@ struct child {
   }
   pid_t pid = -1;
 };
-
-/// A command run to its end: its exit status and what it wrote to stderr.
-struct finished {
-  int exit_code = -1;
-  std::string stderr_text;
-};
-finished run_to_end(const std::vector<std::string>& argv) {
-  const auto err_path =
-      std::filesystem::temp_directory_path() / ("rinknav-test-stderr-" + std::to_string(utc_now_us()));
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 2, err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-  std::vector<char*> args;
-  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  pid_t pid = -1;
-  const int spawned = posix_spawn(&pid, args[0], &actions, nullptr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  REQUIRE(spawned == 0);
-  int status = 0;
-  waitpid(pid, &status, 0);
-  finished out;
-  if (WIFEXITED(status)) out.exit_code = WEXITSTATUS(status);
-  std::ifstream in(err_path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  out.stderr_text = ss.str();
-  std::filesystem::remove(err_path);
-  return out;
-}
 
 /// One bridged decoder (d1, decoder_id 786641 = 0xC00D1) at the finish, and Ada's transponder.
 json one_decoder_config() {
@@ -339,20 +308,20 @@ TEST_CASE("rinknav-bridge: an AMMC feed loses no passing when the server link is
 
 TEST_CASE("rinknav-bridge: refuses what it cannot do, saying why, before it connects anywhere", "[bridge]") {
   const std::string bridge = std::string(RINKNAV_BIN_DIR) + "/rinknav-bridge";
+  std::string out, err;
   // GIVEN decoders and an AMMC feed for one server link (rinknavd reads a link as one kind)
-  // (port 9 of localhost: nothing is reached, it must not get that far)
-  const auto both =
-      run_to_end({bridge, "--server", "127.0.0.1:9", "--decoder", "d1=127.0.0.1:9", "--ammc", "ws://127.0.0.1:9"});
+  // (port 9 of localhost: nothing is reached; a bridge that took it would retry for ever,
+  // so it gets 5 s: 124 then)
   // THEN it exits with 2 and says to run two bridges
-  CHECK(both.exit_code == 2);
-  CHECK_THAT(both.stderr_text, Catch::Contains("--decoder and --ammc") && Catch::Contains("another"));
+  CHECK(run_program({"/usr/bin/timeout", "5", bridge, "--server", "127.0.0.1:9", "--decoder", "d1=127.0.0.1:9",
+                     "--ammc", "ws://127.0.0.1:9"},
+                    out, err) == 2);
+  CHECK_THAT(err, Catch::Contains("--decoder and --ammc") && Catch::Contains("another"));
   // AND a decoder without its name, and no decoder at all, are refused the same way
-  const auto unnamed = run_to_end({bridge, "--server", "127.0.0.1:9", "--decoder", "127.0.0.1:9"});
-  CHECK(unnamed.exit_code == 2);
-  CHECK_THAT(unnamed.stderr_text, Catch::Contains("expected NAME=HOST:PORT"));
-  const auto nothing = run_to_end({bridge, "--server", "127.0.0.1:9"});
-  CHECK(nothing.exit_code == 2);
-  CHECK_THAT(nothing.stderr_text, Catch::Contains("usage: rinknav-bridge"));
+  CHECK(run_program({bridge, "--server", "127.0.0.1:9", "--decoder", "127.0.0.1:9"}, out, err) == 2);
+  CHECK_THAT(err, Catch::Contains("expected NAME=HOST:PORT"));
+  CHECK(run_program({bridge, "--server", "127.0.0.1:9"}, out, err) == 2);
+  CHECK_THAT(err, Catch::Contains("usage: rinknav-bridge"));
   // AND one kind alone is not refused: it runs (and is stopped here)
   child decoders_only({bridge, "--server", "127.0.0.1:9", "--decoder", "d1=127.0.0.1:9"});
   std::this_thread::sleep_for(500ms);
@@ -482,4 +451,9 @@ TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measur
   CHECK(r["ingest_to_publish_p99_s"].get<double>() > 0);
   CHECK(r["ingest_to_publish_p99_s"].get<double>() < 1.0);  // loose: a regression, not a benchmark
   CHECK(r["rss_end_mb"].get<double>() > 1);
+  // AND what the machine added is measured too: a share of the time, the machine busy
+  CHECK(r["run_queue_wait_share"].get<double>() >= 0);
+  CHECK(r["run_queue_wait_share"].get<double>() < 1);
+  CHECK(r["machine_busy_share"].get<double>() > 0);
+  CHECK(r["machine_busy_share"].get<double>() <= 1);
 }

@@ -318,9 +318,10 @@ TEST_CASE("rinknav-bridge: refuses what it cannot do, saying why, before it conn
                     out, err) == 2);
   CHECK_THAT(err, Catch::Contains("--decoder and --ammc") && Catch::Contains("another"));
   // AND a decoder without its name, and no decoder at all, are refused the same way
-  CHECK(run_program({bridge, "--server", "127.0.0.1:9", "--decoder", "127.0.0.1:9"}, out, err) == 2);
+  CHECK(run_program({"/usr/bin/timeout", "5", bridge, "--server", "127.0.0.1:9", "--decoder", "127.0.0.1:9"}, out,
+                    err) == 2);
   CHECK_THAT(err, Catch::Contains("expected NAME=HOST:PORT"));
-  CHECK(run_program({bridge, "--server", "127.0.0.1:9"}, out, err) == 2);
+  CHECK(run_program({"/usr/bin/timeout", "5", bridge, "--server", "127.0.0.1:9"}, out, err) == 2);
   CHECK_THAT(err, Catch::Contains("usage: rinknav-bridge"));
   // AND one kind alone is not refused: it runs (and is stopped here)
   child decoders_only({bridge, "--server", "127.0.0.1:9", "--decoder", "d1=127.0.0.1:9"});
@@ -452,7 +453,7 @@ TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measur
   CHECK(r["ingest_to_publish_p99_s"].get<double>() < 1.0);  // loose: a regression, not a benchmark
   CHECK(r["rss_end_mb"].get<double>() > 1);
   // AND what the machine added is measured too: a share of the time, the machine busy
-  CHECK(r["run_queue_wait_share"].get<double>() >= 0);
+  CHECK(r["run_queue_wait_share"].get<double>() > 0);  // in ns: every wake-up waits a little
   CHECK(r["run_queue_wait_share"].get<double>() < 1);
   CHECK(r["machine_busy_share"].get<double>() > 0);
   CHECK(r["machine_busy_share"].get<double>() <= 1);

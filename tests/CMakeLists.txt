@@ -58,17 +58,19 @@ set_tests_properties("browser: review of recorded sessions" PROPERTIES TIMEOUT 3
 # Accuracy regression: the benchmark's quick scenarios (deterministic: seeded, simulated time),
 # each bound about 20 % over the figure measured when it was last set, so that losing a fifth
 # of the accuracy fails CI (the figures themselves are measured by rinknav-bench, README).
-# Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-18
-# (the stroke rate resampled in time):
-#   training 0.71 / 1.52 / 0.272 / 0.07   race 0.79 / 1.60 / 0.275 / 0.22
-#   joining phone 1.27 / 2.69 / 0.307 / 0.13   dead loops seed 5 0.77 / 1.49 / 0.245 / 0.32
+# Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-22
+# (the straights' mean along-track force fused; without it, in brackets):
+#   training 0.49 / 1.02 / 0.173 / 0.05 (0.68 / 1.44 / 0.258 / 0.08)
+#   race 0.71 / 1.39 / 0.208 / 0.31 (0.77 / 1.51 / 0.272 / 0.25)
+#   joining phone 1.23 / 2.69 / 0.270 / 0.09 (1.28 / 2.77 / 0.309 / 0.11)
+#   dead loops seed 5 0.66 / 1.34 / 0.178 / 0.34 (0.73 / 1.44 / 0.232 / 0.32)
 # An estimator change that moves them re-measures them here, in the same commit.
 add_test(NAME "bench: accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.85,1.82,0.33,0.10)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.60,1.25,0.21,0.08)
 # The race pattern: lane changes on the crossing straight, followed from the heading (with the
 # heading-driven lane off: 2.08 m, p95 4.31 m).
 add_test(NAME "bench: race accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 0.95,1.92,0.33,0.26)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only race --check 0.85,1.65,0.25,0.37)
 # A phone that joins a moving skater, placed by the curve's start or end in the gyro (without
 # that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
 add_test(NAME "bench: joining phone accuracy regression"
@@ -77,7 +79,7 @@ add_test(NAME "bench: joining phone accuracy regression"
 # a loop (the loops filter took the next one to be half a lap back, and the EKF, 20 m unsure,
 # weighed the straight against the curve's model: 6.35 m, a skater at 20.5 m and 14.5 %).
 add_test(NAME "bench: dead loops after a missed passing regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.92,1.79,0.29,0.38)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --only dead --seed 5 --check 0.80,1.60,0.22,0.42)
 
 rinknav_test(test_bridge REALTIME SOURCES server/test_bridge.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads)
 add_dependencies(test_bridge rinknavd rinknav-bridge rinknav-watch rinknav-bench rinknav-sim)

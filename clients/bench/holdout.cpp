@@ -127,16 +127,33 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
   return h;
 }
 
+/// The replay without withholding as CSV, for looking at where an estimate went wrong between
+/// two loops: every estimate shown, and every passing (kind "passing", its loop in source).
+bool write_trace(const std::string& path, const replay_capture& run) {
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  if (!f) return false;
+  std::fprintf(f, "kind,skater,t,s_m,lap,distance_m,speed_mps,sigma_pos_m,source\n");
+  for (const auto& [skater, v] : run.estimates)
+    for (const auto& e : v)
+      std::fprintf(f, "estimate,%s,%.3f,%.2f,%lld,%.2f,%.3f,%.2f,%.*s\n", skater.c_str(), e.t, e.s,
+                   static_cast<long long>(e.lap), e.distance_m, e.speed, e.sigma_pos,
+                   static_cast<int>(msg::source_name(e.src).size()), msg::source_name(e.src).data());
+  for (const auto& p : run.passings)
+    std::fprintf(f, "passing,%s,%.3f,,,,,,%s\n", p.skater->c_str(), p.t, p.loop.c_str());
+  return std::fclose(f) == 0;
+}
+
 int usage() {
   std::fprintf(stderr,
-               "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json] [--metrics]\n");
+               "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json] [--metrics] "
+               "[--trace OUT.csv]\n");
   return 2;
 }
 
 }  // namespace
 
 int holdout(int argc, char** argv) {
-  std::string session, config_path, only_loop;
+  std::string session, config_path, only_loop, trace_path;
   bool as_json = false, with_metrics = false;
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
@@ -144,6 +161,8 @@ int holdout(int argc, char** argv) {
       config_path = argv[++i];
     else if (a == "--loop" && i + 1 < argc)
       only_loop = argv[++i];
+    else if (a == "--trace" && i + 1 < argc)
+      trace_path = argv[++i];
     else if (a == "--json")
       as_json = true;
     else if (a == "--metrics")
@@ -198,6 +217,10 @@ int holdout(int argc, char** argv) {
     return 2;
   }
   const auto full = replay(*cfg, events, std::nullopt);
+  if (!trace_path.empty() && !write_trace(trace_path, full)) {
+    std::fprintf(stderr, "rinknav-bench: cannot write %s\n", trace_path.c_str());
+    return 2;
+  }
 
   nlohmann::json out = {
       {"session", session}, {"withheld", withheld}, {"bad_lines", bad}, {"skaters", nlohmann::json::array()}};

@@ -700,11 +700,12 @@ int main(int argc, char** argv) {
   }
   if (mode == "holdout") return bench::holdout(argc, argv);
   if (mode == "sensitivity") return sensitivity(argc, argv);
-  std::fprintf(stderr,
-               "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... "
-               "[--check A,B,C,D]\n"
-               "       rinknav-bench load [--phones N] [--seconds S]\n"
-               "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json] [--metrics]\n"
-               "       rinknav-bench sensitivity [--params SECTION.PREFIX] [--seeds N] [--duration S] [--only NAME]\n");
+  std::fprintf(
+      stderr,
+      "usage: rinknav-bench accuracy [--quick] [--seeds N] [--duration S] [--only NAME] [--set S.NAME=V]... "
+      "[--check A,B,C,D]\n"
+      "       rinknav-bench load [--phones N] [--seconds S]\n"
+      "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json] [--metrics] [--trace OUT.csv]\n"
+      "       rinknav-bench sensitivity [--params SECTION.PREFIX] [--seeds N] [--duration S] [--only NAME]\n");
   return 2;
 }

@@ -34,6 +34,7 @@ struct ekf_params {
   double straight_rate_sigma_rad_s = 0.05;  ///< includes the crossing
   double curve_force_sigma_mps2 = 0.45;     ///< stroke-cycle mean cross-track force
   double straight_force_sigma_mps2 = 0.8;
+  double straight_along_sigma_mps2 = 0.5;  ///< stroke-cycle mean along-track acceleration on a straight
   double vertical_force_sigma_mps2 = 0.35;
   /// Straight and vertical stroke-cycle measurements are gated (a straight that turns is a
   /// curve the station has not reached yet); curve ones are not (they hold the lane).
@@ -266,6 +267,7 @@ void visit_params(P& p, F&& f) {
   f("ekf", "straight_rate_sigma_rad_s", e.straight_rate_sigma_rad_s, 1e-6, 10.0);
   f("ekf", "curve_force_sigma_mps2", e.curve_force_sigma_mps2, 1e-6, 100.0);
   f("ekf", "straight_force_sigma_mps2", e.straight_force_sigma_mps2, 1e-6, 100.0);
+  f("ekf", "straight_along_sigma_mps2", e.straight_along_sigma_mps2, 1e-6, 1000.0);
   f("ekf", "vertical_force_sigma_mps2", e.vertical_force_sigma_mps2, 1e-6, 100.0);
   f("ekf", "stroke_gate_sigma", e.stroke_gate_sigma, 1.0, 100.0);
   f("ekf", "level_gate_sigma", e.level_gate_sigma, 1.0, 100.0);

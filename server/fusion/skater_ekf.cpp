@@ -252,6 +252,7 @@ sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w)
   v.vertical_mps2 = a.z();
   v.yaw_rate_rad_s = z_hat.dot(R * (w - bg_));
   // Rows of the measurement Jacobian: y = n̂·a + n̂ᵀ[sf]×δθ + n̂ᵀR δb_a, and n̂ᵀ[sf]× = (n̂ × sf)ᵀ.
+  v.along_th = t_hat.cross(sf);
   v.cross_th = n_hat.cross(sf);
   v.cross_ba = R.transpose() * n_hat;
   v.vertical_th = z_hat.cross(sf);
@@ -269,6 +270,7 @@ void skater_ekf::fuse_stroke_means(const stroke_means& m) {
   // across) does not hold, and its yaw rate would go into the gyro's bias (seeds 1-3: 0.250
   // -> 0.248 m/s without them).
   if (curve || !crossing_lanes(false)) fuse_turn(m, curve, v_mean);
+  if (!curve && v_ > params_.moving_speed_mps) fuse_straight_along(m);
   // Vertical force: the body does not rise or sink over a stroke cycle.
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h.segment<3>(TH) = m.vertical_th.transpose();
@@ -327,11 +329,31 @@ double skater_ekf::window_mean_speed(const stroke_means& m) const {
   // the tilt's uncertainty could put there, five times over (a glide slowing at 1 m/s² leaves
   // the window's mean 0.7 m/s above the current speed; taken always, the tilt's share of
   // small accelerations made it worse: 0.296 m/s against 0.257).
-  const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
-  const bool real_trend =
-      std::abs(m.speed.mean_along_mps2) > params_.trend_tilt_sigmas * gravity().norm() * tilt_sigma_rad;
-  const double trend_mps = real_trend ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
+  const double trend_mps = real_trend(m) ? m.speed.mean_along_mps2 * m.speed.lag_s : 0.0;
   return v_ - m.speed.swing_now_mps - trend_mps;
+}
+
+bool skater_ekf::real_trend(const stroke_means& m) const {
+  const double tilt_sigma_rad = std::hypot(sigma(TH), sigma(TH + 1));
+  return std::abs(m.speed.mean_along_mps2) > params_.trend_tilt_sigmas * gravity().norm() * tilt_sigma_rad;
+}
+
+void skater_ekf::fuse_straight_along(const stroke_means& m) {
+  // On a straight a skater holds her pace over a stroke cycle: pushes and drag balance within a
+  // few tenths of a m/s². Nothing else there sees the tilt about the cross-track axis (the
+  // cross force sees the roll, the vertical force neither), so it wandered with the gyro and
+  // the speed sagged 3 m/s over an independent arena's 110 m straight, every lap. Not taken
+  // for a mean acceleration the tilt's uncertainty cannot explain (a sprint off the curve), nor
+  // before a curve has given the direction of travel (a standing start accelerates on its first
+  // straight while the tilt is unsure: taken there, an arena's start came out 15 m behind).
+  // At 0.5 m/s² (10 Hz, windows overlapping): arena holdout 2.9 -> 2.2 m, our simulator 0.73 ->
+  // 0.67 m and 0.221 -> 0.179 m/s; at 0.25 and 1.0 both still better.
+  if (real_trend(m) || !travel_axis_known()) return;
+  Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  h.segment<3>(TH) = m.along_th.transpose();
+  h.segment<3>(BA) = m.tangent_dev.transpose();
+  const double sigma = params_.straight_along_sigma_mps2;
+  update(m.speed.mean_along_mps2, h, sigma * sigma, params_.stroke_gate_sigma, measurement::straight_along);
 }
 
 void skater_ekf::fuse_turn(const stroke_means& m, bool curve, double v_mean) {
@@ -424,6 +446,7 @@ void stroke_means::add(const sample_view& v) {
   cross_mps2 += v.cross_mps2;
   vertical_mps2 += v.vertical_mps2;
   yaw_rate_rad_s += v.yaw_rate_rad_s;
+  along_th += v.along_th;
   cross_th += v.cross_th;
   cross_ba += v.cross_ba;
   vertical_th += v.vertical_th;
@@ -435,6 +458,7 @@ void stroke_means::scale(double k) {
   cross_mps2 *= k;
   vertical_mps2 *= k;
   yaw_rate_rad_s *= k;
+  along_th *= k;
   cross_th *= k;
   cross_ba *= k;
   vertical_th *= k;

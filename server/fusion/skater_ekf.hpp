@@ -15,7 +15,8 @@
 ///
 /// Measurements: a passing (the loop is a line across the track at station s_loop), the
 /// means over one stroke cycle of the world-frame rate and specific force (curve: yaw rate
-/// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero), still periods (zero
+/// v/(R+l) and centripetal v²/(R+l) toward the centre; straight: zero, and the along-track
+/// acceleration zero too: the skater holds her pace), still periods (zero
 /// speed, rate = bias, force = gravity) and, for a phone on a box, the box's level tilt.
 /// Driven only by the times it is given; a plain copyable value, so the pipeline snapshots it
 /// for rewind and replay.
@@ -39,13 +40,14 @@ enum class measurement : std::uint8_t {
   straight_rate,   ///< … on a straight
   curve_force,     ///< stroke-cycle mean cross-track force in a curve (not gated)
   straight_force,  ///< … on a straight
+  straight_along,  ///< stroke-cycle mean along-track acceleration on a straight
   vertical_force,  ///< stroke-cycle mean vertical force
   still,           ///< a still second (not gated)
   level,           ///< a box's level tilt
 };
-inline constexpr std::array<const char*, 9> measurement_names{"passing",        "landmark",    "curve_rate",
-                                                              "straight_rate",  "curve_force", "straight_force",
-                                                              "vertical_force", "still",       "level"};
+inline constexpr std::array<const char*, 10> measurement_names{
+    "passing",        "landmark",       "curve_rate",     "straight_rate", "curve_force",
+    "straight_force", "straight_along", "vertical_force", "still",         "level"};
 
 /// Per measurement kind: fused, and refused by its innovation gate (a passing fused anyway
 /// after a run of refusals, or a landmark fused softly, counts as refused: the gate said no).
@@ -68,6 +70,7 @@ struct window_speed {
 /// One sample as the filter saw it, in the track frame (for the stroke-cycle means).
 struct sample_view {
   double along_mps2 = 0, cross_mps2 = 0, vertical_mps2 = 0, yaw_rate_rad_s = 0;
+  Eigen::Vector3d along_th = Eigen::Vector3d::Zero();
   Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();
@@ -77,9 +80,10 @@ struct sample_view {
 /// time (the heading turns ~40° in a curve during one cycle, so world-frame means would lose
 /// the centripetal force), with the Jacobian rows averaged the same way.
 struct stroke_means {
-  double cross_mps2 = 0;      ///< toward the curve centre (left of the skating direction)
-  double vertical_mps2 = 0;   ///< up, gravity removed
-  double yaw_rate_rad_s = 0;  ///< about the vertical, gyro bias removed
+  double cross_mps2 = 0;                               ///< toward the curve centre (left of the skating direction)
+  double vertical_mps2 = 0;                            ///< up, gravity removed
+  double yaw_rate_rad_s = 0;                           ///< about the vertical, gyro bias removed
+  Eigen::Vector3d along_th = Eigen::Vector3d::Zero();  ///< the along-track acceleration's tilt row
   Eigen::Vector3d cross_th = Eigen::Vector3d::Zero(), cross_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d vertical_th = Eigen::Vector3d::Zero(), vertical_ba = Eigen::Vector3d::Zero();
   Eigen::Vector3d tangent_dev = Eigen::Vector3d::Zero();  ///< the track tangent in the device frame
@@ -168,6 +172,9 @@ class skater_ekf {
   /// The window's mean speed: the current one less the stroke swing and any real trend.
   double window_mean_speed(const stroke_means& m) const;
   /// The window's mean yaw rate and cross-track force against the track model.
+  void fuse_straight_along(const stroke_means& m);
+  /// The window's mean acceleration is beyond what the tilt's uncertainty could put there.
+  bool real_trend(const stroke_means& m) const;
   void fuse_turn(const stroke_means& m, bool curve, double v_mean);
   double station_factor() const noexcept;  ///< here: R/(R+l) in curves, 1 on straights
   double station_factor(bool curve) const noexcept;

@@ -301,6 +301,8 @@ fusion::stroke_means cycle_of(const fusion::skater_ekf& ekf, const Eigen::Vector
   m.cross_mps2 = view.cross_mps2;
   m.vertical_mps2 = view.vertical_mps2;
   m.yaw_rate_rad_s = view.yaw_rate_rad_s;
+  m.along_th = view.along_th;
+  m.speed.mean_along_mps2 = view.along_mps2;
   m.cross_th = view.cross_th;
   m.cross_ba = view.cross_ba;
   m.vertical_th = view.vertical_th;
@@ -411,14 +413,14 @@ void skate(fusion::skater_ekf& ekf, const fusion::track& t, double seconds, doub
     ekf.predict(ekf.time_us() + 10'000, ekf.attitude().conjugate() * f_world, ekf.attitude().conjugate() * w_world);
   }
 }
-}  // namespace
 
-TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[fusion][ekf]") {
-  const fusion::track t(rink);
-  // GIVEN a filter that has learned the direction of travel in a curve (45 cycles, 4.5 s at
-  // 10 Hz), then skated onto the crossing straight at 12 m/s and taken its first cycle there
+/// A filter started 150 m round (in the first curve) at 12 m/s from `st`, that has learned the
+/// direction of travel there (45 cycles, 4.5 s at 10 Hz), then skated 6 s onto the straight and
+/// past a loop there (the station sure, the cycles' window clear of the curve's end).
+fusion::skater_ekf onto_straight(const fusion::track& t, fusion::skater_ekf::start st) {
   const double psi0 = t.at(150.0).heading_rad;
-  fusion::skater_ekf::start st{.s_m = 150.0, .sigma_s_m = 0.5, .v_mps = 12.0, .sigma_v_mps = 0.3};
+  st.s_m = 150.0;
+  st.v_mps = 12.0;
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(psi0, Eigen::Vector3d::UnitZ()));
   fusion::skater_ekf ekf(t);
   ekf.init(st);
@@ -431,6 +433,15 @@ TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[f
   REQUIRE(ekf.station_m() - 12.0 > t.lap_m() / 2 + 3.0);                   // the window clear of the curve's end
   REQUIRE(ekf.fuse_passing(ekf.time_us(), t.wrap(ekf.station_m()), 0.3));  // a loop: the station is sure
   REQUIRE(ekf.sigma(fusion::skater_ekf::S) < 1.0);  // (cycles are weighed only well inside a segment)
+  return ekf;
+}
+}  // namespace
+
+TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter that has learned the direction of travel in a curve, then skated onto the
+  // crossing straight at 12 m/s and taken its first cycle there
+  fusion::skater_ekf ekf = onto_straight(t, {.sigma_s_m = 0.5, .sigma_v_mps = 0.3});
   fusion::skater_ekf control = ekf;
   ekf.fuse_stroke_means(cycle_of(ekf, {0, 0, g}, {0, 0, 0}));  // the straight's first cycle: its heading
   // WHEN she turns 4.8° across the lanes over 1.2 s (0.07 rad/s) and the cycle of that turn
@@ -449,6 +460,42 @@ TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[f
   control.fuse_stroke_means(cycle_of(control, {0, 0, g}, {0, 0, 0}));
   control.fuse_stroke_means(cycle_of(control, crossing_force, {0, 0, turn}));
   CHECK(control.gyro_bias().norm() > 1e-3);
+}
+
+TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the tilt about the cross axis",
+          "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a filter that has learned the direction of travel in a curve and skated onto the
+  // straight at 12 m/s past a loop, whose attitude is 1.5° off about the cross-track axis
+  // (0.26 m/s² of false acceleration along the track: 3 m/s lost over a 110 m straight) and
+  // 0.6° unsure of its tilt, its gyro's bias known from a still second
+  fusion::skater_ekf ekf =
+      onto_straight(t, {.sigma_s_m = 0.5, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.01, .sigma_gyro_bias = 0.0015});
+  const double psi = t.at(ekf.station_m()).heading_rad;
+  const Eigen::Vector3d left(-std::sin(psi), std::cos(psi), 0);
+  const Eigen::Quaterniond truth = Eigen::Quaterniond(Eigen::AngleAxisd(1.5 * M_PI / 180, left)) * ekf.attitude();
+  // What the phone measures of a skater holding her pace (gravity alone), as the filter sees it
+  const auto holding_pace = [&](const fusion::skater_ekf& f) {
+    const Eigen::Vector3d f_dev = truth.conjugate() * Eigen::Vector3d(0, 0, g);
+    auto m = cycle_of(f, f.attitude() * f_dev, {0, 0, 0});
+    return m;
+  };
+  const double false_along_mps2 = holding_pace(ekf).speed.mean_along_mps2;
+  REQUIRE(std::abs(false_along_mps2) > 0.2);
+  fusion::skater_ekf control = ekf;
+  // WHEN ten such cycles (1 s at 10 Hz) are fused
+  for (int i = 0; i < 10; ++i) ekf.fuse_stroke_means(holding_pace(ekf));
+  // THEN the false acceleration is mostly gone, and the speed is left as the loop had it
+  CHECK(std::abs(holding_pace(ekf).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
+  CHECK_THAT(ekf.speed_mps(), WithinAbs(12.0, 0.5));
+  CHECK(ekf.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 10);
+  // while a real acceleration beyond what the tilt could explain (a sprint off the curve,
+  // 2 m/s²) is not weighed against holding the pace
+  auto sprint = cycle_of(control, Eigen::Vector3d(2.0 * std::cos(psi), 2.0 * std::sin(psi), g), {0, 0, 0});
+  const Eigen::Quaterniond before = control.attitude();
+  control.fuse_stroke_means(sprint);
+  CHECK(control.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
+  CHECK(control.attitude().angularDistance(before) < 1e-3);
 }
 
 TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·Fᵀ", "[fusion][ekf]") {

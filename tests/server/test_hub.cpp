@@ -275,10 +275,12 @@ TEST_CASE("Hub: an EKF that has a moving skater standing restarts from the loops
   // speed run down over 12 s to 0 m/s, its sigmas growing with it, and held it there while
   // the box kept going (9.2 m, against 3.3 m for the loops alone). Its config does not say it
   // is on a box: nothing holds its tilt level. (With the gyro's noise at a still phone's, as
-  // then: at twice it, since #17, this seed's tilt no longer runs away.)
+  // then: at twice it, since #17, this seed's tilt no longer runs away; nor with the straights'
+  // mean along-track force fused, which holds the tilt about the cross axis: off, as then.)
   auto cfg = sormarka();
   cfg.skaters[2].carrier = config::carrier::skater;
   cfg.fusion.ekf.gyro_noise_rad_s_per_rthz = 0.0015;
+  cfg.fusion.ekf.straight_along_sigma_mps2 = 1e3;
   const auto run = push_box(cfg, 19);
   // WHEN its published speed is compared with the truth
   // THEN it never has the box standing (under 1 m/s) for more than 3 s while it moves at 2 m/s

@@ -71,8 +71,8 @@ struct track_filter_params {
   double gate_min_m = 10.0;            ///< never reject a passing closer than this
   double initial_speed_sigma_mps = 8;  ///< speed unknown at the first passing
   /// A skater crossing a loop is moving: the speed shown after her first passing until a
-  /// second measures it, unless her phone streams (it starts the EKF within a second of a
-  /// standing start). A training pace: 0 showed a flying skater standing at the loop, 45-50 m
+  /// second measures it, unless her phone streams and shows her still (it starts the EKF
+  /// within a second of a standing start). A training pace: 0 showed a flying skater standing at the loop, 45-50 m
   /// behind at the next. The filter itself keeps the speed unknown.
   double first_speed_mps = 10.0;
 };

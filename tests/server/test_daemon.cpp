@@ -276,7 +276,9 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_count") == 150);  // one filter step per sample
   CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_sum") > 0);
   CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"unknown_device\"} 15") != std::string::npos);
-  CHECK(ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 3);
+  // AND all three are published (counted before the dashboard has read them: on a loaded
+  // machine the last two were still on their way)
+  CHECK(wait_until([&] { return ws.count([](const json& m) { return m.value("type", "") == "passing"; }) == 3; }, 5s));
 }
 
 TEST_CASE("rinknavd: junk is counted, a subscriber gets its skaters at its rate", "[server][daemon]") {

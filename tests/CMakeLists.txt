@@ -61,9 +61,9 @@ set_tests_properties("browser: review of recorded sessions" PROPERTIES TIMEOUT 3
 # Checks: position RMSE m, p95 m, speed RMSE m/s, worst distance error %. Measured 2026-12-22
 # (the straights' mean along-track force fused; without it, in brackets):
 #   training 0.49 / 1.02 / 0.173 / 0.05 (0.68 / 1.44 / 0.258 / 0.08)
-#   race 0.71 / 1.39 / 0.208 / 0.31 (0.77 / 1.51 / 0.272 / 0.25)
+#   race 0.72 / 1.43 / 0.210 / 0.31 (0.77 / 1.51 / 0.272 / 0.25)
 #   joining phone 1.23 / 2.69 / 0.270 / 0.09 (1.28 / 2.77 / 0.309 / 0.11)
-#   dead loops seed 5 0.66 / 1.34 / 0.178 / 0.34 (0.73 / 1.44 / 0.232 / 0.32)
+#   dead loops seed 5 0.65 / 1.32 / 0.174 / 0.32 (0.73 / 1.44 / 0.232 / 0.32)
 # An estimator change that moves them re-measures them here, in the same commit.
 add_test(NAME "bench: accuracy regression"
   COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only training --check 0.60,1.25,0.21,0.08)

@@ -132,14 +132,15 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
 bool write_trace(const std::string& path, const replay_capture& run) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (!f) return false;
-  std::fprintf(f, "kind,skater,t,s_m,lap,distance_m,speed_mps,sigma_pos_m,source\n");
+  std::fprintf(f, "kind,skater,t,s_m,lap,distance_m,speed_mps,sigma_pos_m,source,stroke_rate_hz\n");
   for (const auto& [skater, v] : run.estimates)
     for (const auto& e : v)
-      std::fprintf(f, "estimate,%s,%.3f,%.2f,%lld,%.2f,%.3f,%.2f,%.*s\n", skater.c_str(), e.t, e.s,
+      std::fprintf(f, "estimate,%s,%.3f,%.2f,%lld,%.2f,%.3f,%.2f,%.*s,%s\n", skater.c_str(), e.t, e.s,
                    static_cast<long long>(e.lap), e.distance_m, e.speed, e.sigma_pos,
-                   static_cast<int>(msg::source_name(e.src).size()), msg::source_name(e.src).data());
+                   static_cast<int>(msg::source_name(e.src).size()), msg::source_name(e.src).data(),
+                   e.stroke_rate_hz ? std::to_string(*e.stroke_rate_hz).c_str() : "");
   for (const auto& p : run.passings)
-    std::fprintf(f, "passing,%s,%.3f,,,,,,%s\n", p.skater->c_str(), p.t, p.loop.c_str());
+    std::fprintf(f, "passing,%s,%.3f,,,,,,%s,\n", p.skater->c_str(), p.t, p.loop.c_str());
   return std::fclose(f) == 0;
 }
 

@@ -35,6 +35,7 @@ struct ekf_params {
   double curve_force_sigma_mps2 = 0.45;     ///< stroke-cycle mean cross-track force
   double straight_force_sigma_mps2 = 0.8;
   double straight_along_sigma_mps2 = 0.5;  ///< stroke-cycle mean along-track acceleration on a straight
+  double straight_along_max_mps2 = 0.5;    ///< beyond, the pace changes (a sprint, braking), whatever the tilt
   double vertical_force_sigma_mps2 = 0.35;
   /// Straight and vertical stroke-cycle measurements are gated (a straight that turns is a
   /// curve the station has not reached yet); curve ones are not (they hold the lane).
@@ -71,8 +72,8 @@ struct track_filter_params {
   double gate_min_m = 10.0;            ///< never reject a passing closer than this
   double initial_speed_sigma_mps = 8;  ///< speed unknown at the first passing
   /// A skater crossing a loop is moving: the speed shown after her first passing until a
-  /// second measures it, unless her phone streams and shows her still (it starts the EKF
-  /// within a second of a standing start). A training pace: 0 showed a flying skater standing at the loop, 45-50 m
+  /// second measures it, unless her phone streams (it starts the EKF within a second of a
+  /// standing start). A training pace: 0 showed a flying skater standing at the loop, 45-50 m
   /// behind at the next. The filter itself keeps the speed unknown.
   double first_speed_mps = 10.0;
 };
@@ -268,6 +269,7 @@ void visit_params(P& p, F&& f) {
   f("ekf", "curve_force_sigma_mps2", e.curve_force_sigma_mps2, 1e-6, 100.0);
   f("ekf", "straight_force_sigma_mps2", e.straight_force_sigma_mps2, 1e-6, 100.0);
   f("ekf", "straight_along_sigma_mps2", e.straight_along_sigma_mps2, 1e-6, 1000.0);
+  f("ekf", "straight_along_max_mps2", e.straight_along_max_mps2, 0.0, 100.0);
   f("ekf", "vertical_force_sigma_mps2", e.vertical_force_sigma_mps2, 1e-6, 100.0);
   f("ekf", "stroke_gate_sigma", e.stroke_gate_sigma, 1.0, 100.0);
   f("ekf", "level_gate_sigma", e.level_gate_sigma, 1.0, 100.0);

@@ -343,12 +343,16 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // few tenths of a m/s². Nothing else there sees the tilt about the cross-track axis (the
   // cross force sees the roll, the vertical force neither), so it wandered with the gyro and
   // the speed sagged 3 m/s over an independent arena's 110 m straight, every lap. Not taken
-  // for a mean acceleration the tilt's uncertainty cannot explain (a sprint off the curve), nor
-  // before a curve has given the direction of travel (a standing start accelerates on its first
-  // straight while the tilt is unsure: taken there, an arena's start came out 15 m behind).
+  // before a curve has given the direction of travel (a standing start accelerates on its
+  // first straight while the tilt is unsure: taken there, an arena's start came out 15 m
+  // behind), nor for a change of pace (a sprint, braking): a mean acceleration the tilt's
+  // uncertainty cannot explain, or beyond straight_along_max_mps2 however unsure the tilt
+  // (each alone held our skaters' braking at the end as a tilt, with the gyro's noise or the
+  // cap at twice: 1.87 m and 1.41 m; together 0.78 and 0.69 m).
   // At 0.5 m/s² (10 Hz, windows overlapping): arena holdout 2.9 -> 2.2 m, our simulator 0.73 ->
-  // 0.67 m and 0.221 -> 0.179 m/s; at 0.25 and 1.0 both still better.
-  if (real_trend(m) || !travel_axis_known()) return;
+  // 0.67 m and 0.221 -> 0.178 m/s; at 0.25 and 1.0 both still better.
+  if (!travel_axis_known() || real_trend(m) || std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2)
+    return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h.segment<3>(TH) = m.along_th.transpose();
   h.segment<3>(BA) = m.tangent_dev.transpose();

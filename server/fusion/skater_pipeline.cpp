@@ -252,11 +252,9 @@ skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
   st.station_m = st.path_m = f.distance_m() + gyro_station_.m();
   st.speed_mps = f.speed_mps();
   const bool phone_streams = last_imu_us_ && *last_imu_us_ > t_us - phone_streams_within_us;
-  if (!f.speed_measured() && !(phone_streams && still_.still()) && params_.loops.first_speed_mps > 0) {
+  if (!f.speed_measured() && !phone_streams && params_.loops.first_speed_mps > 0) {
     // Seen once: on at a training pace, for a lap at most (no loop has seen her since: she
-    // stands, or left the ice). Not if her phone shows her still; a phone that moves starts
-    // its EKF at its next tick, and shown standing at the loop until then, a skater under way
-    // stepped 7 m at the handover (an arena's kai and hal).
+    // stands, or left the ice).
     const double since_s = std::max(0.0, seconds(t_us - loops_.filter().time_us()));
     const double lap_s = track_->lap_m() / params_.loops.first_speed_mps;
     st.speed_mps = since_s < lap_s ? params_.loops.first_speed_mps : 0.0;

@@ -417,12 +417,12 @@ void skate(fusion::skater_ekf& ekf, const fusion::track& t, double seconds, doub
 /// A filter started 150 m round (in the first curve) at 12 m/s from `st`, that has learned the
 /// direction of travel there (45 cycles, 4.5 s at 10 Hz), then skated 6 s onto the straight and
 /// past a loop there (the station sure, the cycles' window clear of the curve's end).
-fusion::skater_ekf onto_straight(const fusion::track& t, fusion::skater_ekf::start st) {
+fusion::skater_ekf onto_straight(const fusion::track& t, fusion::skater_ekf::start st, fusion::ekf_params p = {}) {
   const double psi0 = t.at(150.0).heading_rad;
   st.s_m = 150.0;
   st.v_mps = 12.0;
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(psi0, Eigen::Vector3d::UnitZ()));
-  fusion::skater_ekf ekf(t);
+  fusion::skater_ekf ekf(t, p);
   ekf.init(st);
   const double rate_curve = 12.0 / (t.line_radius_m() + ekf.lateral_m());
   const Eigen::Vector3d left0(-std::sin(psi0), std::cos(psi0), 0);
@@ -489,13 +489,28 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   CHECK(std::abs(holding_pace(ekf).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
   CHECK_THAT(ekf.speed_mps(), WithinAbs(12.0, 0.5));
   CHECK(ekf.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 10);
-  // while a real acceleration beyond what the tilt could explain (a sprint off the curve,
-  // 2 m/s²) is not weighed against holding the pace
+  // while a change of pace (a sprint off the curve, 2 m/s²) is not weighed against holding it
   auto sprint = cycle_of(control, Eigen::Vector3d(2.0 * std::cos(psi), 2.0 * std::sin(psi), g), {0, 0, 0});
   const Eigen::Quaterniond before = control.attitude();
   control.fuse_stroke_means(sprint);
   CHECK(control.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
   CHECK(control.attitude().angularDistance(before) < 1e-3);
+  // nor braking at 1 m/s² by a filter 3° unsure of its tilt (which could explain it)
+  fusion::skater_ekf unsure = onto_straight(t, {.sigma_s_m = 0.5, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.05});
+  REQUIRE(std::hypot(unsure.sigma(fusion::skater_ekf::TH), unsure.sigma(fusion::skater_ekf::TH + 1)) > 0.05);
+  const double psi_u = t.at(unsure.station_m()).heading_rad;
+  unsure.fuse_stroke_means(cycle_of(unsure, Eigen::Vector3d(-std::cos(psi_u), -std::sin(psi_u), g), {0, 0, 0}));
+  CHECK(unsure.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
+  // nor picking up the pace at 0.4 m/s² by a filter sure of its tilt within 0.2° (a quiet gyro):
+  // more than its tilt could put there
+  fusion::ekf_params quiet;
+  quiet.gyro_noise_rad_s_per_rthz = 0.0005;
+  fusion::skater_ekf sure = onto_straight(
+      t, {.sigma_s_m = 0.5, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.003, .sigma_gyro_bias = 0.0003}, quiet);
+  REQUIRE(std::hypot(sure.sigma(fusion::skater_ekf::TH), sure.sigma(fusion::skater_ekf::TH + 1)) < 0.006);
+  const double psi_s = t.at(sure.station_m()).heading_rad;
+  sure.fuse_stroke_means(cycle_of(sure, Eigen::Vector3d(0.4 * std::cos(psi_s), 0.4 * std::sin(psi_s), g), {0, 0, 0}));
+  CHECK(sure.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
 }
 
 TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·Fᵀ", "[fusion][ekf]") {

@@ -108,8 +108,7 @@ TEST_CASE("Pipeline: the stroke rate is found in time, from a 100 Hz or a 30 Hz 
   }
 }
 
-TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her phone shows her still",
-          "[fusion][pipeline]") {
+TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her phone streams", "[fusion][pipeline]") {
   const fusion::track t(rink);
   const fusion::params defaults;
   const double pace_mps = defaults.loops.first_speed_mps;
@@ -134,15 +133,4 @@ TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her ph
   // THEN the phone, not a guess, says when she moves: the loops alone stand at the loop
   CHECK(phone.state_at(4'000'000).speed_mps == 0.0);
   CHECK_THAT(phone.state_at(4'000'000).path_m, WithinAbs(0.79, 1e-6));
-  // GIVEN one whose phone streams and moves (it shakes and sways; no curve, so no EKF yet)
-  fusion::skater_pipeline moving(t, std::nullopt);
-  for (t_us = 0; t_us <= 4'000'000; t_us += 10'000) {
-    if (t_us == 1'000'000) moving.add_passing(1'000'000, 0.79, 0.35);
-    const double sign = (t_us / 10'000) % 2 == 0 ? 1.0 : -1.0;
-    moving.add_imu(t_us, {0.5 * sign, 0.3 * sign, 9.80665}, {0, 0, 0.3 * sign});
-  }
-  // THEN she is shown going on at the training pace, as without a phone
-  REQUIRE_FALSE(moving.imu_active());
-  CHECK_THAT(moving.state_at(4'000'000).speed_mps, WithinAbs(pace_mps, 1e-9));
-  CHECK_THAT(moving.state_at(4'000'000).path_m, WithinAbs(0.79 + 3 * pace_mps, 1e-6));
 }

@@ -350,7 +350,7 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // (each alone held our skaters' braking at the end as a tilt, with the gyro's noise or the
   // cap at twice: 1.87 m and 1.41 m; together 0.78 and 0.69 m).
   // At 0.5 m/s² (10 Hz, windows overlapping): arena holdout 2.9 -> 2.2 m, our simulator 0.73 ->
-  // 0.67 m and 0.221 -> 0.178 m/s; at 0.25 and 1.0 both still better.
+  // 0.67 m and 0.221 -> 0.178 m/s; at 0.25 and 1.0 both still better (bench, 3 seeds: 0.70, 0.69 m).
   if (!travel_axis_known() || real_trend(m) || std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2)
     return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();

@@ -171,10 +171,11 @@ class skater_ekf {
   void follow_heading_on_straight(const stroke_means& m, bool curve);
   /// The window's mean speed: the current one less the stroke swing and any real trend.
   double window_mean_speed(const stroke_means& m) const;
-  /// The window's mean yaw rate and cross-track force against the track model.
-  void fuse_straight_along(const stroke_means& m);
   /// The window's mean acceleration is beyond what the tilt's uncertainty could put there.
   bool real_trend(const stroke_means& m) const;
+  /// On a straight, the window's mean along-track acceleration against holding the pace.
+  void fuse_straight_along(const stroke_means& m);
+  /// The window's mean yaw rate and cross-track force against the track model.
   void fuse_turn(const stroke_means& m, bool curve, double v_mean);
   double station_factor() const noexcept;  ///< here: R/(R+l) in curves, 1 on straights
   double station_factor(bool curve) const noexcept;

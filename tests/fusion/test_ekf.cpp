@@ -477,8 +477,7 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   // What the phone measures of a skater holding her pace (gravity alone), as the filter sees it
   const auto holding_pace = [&](const fusion::skater_ekf& f) {
     const Eigen::Vector3d f_dev = truth.conjugate() * Eigen::Vector3d(0, 0, g);
-    auto m = cycle_of(f, f.attitude() * f_dev, {0, 0, 0});
-    return m;
+    return cycle_of(f, f.attitude() * f_dev, {0, 0, 0});
   };
   const double false_along_mps2 = holding_pace(ekf).speed.mean_along_mps2;
   REQUIRE(std::abs(false_along_mps2) > 0.2);
@@ -501,7 +500,7 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   const double psi_u = t.at(unsure.station_m()).heading_rad;
   unsure.fuse_stroke_means(cycle_of(unsure, Eigen::Vector3d(-std::cos(psi_u), -std::sin(psi_u), g), {0, 0, 0}));
   CHECK(unsure.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
-  // nor picking up the pace at 0.4 m/s² by a filter sure of its tilt within 0.2° (a quiet gyro):
+  // nor picking up the pace at 0.4 m/s² by a filter sure of its tilt within 0.3° (a quiet gyro):
   // more than its tilt could put there
   fusion::ekf_params quiet;
   quiet.gyro_noise_rad_s_per_rthz = 0.0005;

@@ -12,6 +12,7 @@
 #include <random>
 #include <sstream>
 #include <tuple>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -352,10 +353,64 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
     CHECK(first_scored["source"] == "fused");
     CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
   }
-  // AND gus, whose phone's path sags on the straights (3.0 m at the withheld loops, the loops
-  // alone 1.5 m once under way), is shown mostly as the loops have him once they predict
-  // better: 2.1 m
-  CHECK(by["gus"]["rmse_m"].get<double>() < 2.6);
+  // AND gus, whose phone's speed sagged on the straights until the straights' along-track
+  // mean held their tilt (2.1 m, shown mostly as the loops had him, his EKF not fused for 33 s
+  // of the session; now 1.5 m), is fused throughout
+  CHECK(by["gus"]["rmse_m"].get<double>() < 2.0);
+  CHECK(by["gus"]["not_fused_moving_s"].get<double>() < 5.0);
+}
+
+TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing of the replay, as CSV",
+          "[tools][holdout]") {
+  // GIVEN practice-b replayed with its L1 withheld and the trace asked for
+  const auto dir = temp_dir("rinknav-holdout-trace");
+  const std::string data = std::string(RINKNAV_SOURCE_DIR) + "/tests/data/arenas/practice-b";
+  std::string session, o, e;
+  REQUIRE(run_program({"xz", "-dc", data + ".session.jsonl.xz"}, session, e) == 0);
+  std::ofstream(dir / "session.jsonl") << session;
+  REQUIRE(run_program(
+              {std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(), "--config",
+               data + ".config.json", "--loop", "L1", "--json", "--trace", (dir / "trace.csv").string()},
+              o, e) == 0);
+  const auto r = nlohmann::json::parse(o);
+  // THEN the CSV has its header, and per skater estimates in time order with the source named
+  std::ifstream in(dir / "trace.csv");
+  std::string line;
+  REQUIRE(std::getline(in, line));
+  CHECK(line == "kind,skater,t,s_m,lap,distance_m,speed_mps,sigma_pos_m,source,stroke_rate_hz");
+  std::map<std::string, std::size_t> estimates, passings;
+  std::map<std::string, double> last_t;
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::istringstream fields(line);
+    for (std::string x; std::getline(fields, x, ',');) f.push_back(x);
+    if (!line.empty() && line.back() == ',') f.push_back("");
+    REQUIRE(f.size() == 10);
+    const double t = std::stod(f[2]);
+    if (f[0] == "estimate") {
+      ++estimates[f[1]];
+      CHECK(t >= last_t[f[1]]);
+      last_t[f[1]] = t;
+      CHECK((f[8] == "fused" || f[8] == "loops"));
+    } else {
+      CHECK(f[0] == "passing");
+      ++passings[f[1]];
+    }
+  }
+  // AND both skaters are in it, at 100 Hz for most of the 1.5 min session, and the passings
+  // are those of the replay without withholding: more than those scored at L1
+  for (const char* id : {"kai", "lea"}) {
+    INFO(id);
+    CHECK(estimates[id] > 5000);
+    std::size_t scored = 0;
+    for (const auto& s : r["skaters"])
+      if (s["skater"] == id) scored = s["passings"].size();
+    CHECK(passings[id] > 3 * scored);
+  }
+  // AND a path it cannot write is refused with exit 2
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(),
+                     "--config", data + ".config.json", "--loop", "L1", "--trace", (dir / "no/such/dir.csv").string()},
+                    o, e) == 2);
 }
 
 TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two skaters stopping at the end",

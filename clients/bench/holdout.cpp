@@ -92,6 +92,7 @@ struct residuals {
 /// What the loops show without a truth, from the replay without withholding.
 struct health {
   double max_distance_jump_m = 0;  ///< between consecutive estimates, beyond the speed's share
+  double max_station_jump_m = 0;   ///< the same of the station: where a correction still shows
   double not_fused_moving_s = 0;   ///< a phone skater's source not "fused" while the loops see her move
   double false_stop_s = 0;         ///< shown speed under 30 % of the loops' segment speed
   double moving_s = 0;             ///< time the loops see her move (the base of both)
@@ -108,6 +109,8 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
     if (dt <= 0) continue;
     const double jump = std::abs(est[i].distance_m - est[i - 1].distance_m - est[i - 1].speed * dt);
     h.max_distance_jump_m = std::max(h.max_distance_jump_m, jump);
+    const double moved_m = trk.circular_diff(est[i].s, est[i - 1].s);
+    h.max_station_jump_m = std::max(h.max_station_jump_m, std::abs(moved_m - est[i - 1].speed * dt));
     // The loops' segment around this estimate: consecutive passings within 30 s.
     auto next = std::upper_bound(ps.begin(), ps.end(), est[i].t, [](double t, auto* p) { return t < p->t; });
     if (next == ps.begin() || next == ps.end()) continue;
@@ -127,8 +130,8 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
   return h;
 }
 
-/// The replay without withholding as CSV, for looking at where an estimate went wrong between
-/// two loops: every estimate shown, and every passing (kind "passing", its loop in source).
+/// A replay as CSV, for looking at where an estimate went wrong between two loops: every
+/// estimate shown, and every passing (kind "passing", its loop in source).
 bool write_trace(const std::string& path, const replay_capture& run) {
   std::FILE* f = std::fopen(path.c_str(), "w");
   if (!f) return false;
@@ -195,6 +198,7 @@ int holdout(int argc, char** argv) {
 
   std::map<std::string, residuals> fused, loops;
   std::vector<std::string> withheld;
+  std::optional<replay_capture> one_withheld;  // with --loop: what --trace writes
   for (std::size_t li = 0; li < cfg->loops.size(); ++li) {
     const auto& loop = cfg->loops[li];
     if (!only_loop.empty() && loop.name != only_loop) continue;
@@ -212,13 +216,14 @@ int holdout(int argc, char** argv) {
       loops[*p.skater].add(shown(without), p.t, loop, trk);
     }
     if (any) withheld.push_back(loop.name);
+    if (!only_loop.empty()) one_withheld = with;
   }
   if (!only_loop.empty() && withheld.empty()) {
     std::fprintf(stderr, "rinknav-bench: no passings at loop %s\n", only_loop.c_str());
     return 2;
   }
   const auto full = replay(*cfg, events, std::nullopt);
-  if (!trace_path.empty() && !write_trace(trace_path, full)) {
+  if (!trace_path.empty() && !write_trace(trace_path, one_withheld ? *one_withheld : full)) {
     std::fprintf(stderr, "rinknav-bench: cannot write %s\n", trace_path.c_str());
     return 2;
   }
@@ -247,6 +252,7 @@ int holdout(int argc, char** argv) {
                               {"loops_time_rmse_s", rmse(l.time_s)},
                               {"ratio", ratio},
                               {"max_distance_jump_m", h.max_distance_jump_m},
+                              {"max_station_jump_m", h.max_station_jump_m},
                               {"not_fused_moving_s", h.not_fused_moving_s},
                               {"false_stop_s", h.false_stop_s},
                               {"moving_s", h.moving_s},
@@ -260,20 +266,23 @@ int holdout(int argc, char** argv) {
   }
   std::printf("holdout of %s: loops withheld in turn:", session.c_str());
   for (const auto& w : withheld) std::printf(" %s", w.c_str());
-  std::printf("\n%-8s %-5s %4s %9s %8s %8s %10s %9s %9s %6s | %9s %10s %9s\n", "skater", "phone", "n", "RMSE m",
-              "p95 m", "time s", "loops RMSE", "loops p95", "loops t s", "ratio", "jump m", "not fused", "stopped");
+  std::printf("\n%-8s %-5s %4s %9s %8s %8s %10s %9s %9s %6s | %9s %9s %10s %9s\n", "skater", "phone", "n", "RMSE m",
+              "p95 m", "time s", "loops RMSE", "loops p95", "loops t s", "ratio", "jump m", "s jump m", "not fused",
+              "stopped");
   for (const auto& s : out["skaters"]) {
     const auto num = [&](const char* k) { return s[k].is_number() ? s[k].get<double>() : NAN; };
-    std::printf("%-8s %-5s %4zu %9.2f %8.2f %8.3f %10.2f %9.2f %9.3f %6.2f | %9.1f %9.1fs %8.1fs\n",
+    std::printf("%-8s %-5s %4zu %9.2f %8.2f %8.3f %10.2f %9.2f %9.3f %6.2f | %9.1f %9.1f %9.1fs %8.1fs\n",
                 s["skater"].get<std::string>().c_str(), s["phone"].get<bool>() ? "yes" : "no",
                 s["n"].get<std::size_t>(), num("rmse_m"), num("p95_m"), num("time_rmse_s"), num("loops_rmse_m"),
                 num("loops_p95_m"), num("loops_time_rmse_s"), num("ratio"), num("max_distance_jump_m"),
-                num("not_fused_moving_s"), num("false_stop_s"));
+                num("max_station_jump_m"), num("not_fused_moving_s"), num("false_stop_s"));
   }
   std::printf(
       "(RMSE, p95: along-track error of what was shown at each withheld passing; time: its crossing-time error;\n"
-      " ratio: RMSE against the loops alone's; jump: the largest step of distance_m beyond the speed's; not fused,\n"
-      " stopped: time, while the loops see her move, not fused (phones) and shown under 30 %% of the loops' speed)\n");
+      " ratio: RMSE against the loops alone's; jump, s jump: the largest step of distance_m and of the station s\n"
+      " beyond the speed's (the distance takes a correction gradually, the station at once); not fused, stopped: time, "
+      "while\n"
+      " the loops see her move, not fused (phones) and shown under 30 %% of the loops' speed)\n");
   return 0;
 }
 

@@ -300,22 +300,31 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
     }
     // Distance: the last estimate within the truth against the path travelled since the first
     // passing. A phone that joins: from its first fused estimate on, and the distance before
-    // it (the loops', which know no lane) goes to the row of the skater without a phone.
+    // it (the loops', which know no lane) goes to the row of the skater without a phone. Her
+    // fused part is counted from 10 s after that: the distance shown takes the handover's
+    // correction (what the loops had wrong) over its first seconds (output.distance_catch_up_s,
+    // 2 s: 0.7 % of it is left after 10 s).
     const estimate_point* fused_from = nullptr;
+    const estimate_point* fused_settled = nullptr;
+    constexpr double handover_settle_s = 10.0;
     if (spec.phone && spec.phone_join_s > 0)
-      for (const auto& [grid_t, e] : shown[spec.id])
-        if (grid_t >= phone_from_s && e.source != "loops") {
-          fused_from = &e;
+      for (const auto& [grid_t, e] : shown[spec.id]) {
+        if (!fused_from && grid_t >= phone_from_s && e.source != "loops") fused_from = &e;
+        if (fused_from && e.t >= fused_from->t + handover_settle_s) {
+          fused_settled = &e;
           break;
         }
+      }
     const auto dist_pct = [](double estimated_m, double true_m) { return 100.0 * (estimated_m - true_m) / true_m; };
     for (auto it = shown[spec.id].rbegin(); it != shown[spec.id].rend(); ++it) {
       sim::truth_sample a0, a1, a_from;
       if (interp_truth(tr, it->second.t, start_us, a1) < 0) continue;
       if (interp_truth(tr, first_passing_t, start_us, a0) < 0) break;
-      if (fused_from && interp_truth(tr, fused_from->t, start_us, a_from) >= 0) {
+      sim::truth_sample a_settled;
+      if (fused_settled && interp_truth(tr, fused_from->t, start_us, a_from) >= 0 &&
+          interp_truth(tr, fused_settled->t, start_us, a_settled) >= 0) {
         before.fused.dist_pct = dist_pct(fused_from->distance, a_from.path_m - a0.path_m);
-        r.fused.dist_pct = dist_pct(it->second.distance - fused_from->distance, a1.path_m - a_from.path_m);
+        r.fused.dist_pct = dist_pct(it->second.distance - fused_settled->distance, a1.path_m - a_settled.path_m);
         r.session_dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);
       } else {
         r.fused.dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);

@@ -25,6 +25,7 @@
 #include "server/core/recorder.hpp"
 #include "server/core/splits.hpp"
 #include "server/fusion/clock_sync.hpp"
+#include "server/fusion/odometer.hpp"
 #include "server/fusion/skater_pipeline.hpp"
 #include "server/fusion/track.hpp"
 
@@ -122,7 +123,8 @@ class hub {
     skater(const config::skater_config& c, const fusion::track& track, const config::config& all)
         : cfg(&c),
           pipeline(std::make_unique<fusion::skater_pipeline>(track, c.calibration, c.carrier, all.fusion)),
-          splits(track, all.loops, c.id) {}
+          splits(track, all.loops, c.id),
+          odometer(all.fusion.output.distance_catch_up_s) {}
     const config::skater_config* cfg;
     std::unique_ptr<fusion::skater_pipeline> pipeline;
     skater_splits splits;  ///< laps, loop splits, fused 100 m splits
@@ -131,6 +133,7 @@ class hub {
     std::array<double, 3> last_rate_rad_s{0, 0, 0};
     bool has_rate = false;
     double origin_distance_m = 0;           ///< station of the first passing: distance_m counts from it
+    fusion::odometer odometer;              ///< distance_m: the path skated, never stepping
     std::uint64_t imu_samples = 0;          ///< accepted into the pipeline (metric)
     std::optional<double> last_acc_time_s;  ///< the previous fused sample's sensor time
     // device stats

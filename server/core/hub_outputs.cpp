@@ -44,7 +44,7 @@ void hub::publish_estimate(skater& sk, std::int64_t t_us) {
   auto& in = sk.latest;
   in.st = sk.pipeline->state_at(t_us);
   in.lap = sk.splits.laps();
-  in.distance_m = std::max(0.0, in.st.path_m - sk.origin_distance_m);
+  in.distance_m = sk.odometer.show(in.st.t_us, in.st.speed_mps, std::max(0.0, in.st.path_m - sk.origin_distance_m));
   in.arrival_clock_only = sk.arrival_clock_only;
   in.recent_loop = sk.pipeline->last_passing_us() && in.st.t_us - *sk.pipeline->last_passing_us() < 60'000'000;
   in.stroke_rate_hz = in.st.imu ? sk.pipeline->stroke_rate_hz() : std::nullopt;

@@ -233,6 +233,13 @@ struct consistency_params {
   double ekf_prior_odds = 10.0;
 };
 
+/// What is shown (odometer).
+struct output_params {
+  /// The distance counter takes a correction of the path with this time constant (0: at
+  /// once): a loop's 5-15 m without a step, most of it within a few seconds.
+  double distance_catch_up_s = 2.0;
+};
+
 struct params {
   ekf_params ekf;
   track_filter_params loops;
@@ -244,6 +251,7 @@ struct params {
   moving_params moving;
   guard_params guard;
   consistency_params consistency;
+  output_params output;
 };
 
 /// Calls f(section, name, value&, min, max) for every parameter: the one list of their
@@ -407,6 +415,7 @@ void visit_params(P& p, F&& f) {
   f("consistency", "floor_m", c.floor_m, 1e-3, 100.0);
   f("consistency", "gap_margin", c.gap_margin, 0.0, 100.0);
   f("consistency", "ekf_prior_odds", c.ekf_prior_odds, 1e-3, 1e6);
+  f("output", "distance_catch_up_s", p.output.distance_catch_up_s, 0.0, 600.0);
 }
 
 }  // namespace rinknav::fusion

@@ -252,7 +252,16 @@ skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
   st.station_m = st.path_m = f.distance_m() + gyro_station_.m();
   st.speed_mps = f.speed_mps();
   const bool phone_streams = last_imu_us_ && *last_imu_us_ > t_us - phone_streams_within_us;
-  if (!f.speed_measured() && !phone_streams && params_.loops.first_speed_mps > 0) {
+  const auto pushed_m = phone_streams && !f.speed_measured() && latest_passing_
+                            ? start_.pushed_since_m(latest_passing_->t_us, history_)
+                            : std::nullopt;
+  if (pushed_m) {
+    // Her phone's standing start is under way, its EKF not yet started (it starts at the next
+    // 10 Hz tick): on from the loop at the pace pushed, not standing at it.
+    st.speed_mps = *start_.push_speed_mps();
+    st.station_m = st.path_m = f.distance_m() + *pushed_m;
+    st.imu = true;
+  } else if (!f.speed_measured() && !phone_streams && params_.loops.first_speed_mps > 0) {
     // Seen once: on at a training pace, for a lap at most (no loop has seen her since: she
     // stands, or left the ice).
     const double since_s = std::max(0.0, seconds(t_us - loops_.filter().time_us()));

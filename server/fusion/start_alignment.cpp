@@ -77,18 +77,23 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
   e.station_m = push_distance_m_;
 }
 
+std::optional<double> start_alignment::pushed_since_m(std::int64_t t_us, const imu_history& h) const {
+  if (!push_speed_mps_ || !push_done_ || h.size() == 0) return std::nullopt;
+  const auto at = h.at_or_before(h.newest_seq(), t_us);
+  if (!at || *at == h.newest_seq()) return std::nullopt;
+  return push_distance_m_ - h.at(*at).station_m;
+}
+
 std::optional<skater_ekf::start> start_alignment::standing_start(std::int64_t t_us, const track_filter& lf,
                                                                  const std::optional<passing_input>& latest_passing,
                                                                  const imu_history& h, const track& trk) const {
   double s = lf.distance_m(), sigma_s = lf.sigma_pos_m();
   // After a standing start the pushes were integrated: the station is the last passing's plus
   // the distance since it (the loops filter knows no speed yet after one passing).
-  if (push_speed_mps_ && latest_passing && push_done_) {
-    const auto at_passing = h.at_or_before(h.newest_seq(), latest_passing->t_us);
-    if (at_passing && *at_passing != h.newest_seq()) {
-      const double since_m = push_distance_m_ - h.at(*at_passing).station_m;
-      s = s - trk.circular_diff(trk.wrap(s), latest_passing->s_m + since_m);
-      sigma_s = params_.station_sigma_m + params_.station_sigma_per_m * since_m;
+  if (latest_passing) {
+    if (const auto since_m = pushed_since_m(latest_passing->t_us, h)) {
+      s = s - trk.circular_diff(trk.wrap(s), latest_passing->s_m + *since_m);
+      sigma_s = params_.station_sigma_m + params_.station_sigma_per_m * *since_m;
     }
   }
   if (!push_speed_mps_ || !forward_yaw_rad_ || sigma_s > params_.max_station_sigma_m) return std::nullopt;

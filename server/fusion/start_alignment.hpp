@@ -35,6 +35,10 @@ class start_alignment {
 
   /// A start is under way (its first second showed the direction).
   bool pushed() const noexcept { return push_speed_mps_.has_value(); }
+  /// The speed integrated since the standing start, once it is under way.
+  std::optional<double> push_speed_mps() const noexcept { return push_done_ ? push_speed_mps_ : std::nullopt; }
+  /// The distance pushed since t (a passing), while the start is under way and t in the history.
+  std::optional<double> pushed_since_m(std::int64_t t_us, const imu_history& h) const;
   /// The EKF's start at t from a standing start: the station from the loops (lf, predicted to
   /// t) or from the latest passing plus the distance pushed since it.
   std::optional<skater_ekf::start> standing_start(std::int64_t t_us, const track_filter& lf,

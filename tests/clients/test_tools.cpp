@@ -298,17 +298,36 @@ TEST_CASE("rinknav-sim: the skater's path is smooth where curves begin and end, 
 }
 
 namespace {
-/// rinknav-bench holdout --json on one of the independent arena sessions in tests/data/arenas.
-nlohmann::json holdout_of(const std::string& name) {
+/// One of the independent arena sessions in tests/data/arenas, decompressed into a directory
+/// of its own: where it went, and its config.
+struct arena_session {
+  std::filesystem::path dir;
+  std::string jsonl, config;
+};
+arena_session decompressed(const std::string& name) {
   const auto dir = temp_dir("rinknav-holdout-" + name);
   const std::string data = std::string(RINKNAV_SOURCE_DIR) + "/tests/data/arenas/" + name;
-  std::string session, o, e;
+  std::string session, e;
   REQUIRE(run_program({"xz", "-dc", data + ".session.jsonl.xz"}, session, e) == 0);
   std::ofstream(dir / "session.jsonl") << session;
+  return {dir, (dir / "session.jsonl").string(), data + ".config.json"};
+}
+
+/// rinknav-bench holdout on it with these arguments more: its exit code, its stdout in `o`.
+int holdout_run(const arena_session& a, const std::vector<std::string>& more, std::string& o) {
+  std::vector<std::string> args{std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", a.jsonl, "--config",
+                                a.config};
+  args.insert(args.end(), more.begin(), more.end());
+  std::string e;
+  const int rc = run_program(args, o, e);
   INFO(e);
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(),
-                       "--config", data + ".config.json", "--json"},
-                      o, e) == 0);
+  return rc;
+}
+
+/// rinknav-bench holdout --json on one of the arena sessions.
+nlohmann::json holdout_of(const std::string& name) {
+  std::string o;
+  REQUIRE(holdout_run(decompressed(name), {"--json"}, o) == 0);
   return nlohmann::json::parse(o);
 }
 }  // namespace
@@ -351,7 +370,16 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
     for (const auto& p : by[id]["passings"])
       if (!p["along_m"].is_null() && (first_scored.is_null() || p["t"] < first_scored["t"])) first_scored = p;
     CHECK(first_scored["source"] == "fused");
-    CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
+    CHECK(by[id]["max_station_jump_m"].get<double>() < 20.0);
+  }
+  // AND the distance shown takes the loops' corrections without a step (over seconds: 5-8 m
+  // at once before, as the station still does), and nobody is shown stopped while the loops
+  // see her move (gus and the box stood at their first loop for the tenth of a second before
+  // their EKF's tick)
+  for (const auto& [id, s] : by) {
+    INFO(id);
+    CHECK(s["max_distance_jump_m"].get<double>() < 1.0);
+    CHECK(s["false_stop_s"].get<double>() == 0.0);
   }
   // AND gus, whose phone's speed sagged on the straights until the straights' along-track
   // mean held their tilt (2.1 m, shown mostly as the loops had him, his EKF not fused for 33 s
@@ -360,18 +388,13 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   CHECK(by["gus"]["not_fused_moving_s"].get<double>() < 5.0);
 }
 
-TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing of the replay, as CSV",
+TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing of a replay, as CSV",
           "[tools][holdout]") {
   // GIVEN practice-b replayed with its L1 withheld and the trace asked for
-  const auto dir = temp_dir("rinknav-holdout-trace");
-  const std::string data = std::string(RINKNAV_SOURCE_DIR) + "/tests/data/arenas/practice-b";
-  std::string session, o, e;
-  REQUIRE(run_program({"xz", "-dc", data + ".session.jsonl.xz"}, session, e) == 0);
-  std::ofstream(dir / "session.jsonl") << session;
-  REQUIRE(run_program(
-              {std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(), "--config",
-               data + ".config.json", "--loop", "L1", "--json", "--trace", (dir / "trace.csv").string()},
-              o, e) == 0);
+  const auto arena = decompressed("practice-b");
+  const auto& dir = arena.dir;
+  std::string o;
+  REQUIRE(holdout_run(arena, {"--loop", "L1", "--json", "--trace", (dir / "trace.csv").string()}, o) == 0);
   const auto r = nlohmann::json::parse(o);
   // THEN the CSV has its header, and per skater estimates in time order with the source named
   std::ifstream in(dir / "trace.csv");
@@ -397,8 +420,8 @@ TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing
       ++passings[f[1]];
     }
   }
-  // AND both skaters are in it, at 100 Hz for most of the 1.5 min session, and the passings
-  // are those of the replay without withholding: more than those scored at L1
+  // AND both skaters are in it, at 100 Hz for most of the 1.5 min session, and every loop's
+  // passings: more than those scored at L1
   for (const char* id : {"kai", "lea"}) {
     INFO(id);
     CHECK(estimates[id] > 5000);
@@ -407,10 +430,22 @@ TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing
       if (s["skater"] == id) scored = s["passings"].size();
     CHECK(passings[id] > 3 * scored);
   }
+  // AND it is the replay with L1 withheld: the same passings (a withheld loop's are still
+  // published) as the replay without withholding, which is traced without --loop, but what
+  // was shown between them moved
+  std::string full_out;
+  REQUIRE(holdout_run(arena, {"--trace", (dir / "full.csv").string()}, full_out) == 0);
+  const auto lines_of = [](const std::filesystem::path& path, const std::string& kind) {
+    std::vector<std::string> out;
+    std::ifstream f(path);
+    for (std::string l; std::getline(f, l);)
+      if (l.starts_with(kind)) out.push_back(l);
+    return out;
+  };
+  CHECK(lines_of(dir / "trace.csv", "passing,") == lines_of(dir / "full.csv", "passing,"));
+  CHECK(lines_of(dir / "trace.csv", "estimate,") != lines_of(dir / "full.csv", "estimate,"));
   // AND a path it cannot write is refused with exit 2
-  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", (dir / "session.jsonl").string(),
-                     "--config", data + ".config.json", "--loop", "L1", "--trace", (dir / "no/such/dir.csv").string()},
-                    o, e) == 2);
+  CHECK(holdout_run(arena, {"--loop", "L1", "--trace", (dir / "no/such/dir.csv").string()}, o) == 2);
 }
 
 TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two skaters stopping at the end",
@@ -430,8 +465,11 @@ TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two s
     CHECK(by[id]["rmse_m"].get<double>() < 5.0);
     CHECK(by[id]["ratio"].get<double>() < 0.8);
     // AND stopping after the last loop does not throw the phone's estimate back onto the
-    // loops' still running on at 12 m/s (that restart jumped lea's distance by 74 m)
-    CHECK(by[id]["max_distance_jump_m"].get<double>() < 20.0);
+    // loops' still running on at 12 m/s (that restart jumped lea's distance by 74 m), and the
+    // distance shown does not step at the loops' corrections (lea's 14 m when her phone's
+    // EKF starts is in her station, not her distance)
+    CHECK(by[id]["max_station_jump_m"].get<double>() < 20.0);
+    CHECK(by[id]["max_distance_jump_m"].get<double>() < 1.0);
     CHECK(by[id]["false_stop_s"].get<double>() < 1.0);
   }
 }

@@ -114,6 +114,34 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
   }
 }
 
+TEST_CASE("EKF: at the first passing of a standing start she is shown moving on before the EKF's next tick",
+          "[fusion][ekf]") {
+  // GIVEN a standing start whose first passing (at 56 m, at about 10 m/s) reaches the pipeline
+  // 0.5 s late, between two of its 10 Hz ticks (the EKF starts on a tick)
+  const fusion::track t(rink);
+  const auto tr = glide(t, 12.0);
+  const auto crossing = crossing_us(tr, 56.0);
+  REQUIRE(crossing > 0);
+  fusion::skater_pipeline p(t, std::nullopt);
+  bool delivered = false;
+  for (const auto& x : tr) {
+    p.add_imu(x.t_us, x.f, x.w);
+    if (delivered || x.t_us < crossing + 500'000 || x.t_us / 10'000 % 10 != 3) continue;
+    p.add_passing(crossing, 56.0, 0.2);
+    delivered = true;
+    REQUIRE_FALSE(p.imu_active());
+    // THEN until the EKF starts she is shown on from the loop at the pace her pushes give (she
+    // was shown standing at the loop: a false stop and a 6 m step at the tick)
+    const auto st = p.state_at(x.t_us);
+    CHECK(st.imu);
+    CHECK_THAT(st.speed_mps, WithinAbs(x.v, 1.0));
+    CHECK_THAT(t.circular_diff(t.wrap(st.station_m), x.s), WithinAbs(0.0, 1.0));
+  }
+  REQUIRE(delivered);
+  // AND at the tick the EKF takes over from about there
+  REQUIRE(p.imu_active());
+}
+
 TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 1.0 / 30);
@@ -435,6 +463,11 @@ fusion::skater_ekf onto_straight(const fusion::track& t, fusion::skater_ekf::sta
   REQUIRE(ekf.sigma(fusion::skater_ekf::S) < 1.0);  // (cycles are weighed only well inside a segment)
   return ekf;
 }
+
+/// How many of a filter's straights' along-track means were taken.
+std::uint64_t straight_along_taken(const fusion::skater_ekf& ekf) {
+  return ekf.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)];
+}
 }  // namespace
 
 TEST_CASE("EKF: a skater crossing the lanes does not teach the gyro a bias", "[fusion][ekf]") {
@@ -487,19 +520,19 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   // THEN the false acceleration is mostly gone, and the speed is left as the loop had it
   CHECK(std::abs(holding_pace(ekf).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
   CHECK_THAT(ekf.speed_mps(), WithinAbs(12.0, 0.5));
-  CHECK(ekf.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 10);
+  CHECK(straight_along_taken(ekf) == 10);
   // while a change of pace (a sprint off the curve, 2 m/s²) is not weighed against holding it
   auto sprint = cycle_of(control, Eigen::Vector3d(2.0 * std::cos(psi), 2.0 * std::sin(psi), g), {0, 0, 0});
   const Eigen::Quaterniond before = control.attitude();
   control.fuse_stroke_means(sprint);
-  CHECK(control.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
+  CHECK(straight_along_taken(control) == 0);
   CHECK(control.attitude().angularDistance(before) < 1e-3);
   // nor braking at 1 m/s² by a filter 3° unsure of its tilt (which could explain it)
   fusion::skater_ekf unsure = onto_straight(t, {.sigma_s_m = 0.5, .sigma_v_mps = 0.3, .sigma_tilt_rad = 0.05});
   REQUIRE(std::hypot(unsure.sigma(fusion::skater_ekf::TH), unsure.sigma(fusion::skater_ekf::TH + 1)) > 0.05);
   const double psi_u = t.at(unsure.station_m()).heading_rad;
   unsure.fuse_stroke_means(cycle_of(unsure, Eigen::Vector3d(-std::cos(psi_u), -std::sin(psi_u), g), {0, 0, 0}));
-  CHECK(unsure.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
+  CHECK(straight_along_taken(unsure) == 0);
   // nor picking up the pace at 0.4 m/s² by a filter sure of its tilt within 0.3° (a quiet gyro):
   // more than its tilt could put there
   fusion::ekf_params quiet;
@@ -509,7 +542,7 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   REQUIRE(std::hypot(sure.sigma(fusion::skater_ekf::TH), sure.sigma(fusion::skater_ekf::TH + 1)) < 0.006);
   const double psi_s = t.at(sure.station_m()).heading_rad;
   sure.fuse_stroke_means(cycle_of(sure, Eigen::Vector3d(0.4 * std::cos(psi_s), 0.4 * std::sin(psi_s), g), {0, 0, 0}));
-  CHECK(sure.gates().accepted[static_cast<std::size_t>(fusion::measurement::straight_along)] == 0);
+  CHECK(straight_along_taken(sure) == 0);
 }
 
 TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·Fᵀ", "[fusion][ekf]") {

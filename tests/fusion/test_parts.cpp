@@ -9,6 +9,7 @@
 #include "server/fusion/delayed_loops.hpp"
 #include "server/fusion/divergence_guard.hpp"
 #include "server/fusion/imu_history.hpp"
+#include "server/fusion/odometer.hpp"
 #include "server/fusion/params.hpp"
 #include "server/fusion/ring_queue.hpp"
 #include "server/fusion/still_detector.hpp"
@@ -467,6 +468,56 @@ TEST_CASE("prediction_monitor: what is shown gives way to the loops when the pho
   // AND errors under the floor (a loop's own ±0.3 m) decide nothing
   for (int i = 0; i < 5; ++i) m.add(0.01, 0.2, 5.0);
   CHECK_THAT(m.ekf_weight(1.0), WithinAbs(10.0 / 11.0, 1e-9));
+}
+
+TEST_CASE("odometer: the distance shown takes a correction of the path over seconds, not at once", "[fusion][parts]") {
+  // GIVEN a skater at 12 m/s shown at 100 Hz, the counter taking corrections with a 2 s time
+  // constant
+  fusion::odometer odo(2.0);
+  constexpr std::int64_t step_us = 10'000;
+  std::int64_t t_us = 5'000'000;
+  double path_m = 100.0;
+  CHECK(odo.show(t_us, 12.0, path_m) == 100.0);
+  // WHEN the path moves at her speed THEN the counter is the path
+  for (int i = 0; i < 100; ++i) {
+    t_us += step_us;
+    path_m += 12.0 * 0.01;
+    REQUIRE_THAT(odo.show(t_us, 12.0, path_m), WithinAbs(path_m, 1e-9));
+  }
+  // WHEN a loop moves her 14 m on (the loops' first lap handed to the EKF)
+  t_us += step_us;
+  path_m += 14.12;
+  double shown_m = odo.show(t_us, 12.0, path_m);
+  // THEN the counter takes 0.5 % of it an estimate (7 cm beyond her 12 cm), all but 0.7 % in 10 s
+  CHECK_THAT(shown_m, WithinAbs(path_m - 14.0 + 0.07, 1e-9));
+  for (int i = 1; i < 1000; ++i) {
+    t_us += step_us;
+    path_m += 0.12;
+    const double next_m = odo.show(t_us, 12.0, path_m);
+    REQUIRE(next_m - shown_m <= 0.12 + 0.07 + 1e-9);
+    shown_m = next_m;
+  }
+  CHECK_THAT(path_m - shown_m, WithinAbs(14.0 * std::exp(-5.0), 0.005));
+  // WHEN a correction takes 2 m off a skater gliding to a stop at 1 m/s THEN the counter
+  // slows down by as much, and has taken it at the end
+  path_m -= 2.0;
+  for (int i = 0; i < 2000; ++i) {
+    t_us += step_us;
+    path_m += 0.01;
+    const double next_m = odo.show(t_us, 1.0, path_m);
+    REQUIRE(next_m - shown_m <= 0.01 + 1e-9);
+    shown_m = next_m;
+  }
+  CHECK_THAT(shown_m, WithinAbs(path_m, 0.01));
+  // WHEN an estimate older than the last comes (the ticks and a phone interleave) THEN it is held
+  CHECK(odo.show(t_us - 50'000, 1.0, path_m + 3.0) == shown_m);
+  // WHEN the time goes back by seconds (a new clock) THEN the counter goes on from there
+  CHECK(odo.show(t_us - 5'000'000, 1.0, shown_m) == shown_m);
+  CHECK_THAT(odo.show(t_us - 4'000'000, 1.0, shown_m + 1.0), WithinAbs(shown_m + 1.0, 1e-9));
+  // AND with no time constant a correction is taken at once
+  fusion::odometer at_once(0.0);
+  CHECK(at_once.show(t_us, 12.0, 100.0) == 100.0);
+  CHECK(at_once.show(t_us + step_us, 12.0, 114.12) == 114.12);
 }
 
 TEST_CASE("params: one list of names, each unique, each within its range", "[fusion][parts]") {

@@ -311,17 +311,31 @@ TEST_CASE("Hub: a skater's distance counts from where the loops first saw her", 
   const auto first = out.of(core::message_kind::estimate);
   REQUIRE_FALSE(first.empty());
   h.on_tcp_data(t0_us + 20'400'000, "decoder:d1", passing_frame(1, 8, t0_us + 20'000'000, 11));
+  const std::size_t before_finish = out.of(core::message_kind::estimate).size();
   h.advance_to(t0_us + 20'500'000);
+  const double guessed_m = out.of(core::message_kind::estimate)[before_finish - 1]["distance_m"].get<double>();
+  for (std::int64_t t = t0_us + 20'500'000; t <= t0_us + 30'000'000; t += 100'000) h.advance_to(t);
   // THEN his first estimates show the time since the curve loop at a training pace (one
-  // passing: no speed measured), and the one 0.5 s after the finish the path between the two
-  // loops and 0.5 s more at his 11.8 m/s
+  // passing: no speed measured)
   CHECK(first.front()["skater"] == "s2");
   const double since_s = first.front()["t"].get<double>() - static_cast<double>(t0_us) / 1e6;
   CHECK_THAT(first.front()["distance_m"].get<double>(), WithinAbs(cfg.fusion.loops.first_speed_mps * since_s, 0.05));
   CHECK(first.front()["distance_m"].get<double>() < 10.0);
-  const auto last = out.of(core::message_kind::estimate).back();
-  CHECK(last["skater"] == "s2");
-  CHECK_THAT(last["distance_m"].get<double>(), WithinAbs(236.09 * 20.5 / 20, 2.0));
+  // AND the finish's passing, 32 m on from the guess, is taken without a step: never more
+  // than 2 m a 10 Hz tick beyond his speed, and 10 s on the counter is where the loops have
+  // him (the path from the curve loop is his station there, a lap on)
+  const auto est = out.of(core::message_kind::estimate);
+  CHECK_THAT(guessed_m, WithinAbs(cfg.fusion.loops.first_speed_mps * 20.4, 0.05));  // when it came
+  for (std::size_t i = before_finish; i < est.size(); ++i) {
+    const double dt_s = est[i]["t"].get<double>() - est[i - 1]["t"].get<double>();
+    REQUIRE(est[i]["distance_m"].get<double>() - est[i - 1]["distance_m"].get<double>() <=
+            est[i]["speed"].get<double>() * dt_s + 2.0);
+  }
+  CHECK(est.back()["skater"] == "s2");
+  const fusion::track track(cfg.rink);
+  CHECK_THAT(track.circular_diff(track.wrap(152.06 + est.back()["distance_m"].get<double>()), est.back()["s"]),
+             WithinAbs(0.0, 0.3));
+  CHECK(est.back()["distance_m"].get<double>() > 236.09 + 10 * 11.0);
 }
 
 TEST_CASE("Hub: a withheld loop's passings are published and counted as laps, and no estimator sees them",

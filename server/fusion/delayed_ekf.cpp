@@ -49,20 +49,21 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
   e.station_m = ekf_.station_m();
   e.after_init = true;
   if (seq % fix_every != 0) return;
-  if (e.still_fix) {
-    still_fix(h, seq);
-  } else if (const auto m = stroke_cycle_means(h, seq, cycle_s, params_.stroke)) {
-    ekf_.fuse_stroke_means(*m);
-  }
+  // A still second refused (the filter has her moving: a smooth glide, a box on the ice) is no
+  // rest: the cycle's means are taken as when she strokes. They were not, and a box pushed at
+  // 4 m/s went 50 s without a curve's force or a straight's pace.
+  if (!(e.still_fix && still_fix(h, seq)))
+    if (const auto m = stroke_cycle_means(h, seq, cycle_s, params_.stroke)) ekf_.fuse_stroke_means(*m);
   // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
   // walk about the lateral axis, which tilts gravity into the along-track acceleration.
   if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, params_.start.box_level_sigma_rad);
   snapshots_.emplace_back(seq, ekf_, gated_in_row_);
 }
 
-void delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {
+bool delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {
   // The second up to this sample (a replay near the start of the history may have less).
-  if (const auto rest = rest_window(h, seq, params_.still)) ekf_.fuse_still(rest->f_mps2, rest->w_rad_s);
+  const auto rest = rest_window(h, seq, params_.still);
+  return rest && ekf_.fuse_still(rest->f_mps2, rest->w_rad_s);
 }
 
 void delayed_ekf::fuse(passing_input& p) {

@@ -55,7 +55,7 @@ class delayed_ekf {
     std::int64_t gated_in_row;
   };
   void fuse(passing_input& p);
-  void still_fix(const imu_history& h, std::uint64_t seq);
+  bool still_fix(const imu_history& h, std::uint64_t seq);
   void insert_passing(const passing_input& in);  ///< into passings_, in time order
   void replay_after(imu_history& h, std::uint64_t seq, double cycle_s);
 

@@ -11,9 +11,10 @@ namespace rinknav::fusion {
 /// is left of it decays with the time constant `catch_up_s` (a 14 m correction is 7 cm an
 /// estimate at 100 Hz, 0.7 m a 10 Hz tick). Where the path moves at her speed it is the path
 /// itself. A correction back is taken the same way (a counter that never ran back would keep
-/// the last one, 2 m, in the session's distance of a skater stopping). PX4's EKF2 spreads its corrections over
-/// its outputs the same way (the output predictor), for the same reason: what is shown is
-/// driven on, it must not step. A coach's distance counter does not jump.
+/// the last one, 2 m, in the session's distance of a skater stopping). PX4's EKF2 spreads
+/// its corrections over its outputs the same way (the output predictor), for the same
+/// reason: what is shown is driven on, it must not step. A coach's distance counter does not
+/// jump.
 class odometer {
  public:
   explicit odometer(double catch_up_s) noexcept : catch_up_s_(catch_up_s) {}

@@ -6,6 +6,7 @@
 #include <string>
 
 #include "server/fusion/consistency.hpp"
+#include "server/fusion/delayed_ekf.hpp"
 #include "server/fusion/delayed_loops.hpp"
 #include "server/fusion/divergence_guard.hpp"
 #include "server/fusion/imu_history.hpp"
@@ -441,6 +442,34 @@ TEST_CASE("skater_ekf: a still second is refused while the filter has the skater
   CHECK(ekf.fuse_still(gravity_dev, no_rate));
   CHECK(ekf.speed_mps() < 0.1);
   CHECK(ekf.gates().accepted[at(fusion::measurement::still)] == 1);
+}
+
+TEST_CASE("delayed_ekf: a still second refused while she moves leaves the cycle's means to be taken",
+          "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  const auto at = [](fusion::measurement m) { return static_cast<std::size_t>(m); };
+  // GIVEN a phone that looks still (gravity alone, no rate, no shake) on a skater the filter
+  // has gliding at 12 m/s down a straight, sure of her station
+  fusion::imu_history h(p.history.imu_us);
+  fusion::delayed_ekf d(trk, p, false);
+  const Eigen::Vector3d f(0, 0, 9.80665), w = Eigen::Vector3d::Zero();
+  std::int64_t t_us = 1'000'000;
+  for (int i = 0; i < 100; ++i) h.push(t_us += 10'000, f, w);
+  d.start({.t_us = t_us, .s_m = 20.0, .sigma_s_m = 0.3, .v_mps = 12.0, .sigma_v_mps = 0.3}, h.newest_seq(), h, {}, 1.3);
+  // WHEN 3 s of its samples are stepped, every 10 Hz tick a still second
+  for (int i = 0; i < 300; ++i) {
+    const std::int64_t prev_us = t_us;
+    const auto seq = h.push(t_us += 10'000, f, w);
+    h.at(seq).still_fix = seq % fusion::delayed_ekf::fix_every == 0;
+    d.step(h, seq, prev_us, 1.3);
+  }
+  // THEN each still second is refused (she moves), and the cycles' means are taken at those
+  // ticks all the same (they were not: a glide with a quiet phone took nothing from it)
+  const auto& g = d.ekf().gates();
+  CHECK(g.rejected[at(fusion::measurement::still)] == 30);
+  CHECK(g.accepted[at(fusion::measurement::vertical_force)] >= 15);
+  CHECK(g.accepted[at(fusion::measurement::straight_rate)] >= 15);
 }
 
 TEST_CASE("prediction_monitor: what is shown gives way to the loops when the phone's path disagrees",

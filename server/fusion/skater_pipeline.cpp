@@ -252,7 +252,8 @@ skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
   st.station_m = st.path_m = f.distance_m() + gyro_station_.m();
   st.speed_mps = f.speed_mps();
   const bool phone_streams = last_imu_us_ && *last_imu_us_ > t_us - phone_streams_within_us;
-  const auto pushed_m = phone_streams && !f.speed_measured() && latest_passing_
+  // (The pushes are integrated only until the EKF starts.)
+  const auto pushed_m = phone_streams && !ekf_.initialized() && !f.speed_measured() && latest_passing_
                             ? start_.pushed_since_m(latest_passing_->t_us, history_)
                             : std::nullopt;
   if (pushed_m) {

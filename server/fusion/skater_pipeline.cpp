@@ -262,9 +262,13 @@ skater_state skater_pipeline::loops_state_at(std::int64_t t_us) const {
     st.speed_mps = *start_.push_speed_mps();
     st.station_m = st.path_m = f.distance_m() + *pushed_m;
     st.imu = true;
-  } else if (!f.speed_measured() && !phone_streams && params_.loops.first_speed_mps > 0) {
+  } else if (!f.speed_measured() && params_.loops.first_speed_mps > 0 &&
+             (!phone_streams || (!ekf_.initialized() && !start_.starting(t_us) && !still_.still()))) {
     // Seen once: on at a training pace, for a lap at most (no loop has seen her since: she
-    // stands, or left the ice).
+    // stands, or left the ice). So too with a phone that streams but saw no standing start
+    // and is not still: she was under way when it came on (its EKF starts in a curve, after a
+    // second passing has measured her pace); shown standing at the loop until then, she was
+    // a false stop of a whole segment.
     const double since_s = std::max(0.0, seconds(t_us - loops_.filter().time_us()));
     const double lap_s = track_->lap_m() / params_.loops.first_speed_mps;
     st.speed_mps = since_s < lap_s ? params_.loops.first_speed_mps : 0.0;

@@ -35,6 +35,11 @@ class start_alignment {
 
   /// A start is under way (its first second showed the direction).
   bool pushed() const noexcept { return push_speed_mps_.has_value(); }
+  /// A standing start may be under way at t: pushed, or a rest ended within the time its first
+  /// push is sought in.
+  bool starting(std::int64_t t_us) const noexcept {
+    return pushed() || (rest_ended_us_ && t_us - *rest_ended_us_ < params_.push_search_us);
+  }
   /// The speed integrated since the standing start, once it is under way.
   std::optional<double> push_speed_mps() const noexcept { return push_done_ ? push_speed_mps_ : std::nullopt; }
   /// The distance pushed since t (a passing), while the start is under way and t in the history.

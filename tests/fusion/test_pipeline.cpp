@@ -2,6 +2,7 @@
 
 #include <catch2/catch.hpp>
 #include <cmath>
+#include <random>
 
 using namespace rinknav;
 using Catch::Matchers::WithinAbs;
@@ -133,4 +134,22 @@ TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her ph
   // THEN the phone, not a guess, says when she moves: the loops alone stand at the loop
   CHECK(phone.state_at(4'000'000).speed_mps == 0.0);
   CHECK_THAT(phone.state_at(4'000'000).path_m, WithinAbs(0.79, 1e-6));
+  // GIVEN one whose phone came on while she skated (shaking and turning from its first
+  // sample: no rest, no standing start), seen once
+  fusion::skater_pipeline joined(t, std::nullopt);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> shake(0, 1.0);
+  t_us = 0;
+  const auto skate_until = [&](std::int64_t until_us) {
+    for (; t_us <= until_us; t_us += 10'000)
+      joined.add_imu(t_us, {shake(rng), shake(rng), 9.80665 + shake(rng)}, {0.3 * shake(rng), 0.3 * shake(rng), 0});
+  };
+  skate_until(1'000'000);
+  joined.add_passing(1'000'000, 0.79, 0.35);
+  skate_until(4'000'000);
+  // THEN she is shown going on at the training pace, as without a phone, until a second
+  // passing measures it (not standing at the loop: a false stop of a whole segment)
+  REQUIRE_FALSE(joined.imu_active());
+  CHECK_THAT(joined.state_at(4'000'000).speed_mps, WithinAbs(pace_mps, 1e-9));
+  CHECK_THAT(joined.state_at(4'000'000).path_m, WithinAbs(0.79 + 3 * pace_mps, 1e-6));
 }

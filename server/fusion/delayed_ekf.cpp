@@ -49,9 +49,9 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
   e.station_m = ekf_.station_m();
   e.after_init = true;
   if (seq % fix_every != 0) return;
-  // A still second refused (the filter has her moving: a smooth glide, a box on the ice) is no
-  // rest: the cycle's means are taken as when she strokes. They were not, and a box pushed at
-  // 4 m/s went 50 s without a curve's force or a straight's pace.
+  // A still second refused (the filter has her moving: a smooth glide with a quiet phone) is
+  // no rest: the cycle's means are taken as when she strokes (they were not: the glide took
+  // nothing from the phone, no curve's force, no straight's pace).
   if (!(e.still_fix && still_fix(h, seq)))
     if (const auto m = stroke_cycle_means(h, seq, cycle_s, params_.stroke)) ekf_.fuse_stroke_means(*m);
   // On a box the tilt is what the start showed: between loops nothing else sees the gyro's

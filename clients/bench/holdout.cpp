@@ -202,7 +202,8 @@ int holdout(int argc, char** argv) {
   for (std::size_t li = 0; li < cfg->loops.size(); ++li) {
     const auto& loop = cfg->loops[li];
     if (!only_loop.empty() && loop.name != only_loop) continue;
-    const auto with = replay(*cfg, events, li), without = replay(loops_only, events, li);
+    auto with = replay(*cfg, events, li);
+    const auto without = replay(loops_only, events, li);
     bool any = false;
     for (const auto& p : with.passings) {
       if (p.loop != loop.name) continue;
@@ -216,7 +217,7 @@ int holdout(int argc, char** argv) {
       loops[*p.skater].add(shown(without), p.t, loop, trk);
     }
     if (any) withheld.push_back(loop.name);
-    if (!only_loop.empty()) one_withheld = with;
+    if (!only_loop.empty()) one_withheld = std::move(with);  // the one replay: kept, not copied
   }
   if (!only_loop.empty() && withheld.empty()) {
     std::fprintf(stderr, "rinknav-bench: no passings at loop %s\n", only_loop.c_str());
@@ -280,9 +281,9 @@ int holdout(int argc, char** argv) {
   std::printf(
       "(RMSE, p95: along-track error of what was shown at each withheld passing; time: its crossing-time error;\n"
       " ratio: RMSE against the loops alone's; jump, s jump: the largest step of distance_m and of the station s\n"
-      " beyond the speed's (the distance takes a correction gradually, the station at once); not fused, stopped: time, "
-      "while\n"
-      " the loops see her move, not fused (phones) and shown under 30 %% of the loops' speed)\n");
+      " beyond the speed's (the distance takes a correction gradually, the station at once);\n"
+      " not fused, stopped: time, while the loops see her move, not fused (phones) and shown under 30 %% of the\n"
+      " loops' speed)\n");
   return 0;
 }
 

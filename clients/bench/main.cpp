@@ -320,11 +320,13 @@ std::vector<row> run_one(const scenario_def& def, std::uint64_t seed, double dur
       sim::truth_sample a0, a1, a_from;
       if (interp_truth(tr, it->second.t, start_us, a1) < 0) continue;
       if (interp_truth(tr, first_passing_t, start_us, a0) < 0) break;
-      sim::truth_sample a_settled;
-      if (fused_settled && interp_truth(tr, fused_from->t, start_us, a_from) >= 0 &&
-          interp_truth(tr, fused_settled->t, start_us, a_settled) >= 0) {
+      // (A session that ends within those 10 s: from the handover itself.)
+      const estimate_point* counted_from = fused_settled ? fused_settled : fused_from;
+      sim::truth_sample a_counted;
+      if (fused_from && interp_truth(tr, fused_from->t, start_us, a_from) >= 0 &&
+          interp_truth(tr, counted_from->t, start_us, a_counted) >= 0) {
         before.fused.dist_pct = dist_pct(fused_from->distance, a_from.path_m - a0.path_m);
-        r.fused.dist_pct = dist_pct(it->second.distance - fused_settled->distance, a1.path_m - a_settled.path_m);
+        r.fused.dist_pct = dist_pct(it->second.distance - counted_from->distance, a1.path_m - a_counted.path_m);
         r.session_dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);
       } else {
         r.fused.dist_pct = dist_pct(it->second.distance, a1.path_m - a0.path_m);

@@ -11,7 +11,7 @@ add_library(rinknav_sim_hub STATIC sim/hub_driver.cpp)
 target_link_libraries(rinknav_sim_hub PUBLIC rinknav_sim rinknav_core)
 
 add_executable(rinknav-bench bench/main.cpp bench/holdout.cpp bench/load_daemon.cpp)
-target_link_libraries(rinknav-bench PRIVATE rinknav_sim_hub rinknav_calibration nlohmann_json::nlohmann_json)
+target_link_libraries(rinknav-bench PRIVATE rinknav_sim_hub rinknav_calibration rinknav_net nlohmann_json::nlohmann_json)
 
 add_executable(rinknav-sim sim/main.cpp)
 target_compile_definitions(rinknav-sim PRIVATE RINKNAV_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -50,6 +50,15 @@ std::size_t utf8_sequence_length(std::string_view s) noexcept {
 void append_json_string(std::string& out, std::string_view s) {
   out.push_back('"');
   for (std::size_t i = 0; i < s.size();) {
+    // A run that needs no escape in one append (every estimate's strings and every recorded
+    // line's pass here).
+    std::size_t plain_end = i;
+    while (plain_end < s.size() && s[plain_end] >= 0x20 && s[plain_end] != '"' && s[plain_end] != '\\') ++plain_end;
+    if (plain_end > i) {
+      out.append(s.data() + i, plain_end - i);
+      i = plain_end;
+      continue;
+    }
     const char c = s[i];
     if (static_cast<unsigned char>(c) >= 0x80) {
       // Whatever came in (a device id cut mid-character, Latin-1 bytes), a text frame must be
@@ -214,6 +223,15 @@ void write_estimates_frame(std::string& out, double t, std::span<const std::stri
   for (std::size_t i = 0; i < estimates.size(); ++i) {
     if (i) out.push_back(',');
     out += estimates[i];
+  }
+  out += "]}";
+}
+
+void write_frame_events_tail(std::string& out, std::span<const std::shared_ptr<const std::string>> events) {
+  out += ",\"events\":[";
+  for (std::size_t i = 0; i < events.size(); ++i) {
+    if (i) out.push_back(',');
+    out += *events[i];
   }
   out += "]}";
 }

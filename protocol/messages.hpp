@@ -4,6 +4,7 @@
 /// in schemas/. Numbers are always finite: a non-finite value is a bug upstream, and the
 /// writer emits 0 for it rather than invalid JSON.
 #include <cstdint>
+#include <memory>
 #include <optional>
 #include <span>
 #include <string>
@@ -121,6 +122,10 @@ void write(std::string& out, const status& m);
 /// above (what a subscriber with "frames" gets, one frame per tick instead of one message per
 /// estimate).
 void write_estimates_frame(std::string& out, double t, std::span<const std::string_view> estimates);
+/// The events (passing, lap, split, status messages as sent alone) a frame carries, as the end
+/// of it: `,"events":[...]}`. A frame from write_estimates_frame without its last byte, then
+/// this, is that frame with them: the frame is written once for every client, this per client.
+void write_frame_events_tail(std::string& out, std::span<const std::shared_ptr<const std::string>> events);
 
 /// Reading back what the server sends (watch, analyze, bench: one way to read a message).
 /// bad_json for text that is not a JSON object; bad_value when "type" is another message's or

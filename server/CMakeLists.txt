@@ -11,7 +11,7 @@ target_include_directories(rinknav_analysis PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_analysis PUBLIC rinknav_core Threads::Threads PRIVATE nlohmann_json::nlohmann_json)
 
 # Network shell (Asio; Beast only in net/http_server.cpp) and the daemon.
-add_library(rinknav_net STATIC net/daemon.cpp net/http_server.cpp net/static_files.cpp net/mqtt_output.cpp)
+add_library(rinknav_net STATIC net/daemon.cpp net/http_server.cpp net/send_queue.cpp net/static_files.cpp net/mqtt_output.cpp)
 target_include_directories(rinknav_net PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(rinknav_net PUBLIC rinknav_core rinknav_analysis Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
 

@@ -41,7 +41,13 @@ endforeach()
 rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp server/test_splits.cpp server/test_utc_clock.cpp LIBS rinknav_sim_hub rinknav_calibration)
 rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
 add_dependencies(test_daemon rinknavd rinknav-sim)
+rinknav_test(test_net SOURCES server/test_send_queue.cpp LIBS rinknav_net)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_parts.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_fusion)
+
+# The mutation list (scripts/mutate) in step with the code: every `from` found exactly once.
+find_program(PYTHON3 python3)
+add_test(NAME "mutation list: every mutation still applies"
+  COMMAND ${PYTHON3} ${PROJECT_SOURCE_DIR}/scripts/mutate.py --list)
 
 # The coach dashboard in Debian's Chromium (playwright-core from tests/browser, installed by
 # scripts/test): rinknavd + rinknav-sim on loopback, about 40 s.

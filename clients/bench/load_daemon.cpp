@@ -269,7 +269,7 @@ struct subscribers {
     std::string in;
     std::string message;  ///< a fragmented message so far
     bool upgraded = false;
-    std::uint64_t messages = 0, estimates = 0, bytes = 0;
+    std::uint64_t messages = 0, estimates = 0, events = 0, bytes = 0;
   };
   std::vector<client> clients;
   std::atomic<bool> measuring{false}, done{false};
@@ -319,9 +319,17 @@ struct subscribers {
     if (measure) ++c.messages;
     // An estimates frame, or single estimates: each "t" after an estimate's type is its time.
     const bool frame = m.rfind("{\"type\":\"estimates\"", 0) == 0;
-    if (!frame && m.rfind("{\"type\":\"estimate\"", 0) != 0) return;
+    if (!frame && m.rfind("{\"type\":\"estimate\"", 0) != 0) {
+      if (measure) ++c.events;  // a passing, lap, split or status on its own
+      return;
+    }
     if (measure) (frame ? estimate_frames : single_estimates)++;
-    for (std::size_t p = 0; (p = m.find("{\"type\":\"estimate\"", p)) != std::string_view::npos; ++p) {
+    // A frame's events (passings, laps, ...) after its estimates: counted as events.
+    const auto events_at = frame ? m.find(",\"events\":[") : std::string_view::npos;
+    if (measure && events_at != std::string_view::npos)
+      for (auto p = m.find("{\"type\":", events_at); p != std::string_view::npos; p = m.find("{\"type\":", p + 1))
+        ++c.events;
+    for (std::size_t p = frame ? 1 : 0; (p = m.find("{\"type\":\"estimate\"", p)) < events_at; ++p) {
       if (measure) ++c.estimates;
       const auto t = m.find("\"t\":", p);
       if (measure && t != std::string_view::npos && ages_s.size() < 20'000'000)
@@ -573,8 +581,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double p50 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.5);
   const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
   const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");
-  std::uint64_t estimates = 0, messages = 0, bytes = 0;
-  for (const auto& c : subs.clients) estimates += c.estimates, messages += c.messages, bytes += c.bytes;
+  std::uint64_t estimates = 0, messages = 0, events = 0, bytes = 0;
+  for (const auto& c : subs.clients)
+    estimates += c.estimates, messages += c.messages, events += c.events, bytes += c.bytes;
   std::sort(subs.ages_s.begin(), subs.ages_s.end());
   const auto age = [&](double q) {
     return subs.ages_s.empty() ? -1.0 : subs.ages_s[static_cast<std::size_t>(q * (subs.ages_s.size() - 1))];
@@ -597,6 +606,7 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"ingest_to_publish_max_s", max_s},
                         {"subscriber_messages", messages},
                         {"subscriber_estimates", estimates},
+                        {"subscriber_events", events},
                         {"frames", subs.estimate_frames},
                         {"estimate_age_p50_s", age(0.5)},
                         {"estimate_age_p99_s", age(0.99)},
@@ -627,10 +637,11 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
       "(all %u CPUs)\n",
       100.0 * run_wait_share, 100.0 * machine_busy_share, std::thread::hardware_concurrency());
   std::printf(
-      "  subscribers: %.0f messages/s and %.0f estimates/s each, %.1f MB/s in all; estimate age at the "
-      "client\n  (receipt minus the estimate's t, phone Wi-Fi delay included) p50 %s, p99 %s, max %s\n",
+      "  subscribers: %.0f messages/s, %.0f estimates/s and %.0f events/s each, %.1f MB/s in all; estimate age at "
+      "the client\n  (receipt minus the estimate's t, phone Wi-Fi delay included) p50 %s, p99 %s, max %s\n",
       static_cast<double>(messages) / elapsed / std::max(1, o.subscribers),
-      static_cast<double>(estimates) / elapsed / std::max(1, o.subscribers), static_cast<double>(bytes) / elapsed / 1e6,
+      static_cast<double>(estimates) / elapsed / std::max(1, o.subscribers),
+      static_cast<double>(events) / elapsed / std::max(1, o.subscribers), static_cast<double>(bytes) / elapsed / 1e6,
       ms(age(0.5)).c_str(), ms(age(0.99)).c_str(), ms(age(1.0)).c_str());
   std::printf("  (%llu frames, %llu single estimates)\n", static_cast<unsigned long long>(subs.estimate_frames),
               static_cast<unsigned long long>(subs.single_estimates));

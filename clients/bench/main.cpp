@@ -37,6 +37,7 @@
 #include "protocol/messages.hpp"
 #include "protocol/p3.hpp"
 #include "server/core/hub.hpp"
+#include "server/net/send_queue.hpp"
 
 using namespace rinknav;
 
@@ -561,22 +562,27 @@ int sensitivity(int argc, char** argv) {
 }
 
 /// Fans messages out to N subscriber queues as the WebSocket layer does for dashboards taking
-/// frames (one shared string, a pointer per subscriber): events and 25 Hz frames, no single
-/// estimates.
+/// frames (one shared string, a pointer per subscriber, net::send_queue): events held for the
+/// next frame, 25 Hz frames, no single estimates.
 struct fan_out final : core::outputs {
-  explicit fan_out(std::size_t n) : queues(n) {}
-  std::vector<std::vector<std::shared_ptr<const std::string>>> queues;
+  explicit fan_out(std::size_t n) {
+    for (std::size_t i = 0; i < n; ++i) queues.emplace_back(256, 4096);
+  }
+  std::vector<net::send_queue> queues;
   std::uint64_t messages = 0;
   void publish(core::message_kind, const std::string&, std::shared_ptr<const std::string> json) override {
     ++messages;
-    for (auto& q : queues) {
-      q.push_back(json);
-      if (q.size() > 256) q.clear();  // the writer drains them
-    }
+    for (auto& q : queues) q.hold_event(json);
   }
   bool wants_estimate(const std::string&, std::int64_t) override { return false; }
   bool wants_frames() override { return true; }
-  void publish_frame(const core::estimates_frame& f) override { publish(core::message_kind::estimate, "", f.json); }
+  void publish_frame(const core::estimates_frame& f) override {
+    ++messages;
+    for (auto& q : queues) {
+      q.push_frame(f.json);
+      while (!q.empty()) q.pop();  // the writer drains them
+    }
+  }
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
 };
 

@@ -230,8 +230,9 @@ function onMessage(m) {
       renderSplits();
       renderSolo();
       break;
-    case 'estimates':  // one frame: every skater's latest
+    case 'estimates':  // one frame: every skater's latest, then the events since the last frame
       m.estimates.forEach(onMessage);
+      (m.events || []).forEach(onMessage);
       break;
     case 'estimate': {
       const sk = skater(m.skater);

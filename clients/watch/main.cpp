@@ -139,9 +139,13 @@ int main(int argc, char** argv) {
             r.source = protocol::msg::source_name(e.src);
             r.stroke_hz = e.stroke_rate_hz;
           }
-        } else if (protocol::msg::lap l;
-                   type == "lap" && protocol::msg::parse(text, l) == protocol::errc::ok && rows.count(l.skater)) {
-          rows[l.skater].last_lap_s = l.lap_time;
+          // the frame's events (passings, laps, ...) since the last one
+          if (const auto events = m.find("events"); events != m.end() && events->is_array())
+            for (const auto& ev : *events)
+              if (protocol::msg::lap l; ev.is_object() && ev.value("type", "") == "lap" &&
+                                        protocol::msg::parse(ev.dump(), l) == protocol::errc::ok &&
+                                        rows.count(l.skater))
+                rows[l.skater].last_lap_s = l.lap_time;
         }
         const auto now = std::chrono::steady_clock::now();
         if (now - last_draw > std::chrono::milliseconds(500)) {
@@ -151,8 +155,10 @@ int main(int argc, char** argv) {
           else {  // not a terminal: one table per second, no escape codes
             for (const auto& id : order) {
               const row& r = rows[id];
-              std::printf("%s lap=%ld speed_kmh=%.1f source=%s sigma_m=%.1f\n", r.name.c_str(), r.lap,
-                          r.speed_mps * 3.6, r.source.c_str(), r.sigma_pos);
+              std::printf("%s lap=%ld speed_kmh=%.1f source=%s sigma_m=%.1f", r.name.c_str(), r.lap, r.speed_mps * 3.6,
+                          r.source.c_str(), r.sigma_pos);
+              if (r.last_lap_s) std::printf(" last_lap_s=%.2f", *r.last_lap_s);
+              std::printf("\n");
             }
             std::fflush(stdout);
           }

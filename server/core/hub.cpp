@@ -160,10 +160,12 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
   sk.last_acc_time_s = s.acc_time_s;
   const auto t_us = *sk.clock->to_utc_us(s.acc_time_s);
   ++sk.imu_samples;
-  const double t0 = cpu_seconds ? cpu_seconds() : 0;
+  // One step in 16 timed: two clock reads a sample were 4 % of the daemon at 500 phones.
+  const bool timed = cpu_seconds && (sk.imu_samples & 15) == 0;
+  const double t0 = timed ? cpu_seconds() : 0;
   sk.pipeline->add_imu(t_us, s.specific_force_mps2, sk.last_rate_rad_s);
   if (sk.pipeline->has_state()) publish_estimate(sk, t_us);
-  if (cpu_seconds) {
+  if (timed) {
     filter_step_seconds_sum_ += cpu_seconds() - t0;
     ++filter_steps_;
   }

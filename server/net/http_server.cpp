@@ -7,6 +7,7 @@
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 
+#include <array>
 #include <deque>
 #include <filesystem>
 #include <fstream>
@@ -18,6 +19,7 @@
 
 #include "protocol/messages.hpp"
 #include "server/net/access.hpp"
+#include "server/net/send_queue.hpp"
 #include "server/net/static_files.hpp"
 
 namespace rinknav::net {
@@ -30,7 +32,7 @@ namespace {
 
 /// Frames come from the hub at 25 Hz (core::hub::frame_every_us); a client asks for that or less.
 constexpr double max_frame_rate_hz = 1e6 / static_cast<double>(core::hub::frame_every_us);
-constexpr std::size_t queue_soft_cap = 256;   ///< estimates beyond this replace older ones
+constexpr std::size_t queue_soft_cap = 256;   ///< estimates and frames beyond this drop older ones
 constexpr std::size_t queue_hard_cap = 4096;  ///< events beyond this: the client is gone
 constexpr auto stall_limit = std::chrono::seconds(10);
 /// Kernel send buffer per dashboard: seconds of a full arena's estimates. Linux would grow it
@@ -128,9 +130,17 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     close();
   }
 
-  /// Events: every client.
-  void offer_event(const std::shared_ptr<const std::string>& json) {
-    if (!closed_) enqueue_event(json);
+  /// Events: every client. One taking frames gets them in its next frame, in order, not a
+  /// message each: at 500 skaters that is ~200 writes a second to every dashboard, a fifth of
+  /// the daemon's time (issue #19).
+  void offer_event(const send_queue::text& json) {
+    if (closed_) return;
+    if (!sub_.frames) {
+      enqueue_event(json);
+    } else if (!queue_.hold_event(json)) {
+      spdlog::warn("websocket client: {} events held for its frames, closing it", queue_.held_events());
+      close();
+    }
   }
 
   bool takes_frames() const noexcept { return sub_.frames; }
@@ -153,7 +163,8 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       if (!fresh && it->second == slot) return next_us;
       it->second = slot;
     }
-    enqueue_replaceable(entry::kind::estimate, skater, json);
+    if (const auto dropped = queue_.push_estimate(skater, json)) server_->h.on_drops(dropped);
+    wake_.cancel_one();
     return next_us;
   }
 
@@ -165,16 +176,17 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     const std::int64_t slot = f.t_us / static_cast<std::int64_t>(1e6 / rate_hz);
     if (slot == last_frame_slot_) return;
     last_frame_slot_ = slot;
-    if (sub_.all_skaters) {
-      enqueue_replaceable(entry::kind::frame, {}, f.json);
-      return;
+    auto json = f.json;
+    if (!sub_.all_skaters) {
+      std::vector<std::string_view> mine;
+      for (const auto& [id, one] : f.estimates)
+        if (std::find(sub_.skaters.begin(), sub_.skaters.end(), *id) != sub_.skaters.end()) mine.emplace_back(*one);
+      std::string out;
+      protocol::msg::write_estimates_frame(out, static_cast<double>(f.t_us) / 1e6, mine);
+      json = std::make_shared<const std::string>(std::move(out));
     }
-    std::vector<std::string_view> mine;
-    for (const auto& [id, json] : f.estimates)
-      if (std::find(sub_.skaters.begin(), sub_.skaters.end(), *id) != sub_.skaters.end()) mine.emplace_back(*json);
-    std::string out;
-    protocol::msg::write_estimates_frame(out, static_cast<double>(f.t_us) / 1e6, mine);
-    enqueue_replaceable(entry::kind::frame, {}, std::make_shared<const std::string>(std::move(out)));
+    if (const auto dropped = queue_.push_frame(std::move(json))) server_->h.on_drops(dropped);
+    wake_.cancel_one();
   }
 
   void close() {
@@ -188,43 +200,12 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   }
 
  private:
-  struct entry {
-    enum class kind { event, estimate, frame } what;
-    std::string skater;  ///< estimates only
-    std::shared_ptr<const std::string> json;
-  };
-
-  /// Estimates and frames: when the queue is full a newer one replaces the queued one of the
-  /// same skater (or the queued frame), else the oldest such; events are never replaced.
-  void enqueue_replaceable(entry::kind what, const std::string& skater,
-                           const std::shared_ptr<const std::string>& json) {
-    if (queue_.size() >= queue_soft_cap) {
-      for (auto& e : queue_) {
-        if (e.what == what && e.skater == skater) {
-          e.json = json;
-          server_->h.on_drops(1);
-          return;
-        }
-      }
-      for (auto it = queue_.begin(); it != queue_.end(); ++it) {
-        if (it->what != entry::kind::event) {
-          queue_.erase(it);
-          server_->h.on_drops(1);
-          break;
-        }
-      }
-    }
-    queue_.push_back({what, skater, json});
-    wake_.cancel_one();
-  }
-
-  void enqueue_event(const std::shared_ptr<const std::string>& json) {
-    if (queue_.size() >= queue_hard_cap) {
+  void enqueue_event(const send_queue::text& json) {
+    if (!queue_.push_event(json)) {
       spdlog::warn("websocket client: {} messages queued, closing it", queue_.size());
       close();
       return;
     }
-    queue_.push_back({entry::kind::event, {}, json});
     wake_.cancel_one();
   }
 
@@ -251,6 +232,10 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       protocol::msg::subscribe s;
       if (protocol::msg::parse_subscribe(text, s) == protocol::errc::ok) {
         sub_ = std::move(s);
+        if (!sub_.frames) {  // the events held for a frame go as messages now
+          queue_.release_held();
+          wake_.cancel_one();
+        }
         last_slot_.clear();
         last_frame_slot_ = -1;
         server_->subscriptions_changed();
@@ -269,11 +254,18 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
         co_await wake_.async_wait(asio::redirect_error(use_awaitable, ec));
         continue;
       }
-      auto msg = queue_.front().json;
-      queue_.pop_front();
+      const auto e = queue_.pop();
       beast::error_code ec;
       ws_.text(true);
-      co_await ws_.async_write(asio::buffer(*msg), asio::redirect_error(use_awaitable, ec));
+      if (e.events.empty()) {
+        co_await ws_.async_write(asio::buffer(*e.json), asio::redirect_error(use_awaitable, ec));
+      } else {  // the frame shared by every client, its last byte replaced by this client's events
+        std::string tail;
+        protocol::msg::write_frame_events_tail(tail, e.events);
+        co_await ws_.async_write(
+            std::array<asio::const_buffer, 2>{asio::buffer(e.json->data(), e.json->size() - 1), asio::buffer(tail)},
+            asio::redirect_error(use_awaitable, ec));
+      }
       if (ec) {
         close();
         co_return;
@@ -303,7 +295,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   std::shared_ptr<http_server::impl> server_;
   asio::steady_timer wake_;
   asio::steady_timer watchdog_;
-  std::deque<entry> queue_;
+  send_queue queue_{queue_soft_cap, queue_hard_cap};
   protocol::msg::subscribe sub_;
   std::unordered_map<std::string, std::int64_t> last_slot_;  ///< per skater: the rate grid slot last sent
   std::int64_t last_frame_slot_ = -1;

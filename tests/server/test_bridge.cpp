@@ -383,7 +383,8 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
     "rink": {"name": "Test Arena", "straight_m": 110.43, "inner_radius_m": 26.0, "lane_width_m": 4.0},
     "loops": [{"name": "finish", "s_m": 0.79, "decoder": "d1"}],
     "decoders": [{"id": "d1", "host": "127.0.0.1", "port": 1, "decoder_id": 786641}],
-    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}, {"id": "s2", "name": "Bo", "transponder": 99}]
+    "skaters": [{"id": "s1", "name": "Ada", "transponder": 1234}, {"id": "s2", "name": "Bo", "transponder": 99},
+                {"id": "s3", "name": "Cy", "transponder": 77}]
   })");
   cfg["decoders"][0]["port"] = dec.port();
   daemon_process server(cfg);
@@ -415,19 +416,27 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(status >= 1);
   CHECK(s1 == 2);
   CHECK(s2 == 0);
-  // AND in table mode (not a terminal: plain lines) the skater is listed by name, and the
-  // estimates that follow Bo's passing fill the row (their source, from the loops)
+  // AND in table mode (not a terminal: plain lines) the skater is listed by name, the
+  // estimates that follow Cy's passings fill the row (their source, from the loops), and his
+  // lap (two finish passings 6 s apart on the decoder's clock: a lap event in a frame) its
+  // last lap
   REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; },
                      3s));  // the first watch has gone
-  std::thread bo_passing([&] {
-    if (wait_until(watch_connected, 2500ms)) dec.send_passing(4, 99, dec.rtc_now_us());
+  std::thread cy_passings([&] {
+    if (!wait_until(watch_connected, 2500ms)) return;
+    const auto rtc_us = dec.rtc_now_us();
+    dec.send_passing(4, 77, rtc_us - 6'000'000);
+    dec.send_passing(5, 77, rtc_us);
   });
-  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s2"}, out,
+  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s3"}, out,
               err);
-  bo_passing.join();
-  CHECK(out.find("Bo lap=0") != std::string::npos);
+  cy_passings.join();
+  INFO(out);
+  CHECK(out.find("Cy lap=") != std::string::npos);
   CHECK(out.find("source=loops") != std::string::npos);
+  CHECK(out.find("last_lap_s=6.00") != std::string::npos);
   CHECK(out.find("Ada") == std::string::npos);
+  CHECK(out.find("Bo") == std::string::npos);
 }
 
 TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measures what it says", "[bench]") {

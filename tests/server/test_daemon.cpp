@@ -273,7 +273,7 @@ TEST_CASE("rinknavd: phone clock seconds off, unknown devices, late passings", "
   const auto metrics = http_get(d.http_port(), "/metrics").second;
   CHECK(metrics.find("rinknav_passing_outcomes_total{outcome=\"accepted\"}") != std::string::npos);
   CHECK(metrics.find("rinknav_imu_samples_total{device=\"ada-iphone\"} 150") != std::string::npos);
-  CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_count") == 150);  // one filter step per sample
+  CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_count") == 150 / 16);  // one sample in 16 timed
   CHECK(metric(d.http_port(), "rinknav_filter_step_seconds_sum") > 0);
   CHECK(metrics.find("rinknav_imu_samples_dropped_total{reason=\"unknown_device\"} 15") != std::string::npos);
   // AND all three are published (counted before the dashboard has read them: on a loaded
@@ -363,7 +363,24 @@ TEST_CASE("rinknavd: a dashboard asking for frames gets every skater's latest es
   // 2 s, and her passing's estimate can age out before the phone's first one (a loaded machine)
   auto only_s1 = frames_of(one);
   while (!only_s1.empty() && only_s1.front()["estimates"].empty()) only_s1.erase(only_s1.begin());
-  CHECK(all.count([](const json& m) { return m.value("type", "") == "passing"; }) == 2);
+  // the passings in the frames' events, in order, none on its own; the one-by-one client has them alone
+  const auto is_passing = [](const json& m) { return m.value("type", "") == "passing"; };
+  const auto passings_in_frames = [&](ws_client& c) {
+    std::vector<std::int64_t> numbers;
+    for (const auto& m : c.messages())
+      if (m.value("type", "") == "estimates" && m.contains("events"))
+        for (const auto& e : m["events"])
+          if (is_passing(e)) numbers.push_back(e["passing_number"].get<std::int64_t>());
+    return numbers;
+  };
+  CHECK(all.count(is_passing) == 0);
+  CHECK(one.count(is_passing) == 0);
+  CHECK(passings_in_frames(all) == std::vector<std::int64_t>{1, 2});
+  CHECK(passings_in_frames(one) == std::vector<std::int64_t>{1, 2});
+  CHECK(each.count(is_passing) == 2);
+  const auto frame_schema = load_json_file(std::string(RINKNAV_SCHEMA_DIR) + "/estimates.schema.json");
+  for (const auto& m : all.messages())
+    if (m.value("type", "") == "estimates" && m.contains("events")) CHECK(schema_violation(frame_schema, m) == "");
   // at their rate of frame time (25 Hz ticks; 10 Hz takes every 2nd or 3rd)
   const auto rate_of = [](const std::vector<json>& f) {
     return static_cast<double>(f.size() - 1) / (f.back()["t"].get<double>() - f.front()["t"].get<double>());

@@ -324,12 +324,14 @@ struct subscribers {
       return;
     }
     if (measure) (frame ? estimate_frames : single_estimates)++;
-    // A frame's events (passings, laps, ...) after its estimates: counted as events.
-    const auto events_at = frame ? m.find(",\"events\":[") : std::string_view::npos;
-    if (measure && events_at != std::string_view::npos)
-      for (auto p = m.find("{\"type\":", events_at); p != std::string_view::npos; p = m.find("{\"type\":", p + 1))
-        ++c.events;
-    for (std::size_t p = frame ? 1 : 0; (p = m.find("{\"type\":\"estimate\"", p)) < events_at; ++p) {
+    // One pass over the messages in it (this thread reads 150 MB/s at 500 skaters): its
+    // estimates, then a frame's events (passings, laps, ...).
+    constexpr std::string_view estimate_start = "{\"type\":\"estimate\"";
+    for (std::size_t p = frame ? 1 : 0; (p = m.find("{\"type\":\"", p)) != std::string_view::npos; ++p) {
+      if (m.compare(p, estimate_start.size(), estimate_start) != 0) {
+        if (measure) ++c.events;
+        continue;
+      }
       if (measure) ++c.estimates;
       const auto t = m.find("\"t\":", p);
       if (measure && t != std::string_view::npos && ages_s.size() < 20'000'000)

@@ -566,7 +566,7 @@ int sensitivity(int argc, char** argv) {
 /// next frame, 25 Hz frames, no single estimates.
 struct fan_out final : core::outputs {
   explicit fan_out(std::size_t n) {
-    for (std::size_t i = 0; i < n; ++i) queues.emplace_back(256, 4096);
+    for (std::size_t i = 0; i < n; ++i) queues.emplace_back(256, 4096, 4);
   }
   std::vector<net::send_queue> queues;
   std::uint64_t messages = 0;

@@ -34,6 +34,7 @@ namespace {
 constexpr double max_frame_rate_hz = 1e6 / static_cast<double>(core::hub::frame_every_us);
 constexpr std::size_t queue_soft_cap = 256;   ///< estimates and frames beyond this drop older ones
 constexpr std::size_t queue_hard_cap = 4096;  ///< events beyond this: the client is gone
+constexpr std::size_t queue_max_frames = 4;   ///< frames waiting beyond this drop the oldest (0.16 s)
 constexpr auto stall_limit = std::chrono::seconds(10);
 /// Kernel send buffer per dashboard: seconds of a full arena's estimates. Linux would grow it
 /// to 4 MB for a client that stopped reading, minutes of data before the stall is noticed.
@@ -295,7 +296,7 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
   std::shared_ptr<http_server::impl> server_;
   asio::steady_timer wake_;
   asio::steady_timer watchdog_;
-  send_queue queue_{queue_soft_cap, queue_hard_cap};
+  send_queue queue_{queue_soft_cap, queue_hard_cap, queue_max_frames};
   protocol::msg::subscribe sub_;
   std::unordered_map<std::string, std::int64_t> last_slot_;  ///< per skater: the rate grid slot last sent
   std::int64_t last_frame_slot_ = -1;

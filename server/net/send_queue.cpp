@@ -34,7 +34,7 @@ std::size_t send_queue::push_estimate(const std::string& skater, text json) {
         return 1;
       }
     }
-    dropped = make_room(e);
+    dropped = make_room(e, false);
   }
   queue_.push_back(std::move(e));
   return dropped;
@@ -42,18 +42,25 @@ std::size_t send_queue::push_estimate(const std::string& skater, text json) {
 
 std::size_t send_queue::push_frame(text json) {
   entry e{entry::kind::frame, {}, std::move(json), std::exchange(held_, {})};
-  const std::size_t dropped = queue_.size() >= soft_cap_ ? make_room(e) : 0;
+  std::size_t dropped = 0;
+  if (frames_ >= max_frames_)
+    dropped = make_room(e, true);
+  else if (queue_.size() >= soft_cap_)
+    dropped = make_room(e, false);
   queue_.push_back(std::move(e));
+  ++frames_;
   return dropped;
 }
 
-/// Drops the oldest estimate or frame. A frame's events go to the next frame queued (or to
-/// `next`, being queued) ahead of its own; with no frame after it (the client has stopped
-/// taking frames) they stay where the frame was, as messages.
-std::size_t send_queue::make_room(entry& next) {
+/// Drops the oldest frame (frames_only), else the oldest estimate or frame. A frame's events
+/// go to the next frame queued (or to `next`, being queued) ahead of its own; with no frame
+/// after it (the client has stopped taking frames) they stay where the frame was, as messages.
+std::size_t send_queue::make_room(entry& next, bool frames_only) {
   const auto is_frame = [](const entry& q) { return q.what == entry::kind::frame; };
-  auto it = std::find_if(queue_.begin(), queue_.end(), [](const entry& q) { return q.what != entry::kind::event; });
+  auto it = std::find_if(queue_.begin(), queue_.end(),
+                         [&](const entry& q) { return frames_only ? is_frame(q) : q.what != entry::kind::event; });
   if (it == queue_.end()) return 0;
+  if (is_frame(*it)) --frames_;
   auto events = std::move(it->events);
   it = queue_.erase(it);
   if (events.empty()) return 1;
@@ -72,6 +79,7 @@ send_queue::entry send_queue::pop() {
   entry e = std::move(queue_.front());
   queue_.pop_front();
   held_events_ -= e.events.size();
+  if (e.what == entry::kind::frame) --frames_;
   return e;
 }
 

@@ -22,9 +22,11 @@ class send_queue {
     std::vector<text> events;  ///< frames only: the events since the previous frame, in order
   };
 
-  /// Over soft_cap entries a new estimate or frame drops an older one; over hard_cap events
-  /// (queued or held) the client is gone.
-  send_queue(std::size_t soft_cap, std::size_t hard_cap) : soft_cap_(soft_cap), hard_cap_(hard_cap) {}
+  /// Over soft_cap entries a new estimate or frame drops an older one, and over max_frames
+  /// frames a new frame drops the oldest (a dashboard draws the newest: a slow one kept 256
+  /// frames of 120 kB at 500 skaters); over hard_cap events (queued or held) the client is gone.
+  send_queue(std::size_t soft_cap, std::size_t hard_cap, std::size_t max_frames)
+      : soft_cap_(soft_cap), hard_cap_(hard_cap), max_frames_(max_frames) {}
 
   /// An event as a message of its own; false over the hard cap (nothing queued).
   bool push_event(text json);
@@ -35,9 +37,10 @@ class send_queue {
   /// An estimate: over the soft cap it replaces the queued one of the same skater, else the
   /// oldest estimate or frame is dropped. Returns how many were dropped (0 or 1).
   std::size_t push_estimate(const std::string& skater, text json);
-  /// A frame, carrying the events held: over the soft cap the oldest estimate or frame is
-  /// dropped, a dropped frame's events going to the next frame ahead of its own (frames stay
-  /// in time order, events in theirs). Returns how many were dropped (0 or 1).
+  /// A frame, carrying the events held: over max_frames the oldest frame is dropped, over the
+  /// soft cap the oldest estimate or frame, a dropped frame's events going to the next frame
+  /// ahead of its own (frames stay in time order, events in theirs). Returns how many were
+  /// dropped (0 or 1).
   std::size_t push_frame(text json);
 
   bool empty() const noexcept { return queue_.empty(); }
@@ -48,9 +51,10 @@ class send_queue {
   entry pop();
 
  private:
-  std::size_t make_room(entry& next);
+  std::size_t make_room(entry& next, bool frames_only);
 
-  std::size_t soft_cap_, hard_cap_;
+  std::size_t soft_cap_, hard_cap_, max_frames_;
+  std::size_t frames_ = 0;  ///< frames queued
   std::deque<entry> queue_;
   std::vector<text> held_;
   std::size_t held_events_ = 0;

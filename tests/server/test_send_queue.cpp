@@ -34,7 +34,7 @@ std::vector<std::string> drain(send_queue& q) {
 }  // namespace
 
 TEST_CASE("send_queue: a frame carries the events held since the previous one, in order", "[net]") {
-  send_queue q(8, 100);
+  send_queue q(8, 100, 8);
   REQUIRE(q.push_event(text("hello")));
   REQUIRE(q.hold_event(text("p1")));
   REQUIRE(q.hold_event(text("p2")));
@@ -49,7 +49,7 @@ TEST_CASE("send_queue: a frame carries the events held since the previous one, i
 
 TEST_CASE("send_queue: a client behind drops its oldest frames, never an event, and frames stay in time order",
           "[net]") {
-  send_queue q(4, 100);
+  send_queue q(4, 100, 8);
   q.push_event(text("hello"));
   for (int i = 1; i <= 3; ++i) {
     q.hold_event(text("e" + std::to_string(i)));
@@ -63,8 +63,21 @@ TEST_CASE("send_queue: a client behind drops its oldest frames, never an event, 
   CHECK(q.size() == 4);
   CHECK(q.held_events() == 5);
   CHECK(drain(q) == std::vector<std::string>{"E:hello", "F:f3[e1,e2,e3]", "F:f4[e4]", "F:f5[e5]"});
+  // AND beyond max_frames waiting (far under the soft cap) the oldest frame goes the same way:
+  // a slow dashboard holds the newest frames only, not 256 of them
+  send_queue few(256, 100, 2);
+  few.push_event(text("hello"));
+  for (int i = 1; i <= 4; ++i) {
+    few.hold_event(text("e" + std::to_string(i)));
+    CHECK(few.push_frame(text("f" + std::to_string(i))) == (i > 2 ? 1u : 0u));
+  }
+  CHECK(drain(few) == std::vector<std::string>{"E:hello", "F:f3[e1,e2,e3]", "F:f4[e4]"});
+  few.push_frame(text("f5"));  // the count of frames waiting follows what was written
+  few.push_frame(text("f6"));
+  CHECK(few.push_frame(text("f7")) == 1);
+  CHECK(drain(few) == std::vector<std::string>{"F:f6[]", "F:f7[]"});
   // AND a queue of events only stays whole (they are never dropped), up to the hard cap
-  send_queue events(2, 3);
+  send_queue events(2, 3, 8);
   CHECK(events.push_event(text("a")));
   CHECK(events.push_event(text("b")));
   CHECK(events.push_event(text("c")));
@@ -77,7 +90,7 @@ TEST_CASE(
     "send_queue: estimates replace their skater's queued one when behind, held events go as messages when "
     "the client stops taking frames",
     "[net]") {
-  send_queue q(3, 100);
+  send_queue q(3, 100, 8);
   q.push_estimate("s1", text("s1a"));
   q.push_estimate("s2", text("s2a"));
   q.push_estimate("s1", text("s1b"));
@@ -86,7 +99,7 @@ TEST_CASE(
   CHECK(drain(q) == std::vector<std::string>{"S:s2b", "S:s1b", "S:s3a"});
   // A client that took frames and now takes estimates: its held events come as messages, and
   // a dropped frame's events stay where it was, as messages
-  send_queue r(2, 100);
+  send_queue r(2, 100, 8);
   r.hold_event(text("e1"));
   r.push_frame(text("f1"));
   r.hold_event(text("e2"));
@@ -96,7 +109,7 @@ TEST_CASE(
   CHECK(r.held_events() == 0);
   CHECK(drain(r) == std::vector<std::string>{"E:e1", "E:e2", "S:x"});
   // and events held over the hard cap are refused (the client is gone)
-  send_queue h(4, 2);
+  send_queue h(4, 2, 8);
   CHECK(h.hold_event(text("a")));
   CHECK(h.hold_event(text("b")));
   CHECK_FALSE(h.hold_event(text("c")));

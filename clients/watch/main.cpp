@@ -107,6 +107,12 @@ int main(int argc, char** argv) {
       ws.write(asio::buffer(sub.dump()));
       backoff_s = 0.5;
       auto last_draw = std::chrono::steady_clock::now() - std::chrono::seconds(1);
+      // A lap, wherever it comes: alone, in a frame's events or in the history.
+      const auto take_lap = [&](const json& ev) {
+        if (protocol::msg::lap l; ev.is_object() && ev.value("type", "") == "lap" &&
+                                  protocol::msg::parse(ev.dump(), l) == protocol::errc::ok && rows.count(l.skater))
+          rows[l.skater].last_lap_s = l.lap_time;
+      };
       for (;;) {
         beast::flat_buffer buf;
         ws.read(buf);
@@ -127,6 +133,13 @@ int main(int argc, char** argv) {
             if (!rows.count(id)) order.push_back(id);
             rows[id].name = s.value("name", id);
           }
+        } else if (type == "lap") {  // alone: before its subscribe took effect, a client takes no frames
+          take_lap(m);
+        } else if (type == "history") {  // opened mid-session: her last lap so far
+          if (const auto skaters = m.find("skaters"); skaters != m.end() && skaters->is_array())
+            for (const auto& s : *skaters)
+              if (const auto events = s.find("events"); s.is_object() && events != s.end() && events->is_array())
+                for (const auto& ev : *events) take_lap(ev);
         } else if (std::vector<protocol::msg::estimate> frame;
                    type == "estimates" && protocol::msg::parse(text, frame) == protocol::errc::ok) {
           for (const auto& e : frame) {
@@ -141,11 +154,7 @@ int main(int argc, char** argv) {
           }
           // the frame's events (passings, laps, ...) since the last one
           if (const auto events = m.find("events"); events != m.end() && events->is_array())
-            for (const auto& ev : *events)
-              if (protocol::msg::lap l; ev.is_object() && ev.value("type", "") == "lap" &&
-                                        protocol::msg::parse(ev.dump(), l) == protocol::errc::ok &&
-                                        rows.count(l.skater))
-                rows[l.skater].last_lap_s = l.lap_time;
+            for (const auto& ev : *events) take_lap(ev);
         }
         const auto now = std::chrono::steady_clock::now();
         if (now - last_draw > std::chrono::milliseconds(500)) {

@@ -95,7 +95,10 @@ class hub {
   std::string metrics_text() const;
   /// Each configured decoder's id, and whether a link carries it now (for /healthz).
   std::vector<std::pair<std::string, bool>> decoder_links() const;
-  void set_ws_clients(std::size_t n) noexcept { ws_clients_ = n; }
+  void set_ws_clients(std::size_t n, std::size_t taking_frames) noexcept {
+    ws_clients_ = n;
+    ws_frame_clients_ = taking_frames;
+  }
   void add_queue_drops(std::uint64_t n) noexcept { queue_drops_ += n; }
   /// One recorded input, as it was received (the session file's events in order give the
   /// same output as the live run; pacing them in time is the caller's).
@@ -298,7 +301,7 @@ class hub {
   std::map<std::string, std::uint64_t> passings_;                          ///< by decoder id
   std::map<std::pair<std::string, std::string>, std::uint64_t> rejected_;  ///< (port, reason)
   std::map<std::string, std::uint64_t> passing_outcomes_;                  ///< accepted/gated/too_old/...
-  std::size_t ws_clients_ = 0;
+  std::size_t ws_clients_ = 0, ws_frame_clients_ = 0;
   std::optional<std::size_t> withheld_loop_;
   std::uint64_t queue_drops_ = 0;
   std::uint64_t memory_version_ = 0;

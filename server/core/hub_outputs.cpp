@@ -245,10 +245,14 @@ std::string hub::metrics_text() const {
   line("rinknav_unknown_devices", static_cast<double>(unknown_devices_.size()));
   o += "# HELP rinknav_websocket_clients Connected dashboard clients.\n# TYPE rinknav_websocket_clients gauge\n";
   line("rinknav_websocket_clients", static_cast<double>(ws_clients_));
+  o += "# HELP rinknav_websocket_frame_clients Of them, those whose subscription takes frames.\n# TYPE "
+       "rinknav_websocket_frame_clients gauge\n";
+  line("rinknav_websocket_frame_clients", static_cast<double>(ws_frame_clients_));
   o += "# HELP rinknav_queue_drops_total Estimates dropped or replaced in slow clients' queues.\n# TYPE "
        "rinknav_queue_drops_total counter\n";
   line("rinknav_queue_drops_total", static_cast<double>(queue_drops_));
-  o += "# HELP rinknav_filter_step_seconds Time spent in the per-skater filter per IMU sample (one sample in 16 timed).\n# TYPE "
+  o += "# HELP rinknav_filter_step_seconds Time spent in the per-skater filter per IMU sample (one sample in 16 "
+       "timed).\n# TYPE "
        "rinknav_filter_step_seconds summary\n";
   line("rinknav_filter_step_seconds_sum", filter_step_seconds_sum_);
   line("rinknav_filter_step_seconds_count", static_cast<double>(filter_steps_));

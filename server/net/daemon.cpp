@@ -130,8 +130,9 @@ class daemon final : public core::outputs {
           ioc_, resolve(ioc_, cfg_.listen.http), opt_.www_dir,
           http_server::handlers{
               [this] { return hub_->hello_json(); }, [this] { return hub_->metrics_text() + own_metrics(); },
-              [this](std::size_t n) { hub_->set_ws_clients(n); }, [this](std::uint64_t n) { hub_->add_queue_drops(n); },
-              [this] { return health(); }, [this] { ++not_allowed_http_; },
+              [this](std::size_t n, std::size_t frames) { hub_->set_ws_clients(n, frames); },
+              [this](std::uint64_t n) { hub_->add_queue_drops(n); }, [this] { return health(); },
+              [this] { ++not_allowed_http_; },
               [this](const http_server::api_request& req, http_server::api_reply reply) { api(req, std::move(reply)); },
               [this] { return hub_->history_json(); }},
           http_server::access{cfg_.listen.allow_http, cfg_.listen.token});

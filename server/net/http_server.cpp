@@ -306,7 +306,6 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
 
 void http_server::impl::joined(const std::shared_ptr<ws_session>& s) {
   weak[s.get()] = s;
-  h.on_clients(weak.size());
   subscriptions_changed();
 }
 
@@ -315,11 +314,11 @@ void http_server::impl::subscriptions_changed() {
   for (auto& [p, w] : weak)
     if (auto s = w.lock()) ++(s->takes_frames() ? frame_sessions : estimate_sessions);
   due_by_skater.clear();
+  h.on_clients(weak.size(), frame_sessions);
 }
 
 void http_server::impl::left(ws_session* s) {
   weak.erase(s);
-  h.on_clients(weak.size());
   subscriptions_changed();
 }
 

@@ -23,7 +23,9 @@ class http_server {
   struct handlers {
     std::function<std::string()> hello;    ///< first message on every WebSocket
     std::function<std::string()> metrics;  ///< Prometheus text
-    std::function<void(std::size_t clients)> on_clients;
+    /// Connected WebSocket clients, and how many of them take frames (their subscribe has
+    /// taken effect): at every join, leave and subscribe.
+    std::function<void(std::size_t clients, std::size_t taking_frames)> on_clients;
     std::function<void(std::uint64_t dropped)> on_drops;
     /// /healthz: whether the daemon works (else 503) and a JSON body saying what is alive.
     std::function<std::pair<bool, std::string>()> health;

@@ -7,6 +7,7 @@
 
 #include <spawn.h>
 #include <sys/wait.h>
+#include <atomic>
 #include <csignal>
 #include <ctime>
 #include <filesystem>
@@ -417,24 +418,41 @@ TEST_CASE("rinknav-watch: JSON lines and the table, filtered by skater", "[watch
   CHECK(s1 == 2);
   CHECK(s2 == 0);
   // AND in table mode (not a terminal: plain lines) the skater is listed by name, the
-  // estimates that follow Cy's passings fill the row (their source, from the loops), and his
-  // lap (two finish passings 6 s apart on the decoder's clock: a lap event in a frame) its
-  // last lap
+  // estimates that follow Cy's passings fill the row (their source, from the loops), and
+  // his lap once the watch takes frames (from a finish passing 6 s before on the decoder's
+  // clock, sent before it started) comes in a frame's events
   REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; },
                      3s));  // the first watch has gone
-  std::thread cy_passings([&] {
-    if (!wait_until(watch_connected, 2500ms)) return;
-    const auto rtc_us = dec.rtc_now_us();
-    dec.send_passing(4, 77, rtc_us - 6'000'000);
-    dec.send_passing(5, 77, rtc_us);
+  const auto rtc_us = dec.rtc_now_us();
+  dec.send_passing(4, 77, rtc_us - 12'000'000);
+  dec.send_passing(5, 77, rtc_us - 6'000'000);  // a lap of 6.00 s before the watch
+  REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_passings_total{decoder=\"d1\"}") == 5; }, 3s));
+  std::atomic<bool> sent{false};
+  std::thread cy_passing([&] {
+    // Its subscribe has taken effect: the lap can only come in a frame.
+    if (!wait_until([&] { return metric(server.http_port(), "rinknav_websocket_frame_clients") == 1; }, 4s)) return;
+    dec.send_passing(6, 77, dec.rtc_now_us());
+    sent = true;
   });
-  run_program({"/usr/bin/timeout", "3", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s3"}, out,
+  run_program({"/usr/bin/timeout", "4", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s3"}, out,
               err);
-  cy_passings.join();
+  cy_passing.join();
   INFO(out);
   CHECK(out.find("Cy lap=") != std::string::npos);
   CHECK(out.find("source=loops") != std::string::npos);
-  CHECK(out.find("last_lap_s=6.00") != std::string::npos);
+  REQUIRE(sent);
+  const auto last_lap_at = out.rfind("last_lap_s=");
+  REQUIRE(last_lap_at != std::string::npos);
+  const std::string last_lap = out.substr(last_lap_at, out.find('\n', last_lap_at) - last_lap_at);
+  CHECK(std::stod(last_lap.substr(11)) > 6.0);  // 6 s and the time the watch took to subscribe
+  // AND a watch opened after it shows that lap (from the history), not only after the next
+  REQUIRE(wait_until([&] { return metric(server.http_port(), "rinknav_websocket_clients") == 0; }, 3s));
+  std::string later;
+  run_program({"/usr/bin/timeout", "2", std::string(RINKNAV_BIN_DIR) + "/rinknav-watch", url, "--skater", "s3"}, later,
+              err);
+  INFO(later);
+  CHECK(later.find("Cy lap=2") != std::string::npos);
+  CHECK(later.find(last_lap) != std::string::npos);  // no passing since: only the history has it
   CHECK(out.find("Ada") == std::string::npos);
   CHECK(out.find("Bo") == std::string::npos);
 }

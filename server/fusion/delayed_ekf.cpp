@@ -11,8 +11,8 @@ delayed_ekf::delayed_ekf(const track& t, const params& p, bool box)
     : params_(p),
       box_(box),
       ekf_(t, p.ekf),
-      // One snapshot per fix over the history at 100 Hz (taken only once the EKF runs).
-      snapshots_(static_cast<std::size_t>(p.history.imu_us / 10'000 / fix_every) + 2) {}
+      // One snapshot per fix over the samples the history holds (taken only once the EKF runs).
+      snapshots_(imu_history::slots_for(p.history.imu_us) / fix_every + 2) {}
 
 void delayed_ekf::start(const skater_ekf::start& st, std::uint64_t seq, imu_history& h,
                         const std::deque<passing_input>& loops_passings, double cycle_s) {

@@ -47,6 +47,7 @@ class delayed_ekf {
   result insert(imu_history& h, const passing_input& in, double cycle_s);
   /// Drops snapshots before the oldest sample kept and passings before `before_us`.
   void forget(std::uint64_t first_seq, std::int64_t before_us);
+  std::size_t snapshot_slots() const noexcept { return snapshots_.capacity(); }
 
  private:
   struct snapshot {

@@ -25,9 +25,13 @@ struct imu_entry {
 
 class imu_history {
  public:
-  /// Slots for the span at 100 Hz at first (a phone's rate; a faster one grows it).
-  explicit imu_history(std::int64_t span_us)
-      : span_us_(span_us), samples_(static_cast<std::size_t>(span_us / 10'000) + 1) {}
+  /// Slots for the span at 100 Hz and 6 % more at first (a phone's rate, its clock's jitter
+  /// and drift; a faster phone grows it).
+  static std::size_t slots_for(std::int64_t span_us) noexcept {
+    const auto at_100_hz = static_cast<std::size_t>(span_us / 10'000) + 1;
+    return at_100_hz + at_100_hz / 16 + 8;
+  }
+  explicit imu_history(std::int64_t span_us) : span_us_(span_us), samples_(slots_for(span_us)) {}
 
   /// Appends a sample and drops those more than the span older than it (keeping one at
   /// least). Returns its sequence number.
@@ -35,6 +39,7 @@ class imu_history {
 
   bool empty() const noexcept { return samples_.empty(); }
   std::size_t size() const noexcept { return samples_.size(); }
+  std::size_t capacity() const noexcept { return samples_.capacity(); }
   std::uint64_t first_seq() const noexcept { return first_seq_; }
   std::uint64_t end_seq() const noexcept { return first_seq_ + samples_.size(); }  ///< the next sample's
   std::uint64_t newest_seq() const noexcept { return end_seq() - 1; }

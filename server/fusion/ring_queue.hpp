@@ -3,8 +3,8 @@
 /// element i from the front in slot (head + i) mod the slots. The estimator keeps seconds of samples
 /// and snapshots per skater and walks them at every sample; a std::deque allocates a block per
 /// element once they pass 512 bytes (a snapshot of the EKF does) and pays its index arithmetic
-/// on every walk. Grown by doubling, never shrunk: a skater's history reaches its size in the
-/// first seconds and keeps it. A popped element lives on until its slot is reused (the
+/// on every walk. Grown by doubling, never shrunk: sized for what it is to hold, a skater's
+/// history is never grown at a phone's rate. A popped element lives on until its slot is reused (the
 /// elements here hold no resources).
 #include <algorithm>
 #include <cstddef>
@@ -24,6 +24,8 @@ class ring_queue {
 
   bool empty() const noexcept { return count_ == 0; }
   std::size_t size() const noexcept { return count_; }
+  /// The slots taken (the first capacity until the first push).
+  std::size_t capacity() const noexcept { return slots_.empty() ? first_capacity_ : slots_.size(); }
   /// Element i from the front (i < size()); valid until the next push_back.
   T& operator[](std::size_t i) noexcept { return *slots_[slot(i)]; }
   const T& operator[](std::size_t i) const noexcept { return *slots_[slot(i)]; }

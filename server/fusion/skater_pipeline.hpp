@@ -60,6 +60,10 @@ class skater_pipeline {
 
   bool has_state() const noexcept { return loops_.initialized() || ekf_.initialized(); }
   bool imu_active() const noexcept { return ekf_.initialized(); }
+  /// The slots of her sample history and of the EKF's snapshots: sized at the start for a
+  /// 100 Hz phone, never grown by one (her memory stays what it was at the start).
+  std::size_t history_slots() const noexcept { return history_.capacity(); }
+  std::size_t snapshot_slots() const noexcept { return ekf_.snapshot_slots(); }
   /// The state predicted to time t (≥ the filter time), without changing the filters: the
   /// EKF's, moved toward the loops' by their share (prediction_monitor), or the loops'.
   skater_state state_at(std::int64_t t_us) const;

@@ -81,6 +81,7 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
   for (std::int64_t late_us : {0LL, 1'200'000LL}) {
     INFO("the 100.79 m passing " << late_us / 1000 << " ms late");
     fusion::skater_pipeline p(t, std::nullopt);
+    const auto history_slots = p.history_slots(), snapshot_slots = p.snapshot_slots();
     std::vector<std::pair<std::int64_t, double>> pending;  // (deliver at, loop)
     for (double loop : loops) {
       const auto at = crossing_us(tr, loop);
@@ -102,6 +103,9 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
     CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.3));
     CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(last.s)), WithinAbs(0.0, 1.0));
     CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 0.8));
+    // AND her history and snapshots (26 s at 100 Hz, 10 s kept) never grew: memory stays flat
+    CHECK(p.history_slots() == history_slots);
+    CHECK(p.snapshot_slots() == snapshot_slots);
     static double on_time_station = 0, on_time_speed = 0;
     if (late_us == 0) {
       on_time_station = st.station_m;

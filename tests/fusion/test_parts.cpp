@@ -1,7 +1,9 @@
 // The estimator's parts on their own, each against values worked out by hand.
+#include <algorithm>
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <numbers>
+#include <random>
 #include <set>
 #include <string>
 
@@ -94,6 +96,25 @@ TEST_CASE("imu_history: sequence numbers stay a sample's own while old ones are 
   CHECK(h.window_back(300, 10'000'000) == 200);
 }
 
+TEST_CASE("imu_history: a 100 Hz phone with a jittery, fast clock never grows it", "[fusion][parts]") {
+  // GIVEN a 10 s history fed 10 minutes of a 100 Hz phone whose clock runs 0.5 % fast, each
+  // sample's time off by up to ±2 ms (Wi-Fi, the clock's fit)
+  fusion::imu_history h(10'000'000);
+  const auto slots = h.capacity();
+  std::mt19937 rng(11);
+  std::uniform_int_distribution<std::int64_t> jitter_us(-2000, 2000);
+  std::size_t most = 0;
+  for (std::int64_t k = 0; k < 60'000; ++k) {
+    h.push(k * 9'950 + jitter_us(rng), gravity_up, Eigen::Vector3d::Zero());
+    most = std::max(most, h.size());
+  }
+  // THEN it holds the last 10 s (1006 samples at 100.5 Hz, a few more with the jitter) in the
+  // slots it had at the start (it grew to twice when a sample went in before the oldest left)
+  CHECK(most >= 1005);
+  CHECK(most <= 1010);
+  CHECK(h.capacity() == slots);
+}
+
 TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what was written into it",
           "[fusion][parts]") {
   // GIVEN a 10 s history fed 100 Hz samples for 50 s, each marked as the filters mark them
@@ -101,9 +122,10 @@ TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what w
   for (std::int64_t t = 0; t < 50'000'000; t += 10'000) {
     const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
     h.at(seq).station_m = static_cast<double>(seq);
-    // THEN before and after it wraps (its 1001 slots are 10 s at 100 Hz) the samples held
-    // are the last 10 s, each with its own time and mark
-    if (seq % 97 == 0 || (seq >= 250 && seq <= 260) || (seq >= 1020 && seq <= 1030)) {
+    // THEN before and after it wraps (its slots are 10 s at 100 Hz and 6 %) the samples
+    // held are the last 10 s, each with its own time and mark
+    const auto wraps_at = fusion::imu_history::slots_for(10'000'000);
+    if (seq % 97 == 0 || (seq >= 250 && seq <= 260) || (seq + 5 >= wraps_at && seq <= wraps_at + 5)) {
       INFO(seq);
       REQUIRE(h.newest_seq() == seq);
       CHECK(h.oldest().t_us == std::max<std::int64_t>(0, t - 10'000'000));
@@ -116,7 +138,8 @@ TEST_CASE("imu_history: a ring that grows and wraps keeps each sample and what w
     }
   }
   CHECK(h.size() == 1001);
-  CHECK(h.first_seq() == 3999);  // 39.99 s … 49.99 s
+  CHECK(h.first_seq() == 3999);                                       // 39.99 s … 49.99 s
+  CHECK(h.capacity() == fusion::imu_history::slots_for(10'000'000));  // never grown at 100 Hz
   // AND a phone that goes from 100 Hz to 1 kHz: the ring grows while it has wrapped, its
   // oldest sample no longer in the first slot; right after each growth every sample is its own
   fusion::imu_history faster(1'000'000);

@@ -20,6 +20,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -262,13 +263,14 @@ struct bare_receiver {
 };
 
 /// WebSocket subscribers (RFC 6455 by hand: an upgrade, one masked subscribe, unmasked
-/// server frames read and counted) polled by one thread, as light as a client can be.
+/// server frames read and counted, a ping answered) polled by one thread, as light as a
+/// client can be.
 struct subscribers {
   struct client {
     int fd = -1;
     std::string in;
     std::string message;  ///< a fragmented message so far
-    bool upgraded = false;
+    bool upgraded = false, closed = false;
     std::uint64_t messages = 0, estimates = 0, events = 0, bytes = 0;
   };
   std::vector<client> clients;
@@ -350,6 +352,10 @@ struct subscribers {
         if (!(fds[i].revents & POLLIN)) continue;
         auto& c = clients[i];
         const auto n = ::read(c.fd, buf.data(), buf.size());
+        if (n == 0 || (n < 0 && errno != EAGAIN && errno != EINTR)) {  // closed by the daemon
+          c.closed = true;
+          fds[i].fd = -1;
+        }
         if (n <= 0) continue;
         if (measuring) c.bytes += static_cast<std::uint64_t>(n);
         c.in.append(buf.data(), static_cast<std::size_t>(n));
@@ -383,6 +389,12 @@ struct subscribers {
               on_message(c, c.message, now_s);
               c.message.clear();
             }
+          } else if (opcode == 9 && len <= 125) {
+            // A ping: the pong, masked (mask 0), with its payload. Unanswered, the daemon's
+            // idle timeout (Beast's, 300 s, pinging at half) closed every subscriber at 5 min.
+            std::string pong{static_cast<char>(0x8a), static_cast<char>(0x80 | len)};
+            pong.append(4, '\0').append(c.in, at + head, len);
+            write_all(c.fd, pong);
           }
           at += head + len;
         }
@@ -584,8 +596,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
   const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");
   std::uint64_t estimates = 0, messages = 0, events = 0, bytes = 0;
+  int connected_at_end = 0;
   for (const auto& c : subs.clients)
-    estimates += c.estimates, messages += c.messages, events += c.events, bytes += c.bytes;
+    estimates += c.estimates, messages += c.messages, events += c.events, bytes += c.bytes,
+        connected_at_end += !c.closed;
   std::sort(subs.ages_s.begin(), subs.ages_s.end());
   const auto age = [&](double q) {
     return subs.ages_s.empty() ? -1.0 : subs.ages_s[static_cast<std::size_t>(q * (subs.ages_s.size() - 1))];
@@ -609,6 +623,7 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"subscriber_messages", messages},
                         {"subscriber_estimates", estimates},
                         {"subscriber_events", events},
+                        {"subscribers_connected_at_end", connected_at_end},
                         {"frames", subs.estimate_frames},
                         {"estimate_age_p50_s", age(0.5)},
                         {"estimate_age_p99_s", age(0.99)},
@@ -645,8 +660,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
       static_cast<double>(estimates) / elapsed / std::max(1, o.subscribers),
       static_cast<double>(events) / elapsed / std::max(1, o.subscribers), static_cast<double>(bytes) / elapsed / 1e6,
       ms(age(0.5)).c_str(), ms(age(0.99)).c_str(), ms(age(1.0)).c_str());
-  std::printf("  (%llu frames, %llu single estimates)\n", static_cast<unsigned long long>(subs.estimate_frames),
-              static_cast<unsigned long long>(subs.single_estimates));
+  std::printf("  (%llu frames, %llu single estimates); subscribers connected at the end: %d of %d%s\n",
+              static_cast<unsigned long long>(subs.estimate_frames),
+              static_cast<unsigned long long>(subs.single_estimates), connected_at_end, o.subscribers,
+              connected_at_end < o.subscribers ? " (closed by the daemon)" : "");
   std::printf(
       "  daemon resident memory %.1f MB -> %.1f MB; sender %.2f us a datagram (not the limit under 1 core: "
       "%.0f %%)\n",

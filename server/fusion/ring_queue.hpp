@@ -4,8 +4,8 @@
 /// and snapshots per skater and walks them at every sample; a std::deque allocates a block per
 /// element once they pass 512 bytes (a snapshot of the EKF does) and pays its index arithmetic
 /// on every walk. Grown by doubling, never shrunk: sized for what it is to hold, a skater's
-/// history is never grown at a phone's rate. A popped element lives on until its slot is reused (the
-/// elements here hold no resources).
+/// history is never grown at a phone's rate. A popped element lives on until its slot is
+/// reused (the elements here hold no resources).
 #include <algorithm>
 #include <cstddef>
 #include <optional>

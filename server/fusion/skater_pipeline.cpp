@@ -180,8 +180,14 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
 
 void skater_pipeline::check_predictions(const passing_input& in) {
   // Both must have predicted it: the EKF running then, the loops filter knowing the skater
-  // from before it (a passing older than the loops' last is a late one: not a prediction).
-  if (!ekf_.initialized() || !loops_.initialized() || in.t_us <= loops_.filter().time_us()) return;
+  // and her speed from before it (a passing older than the loops' last is a late one: not a
+  // prediction). After one passing the loops filter has her standing at its loop: its 50 m
+  // "error" at the next is no prediction, and it stayed among the recent errors for five
+  // passings, so a phone whose EKF went wrong on her first laps was shown regardless (our
+  // seed 9 with a loop withheld: 30–50 m off, the loops 3 m, the EKF's share still 1.0).
+  if (!ekf_.initialized() || !loops_.initialized() || !loops_.filter().speed_measured() ||
+      in.t_us <= loops_.filter().time_us())
+    return;
   const auto ekf_s = ekf_station_at(in.t_us);
   if (!ekf_s) return;
   const double loops_s = loops_at(in.t_us).distance_m();

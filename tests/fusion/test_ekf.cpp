@@ -103,6 +103,13 @@ TEST_CASE("EKF: starts from the pushes, follows a curve, and a late passing give
     CHECK_THAT(st.speed_mps, WithinAbs(12.0, 0.3));
     CHECK_THAT(t.circular_diff(t.wrap(st.station_m), t.wrap(last.s)), WithinAbs(0.0, 1.0));
     CHECK_THAT(st.lateral_m, WithinAbs(lateral_m, 0.8));
+    // AND at the loops only predictions were weighed: the loops filter had her standing at
+    // the first loop until the second (no speed yet), which is not one (55 m "off"); at the
+    // third and fourth they are 7.5 m rms behind (her start's mean speed on the first segment)
+    const auto m = p.metrics();
+    CHECK(m.checked_passings == 2);
+    CHECK(m.loops_rms_m < 15.0);
+    CHECK(m.ekf_rms_m < 2.0);
     // AND her history and snapshots (26 s at 100 Hz, 10 s kept) never grew: memory stays flat
     CHECK(p.history_slots() == history_slots);
     CHECK(p.snapshot_slots() == snapshot_slots);

@@ -77,11 +77,18 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
   e.station_m = push_distance_m_;
 }
 
+std::optional<double> start_alignment::push_speed_mps() const noexcept {
+  if (push_done_) return push_speed_mps_;
+  if (push_start_us_ && push_dv_.norm() > params_.min_push_dv_mps) return push_dv_.norm();
+  return std::nullopt;
+}
+
 std::optional<double> start_alignment::pushed_since_m(std::int64_t t_us, const imu_history& h) const {
-  if (!push_speed_mps_ || !push_done_ || h.size() == 0) return std::nullopt;
+  if (!push_speed_mps() || h.size() == 0) return std::nullopt;
   const auto at = h.at_or_before(h.newest_seq(), t_us);
   if (!at || *at == h.newest_seq()) return std::nullopt;
-  return push_distance_m_ - h.at(*at).station_m;
+  // (A second without pushes starts the count again: not before the passing, then.)
+  return std::max(0.0, push_distance_m_ - h.at(*at).station_m);
 }
 
 std::optional<skater_ekf::start> start_alignment::standing_start(std::int64_t t_us, const track_filter& lf,

@@ -40,8 +40,11 @@ class start_alignment {
   bool starting(std::int64_t t_us) const noexcept {
     return pushed() || (rest_ended_us_ && t_us - *rest_ended_us_ < params_.push_search_us);
   }
-  /// The speed integrated since the standing start, once it is under way.
-  std::optional<double> push_speed_mps() const noexcept { return push_done_ ? push_speed_mps_ : std::nullopt; }
+  /// The speed integrated since the standing start, once it is under way, and in its first
+  /// second already once that has gathered min_push_dv_mps: the direction is not known yet,
+  /// the speed is (a race starts at a loop: until the second was over she was shown standing
+  /// at it, our seeds' false stops of 0.2–0.3 s).
+  std::optional<double> push_speed_mps() const noexcept;
   /// The distance pushed since t (a passing), while the start is under way and t in the history.
   std::optional<double> pushed_since_m(std::int64_t t_us, const imu_history& h) const;
   /// The EKF's start at t from a standing start: the station from the loops (lf, predicted to

@@ -153,6 +153,36 @@ TEST_CASE("EKF: at the first passing of a standing start she is shown moving on 
   REQUIRE(p.imu_active());
 }
 
+TEST_CASE("EKF: a race that starts at a loop is shown moving from it in the pushes' first second", "[fusion][ekf]") {
+  // GIVEN a standing start 0.6 m before a loop: she crosses it 0.6 s into her first push, before
+  // that second has shown the direction of travel (the EKF waits for it)
+  const fusion::track t(rink);
+  const auto tr = glide(t, 6.0);
+  const auto crossing = crossing_us(tr, 0.79);
+  REQUIRE(crossing > 3'300'000);
+  REQUIRE(crossing < 3'900'000);
+  fusion::skater_pipeline p(t, std::nullopt);
+  int checked = 0;
+  bool delivered = false;
+  for (const auto& x : tr) {
+    p.add_imu(x.t_us, x.f, x.w);
+    if (!delivered && x.t_us >= crossing + 50'000) {
+      p.add_passing(crossing, 0.79, 0.2);
+      delivered = true;
+    }
+    if (!delivered || p.imu_active()) continue;
+    // THEN until the EKF starts she is shown moving on from the loop at the speed pushed so far
+    // (she was shown standing at it for the rest of the second: a false stop)
+    const auto st = p.state_at(x.t_us);
+    CHECK(st.imu);
+    CHECK_THAT(st.speed_mps, WithinAbs(x.v, 0.5));
+    CHECK_THAT(t.circular_diff(t.wrap(st.station_m), x.s), WithinAbs(0.0, 0.5));
+    ++checked;
+  }
+  CHECK(checked >= 20);  // 0.2 s and more of it
+  REQUIRE(p.imu_active());
+}
+
 TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 1.0 / 30);

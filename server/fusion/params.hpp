@@ -231,6 +231,12 @@ struct consistency_params {
   /// of five close loops must not outweigh it (on the project's own ISU rink a run of 0.4 m
   /// took its share to 0.3 with even odds).
   double ekf_prior_odds = 10.0;
+  /// Between the loops the EKF's share is at most the loops' variance over its own (an EKF
+  /// whose σ has grown to 30–80 m between sparse loops has lost the skater by its own account,
+  /// however well it did at the last ones), the loops' σ taken as at least this: right after
+  /// a passing both are a loop's 0.3 m, and nothing is to be taken from that (at 1.5 m a box's
+  /// long straights flickered to the loops; 2.5–10 m give the same bench and arena figures).
+  double sigma_floor_m = 5.0;
 };
 
 /// What is shown (odometer).
@@ -415,6 +421,7 @@ void visit_params(P& p, F&& f) {
   f("consistency", "floor_m", c.floor_m, 1e-3, 100.0);
   f("consistency", "gap_margin", c.gap_margin, 0.0, 100.0);
   f("consistency", "ekf_prior_odds", c.ekf_prior_odds, 1e-3, 1e6);
+  f("consistency", "sigma_floor_m", c.sigma_floor_m, 1e-3, 1000.0);
   f("output", "distance_catch_up_s", p.output.distance_catch_up_s, 0.0, 600.0);
 }
 

@@ -220,7 +220,13 @@ skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   // The loops' share fades while the next loop they expect her at stays silent: she slowed
   // or stopped (a passing may be late, so not at once).
   const double credit = std::clamp(1.0 - loops_late_s(t_us) / params_.guard.loops_overdue_s, 0.0, 1.0);
-  const double w = 1.0 - (1.0 - monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()))) * credit;
+  double ekf_share = monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()));
+  // Nor more than the two uncertainties allow (an EKF lost between sparse loops says so).
+  if (const double floor_m = params_.consistency.sigma_floor_m; st.sigma_pos_m > floor_m) {
+    const double loops_sigma_m = std::max(loops_at(t_us).sigma_pos_m(), floor_m);
+    ekf_share = std::min(ekf_share, loops_sigma_m * loops_sigma_m / (st.sigma_pos_m * st.sigma_pos_m));
+  }
+  const double w = 1.0 - (1.0 - ekf_share) * credit;
   if (w >= 1.0) return st;
   const skater_state lo = loops_state_at(t_us);
   // Toward the loops by their share: the station, and the path with it.

@@ -497,7 +497,7 @@ TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value
     CHECK(f[0] > 0);  // a position RMSE was measured
   }
   CHECK(defaults == 1);
-  CHECK(params == 5);
+  CHECK(params == 6);
   // AND a parameter the filter leans on changes the figures (the setting reaches the runs)
   REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params",
                        "ekf.curve_force_sigma_mps2", "--only", "training", "--duration", "60"},

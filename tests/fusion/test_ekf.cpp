@@ -183,6 +183,48 @@ TEST_CASE("EKF: a race that starts at a loop is shown moving from it in the push
   REQUIRE(p.imu_active());
 }
 
+TEST_CASE("Pipeline: an EKF unsure beyond the loops gives way to them, by the two variances", "[fusion][pipeline]") {
+  // GIVEN an EKF whose speed wanders at 3 m/s/√s (a lost one: its σ grows to tens of metres
+  // between the loops), with what is shown not weighed by the errors at the loops (min_passings
+  // out of reach), one with the loops' σ floor out of reach too, and the loops alone
+  const fusion::track t(rink);
+  const auto tr = glide(t, 40.0);
+  fusion::params lost;
+  lost.ekf.speed_walk_mps_per_rts = 3.0;
+  lost.consistency.min_passings = 1000;
+  fusion::params ekf_alone = lost;
+  ekf_alone.consistency.sigma_floor_m = 1e3;
+  fusion::skater_pipeline shown(t, std::nullopt, config::carrier::skater, lost),
+      ekf(t, std::nullopt, config::carrier::skater, ekf_alone), loops(t, std::nullopt);
+  std::vector<std::int64_t> crossings;
+  for (const double loop : {0.79, 56.0, 100.79, 152.06, 257.06}) crossings.push_back(crossing_us(tr, loop));
+  const double loop_m[] = {0.79, 56.0, 100.79, 152.06, 257.06};
+  std::size_t next = 0;
+  int unsure = 0;
+  for (const auto& x : tr) {
+    shown.add_imu(x.t_us, x.f, x.w);
+    ekf.add_imu(x.t_us, x.f, x.w);
+    while (next < crossings.size() && crossings[next] > 0 && crossings[next] <= x.t_us) {
+      for (auto* p : {&shown, &ekf, &loops}) p->add_passing(crossings[next], loop_m[next], 0.2);
+      ++next;
+    }
+    // (Until the loops are overdue at the lap's first loop: then their share fades anyway.)
+    if (!ekf.imu_active() || x.t_us % 500'000 != 0 || x.t_us > crossings.back() + 10'000'000) continue;
+    // THEN what is shown is the EKF's, moved toward the loops by 1 − σ_loops²/σ_ekf² (σ_loops
+    // at least sigma_floor_m) once its σ is beyond theirs, and is the loops' when far beyond
+    const auto e = ekf.state_at(x.t_us), l = loops.state_at(x.t_us), s = shown.state_at(x.t_us);
+    const double loops_sigma_m = std::max(l.sigma_pos_m, lost.consistency.sigma_floor_m);
+    const double share = std::min(1.0, loops_sigma_m * loops_sigma_m / (e.sigma_pos_m * e.sigma_pos_m));
+    INFO("t " << x.t_us / 1e6 << " s: σ EKF " << e.sigma_pos_m << " m, loops " << l.sigma_pos_m << " m");
+    CHECK_THAT(t.circular_diff(t.wrap(s.station_m), t.wrap(e.station_m)),
+               WithinAbs((1 - share) * t.circular_diff(t.wrap(l.station_m), t.wrap(e.station_m)), 1e-6));
+    CHECK(s.imu == (share >= 0.5));
+    if (share < 0.5) ++unsure;
+  }
+  CHECK(next == crossings.size());
+  CHECK(unsure >= 3);  // the case arises
+}
+
 TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 1.0 / 30);

@@ -25,11 +25,17 @@ struct ekf_params {
   /// In a curve the skater holds the line (0.4 m over a curve); every cycle's rate and force
   /// then add to one lane (at 0.35, as on a straight without a heading: 0.248 against 0.240 m/s).
   double lateral_walk_curve_m_per_rts = 0.15;
-  double station_walk_m_per_rts = 0.03;     ///< zig-zag and lateral motion not in the model
-  double coast_speed_var_m2_per_s4 = 0.5;   ///< speed variance per s² of a gap without samples
-  double max_sample_dt_s = 0.05;            ///< a sample after a gap stands for this much motion at most
-  double passing_gate_sigma = 5.0;          ///< passing innovation gate, in σ …
-  double passing_gate_min_m = 3.0;          ///< … but never closer than this
+  double station_walk_m_per_rts = 0.03;    ///< zig-zag and lateral motion not in the model
+  double coast_speed_var_m2_per_s4 = 0.5;  ///< speed variance per s² of a gap without samples
+  double max_sample_dt_s = 0.05;           ///< a sample after a gap stands for this much motion at most
+  double passing_gate_sigma = 5.0;         ///< passing innovation gate, in σ …
+  double passing_gate_min_m = 3.0;         ///< … but never closer than this …
+  /// … and never further, whatever σ says: 30 m from its station (2.5 s at a skater's pace)
+  /// the EKF has lost her, and a Kalman step spreads that into its tilt and biases (a box
+  /// 292 m between live loops, its σ 31 m: a 98 m correction put its accelerometer biases at
+  /// their clamps, and it ran off to 20 m/s; 78.8 -> 2.5 m. At 15 m the same, our seeds a
+  /// little worse; at 60 m half of it).
+  double passing_gate_max_m = 30.0;
   double curve_rate_sigma_rad_s = 0.015;    ///< stroke-cycle mean yaw rate against v/(R+l)
   double straight_rate_sigma_rad_s = 0.05;  ///< includes the crossing
   double curve_force_sigma_mps2 = 0.45;     ///< stroke-cycle mean cross-track force
@@ -278,6 +284,7 @@ void visit_params(P& p, F&& f) {
   f("ekf", "max_sample_dt_s", e.max_sample_dt_s, 0.001, 1.0);
   f("ekf", "passing_gate_sigma", e.passing_gate_sigma, 1.0, 100.0);
   f("ekf", "passing_gate_min_m", e.passing_gate_min_m, 0.0, 100.0);
+  f("ekf", "passing_gate_max_m", e.passing_gate_max_m, 1.0, 10000.0);
   f("ekf", "curve_rate_sigma_rad_s", e.curve_rate_sigma_rad_s, 1e-6, 10.0);
   f("ekf", "straight_rate_sigma_rad_s", e.straight_rate_sigma_rad_s, 1e-6, 10.0);
   f("ekf", "curve_force_sigma_mps2", e.curve_force_sigma_mps2, 1e-6, 100.0);

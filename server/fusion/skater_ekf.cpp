@@ -221,7 +221,8 @@ bool skater_ekf::fuse_passing(std::int64_t t_pass_us, double s_loop_m, double si
   const double r = sigma_m * sigma_m;
   const double var = h * P_ * h.transpose() + r;
   const bool beyond =
-      std::abs(y) > params_.passing_gate_min_m && std::abs(y) > params_.passing_gate_sigma * std::sqrt(var);
+      std::abs(y) > params_.passing_gate_min_m &&
+      (std::abs(y) > params_.passing_gate_sigma * std::sqrt(var) || std::abs(y) > params_.passing_gate_max_m);
   gates_.count(kind, !beyond);
   if (beyond && beyond_gate == outlier::refuse) return false;
   if (beyond && beyond_gate == outlier::soften) {

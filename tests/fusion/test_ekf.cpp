@@ -225,6 +225,35 @@ TEST_CASE("Pipeline: an EKF unsure beyond the loops gives way to them, by the tw
   CHECK(unsure >= 3);  // the case arises
 }
 
+TEST_CASE("EKF: a passing tens of metres off is refused however unsure the filter is", "[fusion][ekf]") {
+  // GIVEN a filter 20 m unsure of its station (a gate of 5 σ is 100 m)
+  const fusion::track t(rink);
+  const fusion::params p;
+  fusion::skater_ekf::start st;
+  st.t_us = 1'000'000;
+  st.s_m = 100.0;
+  st.sigma_s_m = 20.0;
+  st.v_mps = 10.0;
+  const auto passing = static_cast<std::size_t>(fusion::measurement::passing);
+  for (const double off_m : {p.ekf.passing_gate_max_m - 5.0, p.ekf.passing_gate_max_m + 10.0}) {
+    INFO("a loop " << off_m << " m ahead of the filter's station");
+    fusion::skater_ekf ekf(t, p.ekf);
+    ekf.init(st);
+    const bool fused = ekf.fuse_passing(st.t_us, 100.0 + off_m, 0.3);
+    if (off_m < p.ekf.passing_gate_max_m) {
+      // THEN one within passing_gate_max_m is fused: the station goes most of the way
+      CHECK(fused);
+      CHECK_THAT(ekf.station_m(), WithinAbs(100.0 + off_m, 0.5));
+      CHECK(ekf.gates().accepted[passing] == 1);
+    } else {
+      // AND one beyond it is refused (a Kalman step would spread it into the tilt and biases)
+      CHECK_FALSE(fused);
+      CHECK(ekf.station_m() == 100.0);
+      CHECK(ekf.gates().rejected[passing] == 1);
+    }
+  }
+}
+
 TEST_CASE("EKF: a phone streaming at 30 Hz is followed too (no 100 Hz assumption)", "[fusion][ekf]") {
   const fusion::track t(rink);
   const auto tr = glide(t, 26.0, 1.0 / 30);

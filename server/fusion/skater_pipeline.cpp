@@ -222,13 +222,15 @@ skater_state skater_pipeline::state_at(std::int64_t t_us) const {
   const double credit = std::clamp(1.0 - loops_late_s(t_us) / params_.guard.loops_overdue_s, 0.0, 1.0);
   double ekf_share = monitor_.ekf_weight(seconds(t_us - loops_.filter().time_us()));
   // Nor more than the two uncertainties allow (an EKF lost between sparse loops says so).
+  std::optional<skater_state> loops_state;  // predicted once, only when it is needed
   if (const double floor_m = params_.consistency.sigma_floor_m; st.sigma_pos_m > floor_m) {
-    const double loops_sigma_m = std::max(loops_at(t_us).sigma_pos_m(), floor_m);
+    loops_state = loops_state_at(t_us);
+    const double loops_sigma_m = std::max(loops_state->sigma_pos_m, floor_m);
     ekf_share = std::min(ekf_share, loops_sigma_m * loops_sigma_m / (st.sigma_pos_m * st.sigma_pos_m));
   }
   const double w = 1.0 - (1.0 - ekf_share) * credit;
   if (w >= 1.0) return st;
-  const skater_state lo = loops_state_at(t_us);
+  const skater_state lo = loops_state ? *loops_state : loops_state_at(t_us);
   // Toward the loops by their share: the station, and the path with it.
   const double toward_m = (1 - w) * track_->circular_diff(track_->wrap(lo.station_m), track_->wrap(st.station_m));
   st.station_m += toward_m;

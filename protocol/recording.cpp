@@ -5,6 +5,9 @@
 #include <cstring>
 
 #include <nlohmann/json.hpp>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "protocol/messages.hpp"
 
@@ -21,6 +24,26 @@ constexpr std::array<char, 512> hex_pairs = [] {
   }
   return t;
 }();
+
+/// Writes 2·n hex digits at p: every datagram is recorded (100 a second a phone), and a byte
+/// at a time this was 3–4 % of the daemon at 500 phones. Sixteen bytes a step where SSE2 is
+/// (every x86-64): each byte's nibbles interleaved, then '0' added and the letters' gap.
+void write_hex(char* p, const std::uint8_t* b, std::size_t n) noexcept {
+#if defined(__SSE2__)
+  const __m128i low_nibble = _mm_set1_epi8(0x0f), nine = _mm_set1_epi8(9);
+  const __m128i zero_char = _mm_set1_epi8('0'), letter_gap = _mm_set1_epi8('a' - '0' - 10);
+  const auto digits = [&](__m128i v) {
+    return _mm_add_epi8(_mm_add_epi8(v, zero_char), _mm_and_si128(_mm_cmpgt_epi8(v, nine), letter_gap));
+  };
+  for (; n >= 16; n -= 16, b += 16, p += 32) {
+    const __m128i x = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b));
+    const __m128i hi = _mm_and_si128(_mm_srli_epi16(x, 4), low_nibble), lo = _mm_and_si128(x, low_nibble);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(p), digits(_mm_unpacklo_epi8(hi, lo)));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(p + 16), digits(_mm_unpackhi_epi8(hi, lo)));
+  }
+#endif
+  for (; n > 0; --n, ++b, p += 2) std::memcpy(p, &hex_pairs[2 * *b], 2);
+}
 }  // namespace
 
 void append_recorded_line(std::string& out, std::int64_t t_us, std::string_view ev, std::string_view src,
@@ -36,11 +59,7 @@ void append_recorded_line(std::string& out, std::int64_t t_us, std::string_view 
   // Sized once, then written: every datagram passes here (100 a second a phone).
   const std::size_t at = out.size();
   out.resize(at + 2 * bytes.size());
-  char* p = out.data() + at;
-  for (auto b : bytes) {
-    std::memcpy(p, &hex_pairs[2 * b], 2);
-    p += 2;
-  }
+  write_hex(out.data() + at, bytes.data(), bytes.size());
   out += "\"}\n";
 }
 

@@ -31,7 +31,7 @@ hub::hub(const config::config& cfg, outputs& out, recorder* rec, bool live)
     : cfg_(cfg), out_(out), rec_(rec), live_(live), track_(cfg.rink) {
   skaters_.reserve(cfg_.skaters.size());
   for (const auto& s : cfg_.skaters) {
-    if (s.imu_device) skater_by_device_[*s.imu_device] = skaters_.size();
+    if (s.imu_device) skater_by_device_.assign(*s.imu_device, skaters_.size());
     if (s.transponder) skater_by_transponder_[*s.transponder] = skaters_.size();
     skaters_.emplace_back(s, track_, cfg_);
   }
@@ -101,9 +101,9 @@ void hub::on_udp(std::int64_t now_us, const std::string& source, std::span<const
 void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::imu_sample& s) {
   // Route by deviceID, or by the sender's address for sources without one.
   const std::string_view key = s.device.empty() ? std::string_view(source) : s.device.view();
-  auto it = skater_by_device_.find(key);
-  if (it == skater_by_device_.end() && !s.device.empty()) it = skater_by_device_.find(source);
-  if (it == skater_by_device_.end()) {
+  const std::size_t* index = skater_by_device_.find(key);
+  if (!index && !s.device.empty()) index = skater_by_device_.find(source);
+  if (!index) {
     ++imu_dropped_[drop_unknown_device];
     auto u = unknown_devices_.find(key);
     if (u == unknown_devices_.end()) {
@@ -118,7 +118,7 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
     ++u->second.datagrams;
     return;
   }
-  skater& sk = skaters_[it->second];
+  skater& sk = skaters_[*index];
   if (!sk.dedup.accept(s)) {
     ++imu_dropped_[drop_duplicate];
     return;

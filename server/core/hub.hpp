@@ -24,6 +24,7 @@
 #include "protocol/p3.hpp"
 #include "server/core/recorder.hpp"
 #include "server/core/splits.hpp"
+#include "server/core/text_table.hpp"
 #include "server/fusion/clock_sync.hpp"
 #include "server/fusion/odometer.hpp"
 #include "server/fusion/skater_pipeline.hpp"
@@ -279,15 +280,17 @@ class hub {
   fusion::track track_;
   std::vector<skater> skaters_;
   std::vector<decoder> decoders_;
-  /// Hashed by string_view (every datagram looks up its device and its sender; ordered maps
-  /// compared long common prefixes like "udp:10.0.0." nine times at 500 phones).
+  /// Hashed by string_view (every CSV datagram looks up its sender; an ordered map compared
+  /// long common prefixes like "udp:10.0.0." nine times at 500 phones).
   struct text_hash {
     using is_transparent = void;
-    std::size_t operator()(std::string_view s) const noexcept { return std::hash<std::string_view>{}(s); }
+    // Not noexcept: libstdc++ then keeps each node's hash, where it otherwise rehashes the
+    // next node's key (a sender's name, on the heap) to find a bucket's end.
+    std::size_t operator()(std::string_view s) const { return std::hash<std::string_view>{}(s); }
   };
   template <class T>
   using by_text = std::unordered_map<std::string, T, text_hash, std::equal_to<>>;
-  by_text<std::size_t> skater_by_device_;
+  text_table<std::size_t> skater_by_device_;
   std::unordered_map<std::uint32_t, std::size_t> skater_by_transponder_;
   std::map<std::string, tcp_source> tcp_;
   by_text<udp_source> udp_;  ///< CSV column maps per sender, expired like unknown devices

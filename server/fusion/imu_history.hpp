@@ -31,7 +31,8 @@ class imu_history {
     const auto at_100_hz = static_cast<std::size_t>(span_us / 10'000) + 1;
     return at_100_hz + at_100_hz / 16 + 8;
   }
-  explicit imu_history(std::int64_t span_us) : span_us_(span_us), samples_(slots_for(span_us)) {}
+  explicit imu_history(std::int64_t span_us)
+      : span_us_(span_us), samples_(slots_for(span_us)), times_us_(slots_for(span_us)) {}
 
   /// Appends a sample and drops those more than the span older than it (keeping one at
   /// least). Returns its sequence number.
@@ -59,20 +60,31 @@ class imu_history {
   }
   /// The oldest sample of the window of `span_us` up to `seq` (later than t(seq) − span).
   std::uint64_t window_back(std::uint64_t seq, std::int64_t span_us) const {
-    const std::int64_t after_us = at(seq).t_us - span_us;
-    return run_back(seq, [after_us](const imu_entry& e) { return e.t_us > after_us; });
+    return later_back(seq, time_us(seq) - span_us);
   }
   /// The newest sample at or before t, looking back from `seq`; none if all are later.
   std::optional<std::uint64_t> at_or_before(std::uint64_t seq, std::int64_t t_us) const {
-    const std::uint64_t first = run_back(seq, [t_us](const imu_entry& e) { return e.t_us > t_us; });
+    const std::uint64_t first = later_back(seq, t_us);
     if (first == first_seq_) return std::nullopt;
     return first - 1;
   }
 
  private:
+  std::int64_t time_us(std::uint64_t seq) const { return times_us_[static_cast<std::size_t>(seq - first_seq_)]; }
+  /// run_back by time alone, over the times: eight samples a cache line, not one.
+  std::uint64_t later_back(std::uint64_t seq, std::int64_t after_us) const {
+    std::uint64_t first = seq + 1;
+    while (first > first_seq_ && time_us(first - 1) > after_us) --first;
+    return first;
+  }
+
   std::int64_t span_us_;
   ring_queue<imu_entry> samples_;  ///< the windows walk it at every sample
-  std::uint64_t first_seq_ = 0;    ///< the oldest sample held
+  /// Each sample's time again, in step with the samples: the windows find their start and the
+  /// push its oldest by time, and a walk over the 280-byte samples for their times missed the
+  /// cache at every one (a third of the stroke cycle's means at 500 phones).
+  ring_queue<std::int64_t> times_us_;
+  std::uint64_t first_seq_ = 0;  ///< the oldest sample held
 };
 
 }  // namespace rinknav::fusion

@@ -447,18 +447,6 @@ bool skater_ekf::fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad) {
   return all;
 }
 
-void stroke_means::add(const sample_view& v) {
-  cross_mps2 += v.cross_mps2;
-  vertical_mps2 += v.vertical_mps2;
-  yaw_rate_rad_s += v.yaw_rate_rad_s;
-  along_th += v.along_th;
-  cross_th += v.cross_th;
-  cross_ba += v.cross_ba;
-  vertical_th += v.vertical_th;
-  vertical_ba += v.vertical_ba;
-  tangent_dev += v.tangent_dev;
-}
-
 void stroke_means::scale(double k) {
   cross_mps2 *= k;
   vertical_mps2 *= k;

@@ -90,8 +90,19 @@ struct stroke_means {
   double station_start_m = 0;                             ///< station at the window start
   window_speed speed;                                     ///< the window's mean speed against the current one
 
-  /// Sums a sample's view into the means (then `scale` by 1/n).
-  void add(const sample_view& v);
+  /// Sums a sample's view into the means (then `scale` by 1/n). Inline: a window sums up to
+  /// 250 samples ten times a second a skater, and a call each kept the sums in memory.
+  void add(const sample_view& v) {
+    cross_mps2 += v.cross_mps2;
+    vertical_mps2 += v.vertical_mps2;
+    yaw_rate_rad_s += v.yaw_rate_rad_s;
+    along_th += v.along_th;
+    cross_th += v.cross_th;
+    cross_ba += v.cross_ba;
+    vertical_th += v.vertical_th;
+    vertical_ba += v.vertical_ba;
+    tangent_dev += v.tangent_dev;
+  }
   void scale(double k);
 };
 

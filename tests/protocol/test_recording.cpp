@@ -2,6 +2,7 @@
 // line can be broken (a crash mid-line, a hand edit, another file) is named, never thrown.
 #include <catch2/catch.hpp>
 #include <cstdint>
+#include <cstdio>
 #include <string>
 #include <vector>
 
@@ -31,6 +32,24 @@ TEST_CASE("recording line: written and read back, bytes and odd ids intact", "[p
   CHECK(e.ev == "udp");
   CHECK(e.src == "10.0.0.7:5\"\\\x01");
   CHECK(e.bytes == std::string(bytes.begin(), bytes.end()));
+}
+
+TEST_CASE("recording line: the hex is each byte's two lower-case digits, at every length", "[protocol][recording]") {
+  // GIVEN datagrams of 0 to 80 bytes (whole 16-byte blocks and the rest), every byte value among them
+  for (std::size_t n = 0; n <= 80; ++n) {
+    std::vector<std::uint8_t> bytes(n);
+    std::string expected;
+    for (std::size_t i = 0; i < n; ++i) {
+      bytes[i] = static_cast<std::uint8_t>((i * 37 + n * 11) % 256);
+      char two[3];
+      std::snprintf(two, sizeof two, "%02x", bytes[i]);
+      expected += two;
+    }
+    // THEN the line carries them as printf writes them
+    const std::string line = line_of(5, "udp", "a", bytes);
+    INFO(n);
+    CHECK(line == R"({"t_us":5,"ev":"udp","src":"a","hex":")" + expected + "\"}\n");
+  }
 }
 
 TEST_CASE("recording line: broken lines are named and leave the event untouched", "[protocol][recording]") {

@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cstddef>
 #include <optional>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -27,8 +28,8 @@ class ring_queue {
   /// The slots taken (the first capacity until the first push).
   std::size_t capacity() const noexcept { return slots_.empty() ? first_capacity_ : slots_.size(); }
   /// Element i from the front (i < size()); valid until the next push_back.
-  T& operator[](std::size_t i) noexcept { return *slots_[slot(i)]; }
-  const T& operator[](std::size_t i) const noexcept { return *slots_[slot(i)]; }
+  T& operator[](std::size_t i) noexcept { return value(slots_[slot(i)]); }
+  const T& operator[](std::size_t i) const noexcept { return value(slots_[slot(i)]); }
   T& front() noexcept { return (*this)[0]; }
   const T& front() const noexcept { return (*this)[0]; }
   T& back() noexcept { return (*this)[count_ - 1]; }
@@ -38,9 +39,14 @@ class ring_queue {
   template <class... Args>
   T& emplace_back(Args&&... args) {
     if (count_ == slots_.size()) grow();
-    T& added = slots_[slot(count_)].emplace(std::forward<Args>(args)...);
+    slot_type& added = slots_[slot(count_)];
+    if constexpr (plain) {
+      added = T(std::forward<Args>(args)...);
+    } else {
+      added.emplace(std::forward<Args>(args)...);
+    }
     ++count_;
-    return added;
+    return value(added);
   }
   void pop_front() noexcept {
     head_ = slot(1);
@@ -53,7 +59,7 @@ class ring_queue {
  private:
   void grow() {
     // Twice the slots, each element moved to its new one (from the front, so the head is 0).
-    std::vector<std::optional<T>> bigger(slots_.empty() ? first_capacity_ : 2 * slots_.size());
+    std::vector<slot_type> bigger(slots_.empty() ? first_capacity_ : 2 * slots_.size());
     for (std::size_t i = 0; i < count_; ++i) bigger[i] = std::move(slots_[slot(i)]);
     slots_ = std::move(bigger);
     head_ = 0;
@@ -65,8 +71,27 @@ class ring_queue {
     return k < slots_.size() ? k : k - slots_.size();
   }
 
+  /// A slot holds a T itself when T is a plain value (eight sample times a cache line, not
+  /// four), else an optional one (the EKF's snapshots have no default).
+  static constexpr bool plain = std::is_trivially_default_constructible_v<T>;
+  using slot_type = std::conditional_t<plain, T, std::optional<T>>;
+  static T& value(slot_type& s) noexcept {
+    if constexpr (plain) {
+      return s;
+    } else {
+      return *s;
+    }
+  }
+  static const T& value(const slot_type& s) noexcept {
+    if constexpr (plain) {
+      return s;
+    } else {
+      return *s;
+    }
+  }
+
   std::size_t first_capacity_;
-  std::vector<std::optional<T>> slots_;  // optional: the EKF's snapshots have no default
+  std::vector<slot_type> slots_;
   std::size_t head_ = 0;
   std::size_t count_ = 0;
 };

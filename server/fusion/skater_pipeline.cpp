@@ -161,6 +161,13 @@ skater_pipeline::passing_result skater_pipeline::add_passing(std::int64_t t_us, 
   const bool seen = std::any_of(seen_loops_m_.begin(), seen_loops_m_.end(),
                                 [&](double m) { return std::abs(track_->circular_diff(m, s_m)) < seen_loop_within_m; });
   if (!seen && seen_loops_m_.size() < max_seen_loops) seen_loops_m_.push_back(track_->wrap(s_m));
+  // The next loop that has seen her, from the latest passing (a lap on, the loop itself, if
+  // no other has): asked at every sample, it changes only here.
+  next_loop_ahead_m_ = track_->lap_m();
+  for (const double m : seen_loops_m_) {
+    const double d = track_->wrap(m - latest_passing_->s_m);
+    if (d > seen_loop_within_m && d < next_loop_ahead_m_) next_loop_ahead_m_ = d;
+  }
   gyro_station_.drop_before(latest_passing_->t_us + 1);  // the loops have the skater from here
 
   if (!ekf_.initialized()) {
@@ -205,13 +212,8 @@ std::optional<double> skater_pipeline::ekf_station_at(std::int64_t t_us) const {
 double skater_pipeline::loops_late_s(std::int64_t t_us) const {
   // One passing: her speed, and so when the next loop should see her, is not known.
   if (!latest_passing_ || !loops_.initialized() || !loops_.filter().speed_measured()) return -1.0;
-  double ahead_m = track_->lap_m();  // the loop itself, a lap on, if no other has seen her
-  for (const double m : seen_loops_m_) {
-    const double d = track_->wrap(m - latest_passing_->s_m);
-    if (d > seen_loop_within_m && d < ahead_m) ahead_m = d;
-  }
   const double speed_mps = std::max(loops_.filter().speed_mps(), 0.5);
-  return seconds(t_us - latest_passing_->t_us) - ahead_m / speed_mps;
+  return seconds(t_us - latest_passing_->t_us) - next_loop_ahead_m_ / speed_mps;
 }
 
 skater_state skater_pipeline::state_at(std::int64_t t_us) const {

@@ -113,6 +113,7 @@ class skater_pipeline {
   std::optional<std::int64_t> last_imu_us_, last_passing_us_;
   std::optional<passing_input> latest_passing_;
   std::vector<double> seen_loops_m_;                 ///< the stations of the loops that have seen her
+  double next_loop_ahead_m_ = 0;                     ///< from the latest passing to the next of them
   static constexpr double seen_loop_within_m = 1.0;  ///< one loop (loops are metres apart)
   static constexpr std::size_t max_seen_loops = 32;  ///< a rink's loops, with room
   static constexpr std::int64_t phone_streams_within_us = 1'000'000;

@@ -24,7 +24,7 @@ void delayed_ekf::start(const skater_ekf::start& st, std::uint64_t seq, imu_hist
   gated_in_row_ = 0;
   h.at(seq).after_init = true;
   h.at(seq).station_m = st.s_m;
-  snapshots_.emplace_back(seq, ekf_, 0);
+  take_snapshot(seq, 0);
   // Started at an earlier sample: the ones since, and the passings among them, are replayed.
   if (seq + 1 < h.end_seq()) {
     for (const auto& p : loops_passings)
@@ -37,7 +37,7 @@ void delayed_ekf::restart(const skater_ekf::start& st, double station_error_m, s
   path_offset_m_ += ekf_.path_m() - station_error_m;
   ekf_.init(st);
   ++restarts_;
-  snapshots_.emplace_back(newest_seq, ekf_, 0);
+  take_snapshot(newest_seq, 0);
 }
 
 void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us, double cycle_s) {
@@ -57,7 +57,7 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
   // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
   // walk about the lateral axis, which tilts gravity into the along-track acceleration.
   if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, params_.start.box_level_sigma_rad);
-  snapshots_.emplace_back(seq, ekf_, gated_in_row_);
+  take_snapshot(seq, gated_in_row_);
 }
 
 bool delayed_ekf::still_fix(const imu_history& h, std::uint64_t seq) {
@@ -112,8 +112,16 @@ delayed_ekf::result delayed_ekf::insert(imu_history& h, const passing_input& in,
   return result::gated;
 }
 
+void delayed_ekf::take_snapshot(std::uint64_t seq, std::int64_t gated_in_row) {
+  snapshots_.emplace_back(seq, ekf_, gated_in_row);
+  if (snapshots_.size() == 1) oldest_snapshot_seq_ = seq;
+}
+
 void delayed_ekf::forget(std::uint64_t first_seq, std::int64_t before_us) {
-  while (!snapshots_.empty() && snapshots_.front().seq < first_seq) snapshots_.pop_front();
+  while (!snapshots_.empty() && oldest_snapshot_seq_ < first_seq) {
+    snapshots_.pop_front();
+    if (!snapshots_.empty()) oldest_snapshot_seq_ = snapshots_.front().seq;
+  }
   while (!passings_.empty() && passings_.front().t_us < before_us) passings_.pop_front();
 }
 

@@ -55,6 +55,7 @@ class delayed_ekf {
     skater_ekf ekf;
     std::int64_t gated_in_row;
   };
+  void take_snapshot(std::uint64_t seq, std::int64_t gated_in_row);
   void fuse(passing_input& p);
   bool still_fix(const imu_history& h, std::uint64_t seq);
   void insert_passing(const passing_input& in);  ///< into passings_, in time order
@@ -64,6 +65,9 @@ class delayed_ekf {
   bool box_;
   skater_ekf ekf_;
   ring_queue<snapshot> snapshots_;      ///< 10 Hz, within the sample history
+  /// The front snapshot's, kept here: forget() asks at every sample, and the front is 2 KB
+  /// taken ten seconds ago (out of the cache at 500 skaters).
+  std::uint64_t oldest_snapshot_seq_ = 0;
   std::deque<passing_input> passings_;  ///< within the sample history, time-ordered
   std::int64_t gated_in_row_ = 0;
   double path_offset_m_ = 0;

@@ -594,7 +594,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double machine_busy_share = (machine1.busy - machine0.busy) / std::max(1.0, machine1.total - machine0.total);
   const double p50 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.5);
   const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
-  const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");
+  const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");  // since the start: the warm-up's too
+  // The window's largest, to its bucket's bound (the gauge above cannot be taken apart).
+  const double window_max_le_s = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 1.0);
   std::uint64_t estimates = 0, messages = 0, events = 0, bytes = 0;
   int connected_at_end = 0;
   for (const auto& c : subs.clients)
@@ -620,6 +622,7 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"ingest_to_publish_p50_s", p50},
                         {"ingest_to_publish_p99_s", p99},
                         {"ingest_to_publish_max_s", max_s},
+                        {"ingest_to_publish_window_max_le_s", window_max_le_s},
                         {"subscriber_messages", messages},
                         {"subscriber_estimates", estimates},
                         {"subscriber_events", events},
@@ -647,8 +650,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   for (const auto& [k, v] : dropped) std::printf("  %s %.0f\n", k.c_str(), v);
   std::printf("  daemon CPU %.2f us a datagram (user+system, /proc); bare recvmmsg receiver %.2f us: %.1fx\n",
               daemon_us, bare_us, daemon_us / bare_us);
-  std::printf("  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max %s\n",
-              ms(p50).c_str(), ms(p99).c_str(), ms(max_s).c_str());
+  std::printf(
+      "  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max <= %s\n"
+      "  in the window (%s since the daemon started, its warm-up included)\n",
+      ms(p50).c_str(), ms(p99).c_str(), ms(window_max_le_s).c_str(), ms(max_s).c_str());
   std::printf(
       "  the daemon's thread waited for a CPU %.1f %% of the time (/proc schedstat); the machine was %.0f %% busy "
       "(all %u CPUs)\n",

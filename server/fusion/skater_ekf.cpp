@@ -120,7 +120,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   const Eigen::Matrix3d R = q_.toRotationMatrix();
   const Eigen::Vector3d f_world = R * (f_mps2 - ba_);  // specific force, world
   const Eigen::Vector3d a = f_world + gravity();
-  const double psi = track_->at(s_).heading_rad;
+  const double psi = track_->heading_at(s_);
   const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0), n_hat(-std::sin(psi), std::cos(psi), 0);
   const auto seg = track_->segment_at(s_);
   const double kappa = seg.curve ? 1.0 / track_->line_radius_m() : 0.0;
@@ -245,7 +245,7 @@ sample_view skater_ekf::view(const Eigen::Vector3d& f, const Eigen::Vector3d& w)
   const Eigen::Matrix3d R = q_.toRotationMatrix();
   const Eigen::Vector3d sf = R * (f - ba_);  // specific force, world
   const Eigen::Vector3d a = sf + gravity();
-  const double psi = track_->at(s_).heading_rad;
+  const double psi = track_->heading_at(s_);
   const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0), n_hat(-std::sin(psi), std::cos(psi), 0), z_hat(0, 0, 1);
   sample_view v;
   v.along_mps2 = t_hat.dot(a);

@@ -48,6 +48,19 @@ track::boundary track::nearest_curve_boundary(bool curve_start, double s_m) cons
   return best;
 }
 
+double track::heading_at(double s) const noexcept {
+  // As at() computes it, step for step: the same bits.
+  const double w = wrap(s);
+  double heading_rad = std::numbers::pi;  // the top straight
+  if (w < straight_m_)
+    heading_rad = 0.0;
+  else if (w < straight_m_ + curve_m_)
+    heading_rad = (-std::numbers::pi / 2 + (w - straight_m_) / line_radius_m_) + std::numbers::pi / 2;
+  else if (w >= 2 * straight_m_ + curve_m_)
+    heading_rad = (std::numbers::pi / 2 + (w - 2 * straight_m_ - curve_m_) / line_radius_m_) + std::numbers::pi / 2;
+  return std::remainder(heading_rad, 2 * std::numbers::pi);
+}
+
 track_point track::at(double s, double lateral_m) const noexcept {
   const double w = wrap(s);
   const double half = straight_m_ / 2;

@@ -312,6 +312,19 @@ TEST_CASE("turn_detector: a curve's start is placed where the yaw rate steps", "
   CHECK_THAT(turns.rate_rad_s(), WithinAbs(rate, 1e-9));
 }
 
+TEST_CASE("track: the heading alone is the point's heading, to the bit", "[fusion][parts]") {
+  // GIVEN stations over five laps, backwards and forwards, every 7 cm (both curves and straights)
+  const fusion::track trk(rink);
+  int differ = 0, in_curves = 0;
+  for (double s = -2 * trk.lap_m(); s < 3 * trk.lap_m(); s += 0.07) {
+    // THEN heading_at gives exactly at()'s heading
+    differ += trk.heading_at(s) != trk.at(s).heading_rad;
+    in_curves += trk.at(s).in_curve;
+  }
+  CHECK(differ == 0);
+  CHECK(in_curves > 1000);
+}
+
 TEST_CASE("track: the nearest curve boundary, ahead or behind", "[fusion][parts]") {
   const fusion::track trk(rink);
   const double c = trk.curve_m();

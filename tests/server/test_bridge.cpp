@@ -478,6 +478,10 @@ TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measur
   CHECK(r["bare_us_per_datagram"].get<double>() > 0);
   CHECK(r["ingest_to_publish_p99_s"].get<double>() > 0);
   CHECK(r["ingest_to_publish_p99_s"].get<double>() < 1.0);  // loose: a regression, not a benchmark
+  // the window's largest lies in a bucket at or above the p99's and within the bucket (buckets are
+  // 2-2.5x apart) of the largest since the start
+  CHECK(r["ingest_to_publish_window_max_le_s"].get<double>() >= r["ingest_to_publish_p99_s"].get<double>());
+  CHECK(r["ingest_to_publish_window_max_le_s"].get<double>() < 3 * r["ingest_to_publish_max_s"].get<double>() + 1e-3);
   CHECK(r["rss_end_mb"].get<double>() > 1);
   // AND what the machine added is measured too: a share of the time, the machine busy
   CHECK(r["run_queue_wait_share"].get<double>() > 0);  // in ns: every wake-up waits a little

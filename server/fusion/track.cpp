@@ -48,16 +48,17 @@ track::boundary track::nearest_curve_boundary(bool curve_start, double s_m) cons
   return best;
 }
 
+double track::curve_angle_rad(double w) const noexcept {
+  return w < straight_m_ + curve_m_ ? -std::numbers::pi / 2 + (w - straight_m_) / line_radius_m_
+                                    : std::numbers::pi / 2 + (w - 2 * straight_m_ - curve_m_) / line_radius_m_;
+}
+
 double track::heading_at(double s) const noexcept {
-  // As at() computes it, step for step: the same bits.
   const double w = wrap(s);
-  double heading_rad = std::numbers::pi;  // the top straight
-  if (w < straight_m_)
-    heading_rad = 0.0;
-  else if (w < straight_m_ + curve_m_)
-    heading_rad = (-std::numbers::pi / 2 + (w - straight_m_) / line_radius_m_) + std::numbers::pi / 2;
-  else if (w >= 2 * straight_m_ + curve_m_)
-    heading_rad = (std::numbers::pi / 2 + (w - 2 * straight_m_ - curve_m_) / line_radius_m_) + std::numbers::pi / 2;
+  const bool top_straight = w >= straight_m_ + curve_m_ && w < 2 * straight_m_ + curve_m_;
+  const double heading_rad = w < straight_m_ ? 0.0
+                             : top_straight  ? std::numbers::pi
+                                             : curve_angle_rad(w) + std::numbers::pi / 2;
   return std::remainder(heading_rad, 2 * std::numbers::pi);
 }
 
@@ -69,12 +70,12 @@ track_point track::at(double s, double lateral_m) const noexcept {
   if (w < straight_m_) {  // bottom straight, +x, at y = −r
     p = {-half + w, -r, 0.0, false};
   } else if (w < straight_m_ + curve_m_) {  // right curve around (+half, 0), counter-clockwise
-    const double phi = -std::numbers::pi / 2 + (w - straight_m_) / line_radius_m_;
+    const double phi = curve_angle_rad(w);
     p = {half + r * std::cos(phi), r * std::sin(phi), phi + std::numbers::pi / 2, true};
   } else if (w < 2 * straight_m_ + curve_m_) {  // top straight, −x, at y = +r
     p = {half - (w - straight_m_ - curve_m_), r, std::numbers::pi, false};
   } else {  // left curve around (−half, 0)
-    const double phi = std::numbers::pi / 2 + (w - 2 * straight_m_ - curve_m_) / line_radius_m_;
+    const double phi = curve_angle_rad(w);
     p = {-half + r * std::cos(phi), r * std::sin(phi), phi + std::numbers::pi / 2, true};
   }
   p.heading_rad = std::remainder(p.heading_rad, 2 * std::numbers::pi);

@@ -48,6 +48,9 @@ class track {
   double curvature(double s_m) const noexcept { return segment_at(s_m).curve ? 1.0 / line_radius_m_ : 0.0; }
 
  private:
+  /// In a curve (w wrapped, within one): the angle of the point about that curve's centre,
+  /// one expression for at() and heading_at() (their headings agree to the bit).
+  double curve_angle_rad(double w) const noexcept;
   double straight_m_, line_radius_m_, lap_m_, curve_m_;
 };
 

@@ -89,9 +89,9 @@ class hub {
   std::string hello_json() const;
   /// The session so far, for a dashboard that connects mid-session (sent after the hello, as
   /// gpsd's watchers get the current state first): each skater's laps and splits as they were
-  /// published (the last events_kept), and her speed over the last speeds_kept_s at 4 Hz.
+  /// published (the last skater_splits::events_kept), and her speed over the last
+  /// speeds_kept_s at 4 Hz.
   std::string history_json() const;
-  static constexpr std::size_t events_kept = 600;
   static constexpr double speeds_kept_s = 60;
   std::string metrics_text() const;
   /// Each configured decoder's id, and whether a link carries it now (for /healthz).
@@ -158,8 +158,7 @@ class hub {
     std::uint64_t latest_seq = 0, latest_json_seq = 0;
     std::int64_t latest_at_us = 0;  ///< hub time it was made
     std::shared_ptr<const std::string> latest_json;
-    // The session so far (history_json): laps and splits as sent, speeds (t, m/s) at 4 Hz.
-    std::deque<std::shared_ptr<const std::string>> events_so_far;
+    // The session so far (history_json): the laps and splits are splits', speeds (t, m/s) at 4 Hz.
     std::deque<std::pair<double, double>> recent_speeds;
   };
   struct decoder {
@@ -261,8 +260,6 @@ class hub {
   protocol::msg::estimate estimate_of(const skater& sk) const;
   void publish_frame(std::int64_t t_us);
   void publish_split(skater& sk, const protocol::msg::split& m);
-  /// A lap or split of hers: to the outputs, and kept for dashboards that connect later.
-  void publish_event(skater& sk, message_kind kind, std::shared_ptr<const std::string> json);
   void publish_status(std::int64_t now_us);
   void count_rejected(const std::string& port, std::string_view reason);
   void send_get_time(std::int64_t now_us, const std::string& source, tcp_source& ts);

@@ -394,7 +394,7 @@ void hub::fuse_passing(std::int64_t now_us, skater& sk, const decoder& d, std::u
   if (done.lap) {
     scratch_.clear();
     protocol::msg::write(scratch_, *done.lap);
-    publish_event(sk, message_kind::lap, std::make_shared<const std::string>(scratch_));
+    out_.publish(message_kind::lap, sk.cfg->id, std::make_shared<const std::string>(scratch_));
   }
   if (done.split) publish_split(sk, *done.split);
 }

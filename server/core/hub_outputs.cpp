@@ -117,13 +117,7 @@ void hub::publish_frame(std::int64_t t_us) {
 void hub::publish_split(skater& sk, const protocol::msg::split& m) {
   scratch_.clear();
   protocol::msg::write(scratch_, m);
-  publish_event(sk, message_kind::split, std::make_shared<const std::string>(scratch_));
-}
-
-void hub::publish_event(skater& sk, message_kind kind, std::shared_ptr<const std::string> json) {
-  sk.events_so_far.push_back(json);
-  if (sk.events_so_far.size() > events_kept) sk.events_so_far.pop_front();
-  out_.publish(kind, sk.cfg->id, std::move(json));
+  out_.publish(message_kind::split, sk.cfg->id, std::make_shared<const std::string>(scratch_));
 }
 
 std::string hub::history_json() const {
@@ -132,7 +126,7 @@ std::string hub::history_json() const {
   out += ",\"skaters\":[";
   bool first = true;
   for (const auto& sk : skaters_) {
-    if (sk.events_so_far.empty() && sk.recent_speeds.empty()) continue;
+    if (sk.splits.kept_size() == 0 && sk.recent_speeds.empty()) continue;
     if (!first) out += ',';
     first = false;
     out += "{\"skater\":";
@@ -146,10 +140,7 @@ std::string hub::history_json() const {
       out += ']';
     }
     out += "],\"events\":[";
-    for (std::size_t i = 0; i < sk.events_so_far.size(); ++i) {
-      if (i) out += ',';
-      out += *sk.events_so_far[i];  // each a whole lap or split message, as it was sent
-    }
+    sk.splits.write_kept(out);  // each a whole lap or split message, as it was sent
     out += "]}";
   }
   out += "]}";

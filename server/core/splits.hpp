@@ -9,6 +9,7 @@
 
 #include "config/config.hpp"
 #include "protocol/messages.hpp"
+#include "server/fusion/ring_queue.hpp"
 #include "server/fusion/skater_pipeline.hpp"
 #include "server/fusion/track.hpp"
 
@@ -38,10 +39,31 @@ class skater_splits {
   /// Laps completed.
   std::int64_t laps() const noexcept { return laps_; }
 
+  /// The last events_kept laps and splits it returned, in order: the session so far for a
+  /// dashboard that connects mid-session (hub::history_json). Kept as numbers, 40 B each, and
+  /// written again as they were sent: kept as their text (about 270 B with its allocations),
+  /// 500 skaters' grew the daemon 34 kB a second until the cap, 40 minutes in.
+  static constexpr std::size_t events_kept = 600;
+  std::size_t kept_size() const noexcept { return kept_.size(); }
+  /// The kept messages, comma-separated, each the bytes protocol::msg::write gave when returned.
+  void write_kept(std::string& out) const;
+
+  /// A fused split's mark as its messages name it ("200 m").
+  static std::string mark_name(int mark_m);
+
  private:
   const fusion::track* track_;
   const std::vector<config::loop_config>* loops_;
   std::string skater_id_;
+  struct kept_event {  // no member initialisers: trivial, so the ring holds it plainly
+    enum class kind : std::uint8_t { lap, loop_split, mark_split } what;
+    std::int32_t to, from;  ///< loop indices (loop_split), marks in m (mark_split)
+    std::int64_t lap;
+    double time_s;  ///< the lap's or the split's time
+    double t_s;
+  };
+  void keep(const kept_event& e);
+  fusion::ring_queue<kept_event> kept_{events_kept};
   // Laps and loop splits.
   std::int64_t laps_ = 0;
   std::optional<std::uint64_t> finish_rtc_us_;  ///< first read of her last finish crossing (decoder time)
@@ -51,7 +73,7 @@ class skater_splits {
   // Fused 100 m splits.
   std::optional<double> last_station_m_;  ///< the previous state's unwrapped station
   std::int64_t last_state_t_us_ = 0;
-  std::optional<std::string> last_mark_name_;
+  std::optional<int> last_mark_m_;
   std::optional<std::int64_t> last_mark_cross_us_;
   std::optional<double> last_mark_at_m_;  ///< unwrapped station of the last mark crossed
 };

@@ -115,3 +115,45 @@ TEST_CASE("Splits: fused 100 m marks, crossing times interpolated, each mark onc
   // 505 → 655 m crosses 587.36 m (200 m) and nothing else: no split yet (no mark before it)
   CHECK(resumed.empty());
 }
+
+TEST_CASE("Splits: the last events_kept laps and splits are kept, written as they were returned", "[server][splits]") {
+  const fusion::track track(rink);
+  core::skater_splits sp(track, loops, "s3");
+  // GIVEN laps of the finish and the back loop, and fused states crossing the 100 m marks,
+  // until she has returned more events than are kept
+  std::vector<std::string> returned;  // each message's text, as the hub publishes it
+  auto text = [](const auto& m) {
+    std::string s;
+    protocol::msg::write(s, m);
+    return s;
+  };
+  std::int64_t t_us = t0_us;
+  double station_m = 0.79;
+  for (int lap = 0; returned.size() < core::skater_splits::events_kept + 40; ++lap) {
+    for (int k = 0; k < 320; ++k) {  // 32 s a lap at 12.1 m/s, a state every 0.1 s
+      t_us += 100'000;
+      station_m += 1.21;
+      for (const auto& m : sp.on_state(fused_at(t_us, station_m))) returned.push_back(text(m));
+      if (k == 0 || k == 200) {  // the finish, then the back loop (another decoder's clock)
+        const std::size_t loop = k == 0 ? 0 : 2;
+        const auto out = sp.on_passing(loop, loop == 0 ? rtc0_us + static_cast<std::uint64_t>(t_us - t0_us) : 7, t_us);
+        if (out.lap) returned.push_back(text(*out.lap));
+        if (out.split) returned.push_back(text(*out.split));
+      }
+    }
+  }
+  // THEN the last events_kept of them are kept, in order, each the bytes it was returned as
+  REQUIRE(sp.kept_size() == core::skater_splits::events_kept);
+  std::string expected;
+  for (std::size_t i = returned.size() - core::skater_splits::events_kept; i < returned.size(); ++i) {
+    if (!expected.empty()) expected += ',';
+    expected += returned[i];
+  }
+  std::string kept;
+  sp.write_kept(kept);
+  CHECK(kept == expected);
+  // AND all three kinds are among them
+  CHECK(kept.find("\"type\":\"lap\"") != std::string::npos);
+  CHECK(kept.find("\"source\":\"loops\"") != std::string::npos);
+  CHECK(kept.find("\"from_loop\":\"200 m\"") != std::string::npos);
+}

@@ -158,7 +158,7 @@ class hub {
     std::uint64_t latest_seq = 0, latest_json_seq = 0;
     std::int64_t latest_at_us = 0;  ///< hub time it was made
     std::shared_ptr<const std::string> latest_json;
-    // The session so far (history_json): the laps and splits are splits', speeds (t, m/s) at 4 Hz.
+    // The session so far (history_json): her speeds (t, m/s) at 4 Hz; `splits` keeps her laps and splits.
     std::deque<std::pair<double, double>> recent_speeds;
   };
   struct decoder {

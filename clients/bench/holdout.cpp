@@ -103,6 +103,9 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
   health h;
   std::map<std::string, double> station;
   for (const auto& l : cfg.loops) station[l.name] = l.s_m;
+  // A decoder that is no loop of the config (taken out, say) places nothing: read at station
+  // 0, its passings made segments of any speed, and false stops of a skater going round.
+  ps.erase(std::remove_if(ps.begin(), ps.end(), [&](auto* p) { return station.count(p->loop) == 0; }), ps.end());
   std::sort(ps.begin(), ps.end(), [](auto* a, auto* b) { return a->t < b->t; });
   for (std::size_t i = 1; i < est.size(); ++i) {
     const double dt = est[i].t - est[i - 1].t;

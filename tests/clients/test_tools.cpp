@@ -474,6 +474,31 @@ TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two s
   }
 }
 
+TEST_CASE("rinknav-bench holdout: a loop taken out of the config is a dead loop, not a skater stopping",
+          "[tools][holdout]") {
+  // GIVEN practice-a with L4 taken out of its config: its decoder's passings still come and are
+  // published, but it is no loop
+  auto arena = decompressed("practice-a");
+  auto cfg = nlohmann::json::parse(std::ifstream(arena.config));
+  auto& loops = cfg["loops"];
+  loops.erase(std::remove_if(loops.begin(), loops.end(), [](const auto& l) { return l["name"] == "L4"; }), loops.end());
+  arena.config = (arena.dir / "without-l4.config.json").string();
+  std::ofstream(arena.config) << cfg.dump();
+  std::string o;
+  REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
+  const auto r = nlohmann::json::parse(o);
+  // THEN it is neither withheld nor scored
+  CHECK(r["withheld"] == nlohmann::json({"L1", "L2", "L3", "L6"}));
+  for (const auto& s : r["skaters"]) {
+    INFO(s["skater"]);
+    for (const auto& p : s["passings"]) CHECK(p["loop"] != "L4");
+    // AND her passings there place nothing: no one is counted stopped while she goes round
+    // (read at station 0, they made segments of any speed: jon, who has no phone, 17 s)
+    CHECK(s["false_stop_s"].get<double>() < 1.0);
+    CHECK(s["moving_s"].get<double>() > 20.0);  // the base of the figure (the box: 33 s)
+  }
+}
+
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {
   // GIVEN the consistency section and one short training run per setting
   std::string out, err;

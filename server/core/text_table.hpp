@@ -20,10 +20,11 @@ class text_table {
   /// Sets the key's value (replacing one it had).
   void assign(std::string_view key, T value) {
     if (2 * (count_ + 1) > slots_.size()) grow();
-    slot& s = slots_[probe(slots_, key, hash(key))];
+    const std::size_t h = hash(key);
+    slot& s = slots_[probe(slots_, key, h)];
     if (!s.used) {
       s.used = true;
-      s.hash = hash(key);
+      s.hash = h;
       s.key = std::string(key);
       ++count_;
     }

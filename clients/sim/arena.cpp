@@ -340,7 +340,7 @@ void arena::step(std::int64_t t_us, std::vector<truth_sample>* truth) {
       const Eigen::Vector2d v2 = (sk.pos[n - 1] - sk.pos[n - 3]) / (2 * dt);
       const Eigen::Vector2d a2 = (sk.pos[n - 1] - 2 * sk.pos[n - 2] + sk.pos[n - 3]) / (dt * dt);
       const double speed = v2.norm();
-      const double heading = speed > 0.05 ? std::atan2(v2.y(), v2.x()) : track_.at(sk.s).heading_rad;
+      const double heading = speed > 0.05 ? std::atan2(v2.y(), v2.x()) : track_.heading_at(sk.s);
       const double a_left = -std::sin(heading) * a2.x() + std::cos(heading) * a2.y();
       // The body leans so that the resultant of gravity and centripetal force goes through the
       // blade; it takes a quarter second to lean in.

@@ -197,7 +197,7 @@ std::optional<moving_start> align_moving(const moving_input& in, const track& tr
   // The attitude at the window's middle, then the gyro from there to the window's last
   // sample, which carries the sway of the body too.
   const Eigen::Vector3d centre_dev = c->across_mps2 / c->centripetal_mps2, tangent_dev = centre_dev.cross(c->up_dev);
-  const double psi = trk.at(s->mid_m).heading_rad;
+  const double psi = trk.heading_at(s->mid_m);
   Eigen::Matrix3d world, device;
   world << std::cos(psi), -std::sin(psi), 0, std::sin(psi), std::cos(psi), 0, 0, 0, 1;
   device.col(0) = tangent_dev;

@@ -110,7 +110,7 @@ std::optional<skater_ekf::start> start_alignment::standing_start(std::int64_t t_
   st.sigma_s_m = std::max(params_.min_station_sigma_m, sigma_s);
   st.v_mps = *push_speed_mps_;
   st.sigma_v_mps = params_.speed_sigma_mps + params_.speed_sigma_per_mps * st.v_mps;
-  const double yaw_offset = trk.at(s).heading_rad - *forward_yaw_rad_;
+  const double yaw_offset = trk.heading_at(s) - *forward_yaw_rad_;
   st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(yaw_offset, Eigen::Vector3d::UnitZ())) * q_level_;
   st.sigma_yaw_rad = params_.yaw_sigma_rad;
   st.sigma_tilt_rad = params_.tilt_sigma_rad;

@@ -23,8 +23,8 @@ class track {
   double wrap(double s_m) const noexcept;
   /// Point on the measurement line, moved `lateral_m` outward (toward the outer lane).
   track_point at(double s_m, double lateral_m = 0) const noexcept;
-  /// at(s).heading_rad alone (the EKF asks it twice a sample; the point's cosine and sine
-  /// in a curve are not needed there).
+  /// at(s).heading_rad alone, the way to ask for the heading (the EKF asks it twice a
+  /// sample; the point's cosine and sine in a curve are not needed there).
   double heading_at(double s_m) const noexcept;
   /// True if station s lies in a curve at least `margin_m` from either end of it.
   bool in_curve(double s_m, double margin_m = 0) const noexcept;

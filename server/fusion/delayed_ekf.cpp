@@ -4,6 +4,7 @@
 
 #include "server/fusion/still_detector.hpp"
 #include "server/fusion/stroke_cycle.hpp"
+#include "server/fusion/turn_detector.hpp"
 
 namespace rinknav::fusion {
 
@@ -54,6 +55,11 @@ void delayed_ekf::step(imu_history& h, std::uint64_t seq, std::int64_t prev_t_us
   // nothing from the phone, no curve's force, no straight's pace).
   if (!(e.still_fix && still_fix(h, seq)))
     if (const auto m = stroke_cycle_means(h, seq, cycle_s, params_.stroke)) ekf_.fuse_stroke_means(*m);
+  // A sway cycle's turn shows the speed whatever the station: an EKF that has lost it (a tilt
+  // it could not see, a station in the wrong segment) is held to it through every curve.
+  if (const auto v = turn_speed_mps(h, seq, static_cast<std::int64_t>(cycle_s * 1e6), ekf_.gyro_bias(), ekf_.on_track(),
+                                    params_.turn))
+    ekf_.fuse_turn_speed(*v);
   // On a box the tilt is what the start showed: between loops nothing else sees the gyro's
   // walk about the lateral axis, which tilts gravity into the along-track acceleration.
   if (level_up_dev_) ekf_.fuse_level(*level_up_dev_, params_.start.box_level_sigma_rad);

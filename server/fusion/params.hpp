@@ -68,6 +68,10 @@ struct ekf_params {
   double max_gyro_bias_rad_s = 0.02;       ///< phones have 0.5 °/s, twice over
   double max_acc_bias_mps2 = 0.5;          ///< phones have 0.025 g, twice over
   double max_speed_mps = 20.0;             ///< no skater is faster (the 500 m record averages 15 m/s)
+  /// Through a turn the speed is kept within this factor of the one the turn shows
+  /// (turn_speed_mps), whatever the station and the attitude …
+  double turn_speed_band = 1.2;
+  double turn_speed_sigma_mps = 0.5;  ///< … moved to the band's edge with this σ
 };
 
 /// The loops-only filter (track_filter).
@@ -142,6 +146,17 @@ struct turn_params {
   double landmark_sigma_m = 0.7;
   double gyro_station_max_step_s = 0.5;            ///< before the EKF: one tick's station step at most …
   std::int64_t gyro_station_keep_us = 60'000'000;  ///< … and none kept longer without a passing
+  /// The speed a turn shows whatever the station (turn_speed_mps): a window that turns at
+  /// least this fast about the vertical …
+  double turn_speed_min_rate_rad_s = 0.1;
+  double turn_speed_min_centripetal_mps2 = 1.0;  ///< … with at least this force toward the centre …
+  /// … on a radius (speed / rate) within this inside and outside the line's: a window that
+  /// takes in a curve's end has her pushing out of it too, and the radius came out 2–3 times
+  /// the curve's (on the arena sessions the speed up to 1.9 times the EKF's); the track's
+  /// curves alone are turns.
+  double turn_speed_inner_m = 4.0;
+  double turn_speed_outer_m = 8.0;
+  double turn_speed_steady = 0.1;  ///< … and the window before it agreeing within this share
 };
 
 /// Mounting from a standing start (start_alignment).
@@ -312,6 +327,8 @@ void visit_params(P& p, F&& f) {
   f("ekf", "max_gyro_bias_rad_s", e.max_gyro_bias_rad_s, 0.0, 1.0);
   f("ekf", "max_acc_bias_mps2", e.max_acc_bias_mps2, 0.0, 10.0);
   f("ekf", "max_speed_mps", e.max_speed_mps, 1.0, 100.0);
+  f("ekf", "turn_speed_band", e.turn_speed_band, 1.0, 100.0);
+  f("ekf", "turn_speed_sigma_mps", e.turn_speed_sigma_mps, 1e-3, 100.0);
   auto& l = p.loops;
   f("loops", "accel_noise_mps2", l.accel_noise_mps2, 1e-3, 100.0);
   f("loops", "passing_sigma_m", l.passing_sigma_m, 1e-3, 100.0);
@@ -358,6 +375,11 @@ void visit_params(P& p, F&& f) {
   f("turn", "landmark_sigma_m", t.landmark_sigma_m, 1e-3, 100.0);
   f("turn", "gyro_station_max_step_s", t.gyro_station_max_step_s, 0.0, 10.0);
   f("turn", "gyro_station_keep_us", t.gyro_station_keep_us, 0, 600'000'000);
+  f("turn", "turn_speed_min_rate_rad_s", t.turn_speed_min_rate_rad_s, 0.0, 10.0);
+  f("turn", "turn_speed_min_centripetal_mps2", t.turn_speed_min_centripetal_mps2, 0.0, 100.0);
+  f("turn", "turn_speed_inner_m", t.turn_speed_inner_m, 0.0, 100.0);
+  f("turn", "turn_speed_outer_m", t.turn_speed_outer_m, 0.0, 100.0);
+  f("turn", "turn_speed_steady", t.turn_speed_steady, 0.0, 10.0);
   auto& a = p.start;
   f("start", "push_us", a.push_us, 100'000, 10'000'000);
   f("start", "min_push_dv_mps", a.min_push_dv_mps, 0.0, 10.0);

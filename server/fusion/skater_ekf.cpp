@@ -431,6 +431,18 @@ bool skater_ekf::fuse_still(const Eigen::Vector3d& mean_f_device, const Eigen::V
   return true;
 }
 
+bool skater_ekf::fuse_turn_speed(double turn_speed_mps) {
+  if (!initialized_) return false;
+  const double low = turn_speed_mps / params_.turn_speed_band, high = turn_speed_mps * params_.turn_speed_band;
+  const bool within = v_ >= low && v_ <= high;
+  gates_.count(measurement::turn_speed, within);
+  if (within) return false;
+  Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
+  h(V) = 1;
+  update((v_ < low ? low : high) - v_, h, params_.turn_speed_sigma_mps * params_.turn_speed_sigma_mps);
+  return true;
+}
+
 bool skater_ekf::fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad) {
   if (!initialized_) return false;
   // The device's up, turned into the world by the estimate, has no horizontal part:

@@ -44,10 +44,11 @@ enum class measurement : std::uint8_t {
   vertical_force,  ///< stroke-cycle mean vertical force
   still,           ///< a still second (not gated)
   level,           ///< a box's level tilt
+  turn_speed,      ///< the speed a turn shows (accepted: within its band; rejected: moved to it)
 };
-inline constexpr std::array<const char*, 10> measurement_names{
-    "passing",        "landmark",       "curve_rate",     "straight_rate", "curve_force",
-    "straight_force", "straight_along", "vertical_force", "still",         "level"};
+inline constexpr std::array<const char*, 11> measurement_names{
+    "passing",        "landmark",       "curve_rate", "straight_rate", "curve_force", "straight_force",
+    "straight_along", "vertical_force", "still",      "level",         "turn_speed"};
 
 /// Per measurement kind: fused, and refused by its innovation gate (a passing fused anyway
 /// after a run of refusals, or a landmark fused softly, counts as refused: the gate said no).
@@ -150,6 +151,11 @@ class skater_ekf {
   /// device frame is still `up_dev`, within sigma_rad per tilt axis. False if the gate
   /// refused it: whatever carries the phone then is not level (a skater configured as a box).
   bool fuse_level(const Eigen::Vector3d& up_dev, double sigma_rad);
+  /// The speed a turn shows (turn_speed_mps): a speed beyond turn_speed_band of it is moved to
+  /// the band's edge (an inequality constraint, taken only where it binds: the turn's speed is
+  /// a few per cent off the path's, which the curve's own model knows better). True if it bound.
+  bool fuse_turn_speed(double turn_speed_mps);
+  const track& on_track() const noexcept { return *track_; }
 
   std::int64_t time_us() const noexcept { return t_us_; }
   double station_m() const noexcept { return s_; }

@@ -71,6 +71,48 @@ void turn_detector::tick_before_ekf(const imu_history& h, std::uint64_t seq, dou
   if (!turning_) curve_entry_us_.reset();
 }
 
+namespace {
+
+/// The turn's speed over samples [first, last], as turn_speed_mps says.
+std::optional<double> window_turn_speed(const imu_history& h, std::uint64_t first, std::uint64_t last,
+                                        const Eigen::Vector3d& gyro_bias, const track& trk, const turn_params& p) {
+  if (first >= last) return std::nullopt;
+  Eigen::Vector3d w_sum = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero();
+  for (std::uint64_t i = first; i <= last; ++i) {
+    w_sum += h.at(i).w;
+    f_sum += h.at(i).f;
+  }
+  const double n = static_cast<double>(last + 1 - first);
+  const Eigen::Vector3d f_mean = f_sum / n, w_mean = w_sum / n - gyro_bias;
+  const double f_norm = f_mean.norm();
+  if (!(f_norm > standard_gravity_mps2)) return std::nullopt;
+  const double centripetal_mps2 = std::sqrt(f_norm * f_norm - standard_gravity_mps2 * standard_gravity_mps2);
+  const double lean_cos = standard_gravity_mps2 / f_norm;
+  const double rate_rad_s = std::abs(w_mean.dot(f_mean / f_norm)) / lean_cos;
+  if (rate_rad_s < p.turn_speed_min_rate_rad_s || centripetal_mps2 < p.turn_speed_min_centripetal_mps2)
+    return std::nullopt;
+  const double v_mps = centripetal_mps2 / rate_rad_s, radius_m = v_mps / rate_rad_s;
+  if (radius_m < trk.line_radius_m() - p.turn_speed_inner_m || radius_m > trk.line_radius_m() + p.turn_speed_outer_m)
+    return std::nullopt;
+  return v_mps;
+}
+
+}  // namespace
+
+std::optional<double> turn_speed_mps(const imu_history& h, std::uint64_t seq, std::int64_t span_us,
+                                     const Eigen::Vector3d& gyro_bias, const track& trk, const turn_params& p) {
+  // This window and the one before it, both whole cycles, must agree: a window across a
+  // curve's start or end (the lean and the turn come and go at their own pace) came out 0.5–2
+  // times the speed on one simulator or the other; the middle of a curve within a few per cent.
+  const std::uint64_t first = h.window_back(seq, span_us);
+  if (first <= h.first_seq()) return std::nullopt;
+  const auto now = window_turn_speed(h, first, seq, gyro_bias, trk, p);
+  if (!now) return std::nullopt;
+  const auto before = window_turn_speed(h, h.window_back(first - 1, span_us), first - 1, gyro_bias, trk, p);
+  if (!before || std::abs(*now - *before) > p.turn_speed_steady * *now) return std::nullopt;
+  return (*now + *before) / 2;
+}
+
 void gyro_station::add(std::int64_t t_us, double m) {
   steps_.push_back({t_us, m});
   sum_m_ += m;

@@ -61,6 +61,15 @@ class turn_detector {
   std::optional<std::int64_t> curve_entry_us_, curve_exit_us_, last_entry_us_;
 };
 
+/// The speed over the window of `span_us` up to `seq` from the turn alone, whatever the
+/// station or the attitude: in the device frame, over whole stroke cycles, the mean force is
+/// gravity and the centripetal force v·ω (for any turn, of any radius), and the mean rate about
+/// it is the turn, shown by the lean's cosine (as the detector does before the EKF). None
+/// unless it turns and pulls enough to tell (on a straight both are zero) on a radius near the
+/// track's line, steadily: the window before it must agree.
+std::optional<double> turn_speed_mps(const imu_history& h, std::uint64_t seq, std::int64_t span_us,
+                                     const Eigen::Vector3d& gyro_bias, const track& trk, const turn_params& p);
+
 /// Before the EKF: in a curve the station rate is the turn rate times the line's radius,
 /// whatever the lane; the loops filter's rate comes from the last segments (14 % fast in the
 /// outer lane's curves). The difference is added to the loops' station until the next passing:

@@ -313,6 +313,19 @@ arena_session decompressed(const std::string& name) {
   return {dir, (dir / "session.jsonl").string(), data + ".config.json"};
 }
 
+/// The same with one loop taken out of its config: its decoder's passings still come and are
+/// published, but it is no loop (a dead loop).
+arena_session without_loop(const std::string& name, const std::string& loop) {
+  auto arena = decompressed(name);
+  auto cfg = nlohmann::json::parse(std::ifstream(arena.config));
+  auto& loops = cfg["loops"];
+  loops.erase(std::remove_if(loops.begin(), loops.end(), [&](const auto& l) { return l["name"] == loop; }),
+              loops.end());
+  arena.config = (arena.dir / ("without-" + loop + ".config.json")).string();
+  std::ofstream(arena.config) << cfg.dump();
+  return arena;
+}
+
 /// rinknav-bench holdout on it with these arguments more: its exit code, its stdout in `o`.
 int holdout_run(const arena_session& a, const std::vector<std::string>& more, std::string& o) {
   std::vector<std::string> args{std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", a.jsonl, "--config",
@@ -478,12 +491,7 @@ TEST_CASE("rinknav-bench holdout: a loop taken out of the config is a dead loop,
           "[tools][holdout]") {
   // GIVEN practice-a with L4 taken out of its config: its decoder's passings still come and are
   // published, but it is no loop
-  auto arena = decompressed("practice-a");
-  auto cfg = nlohmann::json::parse(std::ifstream(arena.config));
-  auto& loops = cfg["loops"];
-  loops.erase(std::remove_if(loops.begin(), loops.end(), [](const auto& l) { return l["name"] == "L4"; }), loops.end());
-  arena.config = (arena.dir / "without-l4.config.json").string();
-  std::ofstream(arena.config) << cfg.dump();
+  const auto arena = without_loop("practice-a", "L4");
   std::string o;
   REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
   const auto r = nlohmann::json::parse(o);
@@ -497,6 +505,25 @@ TEST_CASE("rinknav-bench holdout: a loop taken out of the config is a dead loop,
     CHECK(s["false_stop_s"].get<double>() < 1.0);
     CHECK(s["moving_s"].get<double>() > 20.0);  // the base of the figure (the box: 33 s)
   }
+}
+
+TEST_CASE("rinknav-bench holdout: a loop more dead, a late EKF held to the speed its turns show", "[tools][holdout]") {
+  // GIVEN practice-b with L8 taken out too (four of its eight loops dead): with L3 withheld,
+  // kai's first passing is L4, in a curve, 16 s after his pushes; his EKF starts there with the
+  // pushes' 7.8 m/s and a tilt 7° off
+  const auto arena = without_loop("practice-b", "L8");
+  std::string o;
+  REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
+  const auto r = nlohmann::json::parse(o);
+  std::map<std::string, nlohmann::json> by;
+  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
+  REQUIRE(by.count("kai") == 1);
+  const auto& kai = by["kai"];
+  // THEN he is shown better than by the loops alone (1.9 m against 2.9; without the turns'
+  // speed his EKF sagged to 0 m/s through the curves while he skated at 12.7, 22.9 m, 7.9 times
+  // the loops), and not standing while he skates
+  CHECK(kai["rmse_m"].get<double>() < kai["loops_rmse_m"].get<double>());
+  CHECK(kai["false_stop_s"].get<double>() < 1.0);
 }
 
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {

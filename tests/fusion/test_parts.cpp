@@ -312,6 +312,98 @@ TEST_CASE("turn_detector: a curve's start is placed where the yaw rate steps", "
   CHECK_THAT(turns.rate_rad_s(), WithinAbs(rate, 1e-9));
 }
 
+namespace {
+/// A phone turning steadily at rate about the world's vertical on a radius, leaned into the
+/// turn, mounted with a fixed tilt and an arbitrary yaw: its device-frame force and rate.
+void push_turn(fusion::imu_history& h, std::int64_t from_us, std::int64_t to_us, double v_mps, double radius_m,
+               const Eigen::Vector3d& gyro_bias) {
+  const double rate = v_mps / radius_m, centripetal = v_mps * rate;
+  // Body frame: x forward, y toward the centre, z up; the resultant through the blade is
+  // gravity and the centripetal force, leaned by atan(a/g) about x.
+  const Eigen::Quaterniond mount(Eigen::AngleAxisd(0.7, Eigen::Vector3d(0.3, -0.5, 0.8).normalized()));
+  for (std::int64_t t = from_us; t <= to_us; t += 10'000) {
+    const Eigen::Vector3d f_body(0, centripetal, 9.80665), w_body(0, 0, rate);
+    h.push(t, mount.conjugate() * f_body, mount.conjugate() * w_body + gyro_bias);
+  }
+}
+}  // namespace
+
+TEST_CASE("turn_speed_mps: a steady turn shows the speed whatever the attitude, a straight or a wide turn none",
+          "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  const Eigen::Vector3d bias(0.004, -0.003, 0.002);
+  // GIVEN a phone at 12.5 m/s through a turn on the line's radius, its gyro biased
+  fusion::imu_history h(10'000'000);
+  push_turn(h, 0, 3'000'000, 12.5, trk.line_radius_m() + 1.0, bias);
+  // THEN the turn shows 12.5 m/s with the bias removed, within its first-order error
+  const auto v = fusion::turn_speed_mps(h, h.newest_seq(), 1'500'000, bias, trk, p.turn);
+  REQUIRE(v.has_value());
+  CHECK_THAT(*v, WithinAbs(12.5, 0.05));
+  // AND with the bias not removed it is off by no more than the bias's share of the rate
+  const auto biased = fusion::turn_speed_mps(h, h.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn);
+  REQUIRE(biased.has_value());
+  CHECK(std::abs(*biased - 12.5) < 12.5 * 0.03);
+  // AND a straight (no turn, no force across) shows none
+  fusion::imu_history straight(10'000'000);
+  push_turn(straight, 0, 3'000'000, 12.5, 1e9, Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(straight, straight.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+  // AND a turn on three times the curve's radius (a window taking in a curve's end) shows none
+  fusion::imu_history wide(10'000'000);
+  push_turn(wide, 0, 3'000'000, 20.0, 3 * trk.line_radius_m(), Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(wide, wide.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+  // AND a curve entered a second ago (the window before on the straight) shows none yet, and
+  // the speed once two whole windows lie in it
+  fusion::imu_history entering(10'000'000);
+  push_turn(entering, 0, 2'000'000, 12.5, 1e9, Eigen::Vector3d::Zero());
+  push_turn(entering, 2'010'000, 3'000'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(entering, entering.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+  push_turn(entering, 3'010'000, 5'000'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  const auto in_curve =
+      fusion::turn_speed_mps(entering, entering.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn);
+  REQUIRE(in_curve.has_value());
+  CHECK_THAT(*in_curve, WithinAbs(12.5, 0.05));
+  // AND two windows that disagree (12.5 then 10 m/s on the same radius) show none: only a
+  // steady turn is taken
+  fusion::imu_history unsteady(10'000'000);
+  push_turn(unsteady, 0, 1'500'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  push_turn(unsteady, 1'510'000, 3'000'000, 10.0, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(unsteady, unsteady.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+}
+
+TEST_CASE("skater_ekf: a speed far off the turn's is moved to its band, one within it is left alone",
+          "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  const auto at = [](fusion::measurement m) { return static_cast<std::size_t>(m); };
+  fusion::skater_ekf ekf(trk, p.ekf);
+  fusion::skater_ekf::start st;
+  st.t_us = 1'000'000;
+  st.s_m = 150.0;
+  st.v_mps = 12.0;
+  st.sigma_v_mps = 0.5;
+  ekf.init(st);
+  // GIVEN the EKF at 12 m/s: a turn showing 13 m/s (within the band) changes nothing
+  CHECK_FALSE(ekf.fuse_turn_speed(13.0));
+  CHECK(ekf.speed_mps() == 12.0);
+  CHECK(ekf.gates().accepted[at(fusion::measurement::turn_speed)] == 1);
+  // WHEN the EKF has sagged to 4 m/s, sure of it (0.5 m/s), while the turn shows 13
+  st.v_mps = 4.0;
+  ekf.init(st);
+  CHECK(ekf.fuse_turn_speed(13.0));
+  // THEN it is moved most of the way to the band's lower edge, and counted
+  const double low = 13.0 / p.ekf.turn_speed_band;
+  CHECK(ekf.speed_mps() > 4.0 + 0.4 * (low - 4.0));
+  CHECK(ekf.speed_mps() <= low + 1e-9);
+  CHECK(ekf.gates().rejected[at(fusion::measurement::turn_speed)] == 1);
+  // AND one racing off at 19 m/s is moved down toward the upper edge
+  st.v_mps = 19.0;
+  ekf.init(st);
+  CHECK(ekf.fuse_turn_speed(12.0));
+  CHECK(ekf.speed_mps() < 19.0 - 0.4 * (19.0 - 12.0 * p.ekf.turn_speed_band));
+  CHECK(ekf.speed_mps() >= 12.0 * p.ekf.turn_speed_band - 1e-9);
+}
+
 TEST_CASE("track: the heading alone is the point's heading, to the bit", "[fusion][parts]") {
   // GIVEN stations over five laps, backwards and forwards, every 7 cm (both curves and straights)
   const fusion::track trk(rink);

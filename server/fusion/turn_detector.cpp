@@ -79,6 +79,7 @@ std::optional<double> window_turn_speed(const imu_history& h, std::uint64_t firs
   if (first >= last) return std::nullopt;
   Eigen::Vector3d w_sum = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero();
   for (std::uint64_t i = first; i <= last; ++i) {
+    if (i > first && h.at(i).t_us - h.at(i - 1).t_us > p.turn_speed_max_gap_us) return std::nullopt;
     w_sum += h.at(i).w;
     f_sum += h.at(i).f;
   }

@@ -369,6 +369,11 @@ TEST_CASE("turn_speed_mps: a steady turn shows the speed whatever the attitude, 
   push_turn(unsteady, 0, 1'500'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
   push_turn(unsteady, 1'510'000, 3'000'000, 10.0, trk.line_radius_m(), Eigen::Vector3d::Zero());
   CHECK_FALSE(fusion::turn_speed_mps(unsteady, unsteady.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+  // AND a turn with a second's Wi-Fi gap in its last window (a part of a sway cycle) shows none
+  fusion::imu_history gap(10'000'000);
+  push_turn(gap, 0, 1'900'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  push_turn(gap, 2'900'000, 3'000'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(gap, gap.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
 }
 
 TEST_CASE("skater_ekf: a speed far off the turn's is moved to its band, one within it is left alone",

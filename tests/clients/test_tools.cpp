@@ -519,10 +519,12 @@ TEST_CASE("rinknav-bench holdout: a loop more dead, a late EKF held to the speed
   for (const auto& s : r["skaters"]) by[s["skater"]] = s;
   REQUIRE(by.count("kai") == 1);
   const auto& kai = by["kai"];
-  // THEN he is shown better than by the loops alone (1.9 m against 2.9; without the turns'
+  // THEN he is shown better than by the loops alone (1.8 m against 2.9; without the turns'
   // speed his EKF sagged to 0 m/s through the curves while he skated at 12.7, 22.9 m, 7.9 times
-  // the loops), and not standing while he skates
+  // the loops: this is the check that fails then)
   CHECK(kai["rmse_m"].get<double>() < kai["loops_rmse_m"].get<double>());
+  // AND the replay without withholding has him skating throughout (its false-stop figure does
+  // not see the withheld replays' sags)
   CHECK(kai["false_stop_s"].get<double>() < 1.0);
 }
 

@@ -149,7 +149,12 @@ struct turn_params {
   /// The speed a turn shows whatever the station (turn_speed_mps): a window that turns at
   /// least this fast about the vertical …
   double turn_speed_min_rate_rad_s = 0.1;
-  double turn_speed_min_centripetal_mps2 = 1.0;  ///< … with at least this force toward the centre …
+  /// … with at least this force toward the centre. The force is read against standard
+  /// gravity, and a phone's |g| is off by 0.2–0.4 m/s² (bias 0.025 g, scale 1.5 %), which
+  /// reads a/ω high by about g·δg/a²: under 10 % takes 5 m/s² (11.5 m/s on the line). At
+  /// 1 m/s² a skater gliding out of a curve at 9 m/s read 20 % fast and the band held her up.
+  /// Her own |g| from the straights did not help: on the arenas it came out 10.1–10.3 m/s².
+  double turn_speed_min_centripetal_mps2 = 5.0;
   /// … on a radius (speed / rate) within this inside and outside the line's: a window that
   /// takes in a curve's end has her pushing out of it too, and the radius came out 2–3 times
   /// the curve's (on the arena sessions the speed up to 1.9 times the EKF's); the track's

@@ -350,7 +350,7 @@ TEST_CASE("turn_speed_mps: a steady turn shows the speed whatever the attitude, 
   CHECK_FALSE(fusion::turn_speed_mps(straight, straight.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
   // AND a turn on three times the curve's radius (a window taking in a curve's end) shows none
   fusion::imu_history wide(10'000'000);
-  push_turn(wide, 0, 3'000'000, 20.0, 3 * trk.line_radius_m(), Eigen::Vector3d::Zero());
+  push_turn(wide, 0, 3'000'000, 22.0, 3 * trk.line_radius_m(), Eigen::Vector3d::Zero());
   CHECK_FALSE(fusion::turn_speed_mps(wide, wide.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
   // AND a curve entered a second ago (the window before on the straight) shows none yet, and
   // the speed once two whole windows lie in it
@@ -363,12 +363,17 @@ TEST_CASE("turn_speed_mps: a steady turn shows the speed whatever the attitude, 
       fusion::turn_speed_mps(entering, entering.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn);
   REQUIRE(in_curve.has_value());
   CHECK_THAT(*in_curve, WithinAbs(12.5, 0.05));
-  // AND two windows that disagree (12.5 then 10 m/s on the same radius) show none: only a
+  // AND two windows that disagree (12.5 then 14.5 m/s on the same radius) show none: only a
   // steady turn is taken
   fusion::imu_history unsteady(10'000'000);
   push_turn(unsteady, 0, 1'500'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
-  push_turn(unsteady, 1'510'000, 3'000'000, 10.0, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  push_turn(unsteady, 1'510'000, 3'000'000, 14.5, trk.line_radius_m(), Eigen::Vector3d::Zero());
   CHECK_FALSE(fusion::turn_speed_mps(unsteady, unsteady.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
+  // AND a slow turn (9 m/s on the line, 3.1 m/s² toward the centre) shows none: a phone's
+  // |g| 0.2 m/s² off would read it 20 % high
+  fusion::imu_history slow(10'000'000);
+  push_turn(slow, 0, 3'000'000, 9.0, trk.line_radius_m(), Eigen::Vector3d::Zero());
+  CHECK_FALSE(fusion::turn_speed_mps(slow, slow.newest_seq(), 1'500'000, Eigen::Vector3d::Zero(), trk, p.turn));
   // AND a turn with a second's Wi-Fi gap in its last window (a part of a sway cycle) shows none
   fusion::imu_history gap(10'000'000);
   push_turn(gap, 0, 1'900'000, 12.5, trk.line_radius_m(), Eigen::Vector3d::Zero());

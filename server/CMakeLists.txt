@@ -1,9 +1,10 @@
 add_subdirectory(fusion)
 
 # Daemon logic without network I/O: routing, alignment, laps, recording (testable, replayable).
-add_library(rinknav_core STATIC core/hub.cpp core/hub_decoders.cpp core/hub_outputs.cpp core/splits.cpp core/recorder.cpp)
+add_library(rinknav_core STATIC core/hub.cpp core/hub_decoders.cpp core/hub_outputs.cpp core/splits.cpp core/recorder.cpp
+            core/file_saver.cpp)
 target_include_directories(rinknav_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(rinknav_core PUBLIC rinknav_fusion rinknav_protocol rinknav_config spdlog::spdlog)
+target_link_libraries(rinknav_core PUBLIC rinknav_fusion rinknav_protocol rinknav_config spdlog::spdlog Threads::Threads)
 
 # After the session: a recording replayed, smoothed and measured lap by lap (rinknav-analyze, /review).
 add_library(rinknav_analysis STATIC analysis/smoother.cpp analysis/lap_review.cpp analysis/session_review.cpp analysis/session_catalog.cpp)

@@ -38,7 +38,8 @@ foreach(golden ambp3client/amb-short.out AMB_RC_Lap_Timer/session-2026-05-05.bin
 endforeach()
 
 # Integration tests: the real daemon on loopback, on the wall clock (REALTIME: run serially).
-rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp server/test_splits.cpp server/test_utc_clock.cpp server/test_text_table.cpp LIBS rinknav_sim_hub rinknav_calibration)
+rinknav_test(test_hub SOURCES server/test_hub.cpp server/test_hub_live.cpp server/test_splits.cpp server/test_utc_clock.cpp server/test_text_table.cpp
+          server/test_file_saver.cpp LIBS rinknav_sim_hub rinknav_calibration)
 rinknav_test(test_daemon REALTIME SOURCES server/test_daemon.cpp server/daemon_harness.cpp LIBS rinknav_protocol Boost::headers Threads::Threads PkgConfig::MOSQUITTO)
 add_dependencies(test_daemon rinknavd rinknav-sim)
 rinknav_test(test_net SOURCES server/test_send_queue.cpp LIBS rinknav_net)

@@ -217,6 +217,24 @@ double histogram_quantile(const std::map<std::string, double>& a, const std::map
   return INFINITY;
 }
 
+/// The share of a histogram's increase between two scrapes within `bound_s` (one of its
+/// bucket bounds); -1 without observations. Finer than a quantile's bucket.
+double histogram_share_within(const std::map<std::string, double>& a, const std::map<std::string, double>& b,
+                              const std::string& name, double bound_s) {
+  const std::string prefix = name + "_bucket{le=\"";
+  double within = -1, total = 0;
+  for (auto it = b.lower_bound(prefix); it != b.end() && it->first.rfind(prefix, 0) == 0; ++it) {
+    const std::string le = it->first.substr(prefix.size(), it->first.size() - prefix.size() - 2);
+    const auto before = a.find(it->first);
+    const double n = it->second - (before == a.end() ? 0 : before->second);
+    if (le == "+Inf")
+      total = n;
+    else if (std::abs(std::atof(le.c_str()) - bound_s) < 1e-12)
+      within = n;
+  }
+  return within < 0 || total <= 0 ? -1 : within / total;
+}
+
 double get(const std::map<std::string, double>& m, const std::string& k) {
   const auto it = m.find(k);
   return it == m.end() ? 0 : it->second;
@@ -594,6 +612,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double machine_busy_share = (machine1.busy - machine0.busy) / std::max(1.0, machine1.total - machine0.total);
   const double p50 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.5);
   const double p99 = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 0.99);
+  // The target's bound (issue #19: p99 <= 2 ms): how many are within it, which the p99's bucket
+  // (2–5 ms) does not say.
+  const double within_2ms = histogram_share_within(m0, m1, "rinknav_ingest_to_publish_seconds", 2e-3);
   const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");  // since the start: the warm-up's too
   // The window's largest, to its bucket's bound (the gauge above cannot be taken apart).
   const double window_max_le_s = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 1.0);
@@ -621,6 +642,7 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"ratio", daemon_us / bare_us},
                         {"ingest_to_publish_p50_s", p50},
                         {"ingest_to_publish_p99_s", p99},
+                        {"ingest_to_publish_within_2ms_share", within_2ms},
                         {"ingest_to_publish_max_s", max_s},
                         {"ingest_to_publish_window_max_le_s", window_max_le_s},
                         {"subscriber_messages", messages},
@@ -652,8 +674,8 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
               daemon_us, bare_us, daemon_us / bare_us);
   std::printf(
       "  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max <= %s\n"
-      "  in the window (%s since the daemon started, its warm-up included)\n",
-      ms(p50).c_str(), ms(p99).c_str(), ms(window_max_le_s).c_str(), ms(max_s).c_str());
+      "  in the window (%s since the daemon started, its warm-up included); %.2f %% within 2 ms\n",
+      ms(p50).c_str(), ms(p99).c_str(), ms(window_max_le_s).c_str(), ms(max_s).c_str(), 100.0 * within_2ms);
   std::printf(
       "  the daemon's thread waited for a CPU %.1f %% of the time (/proc schedstat); the machine was %.0f %% busy "
       "(all %u CPUs)\n",

@@ -19,6 +19,7 @@
 #include "protocol/bridge_hello.hpp"
 #include "protocol/messages.hpp"
 #include "server/analysis/session_catalog.hpp"
+#include "server/core/file_saver.hpp"
 #include "server/core/hub.hpp"
 #include "server/core/latency_histogram.hpp"
 #include "server/core/recorder.hpp"
@@ -165,7 +166,7 @@ class daemon final : public core::outputs {
       stop();
     });
     ioc_.run();
-    save_decoder_memory();
+    save_decoder_memory_now();
     recorder_->flush();
     spdlog::info("stopped; recording {}", recorder_->path());
     return 0;
@@ -605,7 +606,6 @@ class daemon final : public core::outputs {
       hub_->advance_to(utc_now_us());
       if (std::chrono::steady_clock::now() >= next_save) {
         save_decoder_memory();
-        acknowledge_bridges();
         next_save += std::chrono::seconds(1);
         if (++seconds_since_prune_ >= prune_every_s) prune_recordings();
       }
@@ -646,16 +646,19 @@ class daemon final : public core::outputs {
       ++recordings_deleted_;
     }
   }
-  /// Each second, once the decoders' memory is on disk (a restart keeps what is acknowledged)
-  /// and the recording written: each bridge that asked is told how many of its passings are
-  /// kept. Nothing while the memory cannot be saved: the bridge then keeps them to resend.
-  void acknowledge_bridges() {
+  /// Once the decoders' memory is on disk (a restart keeps what is acknowledged) and the
+  /// recording written: each bridge that asked is told how many of its passings are kept, as
+  /// many as the memory saved holds (`taken`, counted when it was made). Nothing while the
+  /// memory cannot be saved: the bridge then keeps them to resend.
+  void acknowledge_bridges(const std::map<std::string, std::uint64_t>& taken_by_source) {
     if (memory_save_failed_) return;
     bool flushed = false;
     for (const auto& [source, link] : links_) {
       if (!link->wants_acks) continue;
-      const auto taken = hub_->passings_taken(source);
-      if (taken == link->passings_acked) continue;
+      const auto it = taken_by_source.find(source);
+      if (it == taken_by_source.end()) continue;
+      const auto taken = it->second;
+      if (taken <= link->passings_acked) continue;
       if (!flushed) recorder_->flush();
       flushed = true;
       link->passings_acked = taken;
@@ -663,20 +666,52 @@ class daemon final : public core::outputs {
       link->send({line.begin(), line.end()});
     }
   }
+  /// The passings each bridge link has had taken, now.
+  std::map<std::string, std::uint64_t> passings_taken_by_link() const {
+    std::map<std::string, std::uint64_t> taken;
+    for (const auto& [source, link] : links_)
+      if (link->wants_acks) taken[source] = hub_->passings_taken(source);
+    return taken;
+  }
+  /// Each second: the decoders' memory, if it changed, saved on the saver's thread (its fsync
+  /// off this one), the bridges acknowledged when it is on disk; unchanged, they are at once.
   void save_decoder_memory() {
-    if (hub_->decoder_memory_version() == saved_memory_version_) return;
-    if (core::write_file_atomically(decoder_memory_path(), hub_->decoder_memory_json())) {
-      saved_memory_version_ = hub_->decoder_memory_version();
+    if (memory_saving_) return;  // acknowledged when that one is done
+    const auto version = hub_->decoder_memory_version();
+    auto taken = passings_taken_by_link();
+    if (version == saved_memory_version_) return acknowledge_bridges(taken);
+    memory_saving_ = true;
+    saver_.save(decoder_memory_path(), hub_->decoder_memory_json(),
+                [this, version, taken = std::move(taken)](bool ok) mutable {
+                  asio::post(ioc_, [this, version, ok, taken = std::move(taken)] {
+                    memory_saving_ = false;
+                    memory_saved(version, ok);
+                    acknowledge_bridges(taken);
+                  });
+                });
+  }
+  void memory_saved(std::uint64_t version, bool ok) {
+    if (ok) {
+      saved_memory_version_ = version;
       memory_save_failed_ = false;
     } else if (!memory_save_failed_) {
       spdlog::error("{}: cannot write it; a restart may publish a bridge's replay again", decoder_memory_path());
       memory_save_failed_ = true;
     }
   }
+  /// At the end, on this thread: the memory as it is, once any save under way is done.
+  void save_decoder_memory_now() {
+    saver_.wait_idle();
+    const auto version = hub_->decoder_memory_version();
+    if (version != saved_memory_version_)
+      memory_saved(version, core::write_file_atomically(decoder_memory_path(), hub_->decoder_memory_json()));
+  }
 
   const config::config& cfg_;
   daemon_options opt_;
   asio::io_context ioc_{1};
+  core::file_saver saver_;  ///< after ioc_: stopped (its saves done) before it goes
+  bool memory_saving_ = false;
   asio::signal_set signals_;
   asio::steady_timer tick_;
   std::optional<udp::socket> udp_;

@@ -169,13 +169,14 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
     return next_us;
   }
 
-  /// A frame, if this session takes frames and one is due at its rate (all its skaters'
-  /// estimates in one message; a subset rebuilt from the frame's parts).
-  void offer_frame(const core::estimates_frame& f) {
-    if (closed_ || !sub_.frames) return;
+  /// A frame queued, if this session takes frames and one is due at its rate (all its skaters'
+  /// estimates in one message; a subset rebuilt from the frame's parts). Returns whether one
+  /// was: the writer is woken by wake(), in turn with the other sessions.
+  bool queue_frame(const core::estimates_frame& f) {
+    if (closed_ || !sub_.frames) return false;
     const double rate_hz = sub_.rate_hz <= 0 ? max_frame_rate_hz : std::min(sub_.rate_hz, max_frame_rate_hz);
     const std::int64_t slot = f.t_us / static_cast<std::int64_t>(1e6 / rate_hz);
-    if (slot == last_frame_slot_) return;
+    if (slot == last_frame_slot_) return false;
     last_frame_slot_ = slot;
     auto json = f.json;
     if (!sub_.all_skaters) {
@@ -187,8 +188,10 @@ class ws_session : public std::enable_shared_from_this<ws_session> {
       json = std::make_shared<const std::string>(std::move(out));
     }
     if (const auto dropped = queue_.push_frame(std::move(json))) server_->h.on_drops(dropped);
-    wake_.cancel_one();
+    return true;
   }
+
+  void wake() { wake_.cancel_one(); }
 
   void close() {
     if (closed_) return;
@@ -555,8 +558,25 @@ void http_server::broadcast_estimate(const std::string& skater, std::int64_t t_u
 
 bool http_server::wants_frames() const { return impl_->frame_sessions > 0; }
 
+namespace {
+/// Wakes the writers one a handler, each handler posting the next: between two sessions'
+/// writes the io_context polls its sockets, so the phones' datagrams are read while a frame
+/// goes out to every dashboard. Woken in one handler, 50 dashboards' writes of a frame (6 MB
+/// at 500 skaters, each write running the receiver's TCP too on loopback) left the UDP socket
+/// unread for 4–5 ms, 25 times a second: ingest-to-publish p99 <= 10 ms, now <= 5 ms.
+void wake_in_turn(asio::io_context& ioc, std::shared_ptr<std::vector<std::weak_ptr<ws_session>>> sessions,
+                  std::size_t next) {
+  if (next >= sessions->size()) return;
+  if (auto s = (*sessions)[next].lock()) s->wake();
+  asio::post(ioc, [&ioc, sessions = std::move(sessions), next] { wake_in_turn(ioc, sessions, next + 1); });
+}
+}  // namespace
+
 void http_server::broadcast_frame(const core::estimates_frame& frame) {
-  for (auto& s : live_sessions(*impl_)) s->offer_frame(frame);
+  auto due = std::make_shared<std::vector<std::weak_ptr<ws_session>>>();
+  for (auto& s : live_sessions(*impl_))
+    if (s->queue_frame(frame)) due->push_back(s);
+  wake_in_turn(impl_->ioc, std::move(due), 0);
 }
 
 void http_server::close() {

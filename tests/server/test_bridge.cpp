@@ -478,6 +478,11 @@ TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measur
   CHECK(r["bare_us_per_datagram"].get<double>() > 0);
   CHECK(r["ingest_to_publish_p99_s"].get<double>() > 0);
   CHECK(r["ingest_to_publish_p99_s"].get<double>() < 1.0);  // loose: a regression, not a benchmark
+  // The share within the target's 2 ms: a share, and at least 99 % of them when the p99 is within 2 ms.
+  const double within_2ms = r["ingest_to_publish_within_2ms_share"].get<double>();
+  CHECK(within_2ms > 0);
+  CHECK(within_2ms <= 1);
+  if (r["ingest_to_publish_p99_s"].get<double>() <= 2e-3) CHECK(within_2ms >= 0.99);
   // the window's largest lies in a bucket at or above the p99's and within the bucket (buckets are
   // 2-2.5x apart) of the largest since the start
   CHECK(r["ingest_to_publish_window_max_le_s"].get<double>() >= r["ingest_to_publish_p99_s"].get<double>());

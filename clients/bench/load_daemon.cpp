@@ -197,11 +197,12 @@ std::map<std::string, double> scrape(std::uint16_t http_port) {
   return m;
 }
 
-/// The quantile q of a Prometheus histogram's increase between two scrapes, as the upper
-/// bound of the bucket it falls in (seconds); -1 without observations.
-double histogram_quantile(const std::map<std::string, double>& a, const std::map<std::string, double>& b,
-                          const std::string& name, double q) {
-  std::vector<std::pair<double, double>> buckets;  // (le, cumulative increase)
+/// A Prometheus histogram's increase between two scrapes: (upper bound, cumulative count)
+/// for each bucket, +Inf last; empty without the histogram.
+std::vector<std::pair<double, double>> histogram_increase(const std::map<std::string, double>& a,
+                                                          const std::map<std::string, double>& b,
+                                                          const std::string& name) {
+  std::vector<std::pair<double, double>> buckets;
   const std::string prefix = name + "_bucket{le=\"";
   for (auto it = b.lower_bound(prefix); it != b.end() && it->first.rfind(prefix, 0) == 0; ++it) {
     const std::string le = it->first.substr(prefix.size(), it->first.size() - prefix.size() - 2);
@@ -210,6 +211,14 @@ double histogram_quantile(const std::map<std::string, double>& a, const std::map
     buckets.emplace_back(bound, it->second - (before == a.end() ? 0 : before->second));
   }
   std::sort(buckets.begin(), buckets.end());
+  return buckets;
+}
+
+/// The quantile q of a histogram's increase, as the upper bound of the bucket it falls in
+/// (seconds); -1 without observations.
+double histogram_quantile(const std::map<std::string, double>& a, const std::map<std::string, double>& b,
+                          const std::string& name, double q) {
+  const auto buckets = histogram_increase(a, b, name);
   if (buckets.empty() || buckets.back().second <= 0) return -1;
   const double total = buckets.back().second;
   for (const auto& [le, n] : buckets)
@@ -217,22 +226,15 @@ double histogram_quantile(const std::map<std::string, double>& a, const std::map
   return INFINITY;
 }
 
-/// The share of a histogram's increase between two scrapes within `bound_s` (one of its
-/// bucket bounds); -1 without observations. Finer than a quantile's bucket.
+/// The share of a histogram's increase within `bound_s` (one of its bucket bounds); -1
+/// without observations. Finer than a quantile's bucket.
 double histogram_share_within(const std::map<std::string, double>& a, const std::map<std::string, double>& b,
                               const std::string& name, double bound_s) {
-  const std::string prefix = name + "_bucket{le=\"";
-  double within = -1, total = 0;
-  for (auto it = b.lower_bound(prefix); it != b.end() && it->first.rfind(prefix, 0) == 0; ++it) {
-    const std::string le = it->first.substr(prefix.size(), it->first.size() - prefix.size() - 2);
-    const auto before = a.find(it->first);
-    const double n = it->second - (before == a.end() ? 0 : before->second);
-    if (le == "+Inf")
-      total = n;
-    else if (std::abs(std::atof(le.c_str()) - bound_s) < 1e-12)
-      within = n;
-  }
-  return within < 0 || total <= 0 ? -1 : within / total;
+  const auto buckets = histogram_increase(a, b, name);
+  if (buckets.empty() || buckets.back().second <= 0) return -1;
+  for (const auto& [le, n] : buckets)
+    if (std::abs(le - bound_s) < 1e-12) return n / buckets.back().second;
+  return -1;
 }
 
 double get(const std::map<std::string, double>& m, const std::string& k) {

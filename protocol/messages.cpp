@@ -290,6 +290,7 @@ void write(std::string& out, const status& m) {
         .str("device", d.device)
         .str("skater", d.skater)
         .num("rate_hz", d.rate_hz)
+        .num("first_seen", d.first_seen)
         .num("last_seen", d.last_seen)
         .opt_num("clock_offset_s", d.clock_offset_s);
   });
@@ -331,6 +332,13 @@ class field_reader {
     } else {
       out = it->get<Int>();
     }
+  }
+  void boolean(const char* key, bool& out) {
+    const auto it = doc_.find(key);
+    if (it == doc_.end() || !it->is_boolean())
+      ok_ = false;
+    else
+      out = it->get<bool>();
   }
   void str(const char* key, std::string& out) {
     const auto it = doc_.find(key);
@@ -459,6 +467,57 @@ errc parse(std::string_view text, lap& out) noexcept {
     f.integer("lap", m.lap);
     f.num("lap_time", m.lap_time);
     f.num("t", m.t);
+  });
+  if (e == errc::ok) out = std::move(m);
+  return e;
+}
+
+namespace {
+/// doc[key], an array of objects, each read into a T by `read`; false if it is not that.
+template <class T, class Read>
+bool read_objects(const nlohmann::json& doc, const char* key, std::vector<T>& out, Read&& read) {
+  const auto list = doc.find(key);
+  if (list == doc.end() || !list->is_array()) return false;
+  for (const auto& item : *list) {
+    if (!item.is_object()) return false;
+    field_reader f(item);
+    T m;
+    read(f, m);
+    if (!f.ok()) return false;
+    out.push_back(std::move(m));
+  }
+  return true;
+}
+}  // namespace
+
+errc parse(std::string_view text, status& out) noexcept {
+  status m;
+  const errc e = parse_message(text, "status", [&](const nlohmann::json& doc, field_reader& f) {
+    f.num("t", m.t);
+    const bool lists_ok =
+        read_objects(doc, "decoders", m.decoders,
+                     [](field_reader& d, decoder_status& s) {
+                       d.str("id", s.id);
+                       d.boolean("connected", s.connected);
+                       d.opt_num("clock_offset_s", s.clock_offset_s);
+                       d.opt_num("last_status", s.last_status);
+                       d.str("clock_source", s.clock_source);
+                     }) &&
+        read_objects(doc, "devices", m.devices,
+                     [](field_reader& d, device_status& s) {
+                       d.str("device", s.device);
+                       d.str("skater", s.skater);
+                       d.num("rate_hz", s.rate_hz);
+                       d.num("first_seen", s.first_seen);
+                       d.num("last_seen", s.last_seen);
+                       d.opt_num("clock_offset_s", s.clock_offset_s);
+                     }) &&
+        read_objects(doc, "unknown_devices", m.unknown_devices, [](field_reader& d, unknown_device& s) {
+          d.str("device", s.device);
+          d.num("last_seen", s.last_seen);
+          d.integer("datagrams", s.datagrams);
+        });
+    if (!lists_ok) f.fail();
   });
   if (e == errc::ok) out = std::move(m);
   return e;

@@ -97,6 +97,7 @@ struct device_status {
   std::string device;
   std::string skater;
   double rate_hz = 0;
+  double first_seen = 0;  ///< UTC s (server time) of her phone's first sample: it streams from then
   double last_seen = 0;
   std::optional<double> clock_offset_s;  ///< server UTC − phone sensor clock
 };
@@ -134,6 +135,7 @@ void write_frame_events_tail(std::string& out, std::span<const std::shared_ptr<c
 errc parse(std::string_view text, estimate& out) noexcept;
 errc parse(std::string_view text, passing& out) noexcept;
 errc parse(std::string_view text, lap& out) noexcept;
+errc parse(std::string_view text, status& out) noexcept;
 /// An estimates frame: every estimate in it, or an error if any of them is unusable.
 errc parse(std::string_view text, std::vector<estimate>& out) noexcept;
 

@@ -7,6 +7,8 @@
 // the phones taken off). From the replay without withholding it also reports what the loops
 // show to be wrong without a truth: jumps of the distance, time not fused while the loops
 // see the skater move, and false stops (shown speed under 30 % of the loops' segment speed).
+// A phone that came on after a skater's first passings is also scored from its first sample on
+// (the status's first_seen): before it she was a skater without a phone.
 #include "clients/bench/holdout.hpp"
 
 #include <algorithm>
@@ -37,7 +39,8 @@ namespace msg = protocol::msg;
 struct replay_capture final : core::outputs {
   std::map<std::string, std::vector<msg::estimate>> estimates;  ///< per skater, in publishing order
   std::vector<msg::passing> passings;
-  std::string metrics;  ///< the hub's /metrics after the replay
+  std::map<std::string, double> phone_since;  ///< per skater, her phone's first sample (status, server UTC s)
+  std::string metrics;                        ///< the hub's /metrics after the replay
   void publish(core::message_kind kind, const std::string&, std::shared_ptr<const std::string> json) override {
     if (kind == core::message_kind::estimate) {
       msg::estimate e;
@@ -45,6 +48,11 @@ struct replay_capture final : core::outputs {
     } else if (kind == core::message_kind::passing) {
       msg::passing p;
       if (msg::parse(*json, p) == protocol::errc::ok && p.skater) passings.push_back(std::move(p));
+    } else if (kind == core::message_kind::status) {
+      msg::status st;
+      if (msg::parse(*json, st) != protocol::errc::ok) return;
+      for (const auto& d : st.devices)
+        if (d.first_seen > 0) phone_since.try_emplace(d.skater, d.first_seen);
     }
   }
   void send_to(const std::string&, std::vector<std::uint8_t>) override {}
@@ -89,17 +97,25 @@ struct residuals {
   }
 };
 
+/// The RMSE of the residuals at passings from time t on, and how many.
+std::pair<std::size_t, double> rmse_from(const residuals& r, double t) {
+  std::vector<double> along;
+  for (const auto& p : r.each)
+    if (p["t"].get<double>() >= t && p["along_m"].is_number()) along.push_back(p["along_m"].get<double>());
+  return {along.size(), rmse(along)};
+}
+
 /// What the loops show without a truth, from the replay without withholding.
 struct health {
   double max_distance_jump_m = 0;  ///< between consecutive estimates, beyond the speed's share
   double max_station_jump_m = 0;   ///< the same of the station: where a correction still shows
-  double not_fused_moving_s = 0;   ///< a phone skater's source not "fused" while the loops see her move
+  double not_fused_moving_s = 0;   ///< her phone streaming, the source not "fused" while the loops see her move
   double false_stop_s = 0;         ///< shown speed under 30 % of the loops' segment speed
   double moving_s = 0;             ///< time the loops see her move (the base of both)
 };
 
 health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::passing*> ps, const config::config& cfg,
-                 const fusion::track& trk, bool phone) {
+                 const fusion::track& trk, std::optional<double> phone_since) {
   health h;
   std::map<std::string, double> station;
   for (const auto& l : cfg.loops) station[l.name] = l.s_m;
@@ -127,7 +143,7 @@ health health_of(const std::vector<msg::estimate>& est, std::vector<const msg::p
     if (v_seg < 2.0) continue;
     const double step_s = std::min(dt, 0.5);
     h.moving_s += step_s;
-    if (phone && est[i].src != msg::source::fused) h.not_fused_moving_s += step_s;
+    if (phone_since && est[i].t >= *phone_since && est[i].src != msg::source::fused) h.not_fused_moving_s += step_s;
     if (est[i].speed < 0.3 * v_seg) h.false_stop_s += step_s;
   }
   return h;
@@ -241,7 +257,9 @@ int holdout(int argc, char** argv) {
     for (const auto& p : full.passings)
       if (p.skater == sk.id) ps.push_back(&p);
     const auto est = full.estimates.count(sk.id) ? full.estimates.at(sk.id) : std::vector<msg::estimate>{};
-    const health h = health_of(est, ps, *cfg, trk, sk.imu_device.has_value());
+    const auto since = full.phone_since.find(sk.id);
+    const health h =
+        health_of(est, ps, *cfg, trk, since == full.phone_since.end() ? std::nullopt : std::optional(since->second));
     const double ratio = rmse(f.along_m) / rmse(l.along_m);
     out["skaters"].push_back({{"skater", sk.id},
                               {"phone", sk.imu_device.has_value()},
@@ -260,8 +278,22 @@ int holdout(int argc, char** argv) {
                               {"not_fused_moving_s", h.not_fused_moving_s},
                               {"false_stop_s", h.false_stop_s},
                               {"moving_s", h.moving_s},
+                              {"phone_since", nullptr},
                               {"passings", f.each},
                               {"loops_passings", l.each}});
+    // A phone that came on after her first passings: before it she was a skater without one,
+    // shown from the loops alone. What the phone adds is the figure from its first sample on.
+    if (since != full.phone_since.end()) {
+      auto& js = out["skaters"].back();
+      const auto [n, fused_rmse] = rmse_from(f, since->second);
+      const auto [loops_n, loops_rmse] = rmse_from(l, since->second);
+      js["phone_since"] = since->second;
+      js["with_phone"] = {{"n", n},
+                          {"rmse_m", fused_rmse},
+                          {"loops_n", loops_n},
+                          {"loops_rmse_m", loops_rmse},
+                          {"ratio", fused_rmse / loops_rmse}};
+    }
   }
   if (with_metrics) std::fprintf(stderr, "%s", full.metrics.c_str());  // the replay without withholding
   if (as_json) {
@@ -281,12 +313,21 @@ int holdout(int argc, char** argv) {
                 num("loops_p95_m"), num("loops_time_rmse_s"), num("ratio"), num("max_distance_jump_m"),
                 num("max_station_jump_m"), num("not_fused_moving_s"), num("false_stop_s"));
   }
+  for (const auto& s : out["skaters"]) {
+    if (!s.contains("with_phone") || s["with_phone"]["n"] == s["n"]) continue;
+    const auto& w = s["with_phone"];
+    const auto num = [&](const char* k) { return w[k].is_number() ? w[k].get<double>() : NAN; };
+    std::printf(
+        "%-8s from her phone's first sample (%zu of %zu passings): RMSE %.2f m, loops alone %.2f m, ratio %.2f\n",
+        s["skater"].get<std::string>().c_str(), w["n"].get<std::size_t>(), s["n"].get<std::size_t>(), num("rmse_m"),
+        num("loops_rmse_m"), num("ratio"));
+  }
   std::printf(
       "(RMSE, p95: along-track error of what was shown at each withheld passing; time: its crossing-time error;\n"
       " ratio: RMSE against the loops alone's; jump, s jump: the largest step of distance_m and of the station s\n"
       " beyond the speed's (the distance takes a correction gradually, the station at once);\n"
-      " not fused, stopped: time, while the loops see her move, not fused (phones) and shown under 30 %% of the\n"
-      " loops' speed)\n");
+      " not fused, stopped: time, while the loops see her move, not fused (her phone streaming) and shown under\n"
+      " 30 %% of the loops' speed)\n");
   return 0;
 }
 

@@ -280,7 +280,7 @@ function onMessage(m) {
     case 'status': {
       const dec = m.decoders.map(d => `${d.id} ${d.connected ? 'connected' : 'DOWN'}` +
         (d.clock_offset_s !== undefined ? ` (clock ${d.clock_offset_s >= 0 ? '+' : ''}${d.clock_offset_s.toFixed(3)} s, ${d.clock_source})` : ''));
-      const dev = m.devices.map(d => `${d.device} → ${state.skaters.get(d.skater)?.name || d.skater}: ${d.rate_hz.toFixed(0)} Hz`);
+      const dev = m.devices.map(d => `${d.device} → ${state.skaters.get(d.skater)?.name || d.skater}: ${d.rate_hz.toFixed(0)} Hz, since ${fmtTime(d.first_seen)}`);
       const unk = m.unknown_devices.map(d => `${d.device} (${d.datagrams} datagrams)`);
       document.getElementById('status-decoders').textContent = dec.join(' · ') || 'none configured';
       document.getElementById('status-phones').textContent = dev.join(' · ') || 'none streaming';

@@ -129,7 +129,10 @@ void hub::handle_imu(std::int64_t now_us, const std::string& source, protocol::i
     ++imu_dropped_[drop_late];
     return;
   }
-  if (sk.last_seen_us == 0) logger->info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
+  if (sk.last_seen_us == 0) {
+    logger->info("device \"{}\" seen: skater {} ({})", key, sk.cfg->id, sk.cfg->name);
+    sk.first_seen_us = now_us;
+  }
   sk.last_seen_us = now_us;
   if (!sk.clock) sk.clock.emplace();
   if (sk.clock->observe(s.sensor_time_s(), now_us))

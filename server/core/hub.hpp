@@ -141,6 +141,7 @@ class hub {
     std::uint64_t imu_samples = 0;          ///< accepted into the pipeline (metric)
     std::optional<double> last_acc_time_s;  ///< the previous fused sample's sensor time
     // device stats
+    std::int64_t first_seen_us = 0;  ///< her phone's first sample taken (status: from when it streams)
     std::int64_t last_seen_us = 0;
     double rate_hz = 0;
     std::int64_t rate_window_start_us = 0;

@@ -167,8 +167,8 @@ void hub::publish_status(std::int64_t now_us) {
   for (const auto& sk : skaters_) {
     if (!sk.cfg->imu_device || sk.last_seen_us == 0) continue;
     const bool silent = now_us - sk.last_seen_us > 2'000'000;
-    st.devices.push_back({*sk.cfg->imu_device, sk.cfg->id, silent ? 0.0 : sk.rate_hz, seconds(sk.last_seen_us),
-                          sk.clock ? sk.clock->offset_s() : std::nullopt});
+    st.devices.push_back({*sk.cfg->imu_device, sk.cfg->id, silent ? 0.0 : sk.rate_hz, seconds(sk.first_seen_us),
+                          seconds(sk.last_seen_us), sk.clock ? sk.clock->offset_s() : std::nullopt});
   }
   for (const auto& [name, u] : unknown_devices_)
     st.unknown_devices.push_back({name, seconds(u.last_seen_us), u.datagrams});

@@ -98,7 +98,8 @@ try {
   const decoders = await page.textContent('#status-decoders');
   if ((decoders.match(/connected \(clock/g) || []).length !== 5) throw new Error(`status bar decoders: ${decoders}`);
   const phones = await page.textContent('#status-phones');
-  if (!/ada-iphone → Ada: (9\d|10\d) Hz/.test(phones)) throw new Error(`status bar phones: ${phones}`);
+  // (and since when each streams: the status's first_seen, as a clock time)
+  if (!/ada-iphone → Ada: (9\d|10\d) Hz, since \d{1,2}[:.]\d\d[:.]\d\d/.test(phones)) throw new Error(`status bar phones: ${phones}`);
 
   // A lap in the lap table (decoder times), then fused 100 m splits.
   await until('a lap in the table', async () => (await page.$$('#splits tr.kind-lap')).length > 0, 90000);

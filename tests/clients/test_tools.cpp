@@ -485,6 +485,30 @@ TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two s
     CHECK(by[id]["max_distance_jump_m"].get<double>() < 1.0);
     CHECK(by[id]["false_stop_s"].get<double>() < 1.0);
   }
+  // AND lea's phone is scored from its first sample, the status's first_seen (30 s after her
+  // first passing): her two passings before it are a skater's without a phone, the loops'
+  // alone, and only they (kai's phone streamed from the start: all his passings are after it)
+  for (const char* id : {"kai", "lea"}) REQUIRE(by[id]["phone_since"].is_number());
+  const auto first_passing = [&](const char* id) {
+    double t = 1e300;
+    for (const auto& p : by[id]["passings"]) t = std::min(t, p["t"].get<double>());
+    return t;
+  };
+  CHECK(by["kai"]["phone_since"].get<double>() < first_passing("kai"));
+  CHECK(by["kai"]["with_phone"]["n"] == by["kai"]["n"]);
+  const auto& lea = by["lea"];
+  CHECK(lea["phone_since"].get<double>() > first_passing("lea") + 10);
+  CHECK(lea["with_phone"]["n"].get<int>() == lea["n"].get<int>() - 2);
+  CHECK(lea["with_phone"]["loops_n"].get<int>() == lea["loops_n"].get<int>() - 2);
+  for (const auto& p : lea["passings"])
+    if (p["t"].get<double>() < lea["phone_since"].get<double>() && p["along_m"].is_number())
+      CHECK(p["source"] == "loops");
+  // (1.9 m, 0.23x the loops alone; 3.3 m over all her passings)
+  CHECK(lea["with_phone"]["rmse_m"].get<double>() < 3.0);
+  CHECK(lea["with_phone"]["rmse_m"].get<double>() < lea["rmse_m"].get<double>());
+  CHECK(lea["with_phone"]["ratio"].get<double>() < 0.5);
+  // AND the time not fused counts only while her phone streams (16 s before it, 4 s after)
+  CHECK(lea["not_fused_moving_s"].get<double>() < 8.0);
 }
 
 TEST_CASE("rinknav-bench holdout: a loop taken out of the config is a dead loop, not a skater stopping",

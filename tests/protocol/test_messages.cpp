@@ -56,7 +56,7 @@ TEST_CASE("Outgoing messages validate against their schemas", "[protocol][messag
   msg::status st;
   st.t = 1765650000;
   st.decoders = {{"d1", true, -7200.0, 1765649999.0, "get_time"}, {"d2", false, std::nullopt, std::nullopt, "none"}};
-  st.devices = {{"ada-iphone", "s1", 99.5, 1765649999.9, 12.3}};
+  st.devices = {{"ada-iphone", "s1", 99.5, 1765649900.25, 1765649999.9, 12.3}};
   st.unknown_devices = {{"udp:127.0.0.1:5000", 1765649999.0, 12}};
   auto sj = written(st);
   CHECK(schema_violation(schema("status"), sj) == "");
@@ -146,6 +146,29 @@ TEST_CASE("What the server writes reads back field for field", "[protocol][messa
   msg::lap lb;
   REQUIRE(msg::parse(text, lb) == errc::ok);
   CHECK((lb.skater == "s1" && lb.lap == 2 && lb.lap_time == 31.234 && lb.t == 1765650031.0));
+
+  msg::status st;
+  st.t = 1765650000;
+  st.decoders = {{"d1", true, -7200.5, 1765649999.0, "get_time"}, {"d2", false, std::nullopt, std::nullopt, "none"}};
+  st.devices = {{"ada-iphone", "s1", 99.5, 1765649900.25, 1765649999.9, 12.3},
+                {"bo-iphone", "s2", 0, 1765649901.5, 1765649902.0, std::nullopt}};
+  st.unknown_devices = {{"udp:127.0.0.1:5000", 1765649999.0, 12}};
+  text.clear();
+  msg::write(text, st);
+  msg::status sb;
+  REQUIRE(msg::parse(text, sb) == errc::ok);
+  CHECK(sb.t == st.t);
+  REQUIRE((sb.decoders.size() == 2 && sb.devices.size() == 2 && sb.unknown_devices.size() == 1));
+  CHECK((sb.decoders[0].id == "d1" && sb.decoders[0].connected && sb.decoders[0].clock_offset_s == -7200.5 &&
+         sb.decoders[0].last_status == 1765649999.0 && sb.decoders[0].clock_source == "get_time"));
+  CHECK((sb.decoders[1].id == "d2" && !sb.decoders[1].connected && !sb.decoders[1].clock_offset_s &&
+         !sb.decoders[1].last_status && sb.decoders[1].clock_source == "none"));
+  CHECK((sb.devices[0].device == "ada-iphone" && sb.devices[0].skater == "s1" && sb.devices[0].rate_hz == 99.5 &&
+         sb.devices[0].first_seen == 1765649900.25 && sb.devices[0].last_seen == 1765649999.9 &&
+         sb.devices[0].clock_offset_s == 12.3));
+  CHECK((sb.devices[1].skater == "s2" && sb.devices[1].first_seen == 1765649901.5 && !sb.devices[1].clock_offset_s));
+  CHECK((sb.unknown_devices[0].device == "udp:127.0.0.1:5000" && sb.unknown_devices[0].last_seen == 1765649999.0 &&
+         sb.unknown_devices[0].datagrams == 12u));
 }
 
 TEST_CASE("A message read back that is not what it claims is an error, and changes nothing", "[protocol][messages]") {
@@ -191,6 +214,27 @@ TEST_CASE("A message read back that is not what it claims is an error, and chang
   CHECK(msg::parse(pj.dump(), p) == errc::ok);
   msg::lap l;
   CHECK(msg::parse(pt, l) == errc::bad_value);  // a passing is not a lap
+
+  msg::status st;
+  st.devices = {{"ada-iphone", "s1", 99.5, 1.0, 2.0, std::nullopt}};
+  std::string stt;
+  msg::write(stt, st);
+  msg::status sb;
+  REQUIRE(msg::parse(stt, sb) == errc::ok);
+  sb.t = 42;
+  auto sj = nlohmann::json::parse(stt);
+  sj["devices"][0].erase("first_seen");
+  CHECK(msg::parse(sj.dump(), sb) == errc::bad_value);
+  sj["devices"][0]["first_seen"] = 1.0;
+  sj["devices"][0]["skater"] = 1;
+  CHECK(msg::parse(sj.dump(), sb) == errc::bad_value);
+  sj = nlohmann::json::parse(stt);
+  sj["decoders"] = {{{"id", "d1"}, {"connected", "yes"}, {"clock_source", "none"}}};
+  CHECK(msg::parse(sj.dump(), sb) == errc::bad_value);
+  sj = nlohmann::json::parse(stt);
+  sj["unknown_devices"] = 3;
+  CHECK(msg::parse(sj.dump(), sb) == errc::bad_value);
+  CHECK(sb.t == 42);  // unchanged by what failed
 }
 
 TEST_CASE("Outgoing JSON strings are valid UTF-8 whatever bytes came in", "[protocol][messages]") {

@@ -795,4 +795,9 @@ TEST_CASE("Hub: a phone that stalls 5 s and then restarts (its clock from 0) is 
   const auto& device = status.back()["devices"][0];
   CHECK(device["device"] == "ada-phone");
   CHECK_THAT(device["clock_offset_s"].get<double>(), WithinAbs(static_cast<double>(back_us) / 1e6 - 3.0, 0.05));
+  // AND it says she streams from the first sample (holdout scores a phone from then), not the
+  // restart; and when it came last
+  CHECK_THAT(device["first_seen"].get<double>(), WithinAbs(static_cast<double>(t0_us) / 1e6, 1e-6));
+  CHECK_THAT(device["last_seen"].get<double>(),
+             WithinAbs(static_cast<double>(t - 10'000) / 1e6, 1e-6));  // the late one is no sample
 }

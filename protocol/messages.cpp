@@ -381,6 +381,22 @@ errc parse_message(std::string_view text, std::string_view type, Read&& read) no
 }  // namespace
 
 namespace {
+/// doc[key], an array of objects, each read into a T by `read`; false if it is not that.
+template <class T, class Read>
+bool read_objects(const nlohmann::json& doc, const char* key, std::vector<T>& out, Read&& read) {
+  const auto list = doc.find(key);
+  if (list == doc.end() || !list->is_array()) return false;
+  for (const auto& item : *list) {
+    if (!item.is_object()) return false;
+    field_reader f(item);
+    T m;
+    read(f, m);
+    if (!f.ok()) return false;
+    out.push_back(std::move(m));
+  }
+  return true;
+}
+
 void read_estimate(field_reader& f, estimate& m) {
   std::string src;
   f.str("skater", m.skater);
@@ -419,16 +435,13 @@ errc parse(std::string_view text, estimate& out) noexcept {
 errc parse(std::string_view text, std::vector<estimate>& out) noexcept {
   std::vector<estimate> all;
   const errc e = parse_message(text, "estimates", [&](const nlohmann::json& doc, field_reader& f) {
-    const auto list = doc.find("estimates");
-    if (list == doc.end() || !list->is_array()) return f.fail();
-    for (const auto& item : *list) {
-      if (!item.is_object() || item.value("type", "") != "estimate") return f.fail();
-      field_reader one(item);
-      estimate m;
+    const bool each_ok = read_objects(doc, "estimates", all, [](field_reader& one, estimate& m) {
+      std::string type;
+      one.str("type", type);
+      if (type != "estimate") one.fail();
       read_estimate(one, m);
-      if (!one.ok()) return f.fail();
-      all.push_back(std::move(m));
-    }
+    });
+    if (!each_ok) f.fail();
   });
   if (e == errc::ok) out = std::move(all);
   return e;
@@ -471,24 +484,6 @@ errc parse(std::string_view text, lap& out) noexcept {
   if (e == errc::ok) out = std::move(m);
   return e;
 }
-
-namespace {
-/// doc[key], an array of objects, each read into a T by `read`; false if it is not that.
-template <class T, class Read>
-bool read_objects(const nlohmann::json& doc, const char* key, std::vector<T>& out, Read&& read) {
-  const auto list = doc.find(key);
-  if (list == doc.end() || !list->is_array()) return false;
-  for (const auto& item : *list) {
-    if (!item.is_object()) return false;
-    field_reader f(item);
-    T m;
-    read(f, m);
-    if (!f.ok()) return false;
-    out.push_back(std::move(m));
-  }
-  return true;
-}
-}  // namespace
 
 errc parse(std::string_view text, status& out) noexcept {
   status m;

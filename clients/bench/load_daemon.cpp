@@ -19,6 +19,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cerrno>
 #include <chrono>
@@ -242,18 +243,42 @@ double get(const std::map<std::string, double>& m, const std::string& k) {
   return it == m.end() ? 0 : it->second;
 }
 
-/// A bare receiver (what the machine allows): recvmmsg in batches of 64, nothing else. Runs
-/// in a forked child; its count is in shared memory.
+/// A bare receiver (what the machine allows): recvmmsg in batches of 64, nothing else but the
+/// kernel's receive timestamp of each datagram (the daemon reads it too), so that its wait in
+/// the socket — what the machine alone adds to the latency — is measured beside the daemon's.
+/// Runs in a forked child; its counts are in shared memory.
 struct bare_receiver {
+  static constexpr int wait_buckets = 1000;  ///< 0.1 ms each up to 100 ms, then one beyond
+  static constexpr double wait_bucket_s = 100e-6;
+  struct shared_counts {
+    std::atomic<std::uint64_t> datagrams{0};
+    std::array<std::atomic<std::uint64_t>, wait_buckets + 1> wait{};
+    std::atomic<std::int64_t> max_wait_ns{0};  ///< since the parent last set it to 0
+  };
+  /// The waits counted so far, by bucket (a snapshot: the window is the difference of two).
+  struct waits {
+    std::array<std::uint64_t, wait_buckets + 1> n{};
+  };
   pid_t pid = -1;
   std::uint16_t port = 0;
-  std::atomic<std::uint64_t>* datagrams = nullptr;
+  shared_counts* counts = nullptr;
+  std::uint64_t datagrams() const { return counts->datagrams.load(); }
+  /// The largest wait since the last call (the window's, called at its start and end).
+  double take_max_wait_s() { return 1e-9 * static_cast<double>(counts->max_wait_ns.exchange(0)); }
+  waits waits_now() const {
+    waits w;
+    for (int i = 0; i <= wait_buckets; ++i)
+      w.n[static_cast<std::size_t>(i)] = counts->wait[static_cast<std::size_t>(i)].load();
+    return w;
+  }
   void start() {
-    void* shared = ::mmap(nullptr, 4096, PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
-    datagrams = new (shared) std::atomic<std::uint64_t>(0);
+    void* shared = ::mmap(nullptr, sizeof(shared_counts), PROT_READ | PROT_WRITE, MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+    counts = new (shared) shared_counts();
     const int fd = ::socket(AF_INET, SOCK_DGRAM, 0);
     const int buf = 4 * 1024 * 1024;  // as the daemon's
     ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &buf, sizeof buf);
+    const int on = 1;
+    ::setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on);
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
@@ -267,18 +292,65 @@ struct bare_receiver {
       std::vector<char> bufs(batch * 65536);
       std::vector<mmsghdr> msgs(batch);
       std::vector<iovec> iov(batch);
+      std::vector<std::array<char, CMSG_SPACE(sizeof(timespec))>> control(batch);
       for (;;) {
         for (unsigned k = 0; k < batch; ++k) {
           iov[k] = {bufs.data() + k * 65536, 65536};
           msgs[k].msg_hdr = {};
           msgs[k].msg_hdr.msg_iov = &iov[k];
           msgs[k].msg_hdr.msg_iovlen = 1;
+          msgs[k].msg_hdr.msg_control = control[k].data();
+          msgs[k].msg_hdr.msg_controllen = control[k].size();
         }
         const int n = ::recvmmsg(fd, msgs.data(), batch, MSG_WAITFORONE, nullptr);
-        if (n > 0) datagrams->fetch_add(static_cast<std::uint64_t>(n), std::memory_order_relaxed);
+        if (n <= 0) continue;
+        timespec now{};
+        ::clock_gettime(CLOCK_REALTIME, &now);
+        for (int k = 0; k < n; ++k) {
+          msghdr& h = msgs[static_cast<std::size_t>(k)].msg_hdr;
+          for (cmsghdr* c = CMSG_FIRSTHDR(&h); c; c = CMSG_NXTHDR(&h, c)) {
+            if (c->cmsg_level != SOL_SOCKET || c->cmsg_type != SCM_TIMESTAMPNS) continue;
+            timespec ts{};
+            std::memcpy(&ts, CMSG_DATA(c), sizeof ts);
+            const std::int64_t wait_ns =
+                (static_cast<std::int64_t>(now.tv_sec) - ts.tv_sec) * 1'000'000'000 + (now.tv_nsec - ts.tv_nsec);
+            const auto bucket = static_cast<std::size_t>(
+                std::clamp(static_cast<double>(wait_ns) * 1e-9 / wait_bucket_s, 0.0, double{wait_buckets}));
+            counts->wait[bucket].fetch_add(1, std::memory_order_relaxed);
+            std::int64_t seen = counts->max_wait_ns.load(std::memory_order_relaxed);
+            while (wait_ns > seen && !counts->max_wait_ns.compare_exchange_weak(seen, wait_ns)) {
+            }
+          }
+        }
+        counts->datagrams.fetch_add(static_cast<std::uint64_t>(n), std::memory_order_relaxed);
       }
     }
     ::close(fd);
+  }
+  /// The quantile q of the waits between two snapshots, as its bucket's upper bound (s); -1
+  /// without any, infinity beyond the last bound (100 ms).
+  static double quantile(const waits& a, const waits& b, double q) {
+    std::uint64_t total = 0;
+    for (int i = 0; i <= wait_buckets; ++i)
+      total += b.n[static_cast<std::size_t>(i)] - a.n[static_cast<std::size_t>(i)];
+    if (total == 0) return -1;
+    std::uint64_t cum = 0;
+    for (int i = 0; i < wait_buckets; ++i) {
+      cum += b.n[static_cast<std::size_t>(i)] - a.n[static_cast<std::size_t>(i)];
+      if (static_cast<double>(cum) >= q * static_cast<double>(total)) return (i + 1) * wait_bucket_s;
+    }
+    return INFINITY;
+  }
+  /// The share of the waits between two snapshots within `bound_s` (a multiple of 0.1 ms).
+  static double share_within(const waits& a, const waits& b, double bound_s) {
+    std::uint64_t total = 0, within = 0;
+    const int last = static_cast<int>(std::lround(bound_s / wait_bucket_s));
+    for (int i = 0; i <= wait_buckets; ++i) {
+      const std::uint64_t d = b.n[static_cast<std::size_t>(i)] - a.n[static_cast<std::size_t>(i)];
+      total += d;
+      if (i < last) within += d;
+    }
+    return total == 0 ? -1 : static_cast<double>(within) / static_cast<double>(total);
   }
 };
 
@@ -577,7 +649,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const auto d0 = usage_of(daemon), b0 = usage_of(bare.pid), s0 = usage_of(sim);
   const double wait0 = run_queue_wait_s(daemon);
   const auto machine0 = machine_now();
-  const auto bare0 = bare.datagrams->load(), kd0 = kernel_drops(imu_port), kb0 = kernel_drops(bare.port);
+  const auto bare_waits0 = bare.waits_now();
+  bare.take_max_wait_s();
+  const auto bare0 = bare.datagrams(), kd0 = kernel_drops(imu_port), kb0 = kernel_drops(bare.port);
   std::vector<std::uint64_t> msgs0, est0, bytes0;
   subs.measuring = true;
   const double t0 = wall_s();
@@ -588,7 +662,9 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const auto d1 = usage_of(daemon), b1 = usage_of(bare.pid), s1 = usage_of(sim);
   const double wait1 = run_queue_wait_s(daemon);
   const auto machine1 = machine_now();
-  const auto bare1 = bare.datagrams->load(), kd1 = kernel_drops(imu_port), kb1 = kernel_drops(bare.port);
+  const auto bare_waits1 = bare.waits_now();
+  const double bare_max_s = bare.take_max_wait_s();
+  const auto bare1 = bare.datagrams(), kd1 = kernel_drops(imu_port), kb1 = kernel_drops(bare.port);
   subs.done = true;
   reader.join();
   cleanup();
@@ -620,6 +696,11 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
   const double max_s = get(m1, "rinknav_ingest_to_publish_seconds_max");  // since the start: the warm-up's too
   // The window's largest, to its bucket's bound (the gauge above cannot be taken apart).
   const double window_max_le_s = histogram_quantile(m0, m1, "rinknav_ingest_to_publish_seconds", 1.0);
+  // The bare receiver's wait in its socket, from the same kernel timestamps: the floor under
+  // the daemon's latency that the machine (the sender, the subscribers, the scheduler) sets.
+  const double bare_p50 = bare_receiver::quantile(bare_waits0, bare_waits1, 0.5);
+  const double bare_p99 = bare_receiver::quantile(bare_waits0, bare_waits1, 0.99);
+  const double bare_within_2ms = bare_receiver::share_within(bare_waits0, bare_waits1, 2e-3);
   std::uint64_t estimates = 0, messages = 0, events = 0, bytes = 0;
   int connected_at_end = 0;
   for (const auto& c : subs.clients)
@@ -647,6 +728,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
                         {"ingest_to_publish_within_2ms_share", within_2ms},
                         {"ingest_to_publish_max_s", max_s},
                         {"ingest_to_publish_window_max_le_s", window_max_le_s},
+                        {"bare_wait_p50_s", bare_p50},
+                        {"bare_wait_p99_s", bare_p99},
+                        {"bare_wait_within_2ms_share", bare_within_2ms},
+                        {"bare_wait_max_s", bare_max_s},
                         {"subscriber_messages", messages},
                         {"subscriber_estimates", estimates},
                         {"subscriber_events", events},
@@ -678,6 +763,10 @@ int load_daemon(int argc, char** argv, const std::string& base_config_json) {
       "  ingest-to-publish (kernel receipt to published, daemon histogram): p50 <= %s, p99 <= %s, max <= %s\n"
       "  in the window (%s since the daemon started, its warm-up included); %.2f %% within 2 ms\n",
       ms(p50).c_str(), ms(p99).c_str(), ms(window_max_le_s).c_str(), ms(max_s).c_str(), 100.0 * within_2ms);
+  std::printf(
+      "  the bare receiver's wait in its socket (kernel receipt to read, what the machine adds): p50 <= %s,\n"
+      "  p99 <= %s, max %s; %.2f %% within 2 ms\n",
+      ms(bare_p50).c_str(), ms(bare_p99).c_str(), ms(bare_max_s).c_str(), 100.0 * bare_within_2ms);
   std::printf(
       "  the daemon's thread waited for a CPU %.1f %% of the time (/proc schedstat); the machine was %.0f %% busy "
       "(all %u CPUs)\n",

@@ -488,6 +488,16 @@ TEST_CASE("rinknav-bench load --daemon: a short run over the real sockets measur
   CHECK(r["ingest_to_publish_window_max_le_s"].get<double>() >= r["ingest_to_publish_p99_s"].get<double>());
   CHECK(r["ingest_to_publish_window_max_le_s"].get<double>() < 3 * r["ingest_to_publish_max_s"].get<double>() + 1e-3);
   CHECK(r["rss_end_mb"].get<double>() > 1);
+  // AND the bare receiver's own wait in its socket, from the kernel's timestamps as the
+  // daemon's: measured (a socket without them counts none and gives -1), a share, ordered
+  const double bare_p99 = r["bare_wait_p99_s"].get<double>();
+  CHECK(r["bare_wait_p50_s"].get<double>() > 0);
+  CHECK(bare_p99 >= r["bare_wait_p50_s"].get<double>());
+  CHECK(bare_p99 < 1.0);
+  // the largest, exact, lies in the p99's bucket (0.1 ms wide) or beyond
+  CHECK(r["bare_wait_max_s"].get<double>() > bare_p99 - 1e-4);
+  CHECK(r["bare_wait_within_2ms_share"].get<double>() > 0);
+  CHECK(r["bare_wait_within_2ms_share"].get<double>() <= 1);
   // AND what the machine added is measured too: a share of the time, the machine busy
   CHECK(r["run_queue_wait_share"].get<double>() > 0);  // in ns: every wake-up waits a little
   CHECK(r["run_queue_wait_share"].get<double>() < 1);

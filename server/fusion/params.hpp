@@ -27,9 +27,12 @@ struct ekf_params {
   double lateral_walk_curve_m_per_rts = 0.15;
   double station_walk_m_per_rts = 0.03;    ///< zig-zag and lateral motion not in the model
   double coast_speed_var_m2_per_s4 = 0.5;  ///< speed variance per s² of a gap without samples
-  double max_sample_dt_s = 0.05;           ///< a sample after a gap stands for this much motion at most
-  double passing_gate_sigma = 5.0;         ///< passing innovation gate, in σ …
-  double passing_gate_min_m = 3.0;         ///< … but never closer than this …
+  /// Yaw σ a second of a gap: the phone is turned with the track over it (skater_ekf::predict),
+  /// to within a lane change.
+  double coast_yaw_sigma_rad_per_s = 0.05;
+  double max_sample_dt_s = 0.05;    ///< a sample after a gap stands for this much motion at most
+  double passing_gate_sigma = 5.0;  ///< passing innovation gate, in σ …
+  double passing_gate_min_m = 3.0;  ///< … but never closer than this …
   /// … and never further, whatever σ says: 30 m from its station (2.5 s at a skater's pace)
   /// the EKF has lost her, and a Kalman step spreads that into its tilt and biases (a box
   /// 292 m between live loops, its σ 31 m: a 98 m correction put its accelerometer biases at
@@ -304,6 +307,7 @@ void visit_params(P& p, F&& f) {
   f("ekf", "lateral_walk_curve_m_per_rts", e.lateral_walk_curve_m_per_rts, 0.0, 10.0);
   f("ekf", "station_walk_m_per_rts", e.station_walk_m_per_rts, 0.0, 10.0);
   f("ekf", "coast_speed_var_m2_per_s4", e.coast_speed_var_m2_per_s4, 0.0, 100.0);
+  f("ekf", "coast_yaw_sigma_rad_per_s", e.coast_yaw_sigma_rad_per_s, 0.0, 10.0);
   f("ekf", "max_sample_dt_s", e.max_sample_dt_s, 0.001, 1.0);
   f("ekf", "passing_gate_sigma", e.passing_gate_sigma, 1.0, 100.0);
   f("ekf", "passing_gate_min_m", e.passing_gate_min_m, 0.0, 100.0);

@@ -150,15 +150,37 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
   }
 
   // Nominal state.
-  const double ds = (v_ + 0.5 * a_t * dt) * k * dt + v_ * k * coast;
+  const double ds_coast = v_ * k * coast, ds = (v_ + 0.5 * a_t * dt) * k * dt + ds_coast;
+  // Over a gap (before this sample's own time) the skater went on along the track and her
+  // phone turned with her: with the track's heading and with the lean a curve takes
+  // (tan φ = v²/gR, into the curve). Kept as before, 3 s lost at a curve's end (55° turned,
+  // 28° of lean left) put the curve's centripetal force along the track and the lean across
+  // it, 6 m/s² of each: an arena skater ran to 20 m/s in the next curve.
+  const std::optional<Eigen::Quaterniond> coast_turn =
+      coast > 0 ? std::optional(turn_along_track(s_, s_ + ds_coast)) : std::nullopt;
   s_ += ds;
   path_m_ += ds / k;
   v_ = std::clamp(v_ + a_t * dt, 0.0, params_.max_speed_mps);
   l_ = std::clamp(l_ + lateral_rate * dt, params_.min_lateral_m, params_.max_lateral_m);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
+  if (coast_turn) q_ = (*coast_turn * q_).normalized();
 
   P_ = propagate_covariance(F, P_);
   add_process_noise(dt_total, coast, seg.curve);
+}
+
+Eigen::Quaterniond skater_ekf::turn_along_track(double from_s_m, double to_s_m) const {
+  // The body's frame: the track's heading, then the lean about the direction of travel (the
+  // up vector tilted toward the curve's centre, left of the travel: a rotation of -φ about t̂).
+  const auto body = [&](double s_m) {
+    const double psi = track_->heading_at(s_m);
+    const bool curve = track_->segment_at(s_m).curve;
+    const double lean_rad = curve ? std::atan(v_ * v_ / (standard_gravity_mps2 * (track_->line_radius_m() + l_))) : 0.0;
+    const Eigen::Vector3d t_hat(std::cos(psi), std::sin(psi), 0);
+    return Eigen::Quaterniond(Eigen::AngleAxisd(-lean_rad, t_hat)) *
+           Eigen::Quaterniond(Eigen::AngleAxisd(psi, Eigen::Vector3d::UnitZ()));
+  };
+  return body(to_s_m) * body(from_s_m).conjugate();
 }
 
 void skater_ekf::add_process_noise(double T, double coast, bool curve) {
@@ -166,7 +188,12 @@ void skater_ekf::add_process_noise(double T, double coast, bool curve) {
   P_(S, S) += p.station_walk_m_per_rts * p.station_walk_m_per_rts * T;
   P_(V, V) +=
       (p.acc_noise_mps2_per_rthz * p.acc_noise_mps2_per_rthz + p.speed_walk_mps_per_rts * p.speed_walk_mps_per_rts) * T;
-  if (coast > 0) P_(V, V) += p.coast_speed_var_m2_per_s4 * coast * coast;  // no accelerometer over the gap
+  // No accelerometer over a gap, and the phone turned with the track meanwhile (predict): its
+  // heading to within a lane change, so the next curve can mend it. The tilt's variance is left
+  // as it was: widened by 2–6° a second, the filter let the tilt wander on the straights after
+  // an arena skater's 3 s gap (2.5 m at the loops became 2.6–5.9 m).
+  if (coast > 0) P_(V, V) += p.coast_speed_var_m2_per_s4 * coast * coast;
+  if (coast > 0) P_(TH + 2, TH + 2) += p.coast_yaw_sigma_rad_per_s * p.coast_yaw_sigma_rad_per_s * coast * coast;
   const double lateral_walk = curve                 ? p.lateral_walk_curve_m_per_rts
                               : travel_axis_known() ? p.lateral_walk_heading_m_per_rts
                                                     : p.lateral_walk_m_per_rts;

@@ -204,6 +204,9 @@ class skater_ekf {
   bool update(double y, const Eigen::Matrix<double, 1, N>& h, double r, double gate_sigma = 0,
               std::optional<measurement> kind = std::nullopt);
   void inject(const vec& dx);
+  /// The phone's turn (world frame) as the skater goes from one station to another without
+  /// a gyro sample: the track's heading and a curve's lean at the current speed.
+  Eigen::Quaterniond turn_along_track(double from_s_m, double to_s_m) const;
   /// Over T seconds, of which `coast` without an accelerometer sample.
   void add_process_noise(double T, double coast, bool curve);
 

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <map>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <tuple>
@@ -326,6 +327,38 @@ arena_session without_loop(const std::string& name, const std::string& loop) {
   return arena;
 }
 
+/// The same with one phone's datagrams lost from `from_s` to `to_s` after the session's start
+/// (Wi-Fi gone for a while: the phone's samples of that time never arrive).
+arena_session without_datagrams(const std::string& name, const std::string& device, double from_s, double to_s) {
+  auto arena = decompressed(name);
+  std::string device_hex;  // the records are kept as hex: the device's name as it appears there
+  for (const unsigned char c : device) {
+    static const char* digits = "0123456789abcdef";
+    device_hex += digits[c >> 4];
+    device_hex += digits[c & 15];
+  }
+  std::ifstream in(arena.jsonl);
+  const auto out_path = arena.dir / "lossy.session.jsonl";
+  std::ofstream out(out_path);
+  std::optional<std::int64_t> start_us;
+  std::size_t dropped = 0;
+  for (std::string line; std::getline(in, line);) {
+    const auto j = nlohmann::json::parse(line);
+    const auto t_us = j["t_us"].get<std::int64_t>();
+    if (!start_us) start_us = t_us;
+    const double t_s = static_cast<double>(t_us - *start_us) / 1e6;
+    if (j["ev"] == "udp" && t_s >= from_s && t_s < to_s &&
+        j["hex"].get<std::string>().find(device_hex) != std::string::npos) {
+      ++dropped;
+      continue;
+    }
+    out << line << '\n';
+  }
+  REQUIRE(dropped > 0.9 * 100 * (to_s - from_s));  // 100 Hz: the phone was streaming then
+  arena.jsonl = out_path.string();
+  return arena;
+}
+
 /// rinknav-bench holdout on it with these arguments more: its exit code, its stdout in `o`.
 int holdout_run(const arena_session& a, const std::vector<std::string>& more, std::string& o) {
   std::vector<std::string> args{std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "holdout", a.jsonl, "--config",
@@ -550,6 +583,28 @@ TEST_CASE("rinknav-bench holdout: a loop more dead, a late EKF held to the speed
   // AND the replay without withholding has him skating throughout (its false-stop figure does
   // not see the withheld replays' sags)
   CHECK(kai["false_stop_s"].get<double>() < 1.0);
+}
+
+TEST_CASE("rinknav-bench holdout: a phone silent for 3 s at a curve's end is followed on after it",
+          "[tools][holdout]") {
+  // GIVEN practice-a with 3 s of hal's datagrams lost as he leaves a curve (60-63 s): his
+  // filter coasts over the gap, and his phone turned 55° with the track and left the curve's
+  // lean meanwhile
+  const auto arena = without_datagrams("practice-a", "hal-iphone", 60.0, 63.0);
+  std::string o;
+  REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
+  const auto r = nlohmann::json::parse(o);
+  std::map<std::string, nlohmann::json> by;
+  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
+  REQUIRE(by.count("hal") == 1);
+  const auto& hal = by["hal"];
+  // THEN he is still shown well beyond the loops alone (2.6 m against 8.7; with the attitude
+  // kept as it was over the gap, the curve's force read along and across the track, he was
+  // shown at 20 m/s in the next curve: 10.2 m, worse than the loops, and 20 s not fused)
+  CHECK(hal["rmse_m"].get<double>() < 4.0);
+  CHECK(hal["ratio"].get<double>() < 0.5);
+  CHECK(hal["not_fused_moving_s"].get<double>() < 5.0);
+  CHECK(hal["max_station_jump_m"].get<double>() < 20.0);  // 81 m then
 }
 
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {

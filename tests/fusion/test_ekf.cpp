@@ -674,3 +674,51 @@ TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·F
     CHECK((ekf::propagate_covariance(F, P) - dense).cwiseAbs().maxCoeff() < 1e-12 * dense.cwiseAbs().maxCoeff());
   }
 }
+
+TEST_CASE("EKF: over a gap without samples the phone turns with the track and the curve's lean", "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN a skater at 12 m/s leaning into a curve 8 m before its end, the phone's frame her
+  // body's (x forward, y left, z up) and the filter sure of its attitude
+  double curve_end_m = 0;
+  for (double s = 0, was_curve = false; s < t.lap_m(); s += 0.1) {
+    const bool curve = t.segment_at(s).curve;
+    if (was_curve && !curve) {
+      curve_end_m = s;
+      break;
+    }
+    was_curve = curve;
+  }
+  REQUIRE(curve_end_m > 0);
+  const double v = 12.0, s0 = curve_end_m - 8.0;
+  const double lean_rad = std::atan(v * v / (g * (t.line_radius_m() + lateral_m)));
+  const auto body = [&](double s, double lean) {
+    const double psi = t.heading_at(s);
+    return Eigen::Quaterniond(Eigen::AngleAxisd(-lean, Eigen::Vector3d(std::cos(psi), std::sin(psi), 0))) *
+           Eigen::Quaterniond(Eigen::AngleAxisd(psi, Eigen::Vector3d::UnitZ()));
+  };
+  fusion::skater_ekf::start st;
+  st.s_m = s0;
+  st.v_mps = v;
+  st.l_m = lateral_m;
+  st.q_world_phone = body(s0, lean_rad);
+  st.sigma_tilt_rad = 0.01;
+  st.sigma_yaw_rad = 0.01;
+  fusion::skater_ekf ekf(t);
+  ekf.init(st);
+  // WHEN her phone's datagrams are lost for 3 s, and the next sample comes upright on the
+  // straight after the curve (gravity alone, no turn)
+  const Eigen::Vector3d upright_f(0, 0, g), no_turn(0, 0, 0);
+  ekf.predict(3'000'000, upright_f, no_turn);
+  // THEN she is on the straight, and the attitude is hers there: the straight's heading, no
+  // lean (kept as it was, 60° of heading and 30° of lean off, the curve's force would read
+  // along and across the track)
+  REQUIRE_FALSE(t.segment_at(ekf.station_m()).curve);
+  CHECK(ekf.attitude().angularDistance(body(ekf.station_m(), 0)) < 0.5 * M_PI / 180);
+  // AND its heading is as sure as the track's is of it, to within a lane change: 3 s of
+  // coast_yaw_sigma_rad_per_s more, the tilt as sure as before
+  CHECK_THAT(ekf.sigma(fusion::skater_ekf::TH + 2), WithinAbs(std::hypot(0.01, 0.05 * 2.95), 0.01));
+  CHECK(ekf.sigma(fusion::skater_ekf::TH) < 0.02);
+  // AND a second upright on the straight is neither a push nor a fall: no speed gained or lost
+  for (int i = 1; i <= 100; ++i) ekf.predict(3'000'000 + i * 10'000, upright_f, no_turn);
+  CHECK_THAT(ekf.speed_mps(), WithinAbs(v, 0.05));
+}

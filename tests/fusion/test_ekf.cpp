@@ -680,7 +680,8 @@ TEST_CASE("EKF: over a gap without samples the phone turns with the track and th
   // GIVEN a skater at 12 m/s leaning into a curve 8 m before its end, the phone's frame her
   // body's (x forward, y left, z up) and the filter sure of its attitude
   double curve_end_m = 0;
-  for (double s = 0, was_curve = false; s < t.lap_m(); s += 0.1) {
+  bool was_curve = false;
+  for (double s = 0; s < t.lap_m(); s += 0.1) {
     const bool curve = t.segment_at(s).curve;
     if (was_curve && !curve) {
       curve_end_m = s;
@@ -705,12 +706,18 @@ TEST_CASE("EKF: over a gap without samples the phone turns with the track and th
   st.sigma_yaw_rad = 0.01;
   fusion::skater_ekf ekf(t);
   ekf.init(st);
+  // (the lean is the curve's: along her body's up the phone feels gravity and the centripetal
+  // force together, which the filter reads as the force toward the curve's centre, level)
+  const double centripetal_mps2 = v * v / (t.line_radius_m() + lateral_m);
+  const auto leaning = ekf.view(Eigen::Vector3d(0, 0, std::hypot(g, centripetal_mps2)), Eigen::Vector3d::Zero());
+  CHECK_THAT(leaning.cross_mps2, WithinAbs(centripetal_mps2, 0.01));
+  CHECK_THAT(leaning.vertical_mps2, WithinAbs(0.0, 0.01));
   // WHEN her phone's datagrams are lost for 3 s, and the next sample comes upright on the
   // straight after the curve (gravity alone, no turn)
   const Eigen::Vector3d upright_f(0, 0, g), no_turn(0, 0, 0);
   ekf.predict(3'000'000, upright_f, no_turn);
   // THEN she is on the straight, and the attitude is hers there: the straight's heading, no
-  // lean (kept as it was, 60° of heading and 30° of lean off, the curve's force would read
+  // lean (kept as it was, 17° of heading and 28° of lean off, the curve's force would read
   // along and across the track)
   REQUIRE_FALSE(t.segment_at(ekf.station_m()).curve);
   CHECK(ekf.attitude().angularDistance(body(ekf.station_m(), 0)) < 0.5 * M_PI / 180);

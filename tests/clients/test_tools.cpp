@@ -19,6 +19,7 @@
 
 #include "clients/sim/arena.hpp"
 #include "config/config.hpp"
+#include "protocol/recording.hpp"
 #include "server/daemon_harness.hpp"
 
 using namespace rinknav::test;
@@ -331,29 +332,26 @@ arena_session without_loop(const std::string& name, const std::string& loop) {
 /// (Wi-Fi gone for a while: the phone's samples of that time never arrive).
 arena_session without_datagrams(const std::string& name, const std::string& device, double from_s, double to_s) {
   auto arena = decompressed(name);
-  std::string device_hex;  // the records are kept as hex: the device's name as it appears there
-  for (const unsigned char c : device) {
-    static const char* digits = "0123456789abcdef";
-    device_hex += digits[c >> 4];
-    device_hex += digits[c & 15];
-  }
   std::ifstream in(arena.jsonl);
   const auto out_path = arena.dir / "lossy.session.jsonl";
   std::ofstream out(out_path);
   std::optional<std::int64_t> start_us;
-  std::size_t dropped = 0;
+  std::size_t dropped = 0, unreadable = 0;
   for (std::string line; std::getline(in, line);) {
-    const auto j = nlohmann::json::parse(line);
-    const auto t_us = j["t_us"].get<std::int64_t>();
-    if (!start_us) start_us = t_us;
-    const double t_s = static_cast<double>(t_us - *start_us) / 1e6;
-    if (j["ev"] == "udp" && t_s >= from_s && t_s < to_s &&
-        j["hex"].get<std::string>().find(device_hex) != std::string::npos) {
+    rinknav::protocol::recorded_event e;
+    if (rinknav::protocol::parse_recorded_line(line, e) != rinknav::protocol::errc::ok) {
+      ++unreadable;
+      continue;
+    }
+    if (!start_us) start_us = e.t_us;
+    const double t_s = static_cast<double>(e.t_us - *start_us) / 1e6;
+    if (e.ev == "udp" && t_s >= from_s && t_s < to_s && e.bytes.find(device) != std::string::npos) {
       ++dropped;
       continue;
     }
     out << line << '\n';
   }
+  REQUIRE(unreadable == 0);
   REQUIRE(dropped > 0.9 * 100 * (to_s - from_s));  // 100 Hz: the phone was streaming then
   arena.jsonl = out_path.string();
   return arena;

@@ -18,9 +18,10 @@ delayed_ekf::delayed_ekf(const track& t, const params& p, bool box)
 void delayed_ekf::start(const skater_ekf::start& st, std::uint64_t seq, imu_history& h,
                         const std::deque<passing_input>& loops_passings, double cycle_s) {
   ekf_.init(st);
-  // A box's level is its first attitude's (levelled at rest, or from a curve's mean force);
+  // A box's level is its rest's, else its first attitude's (from a curve's mean force);
   // restarts keep it.
-  if (box_ && !level_up_dev_) level_up_dev_ = st.q_world_phone.conjugate() * Eigen::Vector3d::UnitZ();
+  if (box_ && !level_up_dev_)
+    level_up_dev_ = st.level_up_dev ? *st.level_up_dev : st.q_world_phone.conjugate() * Eigen::Vector3d::UnitZ();
   path_offset_m_ = st.s_m;
   gated_in_row_ = 0;
   h.at(seq).after_init = true;

@@ -64,7 +64,7 @@ class delayed_ekf {
   params params_;
   bool box_;
   skater_ekf ekf_;
-  ring_queue<snapshot> snapshots_;      ///< 10 Hz, within the sample history
+  ring_queue<snapshot> snapshots_;  ///< 10 Hz, within the sample history
   /// The front snapshot's, kept here: forget() asks at every sample, and the front is 2 KB
   /// taken ten seconds ago (out of the cache at 500 skaters).
   std::uint64_t oldest_snapshot_seq_ = 0;

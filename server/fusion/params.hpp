@@ -194,6 +194,11 @@ struct start_params {
   /// A box on the ice keeps its tilt within 0.3° (the ice is flat to a few mm over a metre;
   /// the pushes rock it a little).
   double box_level_sigma_rad = 0.005;
+  /// A box levelled at rest holds its accelerometer's bias across the track's plane in that
+  /// level (the rest's mean force is up plus the bias): what is left is the bias's walk since
+  /// and its scale on a box's small forces. At the skaters' 0.25 m/s² its speed took a passing's
+  /// innovation as a bias (0.18 m behind at a loop: +0.17 m/s), then held it.
+  double box_acc_bias_sigma_mps2 = 0.01;
 };
 
 /// Mounting a phone that joins a skater under way (moving_alignment).
@@ -410,6 +415,7 @@ void visit_params(P& p, F&& f) {
   f("start", "yaw_sigma_rad", a.yaw_sigma_rad, 1e-4, 4.0);
   f("start", "tilt_sigma_rad", a.tilt_sigma_rad, 1e-4, 4.0);
   f("start", "box_level_sigma_rad", a.box_level_sigma_rad, 1e-5, 1.0);
+  f("start", "box_acc_bias_sigma_mps2", a.box_acc_bias_sigma_mps2, 1e-5, 10.0);
   auto& m = p.moving;
   f("moving", "min_loops_speed_mps", m.min_loops_speed_mps, 0.0, 20.0);
   f("moving", "exit_recent_us", m.exit_recent_us, 0, 10'000'000);

@@ -47,6 +47,12 @@ void skater_ekf::init(const start& st) {
     P_(BG + i, BG + i) = st.sigma_gyro_bias * st.sigma_gyro_bias;
     P_(BA + i, BA + i) = st.sigma_acc_bias * st.sigma_acc_bias;
   }
+  if (st.level_up_dev) {
+    const Eigen::Matrix3d along_up = st.level_up_dev->normalized() * st.level_up_dev->normalized().transpose();
+    P_.block<3, 3>(BA, BA) =
+        st.sigma_acc_bias_level * st.sigma_acc_bias_level * (Eigen::Matrix3d::Identity() - along_up) +
+        st.sigma_acc_bias * st.sigma_acc_bias * along_up;
+  }
 }
 
 double skater_ekf::station_back(double path_m) const noexcept {

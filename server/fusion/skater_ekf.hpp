@@ -126,6 +126,11 @@ class skater_ekf {
     Eigen::Vector3d gyro_bias = Eigen::Vector3d::Zero();
     double sigma_gyro_bias = 0.01;
     double sigma_acc_bias = 0.25;
+    /// A level carrier levelled at rest: its up in the device frame (the rest's mean force),
+    /// which holds the accelerometer's bias across it, so that part of the bias is within
+    /// sigma_acc_bias_level (along the up, sigma_acc_bias still).
+    std::optional<Eigen::Vector3d> level_up_dev{};
+    double sigma_acc_bias_level = 0.01;
   };
 
   explicit skater_ekf(const track& t, ekf_params p = {}) : track_(&t), params_(p) {}

@@ -17,7 +17,7 @@ skater_pipeline::skater_pipeline(const track& t, std::optional<config::imu_calib
       still_(p.still),
       stroke_rate_(p.stroke),
       turns_(t, p.turn, p.stroke),
-      start_(p.start, p.still),
+      start_(p.start, p.still, carrier == config::carrier::box),
       loops_(t, p.loops, p.history.loops_us),
       ekf_(t, p, carrier == config::carrier::box),
       guard_(p.guard),

@@ -42,8 +42,15 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
       gyro_bias_from_rest_ = true;
       q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * rest->f_mps2, Eigen::Vector3d::UnitZ()) * q_level_)
                      .normalized();
+      rest_up_dev_ = rest->f_mps2.normalized();
     }
   }
+  // A box does not tilt on the ice: the gyro's turn is taken for its heading only. Carried on
+  // the gyro from the rest, an arena box's pitch was 0.32° off 17 s later at its first loop
+  // (0.055 m/s² along the track), and its EKF's level was taken from there.
+  if (level_carrier_ && rest_up_dev_)
+    q_level_ = (Eigen::Quaterniond::FromTwoVectors(q_level_ * *rest_up_dev_, Eigen::Vector3d::UnitZ()) * q_level_)
+                   .normalized();
   e.level_accel = q_level_ * e.f + skater_ekf::gravity();
   // The direction of travel turns with the phone's mean heading, twice low-passed: the body's
   // heading swings with each stride (following it, the EKF of the simulator's starts began
@@ -116,6 +123,10 @@ std::optional<skater_ekf::start> start_alignment::standing_start(std::int64_t t_
   st.sigma_tilt_rad = params_.tilt_sigma_rad;
   st.gyro_bias = gyro_bias_;
   st.sigma_gyro_bias = gyro_bias_sigma_rad_s();
+  if (level_carrier_ && rest_up_dev_) {
+    st.level_up_dev = *rest_up_dev_;
+    st.sigma_acc_bias_level = params_.box_acc_bias_sigma_mps2;
+  }
   return st;
 }
 

@@ -23,8 +23,10 @@ Eigen::Quaterniond gyro_turn(const Eigen::Vector3d& w_rad_s, double dt_s);
 
 class start_alignment {
  public:
-  /// still: the still second a rest fix averages over, and its test.
-  start_alignment(const start_params& p, const still_params& still) : params_(p), still_(still) {}
+  /// still: the still second a rest fix averages over, and its test. `level_carrier`: the phone
+  /// rides something that stays level on the ice (a pushed box), so its tilt is the last rest's.
+  start_alignment(const start_params& p, const still_params& still, bool level_carrier = false)
+      : params_(p), still_(still), level_carrier_(level_carrier) {}
 
   /// A rest has just ended: the pushes begin.
   void begin_start(std::int64_t t_us);
@@ -66,6 +68,9 @@ class start_alignment {
   bool levelled_ = false;
   Eigen::Vector3d gyro_bias_ = Eigen::Vector3d::Zero();
   bool gyro_bias_from_rest_ = false;
+  bool level_carrier_;
+  /// The last rest's up in the device frame (its mean force's direction): a level carrier's up.
+  std::optional<Eigen::Vector3d> rest_up_dev_;
   std::optional<double> forward_yaw_rad_;  ///< the direction of travel in the levelled frame, now
   /// The phone's heading in the levelled frame (integrated), and twice low-passed.
   double heading_rad_ = 0, heading_lp1_rad_ = 0, heading_lp2_rad_ = 0;

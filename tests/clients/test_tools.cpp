@@ -430,6 +430,10 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
   // of the session; now 1.5 m), is fused throughout
   CHECK(by["gus"]["rmse_m"].get<double>() < 2.0);
   CHECK(by["gus"]["not_fused_moving_s"].get<double>() < 5.0);
+  // AND the box, whose tilt carried on the gyro from its rest was 0.32° off at its first loop
+  // (its speed sagged 4.05 -> 3.39 m/s down the straight after it, 3.41 m), keeps its rest's
+  // tilt (1.88 m), and the bias across it that the rest's level holds (0.52 m)
+  CHECK(by["ivy"]["rmse_m"].get<double>() < 1.0);
 }
 
 TEST_CASE("rinknav-bench holdout --trace: every estimate shown and every passing of a replay, as CSV",

@@ -15,6 +15,7 @@
 #include "server/fusion/odometer.hpp"
 #include "server/fusion/params.hpp"
 #include "server/fusion/ring_queue.hpp"
+#include "server/fusion/start_alignment.hpp"
 #include "server/fusion/still_detector.hpp"
 #include "server/fusion/stroke_cycle.hpp"
 #include "server/fusion/stroke_rate.hpp"
@@ -580,6 +581,64 @@ TEST_CASE("skater_ekf: a still second is refused while the filter has the skater
   CHECK(ekf.fuse_still(gravity_dev, no_rate));
   CHECK(ekf.speed_mps() < 0.1);
   CHECK(ekf.gates().accepted[at(fusion::measurement::still)] == 1);
+}
+
+TEST_CASE("start_alignment: a box keeps its rest's tilt while its gyro's bias walks, a skater's phone turns with it",
+          "[fusion][parts]") {
+  const fusion::params p;
+  // GIVEN a phone lying 1° tilted about x, still for 1.5 s with a gyro bias of 0.002 rad/s
+  // about x, then pushed forward at 1 m/s² for 4 s and gliding for 13 s, its bias 0.0035
+  // rad/s since the rest (a bias that walks: an arena's box, 0.32° off at its first loop)
+  const Eigen::AngleAxisd device_from_level(0.017, Eigen::Vector3d::UnitX());
+  const auto run = [&](bool box) {
+    fusion::start_alignment start(p.start, p.still, box);
+    fusion::imu_history h(30'000'000);
+    std::int64_t t_us = 0;
+    for (; t_us <= 1'500'000; t_us += 10'000) {
+      const auto seq = h.push(t_us, device_from_level * gravity_up, Eigen::Vector3d(0.002, 0, 0));
+      start.add(h.at(seq), 0.01, t_us % 100'000 == 0, h);
+    }
+    start.begin_start(t_us);
+    Eigen::Vector3d level_accel = Eigen::Vector3d::Zero();
+    for (; t_us <= 18'500'000; t_us += 10'000) {
+      const double forward_mps2 = t_us < 5'500'000 ? 1.0 : 0.0;
+      const auto seq = h.push(t_us, device_from_level * (gravity_up + Eigen::Vector3d(0, forward_mps2, 0)),
+                              Eigen::Vector3d(0.0035, 0, 0));
+      start.add(h.at(seq), 0.01, false, h);
+      level_accel = h.at(seq).level_accel;
+    }
+    return std::pair{level_accel, start.push_speed_mps()};
+  };
+  // WHEN the phone rides a box
+  const auto [box_accel, box_speed] = run(true);
+  // THEN the gliding box shows no acceleration and holds the 4 m/s pushed: the gyro's turn is
+  // its heading's alone
+  CHECK(box_accel.norm() < 0.005);
+  REQUIRE(box_speed.has_value());
+  CHECK_THAT(*box_speed, WithinAbs(4.0, 0.03));
+  // AND on a skater (her phone does tilt) the walk is taken as a turn: 0.0015 rad/s for 17 s
+  // tilts gravity 0.25 m/s² into the horizontal
+  const auto [skater_accel, skater_speed] = run(false);
+  CHECK_THAT(Eigen::Vector2d(skater_accel.x(), skater_accel.y()).norm(), WithinAbs(9.80665 * 0.0015 * 17.0, 0.02));
+}
+
+TEST_CASE("skater_ekf: a box levelled at rest is sure of its accelerometer's bias across its up, not along it",
+          "[fusion][parts]") {
+  const fusion::track trk(rink);
+  // GIVEN a phone on a box whose up in the device frame is its y axis (lying on its side)
+  fusion::skater_ekf box(trk), skater(trk);
+  fusion::skater_ekf::start st{.sigma_acc_bias = 0.25};
+  skater.init(st);
+  st.level_up_dev = Eigen::Vector3d(0, 9.8, 0);
+  st.sigma_acc_bias_level = 0.01;
+  box.init(st);
+  using E = fusion::skater_ekf;
+  // THEN across its up (x, z) the bias is within 0.01 m/s², along it within the phone's 0.25
+  CHECK_THAT(box.sigma(E::BA + 0), WithinAbs(0.01, 1e-9));
+  CHECK_THAT(box.sigma(E::BA + 1), WithinAbs(0.25, 1e-9));
+  CHECK_THAT(box.sigma(E::BA + 2), WithinAbs(0.01, 1e-9));
+  // AND a skater's phone (no level) is unsure of it on every axis
+  for (int i = 0; i < 3; ++i) CHECK_THAT(skater.sigma(E::BA + i), WithinAbs(0.25, 1e-9));
 }
 
 TEST_CASE("delayed_ekf: a still second refused while she moves leaves the cycle's means to be taken",

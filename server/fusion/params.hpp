@@ -179,6 +179,10 @@ struct start_params {
   std::int64_t push_search_us = 3'000'000;
   double heading_lowpass_s = 0.35;  ///< twice: a start's strides (1.3 Hz) pass at 11 %
   double max_dt_s = 0.05;           ///< a sample stands for this much time at most
+  /// A hole in the samples longer than this while the pushes are integrated gives the
+  /// standing start up: what she gained over it is unknown (a 1 s hole in a race start left
+  /// her EKF starting at 2.3 m/s for 11.2, shown standing at her first loop).
+  double max_push_hole_s = 0.25;
   /// Gyro bias uncertainty: from a still second, or a phone's spread (within ±0.5 °/s, so σ
   /// 0.29 °/s; twice that let a joining phone's tilt wander 0.6 °/s on the first straight).
   double gyro_bias_sigma_rest_rad_s = 0.0015;
@@ -404,6 +408,7 @@ void visit_params(P& p, F&& f) {
   f("start", "push_search_us", a.push_search_us, 0, 60'000'000);
   f("start", "heading_lowpass_s", a.heading_lowpass_s, 1e-3, 10.0);
   f("start", "max_dt_s", a.max_dt_s, 1e-3, 1.0);
+  f("start", "max_push_hole_s", a.max_push_hole_s, 1e-3, 10.0);
   f("start", "gyro_bias_sigma_rest_rad_s", a.gyro_bias_sigma_rest_rad_s, 1e-6, 1.0);
   f("start", "gyro_bias_sigma_phone_rad_s", a.gyro_bias_sigma_phone_rad_s, 1e-6, 1.0);
   f("start", "max_station_sigma_m", a.max_station_sigma_m, 0.0, 100.0);

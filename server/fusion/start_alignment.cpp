@@ -27,7 +27,20 @@ void start_alignment::begin_pushes(std::int64_t t_us) {
   forward_yaw_rad_.reset();
 }
 
+void start_alignment::give_up_start() {
+  rest_ended_us_.reset();
+  push_start_us_.reset();
+  push_done_ = false;
+  push_dv_.setZero();
+  push_speed_mps_.reset();
+  push_distance_m_ = 0;
+  forward_yaw_rad_.reset();
+}
+
 void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_history& h) {
+  // Her pushes over a hole in the samples are unknown, and the start's speed and distance with
+  // them: she is then a phone that joins a skater under way (its EKF starts in a curve).
+  if (push_start_us_ && dt > params_.max_push_hole_s) give_up_start();
   dt = std::clamp(dt, 0.0, params_.max_dt_s);
   if (!levelled_) {
     q_level_ = Eigen::Quaterniond::FromTwoVectors(e.f, Eigen::Vector3d::UnitZ());

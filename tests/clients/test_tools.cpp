@@ -374,6 +374,25 @@ nlohmann::json holdout_of(const std::string& name) {
   REQUIRE(holdout_run(decompressed(name), {"--json"}, o) == 0);
   return nlohmann::json::parse(o);
 }
+
+/// One skater's figures of rinknav-bench holdout --json on a session made from an arena's.
+nlohmann::json holdout_skater(const arena_session& a, const std::string& skater) {
+  std::string o;
+  REQUIRE(holdout_run(a, {"--json"}, o) == 0);
+  const auto r = nlohmann::json::parse(o);
+  for (const auto& s : r["skaters"])
+    if (s["skater"] == skater) return s;
+  FAIL("no skater " << skater);
+  return {};
+}
+
+/// The withheld passing scored first (the earliest with an estimate shown), or null.
+nlohmann::json first_scored_passing(const nlohmann::json& skater) {
+  nlohmann::json first;
+  for (const auto& p : skater["passings"])
+    if (!p["along_m"].is_null() && (first.is_null() || p["t"] < first["t"])) first = p;
+  return first;
+}
 }  // namespace
 
 TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in turn and predicted",
@@ -410,10 +429,7 @@ TEST_CASE("rinknav-bench holdout: each loop of an independent arena withheld in 
     INFO(id);
     CHECK(by[id]["rmse_m"].get<double>() < 4.0);
     // the first passing scored (the second of the session) already shown from the phone
-    nlohmann::json first_scored;
-    for (const auto& p : by[id]["passings"])
-      if (!p["along_m"].is_null() && (first_scored.is_null() || p["t"] < first_scored["t"])) first_scored = p;
-    CHECK(first_scored["source"] == "fused");
+    CHECK(first_scored_passing(by[id])["source"] == "fused");
     CHECK(by[id]["max_station_jump_m"].get<double>() < 20.0);
   }
   // AND the distance shown takes the loops' corrections without a step (over seconds: 5-8 m
@@ -570,14 +586,7 @@ TEST_CASE("rinknav-bench holdout: a loop more dead, a late EKF held to the speed
   // GIVEN practice-b with L8 taken out too (four of its eight loops dead): with L3 withheld,
   // kai's first passing is L4, in a curve, 16 s after his pushes; his EKF starts there with the
   // pushes' 7.8 m/s and a tilt 7° off
-  const auto arena = without_loop("practice-b", "L8");
-  std::string o;
-  REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
-  const auto r = nlohmann::json::parse(o);
-  std::map<std::string, nlohmann::json> by;
-  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
-  REQUIRE(by.count("kai") == 1);
-  const auto& kai = by["kai"];
+  const auto kai = holdout_skater(without_loop("practice-b", "L8"), "kai");
   // THEN he is shown better than by the loops alone (1.8 m against 2.9; without the turns'
   // speed his EKF sagged to 0 m/s through the curves while he skated at 12.7, 22.9 m, 7.9 times
   // the loops: this is the check that fails then)
@@ -592,14 +601,7 @@ TEST_CASE("rinknav-bench holdout: a phone silent for 3 s at a curve's end is fol
   // GIVEN practice-a with 3 s of hal's datagrams lost as he leaves a curve (60-63 s): his
   // filter coasts over the gap, and his phone turned 55° with the track and left the curve's
   // lean meanwhile
-  const auto arena = without_datagrams("practice-a", "hal-iphone", 60.0, 63.0);
-  std::string o;
-  REQUIRE(holdout_run(arena, {"--json"}, o) == 0);
-  const auto r = nlohmann::json::parse(o);
-  std::map<std::string, nlohmann::json> by;
-  for (const auto& s : r["skaters"]) by[s["skater"]] = s;
-  REQUIRE(by.count("hal") == 1);
-  const auto& hal = by["hal"];
+  const auto hal = holdout_skater(without_datagrams("practice-a", "hal-iphone", 60.0, 63.0), "hal");
   // THEN he is still shown well beyond the loops alone (2.6 m against 8.7; with the attitude
   // kept as it was over the gap, the curve's force read along and across the track, he was
   // shown at 20 m/s in the next curve: 10.2 m, worse than the loops, and 20 s not fused)
@@ -607,6 +609,21 @@ TEST_CASE("rinknav-bench holdout: a phone silent for 3 s at a curve's end is fol
   CHECK(hal["ratio"].get<double>() < 0.5);
   CHECK(hal["not_fused_moving_s"].get<double>() < 5.0);
   CHECK(hal["max_station_jump_m"].get<double>() < 20.0);  // 81 m then
+}
+
+TEST_CASE("rinknav-bench holdout: a phone silent for a second of a standing start gives the start up, not the skater",
+          "[tools][holdout]") {
+  // GIVEN practice-a with a second of hal's datagrams lost while he pushes off (15-16 s, before
+  // his first loop): the speed his pushes gained over it is unknown
+  const auto hal = holdout_skater(without_datagrams("practice-a", "hal-iphone", 15.0, 16.0), "hal");
+  // THEN he is shown moving at his first scored passing, and followed from there (3.6 m; the
+  // pushes integrated over the hole started his EKF at 2.3 m/s for 11.2, and he was shown
+  // standing at his first loop: 46 m behind at the next, 12.6 m)
+  const auto first_scored = first_scored_passing(hal);
+  REQUIRE(first_scored.is_object());
+  CHECK(first_scored["speed"].get<double>() > 8.0);
+  CHECK(std::abs(first_scored["along_m"].get<double>()) < 15.0);
+  CHECK(hal["rmse_m"].get<double>() < 6.0);
 }
 
 TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value", "[tools][bench]") {

@@ -622,6 +622,44 @@ TEST_CASE("start_alignment: a box keeps its rest's tilt while its gyro's bias wa
   CHECK_THAT(Eigen::Vector2d(skater_accel.x(), skater_accel.y()).norm(), WithinAbs(9.80665 * 0.0015 * 17.0, 0.02));
 }
 
+TEST_CASE("start_alignment: a hole in the samples while she pushes off gives the standing start up",
+          "[fusion][parts]") {
+  const fusion::params p;
+  // GIVEN a phone still for 1.5 s, then pushed forward at 2 m/s² with a hole in its samples
+  // 0.5 s into the pushes (Wi-Fi lost it), of `hole_s`
+  const auto run = [&](double hole_s) {
+    fusion::start_alignment start(p.start, p.still);
+    fusion::imu_history h(30'000'000);
+    std::int64_t t_us = 0, prev_us = 0;
+    for (; t_us <= 1'500'000; t_us += 10'000) {
+      const auto seq = h.push(t_us, gravity_up, Eigen::Vector3d::Zero());
+      start.add(h.at(seq), 0.01, t_us % 100'000 == 0, h);
+    }
+    start.begin_start(t_us);
+    prev_us = t_us - 10'000;
+    const auto hole_from_us = t_us + 500'000, hole_to_us = hole_from_us + static_cast<std::int64_t>(hole_s * 1e6);
+    for (; t_us <= 5'000'000; t_us += 10'000) {
+      if (t_us > hole_from_us && t_us < hole_to_us) continue;
+      const auto seq = h.push(t_us, gravity_up + Eigen::Vector3d(2, 0, 0), Eigen::Vector3d::Zero());
+      start.add(h.at(seq), 1e-6 * static_cast<double>(t_us - prev_us), false, h);
+      prev_us = t_us;
+    }
+    return start;
+  };
+  // WHEN the hole is a second
+  const auto lost = run(1.0);
+  // THEN no standing start is under way: its speed would lack what the pushes gained over the
+  // hole (she is a phone joining a skater under way instead)
+  CHECK_FALSE(lost.pushed());
+  CHECK_FALSE(lost.push_speed_mps().has_value());
+  CHECK_FALSE(lost.starting(5'000'000));
+  // AND a tenth of a second (a few datagrams lost) is coasted over: the start stands, its
+  // speed short by what that tenth gained (3.5 s of pushes at 2 m/s², 7 m/s, less 0.2)
+  const auto kept = run(0.1);
+  REQUIRE(kept.pushed());
+  CHECK_THAT(*kept.push_speed_mps(), WithinAbs(7.0 - 0.2, 0.1));
+}
+
 TEST_CASE("skater_ekf: a box levelled at rest is sure of its accelerometer's bias across its up, not along it",
           "[fusion][parts]") {
   const fusion::track trk(rink);

@@ -164,10 +164,13 @@ struct turn_params {
   /// curves alone are turns.
   double turn_speed_inner_m = 4.0;
   double turn_speed_outer_m = 8.0;
-  double turn_speed_steady = 0.1;  ///< … and the window before it agreeing within this share …
-  /// … each without a gap longer than this (a Wi-Fi gap leaves part of a sway cycle, whose
-  /// means are the sway's, not the turn's; phones stream at 30–100 Hz)
-  std::int64_t turn_speed_max_gap_us = 200'000;
+  double turn_speed_steady = 0.1;  ///< … and the window before it agreeing within this share.
+  /// No window with a gap in its samples longer than this shows a turn's speed or places a
+  /// curve's start or end: a Wi-Fi gap leaves part of a sway cycle, whose means are the sway's,
+  /// not the turn's, and a window's mean yaw rate then lies in its samples before the gap (a
+  /// curve's end placed late after a 1 s gap: lea 3.4 m at the loops became 17.4 m). Phones
+  /// stream at 30–100 Hz.
+  std::int64_t max_gap_us = 200'000;
 };
 
 /// Mounting from a standing start (start_alignment).
@@ -401,7 +404,7 @@ void visit_params(P& p, F&& f) {
   f("turn", "turn_speed_inner_m", t.turn_speed_inner_m, 0.0, 100.0);
   f("turn", "turn_speed_outer_m", t.turn_speed_outer_m, 0.0, 100.0);
   f("turn", "turn_speed_steady", t.turn_speed_steady, 0.0, 10.0);
-  f("turn", "turn_speed_max_gap_us", t.turn_speed_max_gap_us, 10'000, 10'000'000);
+  f("turn", "max_gap_us", t.max_gap_us, 10'000, 10'000'000);
   auto& a = p.start;
   f("start", "push_us", a.push_us, 100'000, 10'000'000);
   f("start", "min_push_dv_mps", a.min_push_dv_mps, 0.0, 10.0);

@@ -17,8 +17,10 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
       h.run_back(seq, [&](const imu_entry& e) { return e.t_us > from_us && (!m.with_ekf || e.after_init); });
   double sum = 0;
   Eigen::Vector3d w_device = Eigen::Vector3d::Zero(), f_device = Eigen::Vector3d::Zero();
+  bool holed = false;  // a gap in the window: its mean rate lies in the samples before it
   for (std::uint64_t i = seq + 1; i-- > first;) {
     const imu_entry& e = h.at(i);
+    if (i > first && e.t_us - h.at(i - 1).t_us > params_.max_gap_us) holed = true;
     sum += e.view.yaw_rate_rad_s;
     w_device += e.w - m.gyro_bias;
     f_device += e.f;
@@ -50,7 +52,8 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
   const bool held = last.t_us - *turning_since_us_ >= params_.min_hold_us;
   if (now != was) turning_since_us_ = last.t_us;
   std::optional<event> crossed;
-  if (turning_ && now != was && prev_ratio_ && held) {
+  // (Its state follows the window with a gap too; only no start or end is placed from it.)
+  if (turning_ && now != was && prev_ratio_ && held && !holed) {
     // Between this tick and the last (0.1 s before), where the ratio crossed the threshold.
     const double threshold = was ? params_.leave_ratio : params_.enter_ratio;
     const double frac = std::clamp((threshold - *prev_ratio_) / (ratio - *prev_ratio_), 0.0, 1.0);
@@ -79,7 +82,7 @@ std::optional<double> window_turn_speed(const imu_history& h, std::uint64_t firs
   if (first >= last) return std::nullopt;
   Eigen::Vector3d w_sum = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero();
   for (std::uint64_t i = first; i <= last; ++i) {
-    if (i > first && h.at(i).t_us - h.at(i - 1).t_us > p.turn_speed_max_gap_us) return std::nullopt;
+    if (i > first && h.at(i).t_us - h.at(i - 1).t_us > p.max_gap_us) return std::nullopt;
     w_sum += h.at(i).w;
     f_sum += h.at(i).f;
   }

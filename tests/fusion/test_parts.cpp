@@ -313,6 +313,39 @@ TEST_CASE("turn_detector: a curve's start is placed where the yaw rate steps", "
   CHECK_THAT(turns.rate_rad_s(), WithinAbs(rate, 1e-9));
 }
 
+TEST_CASE("turn_detector: no curve's end is placed from a window with a gap in its samples", "[fusion][parts]") {
+  const fusion::params p;
+  const fusion::track trk(rink);
+  // GIVEN an EKF at 12 m/s in a curve whose yaw rate steps to 0 at 10.0 s (the curve's end)
+  const double rate = 12.0 / (trk.line_radius_m() + 1.0);
+  fusion::turn_detector::motion m;
+  m.with_ekf = true;
+  m.ekf_speed_mps = 12.0;
+  m.ekf_lateral_m = 1.0;
+  const auto exit_of = [&](std::int64_t hole_from_us, std::int64_t hole_to_us) {
+    fusion::turn_detector turns(trk, p.turn, p.stroke);
+    fusion::imu_history h(20'000'000);
+    std::optional<fusion::turn_detector::event> exit;
+    for (std::int64_t t = 0; t <= 14'000'000; t += 10'000) {
+      if (t >= hole_from_us && t < hole_to_us) continue;
+      const auto seq = h.push(t, gravity_up, Eigen::Vector3d::Zero());
+      h.at(seq).after_init = true;
+      h.at(seq).view.yaw_rate_rad_s = t < 10'000'000 ? rate : 0.0;
+      if (seq % 10 == 0)
+        if (const auto e = turns.tick(h, seq, 1.5, m); e && !e->entry) exit = e;
+    }
+    return exit;
+  };
+  // THEN without a gap the end is placed within a sample of the step
+  const auto whole = exit_of(0, 0);
+  REQUIRE(whole.has_value());
+  CHECK(std::abs(whole->t_us - 10'000'000) <= 15'000);
+  // AND with the phone silent for the second before it (Wi-Fi), the windows that report the
+  // change hold the gap: their mean rate lies in the samples before it, and the end would be
+  // placed late (the time the station is taken at): none is placed
+  CHECK_FALSE(exit_of(9'000'000, 10'000'000).has_value());
+}
+
 namespace {
 /// A phone turning steadily at rate about the world's vertical on a radius, leaned into the
 /// turn, mounted with a fixed tilt and an arbitrary yaw: its device-frame force and rate.

@@ -3,6 +3,7 @@
 /// while older samples are dropped (the EKF's snapshots name the sample they follow), and one
 /// way to walk back from a sample over a time window. The samples carry what the filters made
 /// of them, so that a late passing can replay them and the windows can be summed.
+#include <algorithm>
 #include <cstdint>
 #include <optional>
 
@@ -61,6 +62,13 @@ class imu_history {
   /// The oldest sample of the window of `span_us` up to `seq` (later than t(seq) − span).
   std::uint64_t window_back(std::uint64_t seq, std::int64_t span_us) const {
     return later_back(seq, time_us(seq) - span_us);
+  }
+  /// The longest step between consecutive samples from `first` to `last` (0 for one): a window
+  /// with a gap in it (Wi-Fi lost the phone) holds only part of what happened over it.
+  std::int64_t longest_step_us(std::uint64_t first, std::uint64_t last) const {
+    std::int64_t longest = 0;
+    for (std::uint64_t i = first + 1; i <= last; ++i) longest = std::max(longest, time_us(i) - time_us(i - 1));
+    return longest;
   }
   /// The newest sample at or before t, looking back from `seq`; none if all are later.
   std::optional<std::uint64_t> at_or_before(std::uint64_t seq, std::int64_t t_us) const {

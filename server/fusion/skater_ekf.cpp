@@ -48,7 +48,8 @@ void skater_ekf::init(const start& st) {
     P_(BA + i, BA + i) = st.sigma_acc_bias * st.sigma_acc_bias;
   }
   if (st.level_up_dev) {
-    const Eigen::Matrix3d along_up = st.level_up_dev->normalized() * st.level_up_dev->normalized().transpose();
+    const Eigen::Vector3d up = st.level_up_dev->normalized();
+    const Eigen::Matrix3d along_up = up * up.transpose();
     P_.block<3, 3>(BA, BA) =
         st.sigma_acc_bias_level * st.sigma_acc_bias_level * (Eigen::Matrix3d::Identity() - along_up) +
         st.sigma_acc_bias * st.sigma_acc_bias * along_up;

@@ -17,10 +17,10 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
       h.run_back(seq, [&](const imu_entry& e) { return e.t_us > from_us && (!m.with_ekf || e.after_init); });
   double sum = 0;
   Eigen::Vector3d w_device = Eigen::Vector3d::Zero(), f_device = Eigen::Vector3d::Zero();
-  bool holed = false;  // a gap in the window: its mean rate lies in the samples before it
+  // A gap in the window: its mean rate lies in the samples before it.
+  const bool holed = h.longest_step_us(first, seq) > params_.max_gap_us;
   for (std::uint64_t i = seq + 1; i-- > first;) {
     const imu_entry& e = h.at(i);
-    if (i > first && e.t_us - h.at(i - 1).t_us > params_.max_gap_us) holed = true;
     sum += e.view.yaw_rate_rad_s;
     w_device += e.w - m.gyro_bias;
     f_device += e.f;
@@ -79,10 +79,9 @@ namespace {
 /// The turn's speed over samples [first, last], as turn_speed_mps says.
 std::optional<double> window_turn_speed(const imu_history& h, std::uint64_t first, std::uint64_t last,
                                         const Eigen::Vector3d& gyro_bias, const track& trk, const turn_params& p) {
-  if (first >= last) return std::nullopt;
+  if (first >= last || h.longest_step_us(first, last) > p.max_gap_us) return std::nullopt;
   Eigen::Vector3d w_sum = Eigen::Vector3d::Zero(), f_sum = Eigen::Vector3d::Zero();
   for (std::uint64_t i = first; i <= last; ++i) {
-    if (i > first && h.at(i).t_us - h.at(i - 1).t_us > p.max_gap_us) return std::nullopt;
     w_sum += h.at(i).w;
     f_sum += h.at(i).f;
   }

@@ -679,17 +679,9 @@ TEST_CASE("EKF: over a gap without samples the phone turns with the track and th
   const fusion::track t(rink);
   // GIVEN a skater at 12 m/s leaning into a curve 8 m before its end, the phone's frame her
   // body's (x forward, y left, z up) and the filter sure of its attitude
-  double curve_end_m = 0;
-  bool was_curve = false;
-  for (double s = 0; s < t.lap_m(); s += 0.1) {
-    const bool curve = t.segment_at(s).curve;
-    if (was_curve && !curve) {
-      curve_end_m = s;
-      break;
-    }
-    was_curve = curve;
-  }
-  REQUIRE(curve_end_m > 0);
+  const double curve_end_m = t.straight_m() + t.curve_m();  // the first curve's
+  REQUIRE_FALSE(t.segment_at(curve_end_m).curve);
+  REQUIRE(t.segment_at(curve_end_m - 0.1).curve);
   const double v = 12.0, s0 = curve_end_m - 8.0;
   const double lean_rad = std::atan(v * v / (g * (t.line_radius_m() + lateral_m)));
   const auto body = [&](double s, double lean) {

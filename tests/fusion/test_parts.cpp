@@ -663,13 +663,13 @@ TEST_CASE("start_alignment: a hole in the samples while she pushes off gives the
   const auto run = [&](double hole_s) {
     fusion::start_alignment start(p.start, p.still);
     fusion::imu_history h(30'000'000);
-    std::int64_t t_us = 0, prev_us = 0;
+    std::int64_t t_us = 0;
     for (; t_us <= 1'500'000; t_us += 10'000) {
       const auto seq = h.push(t_us, gravity_up, Eigen::Vector3d::Zero());
       start.add(h.at(seq), 0.01, t_us % 100'000 == 0, h);
     }
     start.begin_start(t_us);
-    prev_us = t_us - 10'000;
+    std::int64_t prev_us = t_us - 10'000;
     const auto hole_from_us = t_us + 500'000, hole_to_us = hole_from_us + static_cast<std::int64_t>(hole_s * 1e6);
     for (; t_us <= 5'000'000; t_us += 10'000) {
       if (t_us > hole_from_us && t_us < hole_to_us) continue;

@@ -19,20 +19,17 @@ export async function until(what, fn, timeoutMs, everyMs = 250) {
 
 export const readJson = (path) => (existsSync(path) ? JSON.parse(readFileSync(path, 'utf8')) : null);
 
-// Headless Chromium, or exits 1 saying what to install.
+// Headless Chromium, or throws saying what to install (thrown, not exited: the test's finally
+// then stops the programs it started; an exit here left its daemon and simulator running).
 export async function launchChromium() {
   let chromium;
   try {
     ({ chromium } = await import('playwright-core'));
   } catch {
-    console.error('playwright-core is missing: run `npm ci` in tests/browser (scripts/test does)');
-    process.exit(1);
+    throw new Error('playwright-core is missing: run `npm ci` in tests/browser (scripts/test does)');
   }
   const executablePath = process.env.CHROMIUM || '/usr/bin/chromium';
-  if (!existsSync(executablePath)) {
-    console.error(`no browser at ${executablePath}: apt-get install chromium (scripts/test does)`);
-    process.exit(1);
-  }
+  if (!existsSync(executablePath)) throw new Error(`no browser at ${executablePath}: apt-get install chromium (scripts/test does)`);
   return chromium.launch({
     executablePath,
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',

@@ -72,7 +72,8 @@ set_tests_properties("browser: review of recorded sessions" PROPERTIES TIMEOUT 3
 # once: training 0.05 %, joining phone 0.09 %:
 #   training 0.49 / 1.02 / 0.173 / 0.18 (0.68 / 1.44 / 0.258 / 0.08)
 #   race 0.72 / 1.43 / 0.210 / 0.30 (0.77 / 1.51 / 0.272 / 0.25)
-#   joining phone 1.23 / 2.69 / 0.270 / 0.36 (1.28 / 2.77 / 0.309 / 0.11)
+#   joining phone 1.23 / 2.69 / 0.270 / 0.36 (1.28 / 2.77 / 0.309 / 0.11); since 2026-12-24, its
+#   first straight's pace held from the first (start::under_way), 1.17 / 2.41 / 0.214 / 0.33
 #   dead loops seed 5 0.65 / 1.32 / 0.174 / 0.32 (0.73 / 1.44 / 0.232 / 0.32)
 # An estimator change that moves them re-measures them here, in the same commit.
 add_test(NAME "bench: accuracy regression"
@@ -84,7 +85,7 @@ add_test(NAME "bench: race accuracy regression"
 # A phone that joins a moving skater, placed by the curve's start or end in the gyro (without
 # that and the gyro's station rate before the EKF: 3.27 m, p95 8.20 m, 0.87 m/s).
 add_test(NAME "bench: joining phone accuracy regression"
-  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 1.52,3.23,0.37,0.43)
+  COMMAND $<TARGET_FILE:rinknav-bench> accuracy --quick --only joins --check 1.40,2.89,0.26,0.40)
 # Dead loops, seed 5: a missed passing after the standing start leaves 23 s and 256 m without
 # a loop (the loops filter took the next one to be half a lap back, and the EKF, 20 m unsure,
 # weighed the straight against the curve's model: 6.35 m, a skater at 20.5 m and 14.5 %).

@@ -220,6 +220,7 @@ std::optional<moving_start> align_moving(const moving_input& in, const track& tr
   st.sigma_yaw_rad = p.yaw_sigma_rad;
   st.gyro_bias = in.gyro_bias;
   st.sigma_gyro_bias = in.gyro_bias_sigma_rad_s;
+  st.under_way = true;
   out.seq = w->end - 1;
   return out;
 }

@@ -35,6 +35,7 @@ void skater_ekf::init(const start& st) {
   path_m_ = 0;
   travel_axis_dev_.setZero();
   travel_axis_windows_ = 0;
+  under_way_ = st.under_way;
   heading_deviation_rad_ = 0;
   straight_reference_.reset();
   P_.setZero();
@@ -386,7 +387,12 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // cap at twice: 1.87 m and 1.41 m; together 0.78 and 0.69 m).
   // At 0.5 m/s² (10 Hz, windows overlapping): arena holdout 2.9 -> 2.2 m, our simulator 0.73 ->
   // 0.67 m and 0.221 -> 0.178 m/s; at 0.25 and 1.0 both still better (bench, 3 seeds: 0.70, 0.69 m).
-  if (!travel_axis_known() || real_trend(m) || std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2)
+  // A phone that joined her under way takes it from the first straight: the pitch its curve
+  // gave drifts with the gyro's unknown bias (an arena phone joining 1.5 s before a curve's
+  // end: 0.3 m/s² of it along the next straight, 20 m/s and 15 m ahead at its end).
+  const bool capped = travel_axis_known() || !under_way_;
+  if (!(travel_axis_known() || under_way_) || real_trend(m) ||
+      (capped && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
     return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h.segment<3>(TH) = m.along_th.transpose();

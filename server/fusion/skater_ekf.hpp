@@ -131,6 +131,9 @@ class skater_ekf {
     /// sigma_acc_bias_level (along the up, sigma_acc_bias still).
     std::optional<Eigen::Vector3d> level_up_dev{};
     double sigma_acc_bias_level = 0.01;
+    /// Under way at her pace (a phone joining a moving skater), not a standing start: her
+    /// straights' pace holds from the first, before a curve has shown the direction of travel.
+    bool under_way = false;
   };
 
   explicit skater_ekf(const track& t, ekf_params p = {}) : track_(&t), params_(p) {}
@@ -220,6 +223,7 @@ class skater_ekf {
   gate_counts gates_;
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
+  bool under_way_ = false;  ///< started under way (start::under_way)
   /// Heading of the direction of travel against the one the straight began with (left
   /// positive), rad: the mean over the last stroke cycle on a straight (the body's yaw sways
   /// ±3–4° every second stroke; a whole cycle's mean has none of it).

@@ -611,6 +611,21 @@ TEST_CASE("rinknav-bench holdout: a phone silent for 3 s at a curve's end is fol
   CHECK(hal["max_station_jump_m"].get<double>() < 20.0);  // 81 m then
 }
 
+TEST_CASE("rinknav-bench holdout: a phone that comes on under way holds her straights' pace from the first",
+          "[tools][holdout]") {
+  // GIVEN practice-a without gus's first 50 s of datagrams: his phone comes on as he leaves a
+  // curve, its EKF starts in the next one, and its first straight comes before any curve has
+  // shown it the direction of travel
+  const auto gus = holdout_skater(without_datagrams("practice-a", "gus-iphone", 0.0, 50.0), "gus");
+  const auto& phone = gus["with_phone"];
+  REQUIRE(phone.is_object());
+  // THEN from his phone's first sample he is shown better than by the loops alone (0.8 m against
+  // 1.2; with the straight's pace left to the gyro there, his speed ran to 20 m/s along it: 5.7
+  // m, 4.6 times the loops)
+  CHECK(phone["rmse_m"].get<double>() < phone["loops_rmse_m"].get<double>());
+  CHECK(phone["rmse_m"].get<double>() < 2.0);
+}
+
 TEST_CASE("rinknav-bench holdout: a phone silent for a second of a standing start gives the start up, not the skater",
           "[tools][holdout]") {
   // GIVEN practice-a with a second of hal's datagrams lost while he pushes off (15-16 s, before

@@ -657,6 +657,62 @@ TEST_CASE("EKF: on a straight, the cycles' mean along-track force takes out the 
   CHECK(straight_along_taken(sure) == 0);
 }
 
+TEST_CASE("EKF: a phone that joined her under way holds the straight's pace before a curve has shown the travel",
+          "[fusion][ekf]") {
+  const fusion::track t(rink);
+  // GIVEN filters started on a straight at 12 m/s (no curve since: the direction of travel in
+  // the phone is not learned), past a loop, their attitude 1.5° off about the cross-track axis
+  // (0.26 m/s² of false acceleration), 1.7° unsure of the tilt: one a phone that joined her
+  // under way, one a standing start's
+  const auto started = [&](bool under_way) {
+    fusion::skater_ekf::start st{.sigma_s_m = 0.5, .sigma_v_mps = 0.3};
+    st.s_m = t.lap_m() / 2 + 30.0;
+    st.v_mps = 12.0;
+    st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(t.at(st.s_m).heading_rad, Eigen::Vector3d::UnitZ()));
+    st.under_way = under_way;
+    fusion::skater_ekf ekf(t);
+    ekf.init(st);
+    skate(ekf, t, 1.0);
+    REQUIRE(!ekf.travel_axis_known());
+    return ekf;
+  };
+  fusion::skater_ekf joined = started(true), standing = started(false);
+  const double psi = t.at(joined.station_m()).heading_rad;
+  const Eigen::Vector3d left(-std::sin(psi), std::cos(psi), 0);
+  const Eigen::Quaterniond truth = Eigen::Quaterniond(Eigen::AngleAxisd(1.5 * M_PI / 180, left)) * joined.attitude();
+  const auto holding_pace = [&](const fusion::skater_ekf& f, double along_mps2 = 0) {
+    const Eigen::Vector3d f_dev =
+        truth.conjugate() * Eigen::Vector3d(along_mps2 * std::cos(psi), along_mps2 * std::sin(psi), g);
+    return cycle_of(f, f.attitude() * f_dev, {0, 0, 0});
+  };
+  const double false_along_mps2 = holding_pace(joined).speed.mean_along_mps2;
+  REQUIRE(std::abs(false_along_mps2) > 0.2);
+  // WHEN ten cycles of her holding her pace are fused into each
+  for (int i = 0; i < 10; ++i) {
+    joined.fuse_stroke_means(holding_pace(joined));
+    standing.fuse_stroke_means(holding_pace(standing));
+  }
+  // THEN the joined phone's false acceleration is mostly gone; a standing start's first
+  // straight (she accelerates there) is left to the loops
+  CHECK(straight_along_taken(joined) == 10);
+  CHECK(std::abs(holding_pace(joined).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
+  CHECK(straight_along_taken(standing) == 0);
+  // and with its tilt that unsure, 0.8 m/s² more (beyond the cap a converged filter has for a
+  // change of pace) is still taken as the tilt it can be
+  fusion::skater_ekf joined_far = started(true);
+  joined_far.fuse_stroke_means(holding_pace(joined_far, -0.8));
+  REQUIRE(std::abs(holding_pace(joined_far, -0.8).speed.mean_along_mps2) > 0.5);
+  CHECK(straight_along_taken(joined_far) == 1);
+  // while once a curve has shown the direction of travel, the cap holds for it too
+  fusion::skater_ekf::start st_curve{.sigma_s_m = 0.5, .sigma_v_mps = 0.3};
+  st_curve.under_way = true;
+  fusion::skater_ekf curved = onto_straight(t, st_curve);
+  const double psi_c = t.at(curved.station_m()).heading_rad;
+  curved.fuse_stroke_means(
+      cycle_of(curved, Eigen::Vector3d(-0.8 * std::cos(psi_c), -0.8 * std::sin(psi_c), g), {0, 0, 0}));
+  CHECK(straight_along_taken(curved) == 0);
+}
+
 TEST_CASE("EKF: the covariance step from the moved rows equals the dense F·P·Fᵀ", "[fusion][ekf]") {
   using ekf = fusion::skater_ekf;
   std::mt19937 rng(3);

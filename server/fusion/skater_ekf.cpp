@@ -388,8 +388,10 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // At 0.5 m/s² (10 Hz, windows overlapping): arena holdout 2.9 -> 2.2 m, our simulator 0.73 ->
   // 0.67 m and 0.221 -> 0.178 m/s; at 0.25 and 1.0 both still better (bench, 3 seeds: 0.70, 0.69 m).
   // A phone that joined her under way takes it from the first straight: the pitch its curve
-  // gave drifts with the gyro's unknown bias (an arena phone joining 1.5 s before a curve's
-  // end: 0.3 m/s² of it along the next straight, 20 m/s and 15 m ahead at its end).
+  // fit gave drifts with the gyro's unknown bias (an arena phone whose EKF started 4.5 s
+  // before a curve's end: 0.3 m/s² of it along the next straight, 20 m/s and 15 m ahead at its
+  // end). Until a curve has shown it the direction of travel its tilt is that unsure, and the
+  // cap would refuse the largest errors (1.2 m/s² of it on another join); the trend test stays.
   const bool capped = travel_axis_known() || !under_way_;
   if (!(travel_axis_known() || under_way_) || real_trend(m) ||
       (capped && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))

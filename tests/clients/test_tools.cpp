@@ -613,9 +613,9 @@ TEST_CASE("rinknav-bench holdout: a phone silent for 3 s at a curve's end is fol
 
 TEST_CASE("rinknav-bench holdout: a phone that comes on under way holds her straights' pace from the first",
           "[tools][holdout]") {
-  // GIVEN practice-a without gus's first 50 s of datagrams: his phone comes on as he leaves a
-  // curve, its EKF starts in the next one, and its first straight comes before any curve has
-  // shown it the direction of travel
+  // GIVEN practice-a without gus's first 50 s of datagrams: his phone comes on halfway down a
+  // straight, its EKF starts late in the curve after it, and its first straight comes before a
+  // curve has shown it the direction of travel
   const auto gus = holdout_skater(without_datagrams("practice-a", "gus-iphone", 0.0, 50.0), "gus");
   const auto& phone = gus["with_phone"];
   REQUIRE(phone.is_object());

@@ -392,9 +392,9 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // before a curve's end: 0.3 m/s² of it along the next straight, 20 m/s and 15 m ahead at its
   // end). Until a curve has shown it the direction of travel its tilt is that unsure, and the
   // cap would refuse the largest errors (1.2 m/s² of it on another join); the trend test stays.
-  const bool capped = travel_axis_known() || !under_way_;
-  if (!(travel_axis_known() || under_way_) || real_trend(m) ||
-      (capped && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
+  const bool axis_known = travel_axis_known();
+  if ((!axis_known && !under_way_) || real_trend(m) ||
+      (axis_known && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
     return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h.segment<3>(TH) = m.along_th.transpose();

@@ -17,8 +17,6 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
       h.run_back(seq, [&](const imu_entry& e) { return e.t_us > from_us && (!m.with_ekf || e.after_init); });
   double sum = 0;
   Eigen::Vector3d w_device = Eigen::Vector3d::Zero(), f_device = Eigen::Vector3d::Zero();
-  // A gap in the window: its mean rate lies in the samples before it.
-  const bool holed = h.longest_step_us(first, seq) > params_.max_gap_us;
   for (std::uint64_t i = seq + 1; i-- > first;) {
     const imu_entry& e = h.at(i);
     sum += e.view.yaw_rate_rad_s;
@@ -52,8 +50,9 @@ std::optional<turn_detector::event> turn_detector::tick(const imu_history& h, st
   const bool held = last.t_us - *turning_since_us_ >= params_.min_hold_us;
   if (now != was) turning_since_us_ = last.t_us;
   std::optional<event> crossed;
-  // (Its state follows the window with a gap too; only no start or end is placed from it.)
-  if (turning_ && now != was && prev_ratio_ && held && !holed) {
+  // A gap in the window: its mean rate lies in the samples before it. (Its state follows the
+  // window with a gap too; only no start or end is placed from it.)
+  if (turning_ && now != was && prev_ratio_ && held && h.longest_step_us(first, seq) <= params_.max_gap_us) {
     // Between this tick and the last (0.1 s before), where the ratio crossed the threshold.
     const double threshold = was ? params_.leave_ratio : params_.enter_ratio;
     const double frac = std::clamp((threshold - *prev_ratio_) / (ratio - *prev_ratio_), 0.0, 1.0);

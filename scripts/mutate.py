@@ -3,7 +3,8 @@
 of this tree, which is rebuilt and tested; a mutation the suite does not fail is a survivor.
 
     scripts/mutate [ID ...]          all mutations, or only those named
-    scripts/mutate --list            the list, checked (every `from` is in its file once)
+    scripts/mutate --list [BUILD]    the list, checked (every `from` is in its file once; with a
+                                     build directory, every `tests` matches one of its tests)
 
 A mutation's `tests` (a ctest -R regex) are run first, so that a kill is quick; a mutation
 that passes them is then run through the whole suite, and only one that passes that too is
@@ -68,6 +69,19 @@ def check_applies(mu, root):
     return None
 
 
+def test_names(build):
+    """The names ctest lists in a build directory."""
+    out = subprocess.run(["ctest", "--test-dir", build, "-N"], capture_output=True, text=True, check=True).stdout
+    return [m.group(1) for m in re.finditer(r"^\s*Test\s+#\d+: (.*)$", out, re.M)]
+
+
+def check_hint(mu, names):
+    """A `tests` regex that matches no test sends every kill through the whole suite."""
+    if "tests" in mu and not any(re.search(mu["tests"], n) for n in names):
+        return f"tests `{mu['tests']}` matches no test (a ctest -R regex: alternatives with |)"
+    return None
+
+
 def run(cmd, cwd, log):
     with open(log, "w") as out:
         return subprocess.run(cmd, cwd=cwd, stdout=out, stderr=subprocess.STDOUT).returncode
@@ -94,9 +108,10 @@ def copy_tree():
 def main(argv):
     mutations = read_list(LIST)
     if argv[:1] == ["--list"]:
+        names = test_names(argv[1]) if len(argv) > 1 else None
         bad = 0
         for mu in mutations:
-            problem = check_applies(mu, ROOT)
+            problem = check_applies(mu, ROOT) or (check_hint(mu, names) if names is not None else None)
             bad += problem is not None
             print(f"{mu['id']:32} {mu['file']}" + (f"  STALE: {problem}" if problem else ""))
         print(f"{len(mutations)} mutations, {bad} stale")

@@ -45,10 +45,11 @@ add_dependencies(test_daemon rinknavd rinknav-sim)
 rinknav_test(test_net SOURCES server/test_send_queue.cpp LIBS rinknav_net)
 rinknav_test(test_fusion SOURCES fusion/test_clock_sync.cpp fusion/test_parts.cpp fusion/test_pipeline.cpp fusion/test_ekf.cpp LIBS rinknav_fusion)
 
-# The mutation list (scripts/mutate) in step with the code: every `from` found exactly once.
+# The mutation list (scripts/mutate) in step with the code and the tests: every `from` found
+# exactly once, every `tests` hint matching a test of this build.
 find_program(PYTHON3 python3)
 add_test(NAME "mutation list: every mutation still applies"
-  COMMAND ${PYTHON3} ${PROJECT_SOURCE_DIR}/scripts/mutate.py --list)
+  COMMAND ${PYTHON3} ${PROJECT_SOURCE_DIR}/scripts/mutate.py --list ${CMAKE_BINARY_DIR})
 
 # The coach dashboard in Debian's Chromium (playwright-core from tests/browser, installed by
 # scripts/test): rinknavd + rinknav-sim on loopback, about 40 s.

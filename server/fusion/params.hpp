@@ -147,7 +147,8 @@ struct turn_params {
   /// with the skater taking the curve on its line. Real skaters may start turning a little
   /// before it; 0.7 m leaves them room.
   double landmark_sigma_m = 0.7;
-  double gyro_station_max_step_s = 0.5;            ///< before the EKF: one tick's station step at most …
+  double gyro_station_inside_m = 10.0;             ///< before the EKF: the loops' station this far inside a curve …
+  double gyro_station_max_step_s = 0.5;            ///< … one tick's station step at most …
   std::int64_t gyro_station_keep_us = 60'000'000;  ///< … and none kept longer without a passing
   /// The speed a turn shows whatever the station (turn_speed_mps): a window that turns at
   /// least this fast about the vertical …
@@ -397,6 +398,7 @@ void visit_params(P& p, F&& f) {
   f("turn", "lateral_before_ekf_m", t.lateral_before_ekf_m, 0.0, 10.0);
   f("turn", "landmark_within_m", t.landmark_within_m, 0.0, 100.0);
   f("turn", "landmark_sigma_m", t.landmark_sigma_m, 1e-3, 100.0);
+  f("turn", "gyro_station_inside_m", t.gyro_station_inside_m, 0.0, 100.0);
   f("turn", "gyro_station_max_step_s", t.gyro_station_max_step_s, 0.0, 10.0);
   f("turn", "gyro_station_keep_us", t.gyro_station_keep_us, 0, 600'000'000);
   f("turn", "turn_speed_min_rate_rad_s", t.turn_speed_min_rate_rad_s, 0.0, 10.0);

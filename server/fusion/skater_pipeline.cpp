@@ -91,13 +91,23 @@ void skater_pipeline::before_ekf(imu_entry& e, std::uint64_t seq, std::int64_t p
   if (seq % delayed_ekf::fix_every != 0) return;
   const std::int64_t t_us = e.t_us;
   turns_.tick_before_ekf(history_, seq, stroke_rate_.cycle_s(), motion());
-  if (turns_.in_curve() && loops_.initialized() && loops_.filter().speed_measured() && last_tick_us_)
+  // Only where the curve's rate holds: the detector calls a curve before the rate read is
+  // the curve's (a phone's first windows fill after it comes on; a skater turns in over a
+  // second or two). An arena phone that came on 3 m before a curve lost 5.5 m so.
+  if (turns_.in_curve() && loops_.initialized() && loops_.filter().speed_measured() && last_tick_us_ &&
+      inside_curve(loops_at(t_us).distance_m() + gyro_station_.m()))
     gyro_station_.add(t_us, (turns_.rate_rad_s() * track_->line_radius_m() - loops_.filter().speed_mps()) *
                                 std::min(params_.turn.gyro_station_max_step_s, seconds(t_us - *last_tick_us_)));
   last_tick_us_ = t_us;
   // Without a passing for a minute the loops' station says little anyway: the steps are bounded.
   gyro_station_.drop_before(t_us - params_.turn.gyro_station_keep_us);
   try_start(t_us);
+}
+
+bool skater_pipeline::inside_curve(double s_m) const {
+  const auto seg = track_->segment_at(s_m);
+  const double w = track_->wrap(s_m), inside_m = params_.turn.gyro_station_inside_m;
+  return seg.curve && w > seg.start_m + inside_m && w < seg.end_m - inside_m;
 }
 
 void skater_pipeline::try_start(std::int64_t t_us) {

@@ -82,6 +82,8 @@ class skater_pipeline {
                                                                         const std::array<double, 3>& w) const;
   void before_ekf(imu_entry& e, std::uint64_t seq, std::int64_t prev_t_us);
   void try_start(std::int64_t t_us);
+  /// In a curve, turn.gyro_station_inside_m or more from its ends.
+  bool inside_curve(double s_m) const;
   void start_ekf(const skater_ekf::start& st, std::uint64_t seq);
   void add_curve_landmark(std::uint64_t seq);
   void guard(std::int64_t t_us);

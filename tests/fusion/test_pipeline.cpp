@@ -153,3 +153,45 @@ TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her ph
   CHECK_THAT(joined.state_at(4'000'000).speed_mps, WithinAbs(pace_mps, 1e-9));
   CHECK_THAT(joined.state_at(4'000'000).path_m, WithinAbs(0.79 + 3 * pace_mps, 1e-6));
 }
+
+TEST_CASE("Pipeline: before the EKF, a turn short of the curve moves no station (the gyro's station only inside it)",
+          "[fusion][pipeline]") {
+  const fusion::track t(rink);
+  const fusion::params defaults;
+  // GIVEN a skater under way at 12 m/s on the straight (two passings) whose phone came on
+  // while she skated (shaking from its first sample: no rest, no EKF yet) …
+  fusion::skater_pipeline p(t, std::nullopt);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> shake(0, 0.5);
+  const double v_mps = 12.0, curve_rate_rad_s = v_mps / t.line_radius_m();
+  const double s0_m = 0.79, t0_s = 1.0;
+  const double curve_start_s = t0_s + (t.straight_m() - s0_m) / v_mps;  // when the loops reach the curve
+  // … who turns into it early and gradually, as a skater does (an arena's phone joining at a
+  // curve's entry: its yaw rose over 1.5 s before the loops' station reached the curve)
+  const auto yaw_rate = [&](double time_s) {
+    const double ramp_s = 3.0, from_s = curve_start_s - 3.0;
+    return curve_rate_rad_s * std::clamp((time_s - from_s) / ramp_s, 0.0, 1.0);
+  };
+  std::int64_t t_us = 0;
+  const auto skate_until = [&](double until_s) {
+    for (; t_us <= static_cast<std::int64_t>(until_s * 1e6); t_us += 10'000)
+      p.add_imu(t_us, {shake(rng), v_mps * yaw_rate(t_us / 1e6) + shake(rng), 9.80665 + shake(rng)},
+                {0.1 * shake(rng), 0.1 * shake(rng), yaw_rate(t_us / 1e6)});  // the force toward the centre
+  };
+  fusion::skater_pipeline loops_only(t, std::nullopt);
+  skate_until(t0_s);
+  p.add_passing(static_cast<std::int64_t>(t0_s * 1e6), s0_m, 0.35);
+  loops_only.add_passing(static_cast<std::int64_t>(t0_s * 1e6), s0_m, 0.35);
+  skate_until(t0_s + 4.6);
+  p.add_passing(static_cast<std::int64_t>((t0_s + 4.6) * 1e6), s0_m + 4.6 * v_mps, 0.35);
+  loops_only.add_passing(static_cast<std::int64_t>((t0_s + 4.6) * 1e6), s0_m + 4.6 * v_mps, 0.35);
+  // WHEN she has gone on into the curve, past its entry by more than the margin
+  const double end_s = curve_start_s + (defaults.turn.gyro_station_inside_m + 8.0) / v_mps;
+  skate_until(end_s);
+  // THEN she is shown where the loops' pace puts her: the turn while it rose (slower than the
+  // curve's rate, the detector already in the curve) took nothing off (from the first tick
+  // in the curve: 4.8 m here, 5.5 m at the arena's entry), and inside the curve, where its
+  // rate holds, the gyro agrees with the loops
+  const auto end_us = static_cast<std::int64_t>(end_s * 1e6);
+  CHECK_THAT(p.state_at(end_us).station_m, WithinAbs(loops_only.state_at(end_us).station_m, 1.0));
+}

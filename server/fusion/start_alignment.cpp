@@ -85,8 +85,12 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
         push_speed_mps_ = push_dv_.norm();
       } else if (push_done_ && e.t_us - *rest_ended_us_ < params_.push_search_us) {
         // No push in that second: the rest ended with the skater shifting into her stance (on
-        // an independent arena the pushes came a second after it). The next second is tried.
-        begin_pushes(e.t_us);
+        // an independent arena the pushes came a second after it). The next second is tried,
+        // with what this one gained kept: she may have set off late in it (three arena starts
+        // had 0.37-0.45 m/s of it, and dropped, their EKFs began that slow: gus 3.6 m behind
+        // at his second loop).
+        push_start_us_ = e.t_us;
+        push_done_ = false;
       }
     } else if (push_speed_mps_ && forward_yaw_rad_) {
       const Eigen::Vector3d fwd(std::cos(*forward_yaw_rad_), std::sin(*forward_yaw_rad_), 0);

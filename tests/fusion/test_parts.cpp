@@ -28,6 +28,18 @@ using Catch::Matchers::WithinAbs;
 namespace {
 const config::rink_config rink{"T", 110.43, 26.0, 4.0};
 const Eigen::Vector3d gravity_up{0, 0, 9.80665};
+
+/// A phone lying still for 1.5 s (a rest, fixed at 10 Hz), then the rest's end: the standing
+/// start's pushes begin at the returned time.
+std::int64_t rest_then_start(fusion::start_alignment& start, fusion::imu_history& h) {
+  std::int64_t t_us = 0;
+  for (; t_us <= 1'500'000; t_us += 10'000) {
+    const auto seq = h.push(t_us, gravity_up, Eigen::Vector3d::Zero());
+    start.add(h.at(seq), 0.01, t_us % 100'000 == 0, h);
+  }
+  start.begin_start(t_us);
+  return t_us;
+}
 }  // namespace
 
 TEST_CASE("ring_queue: first in first out through wraps, growth while wrapped and truncation", "[fusion][parts]") {
@@ -663,12 +675,7 @@ TEST_CASE("start_alignment: a hole in the samples while she pushes off gives the
   const auto run = [&](double hole_s) {
     fusion::start_alignment start(p.start, p.still);
     fusion::imu_history h(30'000'000);
-    std::int64_t t_us = 0;
-    for (; t_us <= 1'500'000; t_us += 10'000) {
-      const auto seq = h.push(t_us, gravity_up, Eigen::Vector3d::Zero());
-      start.add(h.at(seq), 0.01, t_us % 100'000 == 0, h);
-    }
-    start.begin_start(t_us);
+    std::int64_t t_us = rest_then_start(start, h);
     std::int64_t prev_us = t_us - 10'000;
     const auto hole_from_us = t_us + 500'000, hole_to_us = hole_from_us + static_cast<std::int64_t>(hole_s * 1e6);
     for (; t_us <= 5'000'000; t_us += 10'000) {
@@ -691,6 +698,26 @@ TEST_CASE("start_alignment: a hole in the samples while she pushes off gives the
   const auto kept = run(0.1);
   REQUIRE(kept.pushed());
   CHECK_THAT(*kept.push_speed_mps(), WithinAbs(7.0 - 0.2, 0.1));
+}
+
+TEST_CASE("start_alignment: a first second pushed too little to give a direction keeps the speed it gained",
+          "[fusion][parts]") {
+  const fusion::params p;
+  // GIVEN a phone still for 1.5 s, then a second of 0.4 m/s² forward (the skater settling
+  // into her stance and setting off: too little for a direction), then pushes of 2 m/s²
+  fusion::start_alignment start(p.start, p.still);
+  fusion::imu_history h(30'000'000);
+  const std::int64_t rest_end_us = rest_then_start(start, h);
+  for (std::int64_t t_us = rest_end_us; t_us <= rest_end_us + 3'000'000; t_us += 10'000) {
+    const double forward_mps2 = t_us < rest_end_us + 1'000'000 ? 0.4 : 2.0;
+    const auto seq = h.push(t_us, gravity_up + Eigen::Vector3d(forward_mps2, 0, 0), Eigen::Vector3d::Zero());
+    start.add(h.at(seq), 0.01, false, h);
+  }
+  // THEN the start is under way at what all of it gained, 0.4 + 2 × 2 m/s: the second that
+  // gave no direction is waited out, not dropped (dropped, an arena skater's EKF began 0.44
+  // m/s slow and was 3.6 m behind at his second loop: 1.50 -> 0.69 m over his session)
+  REQUIRE(start.pushed());
+  CHECK_THAT(*start.push_speed_mps(), WithinAbs(4.4, 0.05));
 }
 
 TEST_CASE("skater_ekf: a box levelled at rest is sure of its accelerometer's bias across its up, not along it",

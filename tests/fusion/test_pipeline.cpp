@@ -154,7 +154,7 @@ TEST_CASE("Pipeline: a skater seen at one loop is shown moving on, unless her ph
   CHECK_THAT(joined.state_at(4'000'000).path_m, WithinAbs(0.79 + 3 * pace_mps, 1e-6));
 }
 
-TEST_CASE("Pipeline: before the EKF, a turn short of the curve moves no station (the gyro's station only inside it)",
+TEST_CASE("Pipeline: before the EKF, a turn still short of the curve's rate moves no station (only well inside it)",
           "[fusion][pipeline]") {
   const fusion::track t(rink);
   const fusion::params defaults;
@@ -166,8 +166,9 @@ TEST_CASE("Pipeline: before the EKF, a turn short of the curve moves no station 
   const double v_mps = 12.0, curve_rate_rad_s = v_mps / t.line_radius_m();
   const double s0_m = 0.79, t0_s = 1.0;
   const double curve_start_s = t0_s + (t.straight_m() - s0_m) / v_mps;  // when the loops reach the curve
-  // … who turns into it early and gradually, as a skater does (an arena's phone joining at a
-  // curve's entry: its yaw rose over 1.5 s before the loops' station reached the curve)
+  // … who turns into it gradually, from 3 s before it, as a skater does (the turn detector
+  // calls it a curve 0.7 s before the loops' station reaches it; an arena phone that came on
+  // 3 m before a curve read such a rising rate while its first windows filled)
   const auto yaw_rate = [&](double time_s) {
     const double ramp_s = 3.0, from_s = curve_start_s - 3.0;
     return curve_rate_rad_s * std::clamp((time_s - from_s) / ramp_s, 0.0, 1.0);

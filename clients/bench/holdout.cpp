@@ -97,6 +97,48 @@ struct residuals {
   }
 };
 
+/// The same rink and loops, every skater without a phone: the loops-only estimate.
+config::config loops_alone(const config::config& cfg) {
+  config::config out = cfg;
+  for (auto& s : out.skaters) s.imu_device.reset();
+  std::erase_if(out.skaters, [](const config::skater_config& s) { return !s.transponder; });
+  return out;
+}
+
+/// Each live loop withheld in turn (or only `only_loop`): the residuals at its passings of
+/// what was shown, by the config's estimators and, given `loops_only`, by the loops alone.
+struct withheld_runs {
+  std::map<std::string, residuals> fused, loops;
+  std::vector<std::string> withheld;           ///< the loops that had passings
+  std::optional<replay_capture> one_withheld;  ///< with only_loop: its replay (what --trace writes)
+};
+withheld_runs withhold_each(const config::config& cfg, const std::vector<core::recorded_event>& events,
+                            const config::config* loops_only, const std::string& only_loop) {
+  const fusion::track trk(cfg.rink);
+  withheld_runs out;
+  for (std::size_t li = 0; li < cfg.loops.size(); ++li) {
+    const auto& loop = cfg.loops[li];
+    if (!only_loop.empty() && loop.name != only_loop) continue;
+    auto with = replay(cfg, events, li);
+    const auto without = loops_only ? std::optional(replay(*loops_only, events, li)) : std::nullopt;
+    bool any = false;
+    for (const auto& p : with.passings) {
+      if (p.loop != loop.name) continue;
+      any = true;
+      // What was shown of her at the crossing, by each estimator (none if she had no estimate yet).
+      const auto shown = [&](const replay_capture& run) -> const msg::estimate* {
+        const auto it = run.estimates.find(*p.skater);
+        return it == run.estimates.end() ? nullptr : shown_at(it->second, p.t);
+      };
+      out.fused[*p.skater].add(shown(with), p.t, loop, trk);
+      if (without) out.loops[*p.skater].add(shown(*without), p.t, loop, trk);
+    }
+    if (any) out.withheld.push_back(loop.name);
+    if (!only_loop.empty()) out.one_withheld = std::move(with);  // the one replay: kept, not copied
+  }
+  return out;
+}
+
 /// The RMSE of the residuals at passings from time t on, and how many.
 std::pair<std::size_t, double> rmse_from(const residuals& r, double t) {
   std::vector<double> along;
@@ -175,6 +217,31 @@ int usage() {
 
 }  // namespace
 
+std::optional<holdout_session> load_holdout_session(const std::string& session, const std::string& config_path,
+                                                    std::string& error) {
+  auto cfg = config::load(config_path, error);
+  if (!cfg) return std::nullopt;
+  holdout_session out{std::move(*cfg), {}, 0};
+  if (!core::read_session(
+          session, [&](const core::recorded_event& e) { out.events.push_back(e); }, out.bad_lines)) {
+    error = "cannot read " + session;
+    return std::nullopt;
+  }
+  return out;
+}
+
+std::vector<holdout_rmse> holdout_of_phones(const config::config& cfg,
+                                            const std::vector<core::recorded_event>& events) {
+  const auto run = withhold_each(cfg, events, nullptr, {});
+  std::vector<holdout_rmse> out;
+  for (const auto& sk : cfg.skaters) {
+    if (!sk.imu_device) continue;
+    const auto it = run.fused.find(sk.id);
+    out.push_back({sk.id, it == run.fused.end() ? NAN : rmse(it->second.along_m)});
+  }
+  return out;
+}
+
 int holdout(int argc, char** argv) {
   std::string session, config_path, only_loop, trace_path;
   bool as_json = false, with_metrics = false;
@@ -198,52 +265,27 @@ int holdout(int argc, char** argv) {
   if (session.empty() || config_path.empty()) return usage();
   spdlog::set_level(spdlog::level::off);
   std::string err;
-  const auto cfg = config::load(config_path, err);
-  if (!cfg) {
+  auto loaded = load_holdout_session(session, config_path, err);
+  if (!loaded) {
     std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
     return 2;
   }
-  std::vector<core::recorded_event> events;
-  std::size_t bad = 0;
-  if (!core::read_session(
-          session, [&](const core::recorded_event& e) { events.push_back(e); }, bad)) {
-    std::fprintf(stderr, "rinknav-bench: cannot read %s\n", session.c_str());
-    return 2;
-  }
-  config::config loops_only = *cfg;  // the same rink and loops, every skater without a phone
-  for (auto& s : loops_only.skaters) s.imu_device.reset();
-  std::erase_if(loops_only.skaters, [](const config::skater_config& s) { return !s.transponder; });
+  const config::config* cfg = &loaded->cfg;
+  const auto& events = loaded->events;
+  const std::size_t bad = loaded->bad_lines;
+  const config::config loops_only = loops_alone(*cfg);
   const fusion::track trk(cfg->rink);
 
-  std::map<std::string, residuals> fused, loops;
-  std::vector<std::string> withheld;
-  std::optional<replay_capture> one_withheld;  // with --loop: what --trace writes
-  for (std::size_t li = 0; li < cfg->loops.size(); ++li) {
-    const auto& loop = cfg->loops[li];
-    if (!only_loop.empty() && loop.name != only_loop) continue;
-    auto with = replay(*cfg, events, li);
-    const auto without = replay(loops_only, events, li);
-    bool any = false;
-    for (const auto& p : with.passings) {
-      if (p.loop != loop.name) continue;
-      any = true;
-      // What was shown of her at the crossing, by each estimator (none if she had no estimate yet).
-      const auto shown = [&](const replay_capture& run) -> const msg::estimate* {
-        const auto it = run.estimates.find(*p.skater);
-        return it == run.estimates.end() ? nullptr : shown_at(it->second, p.t);
-      };
-      fused[*p.skater].add(shown(with), p.t, loop, trk);
-      loops[*p.skater].add(shown(without), p.t, loop, trk);
-    }
-    if (any) withheld.push_back(loop.name);
-    if (!only_loop.empty()) one_withheld = std::move(with);  // the one replay: kept, not copied
-  }
+  auto run = withhold_each(*cfg, events, &loops_only, only_loop);
+  auto& fused = run.fused;
+  auto& loops = run.loops;
+  const auto& withheld = run.withheld;
   if (!only_loop.empty() && withheld.empty()) {
     std::fprintf(stderr, "rinknav-bench: no passings at loop %s\n", only_loop.c_str());
     return 2;
   }
   const auto full = replay(*cfg, events, std::nullopt);
-  if (!trace_path.empty() && !write_trace(trace_path, one_withheld ? *one_withheld : full)) {
+  if (!trace_path.empty() && !write_trace(trace_path, run.one_withheld ? *run.one_withheld : full)) {
     std::fprintf(stderr, "rinknav-bench: cannot write %s\n", trace_path.c_str());
     return 2;
   }

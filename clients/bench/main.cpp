@@ -499,12 +499,83 @@ int accuracy(int argc, char** argv) {
   return failures ? 1 : 0;
 }
 
+/// Each parameter of `base` whose name starts with `prefix`, at x0.5 and x2 of its value there:
+/// one line, its name and value, and `figures` of either setting ("(outside its range)" for a
+/// setting out of it or a 0, a switch).
+template <class Figures>
+void each_at_half_and_twice(const fusion::params& base, const std::string& prefix, const Figures& figures) {
+  fusion::visit_params(base, [&](const char* section, const char* key, const auto& value, auto min, auto max) {
+    const std::string name = std::string(section) + "." + key;
+    if (name.rfind(prefix, 0) != 0) return;
+    std::string cells[2];
+    const double factors[2] = {0.5, 2.0};
+    for (int k = 0; k < 2; ++k) {
+      const double v = static_cast<double>(value) * factors[k];
+      if (value == 0 || !(v >= static_cast<double>(min) && v <= static_cast<double>(max))) {
+        cells[k] = "(outside its range)";
+        continue;
+      }
+      fusion::params p = base;
+      fusion::visit_params(p, [&](const char* s2, const char* k2, auto& value2, auto, auto) {
+        if (name == std::string(s2) + "." + k2) value2 = static_cast<std::remove_reference_t<decltype(value2)>>(v);
+      });
+      cells[k] = figures(p);
+    }
+    std::printf("%-48s %14g | %-34s | %-34s\n", name.c_str(), static_cast<double>(value), cells[0].c_str(),
+                cells[1].c_str());
+    std::fflush(stdout);
+  });
+}
+
+/// sensitivity --holdout: each phone's holdout RMSE on the recordings, summed, at each setting.
+int holdout_sensitivity(const std::vector<std::pair<std::string, std::string>>& paths, const std::string& prefix) {
+  spdlog::set_level(spdlog::level::off);
+  std::vector<bench::holdout_session> sessions;
+  for (const auto& [session, config_path] : paths) {
+    std::string err;
+    auto s = bench::load_holdout_session(session, config_path, err);
+    if (!s) {
+      std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
+      return 2;
+    }
+    sessions.push_back(std::move(*s));
+  }
+  // Every setting is varied from the first config's tuning; the others take the same.
+  const fusion::params base = sessions.front().cfg.fusion;
+  const auto figures = [&](const fusion::params& tuning) {
+    double sum_m = 0;
+    std::string cells;
+    char cell[48];
+    for (auto& s : sessions) {
+      config::config cfg = s.cfg;
+      cfg.fusion = tuning;
+      for (const auto& r : bench::holdout_of_phones(cfg, s.events)) {
+        sum_m += r.rmse_m;
+        std::snprintf(cell, sizeof cell, " %s %.2f", r.skater.c_str(), r.rmse_m);
+        cells += cell;
+      }
+    }
+    std::snprintf(cell, sizeof cell, "%6.2f |", sum_m);
+    return std::string(cell) + cells;
+  };
+  std::printf("%-48s %14s | %-34s | %-34s\n", "parameter", "default", "x0.5: sum m | each phone's RMSE m",
+              "x2: sum m | each phone's RMSE m");
+  std::printf("%-48s %14s | %-34s |\n", "(all at their defaults)", "", figures(base).c_str());
+  each_at_half_and_twice(base, prefix, figures);
+  return 0;
+}
+
 /// The headline figures with each parameter of the estimator (#7) at x0.5 and x2: a filter
 /// that only works at one setting of a constant is tuned to a simulator. 0 stays 0 (a switch).
+/// With --holdout SESSION --config CONFIG (repeatable) the figures are instead each phone's
+/// holdout RMSE on those recordings (every live loop withheld in turn) and their sum: the
+/// parameters judged on sessions we did not generate, the config's own `fusion` section the
+/// setting varied from.
 int sensitivity(int argc, char** argv) {
   int seeds = 1;
   double duration_s = 150;
   std::string prefix, only;
+  std::vector<std::pair<std::string, std::string>> holdout_paths;  // session, config
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--seeds" && i + 1 < argc) {
@@ -515,11 +586,15 @@ int sensitivity(int argc, char** argv) {
       prefix = argv[++i];
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
+    } else if (a == "--holdout" && i + 3 < argc && std::string(argv[i + 2]) == "--config") {
+      holdout_paths.emplace_back(argv[i + 1], argv[i + 3]);
+      i += 3;
     } else {
       std::fprintf(stderr, "rinknav-bench sensitivity: unknown argument %s\n", a.c_str());
       return 2;
     }
   }
+  if (!holdout_paths.empty()) return holdout_sensitivity(holdout_paths, prefix);
   spdlog::set_level(spdlog::level::err);
   const auto headline = [&](const fusion::params& tuning) {
     family fam;
@@ -536,28 +611,7 @@ int sensitivity(int argc, char** argv) {
   std::printf("%-48s %14s | %-34s | %-34s\n", "parameter", "default", "x0.5: pos p95 speed dist% box",
               "x2: pos p95 speed dist% box");
   std::printf("%-48s %14s | %-34s |\n", "(all at their defaults)", "", headline(fusion::params{}).c_str());
-  const fusion::params defaults;
-  fusion::visit_params(defaults, [&](const char* section, const char* key, const auto& value, auto min, auto max) {
-    const std::string name = std::string(section) + "." + key;
-    if (name.rfind(prefix, 0) != 0) return;
-    std::string cells[2];
-    const double factors[2] = {0.5, 2.0};
-    for (int k = 0; k < 2; ++k) {
-      const double v = static_cast<double>(value) * factors[k];
-      if (value == 0 || !(v >= static_cast<double>(min) && v <= static_cast<double>(max))) {
-        cells[k] = "(outside its range)";
-        continue;
-      }
-      fusion::params p;
-      fusion::visit_params(p, [&](const char* s2, const char* k2, auto& value2, auto, auto) {
-        if (name == std::string(s2) + "." + k2) value2 = static_cast<std::remove_reference_t<decltype(value2)>>(v);
-      });
-      cells[k] = headline(p);
-    }
-    std::printf("%-48s %14g | %-34s | %-34s\n", name.c_str(), static_cast<double>(value), cells[0].c_str(),
-                cells[1].c_str());
-    std::fflush(stdout);
-  });
+  each_at_half_and_twice(fusion::params{}, prefix, headline);
   return 0;
 }
 
@@ -723,6 +777,7 @@ int main(int argc, char** argv) {
       "[--check A,B,C,D]\n"
       "       rinknav-bench load [--phones N] [--seconds S]\n"
       "       rinknav-bench holdout SESSION --config CONFIG [--loop NAME] [--json] [--metrics] [--trace OUT.csv]\n"
-      "       rinknav-bench sensitivity [--params SECTION.PREFIX] [--seeds N] [--duration S] [--only NAME]\n");
+      "       rinknav-bench sensitivity [--params SECTION.PREFIX] [--seeds N] [--duration S] [--only NAME]\n"
+      "                                 [--holdout SESSION --config CONFIG]...\n");
   return 2;
 }

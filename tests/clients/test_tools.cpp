@@ -685,3 +685,92 @@ TEST_CASE("rinknav-bench sensitivity: each parameter at half and twice its value
                       out, err) == 0);
   CHECK(out.find("nosuch.") == std::string::npos);
 }
+
+TEST_CASE("rinknav-bench sensitivity --holdout: each parameter judged on a recording we did not generate",
+          "[tools][bench][holdout]") {
+  // GIVEN practice-b (kai and lea with phones) and one parameter the curves lean on
+  const auto arena = decompressed("practice-b");
+  const auto sensitivity = [&](const std::string& config) {
+    std::string out, err;
+    const int rc = run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--params",
+                                "ekf.curve_force_sigma_mps2", "--holdout", arena.jsonl, "--config", config},
+                               out, err);
+    INFO(out << err);
+    REQUIRE(rc == 0);
+    return out;
+  };
+  const std::string out = sensitivity(arena.config);
+  INFO(out);
+  // One line's cells: each setting's "sum | kai x lea y".
+  struct cell {
+    double sum_m = NAN;
+    std::map<std::string, double> rmse_m;
+  };
+  const auto cells_of = [&](const std::string& text, const std::string& starts) {
+    std::istringstream lines(text);
+    std::string line;
+    while (std::getline(lines, line))
+      if (line.rfind(starts, 0) == 0) break;
+    REQUIRE(line.rfind(starts, 0) == 0);
+    std::vector<cell> cells;
+    std::size_t at = line.find('|');
+    while (at != std::string::npos && at + 1 < line.size()) {
+      const std::size_t bar = line.find('|', at + 1);
+      if (bar == std::string::npos) break;
+      cell c;
+      c.sum_m = std::stod(line.substr(at + 1, bar - at - 1));
+      const std::size_t end = line.find('|', bar + 1);
+      std::istringstream each(line.substr(bar + 1, end == std::string::npos ? std::string::npos : end - bar - 1));
+      std::string who;
+      double v = 0;
+      while (each >> who >> v) c.rmse_m[who] = v;
+      cells.push_back(c);
+      at = end;
+    }
+    return cells;
+  };
+  // THEN the defaults' line has every phone's figure, the same as rinknav-bench holdout's,
+  // and their sum
+  const auto defaults = cells_of(out, "(all at their defaults)");
+  REQUIRE(defaults.size() == 1);
+  const auto r = holdout_of("practice-b");
+  REQUIRE(defaults[0].rmse_m.size() == 2);
+  double sum_m = 0;
+  for (const auto& s : r["skaters"]) {
+    INFO(s["skater"]);
+    REQUIRE(defaults[0].rmse_m.count(s["skater"]) == 1);
+    CHECK(defaults[0].rmse_m.at(s["skater"]) == Approx(s["rmse_m"].get<double>()).margin(0.006));
+    sum_m += defaults[0].rmse_m.at(s["skater"]);
+  }
+  CHECK(defaults[0].sum_m == Approx(sum_m).margin(0.02));
+  // AND the parameter's line has both settings, and they reach the replays (kai's curves
+  // lean on the cross-track force: at either setting his figure moves)
+  const auto varied = cells_of(out, "ekf.curve_force_sigma_mps2");
+  REQUIRE(varied.size() == 2);
+  for (const auto& c : varied) {
+    REQUIRE(c.rmse_m.size() == 2);
+    CHECK(c.rmse_m.at("kai") != Approx(defaults[0].rmse_m.at("kai")).margin(0.01));
+  }
+  // AND the setting is varied from the config's own tuning: at twice the default there, its
+  // defaults are the plain config's x2 and its x0.5 the plain defaults
+  auto cfg = nlohmann::json::parse(std::ifstream(arena.config));
+  cfg["fusion"]["ekf"]["curve_force_sigma_mps2"] = 0.9;
+  const auto tuned = (arena.dir / "tuned.config.json").string();
+  std::ofstream(tuned) << cfg.dump();
+  const std::string out_tuned = sensitivity(tuned);
+  INFO(out_tuned);
+  const auto tuned_defaults = cells_of(out_tuned, "(all at their defaults)");
+  const auto tuned_varied = cells_of(out_tuned, "ekf.curve_force_sigma_mps2");
+  REQUIRE(tuned_defaults.size() == 1);
+  REQUIRE(tuned_varied.size() == 2);
+  CHECK(tuned_defaults[0].rmse_m == varied[1].rmse_m);
+  CHECK(tuned_varied[0].rmse_m == defaults[0].rmse_m);
+  // AND a recording or config that cannot be read is a clear error, exit code 2
+  std::string o, e;
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout", arena.jsonl,
+                     "--config", (arena.dir / "nosuch.json").string()},
+                    o, e) == 2);
+  CHECK(e.find("nosuch.json") != std::string::npos);
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout", arena.jsonl}, o, e) ==
+        2);
+}

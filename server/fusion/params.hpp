@@ -20,8 +20,13 @@ struct ekf_params {
   double gyro_noise_rad_s_per_rthz = 0.003;
   double gyro_bias_walk_rad_s_per_rts = 5e-5;  ///< MEMS bias instability at a steady temperature
   double acc_bias_walk_mps2_per_rts = 1e-3;
-  double lateral_walk_m_per_rts = 0.35;          ///< lane changes on a straight until the heading is known …
-  double lateral_walk_heading_m_per_rts = 0.08;  ///< … and once it is (it moves the skater across)
+  double lateral_walk_m_per_rts = 0.35;  ///< lane changes on a straight until the heading is known …
+  /// … and once it is (it moves the skater across, but only by a heading 1.1° off the
+  /// straight's, lane_change_min_rad: below that up to 0.25 m/s across at a race pace goes
+  /// unmodelled, which this walk must cover). At 0.08 an independent arena's race skater lost
+  /// 3 m on her crossing straight and 4.7 m in her glide at the end (holdout 1.83 m; at 0.12,
+  /// 0.16, 0.24, 0.32, 0.48: 1.66, 1.47, 1.31, 1.23, 1.18 m), our simulator the same within 0.01 m.
+  double lateral_walk_heading_m_per_rts = 0.24;
   /// In a curve the skater holds the line (0.4 m over a curve); every cycle's rate and force
   /// then add to one lane (at 0.35, as on a straight without a heading: 0.248 against 0.240 m/s).
   double lateral_walk_curve_m_per_rts = 0.15;

@@ -235,9 +235,10 @@ std::vector<holdout_rmse> holdout_of_phones(const config::config& cfg,
   const auto run = withhold_each(cfg, events, nullptr, {});
   std::vector<holdout_rmse> out;
   for (const auto& sk : cfg.skaters) {
-    if (!sk.imu_device) continue;
     const auto it = run.fused.find(sk.id);
-    out.push_back({sk.id, it == run.fused.end() ? NAN : rmse(it->second.along_m)});
+    // A skater of the config who is not in this session (no passing scored) has no figure.
+    if (sk.imu_device && it != run.fused.end() && !it->second.along_m.empty())
+      out.push_back({sk.id, rmse(it->second.along_m)});
   }
   return out;
 }

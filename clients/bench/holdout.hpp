@@ -24,10 +24,11 @@ std::optional<holdout_session> load_holdout_session(const std::string& session, 
 /// A skater's along-track RMSE at the withheld loops (each live loop withheld in turn).
 struct holdout_rmse {
   std::string skater;
-  double rmse_m;  ///< NaN: nothing shown at any withheld passing
+  double rmse_m;
 };
-/// The figure for every skater with a phone, in the config's order (rinknav-bench sensitivity
-/// --holdout: the parameters judged on recordings we did not generate).
+/// The figure for every skater with a phone scored at a withheld passing, in the config's
+/// order (rinknav-bench sensitivity --holdout: the parameters judged on recordings we did not
+/// generate).
 std::vector<holdout_rmse> holdout_of_phones(const config::config& cfg, const std::vector<core::recorded_event>& events);
 
 /// argv as rinknav-bench's (argv[1] is "holdout"); returns the exit code.

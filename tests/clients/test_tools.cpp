@@ -752,9 +752,11 @@ TEST_CASE("rinknav-bench sensitivity --holdout: each parameter judged on a recor
     CHECK(c.rmse_m.at("kai") != Approx(defaults[0].rmse_m.at("kai")).margin(0.01));
   }
   // AND the setting is varied from the config's own tuning: at twice the default there, its
-  // defaults are the plain config's x2 and its x0.5 the plain defaults
+  // defaults are the plain config's x2 and its x0.5 the plain defaults (and a skater of the
+  // config who is not in the session, as at a rink, is no figure and no NaN in the sum)
   auto cfg = nlohmann::json::parse(std::ifstream(arena.config));
   cfg["fusion"]["ekf"]["curve_force_sigma_mps2"] = 0.9;
+  cfg["skaters"].push_back({{"id", "zed"}, {"name", "Zed"}, {"transponder", 8299999}, {"imu_device", "zed-phone"}});
   const auto tuned = (arena.dir / "tuned.config.json").string();
   std::ofstream(tuned) << cfg.dump();
   const std::string out_tuned = sensitivity(tuned);
@@ -765,6 +767,7 @@ TEST_CASE("rinknav-bench sensitivity --holdout: each parameter judged on a recor
   REQUIRE(tuned_varied.size() == 2);
   CHECK(tuned_defaults[0].rmse_m == varied[1].rmse_m);
   CHECK(tuned_varied[0].rmse_m == defaults[0].rmse_m);
+  CHECK(tuned_defaults[0].sum_m == Approx(varied[1].sum_m));
   // AND a recording or config that cannot be read is a clear error, exit code 2
   std::string o, e;
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout", arena.jsonl,

@@ -774,6 +774,10 @@ TEST_CASE("rinknav-bench sensitivity --holdout: each parameter judged on a recor
                      "--config", (arena.dir / "nosuch.json").string()},
                     o, e) == 2);
   CHECK(e.find("nosuch.json") != std::string::npos);
+  CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout",
+                     (arena.dir / "nosuch.jsonl").string(), "--config", arena.config},
+                    o, e) == 2);
+  CHECK(e.find("nosuch.jsonl") != std::string::npos);
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout", arena.jsonl}, o, e) ==
         2);
 }

@@ -271,13 +271,13 @@ int holdout(int argc, char** argv) {
     std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
     return 2;
   }
-  const config::config* cfg = &loaded->cfg;
+  const config::config& cfg = loaded->cfg;
   const auto& events = loaded->events;
   const std::size_t bad = loaded->bad_lines;
-  const config::config loops_only = loops_alone(*cfg);
-  const fusion::track trk(cfg->rink);
+  const config::config loops_only = loops_alone(cfg);
+  const fusion::track trk(cfg.rink);
 
-  auto run = withhold_each(*cfg, events, &loops_only, only_loop);
+  auto run = withhold_each(cfg, events, &loops_only, only_loop);
   auto& fused = run.fused;
   auto& loops = run.loops;
   const auto& withheld = run.withheld;
@@ -285,7 +285,7 @@ int holdout(int argc, char** argv) {
     std::fprintf(stderr, "rinknav-bench: no passings at loop %s\n", only_loop.c_str());
     return 2;
   }
-  const auto full = replay(*cfg, events, std::nullopt);
+  const auto full = replay(cfg, events, std::nullopt);
   if (!trace_path.empty() && !write_trace(trace_path, run.one_withheld ? *run.one_withheld : full)) {
     std::fprintf(stderr, "rinknav-bench: cannot write %s\n", trace_path.c_str());
     return 2;
@@ -293,7 +293,7 @@ int holdout(int argc, char** argv) {
 
   nlohmann::json out = {
       {"session", session}, {"withheld", withheld}, {"bad_lines", bad}, {"skaters", nlohmann::json::array()}};
-  for (const auto& sk : cfg->skaters) {
+  for (const auto& sk : cfg.skaters) {
     const auto& f = fused[sk.id];
     const auto& l = loops[sk.id];
     std::vector<const msg::passing*> ps;
@@ -302,7 +302,7 @@ int holdout(int argc, char** argv) {
     const auto est = full.estimates.count(sk.id) ? full.estimates.at(sk.id) : std::vector<msg::estimate>{};
     const auto since = full.phone_since.find(sk.id);
     const health h =
-        health_of(est, ps, *cfg, trk, since == full.phone_since.end() ? std::nullopt : std::optional(since->second));
+        health_of(est, ps, cfg, trk, since == full.phone_since.end() ? std::nullopt : std::optional(since->second));
     const double ratio = rmse(f.along_m) / rmse(l.along_m);
     out["skaters"].push_back({{"skater", sk.id},
                               {"phone", sk.imu_device.has_value()},

@@ -546,7 +546,7 @@ int holdout_sensitivity(const std::vector<std::pair<std::string, std::string>>& 
     double sum_m = 0;
     std::string cells;
     char cell[48];
-    for (auto& s : sessions) {
+    for (const auto& s : sessions) {
       config::config cfg = s.cfg;
       cfg.fusion = tuning;
       for (const auto& r : bench::holdout_of_phones(cfg, s.events)) {
@@ -586,7 +586,11 @@ int sensitivity(int argc, char** argv) {
       prefix = argv[++i];
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
-    } else if (a == "--holdout" && i + 3 < argc && std::string(argv[i + 2]) == "--config") {
+    } else if (a == "--holdout") {
+      if (!(i + 3 < argc && std::string(argv[i + 2]) == "--config")) {
+        std::fprintf(stderr, "rinknav-bench sensitivity: --holdout SESSION needs --config CONFIG after it\n");
+        return 2;
+      }
       holdout_paths.emplace_back(argv[i + 1], argv[i + 3]);
       i += 3;
     } else {

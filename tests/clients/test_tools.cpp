@@ -780,4 +780,5 @@ TEST_CASE("rinknav-bench sensitivity --holdout: each parameter judged on a recor
   CHECK(e.find("nosuch.jsonl") != std::string::npos);
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-bench", "sensitivity", "--holdout", arena.jsonl}, o, e) ==
         2);
+  CHECK(e.find("--holdout SESSION needs --config CONFIG") != std::string::npos);
 }

@@ -26,7 +26,7 @@ target_link_libraries(rinknav-watch PRIVATE rinknav_protocol nlohmann_json::nloh
 # The study's six-position calibration: no I/O, shared by rinknav-calibrate and the bench.
 add_library(rinknav_calibration STATIC calibrate/six_position.cpp)
 target_include_directories(rinknav_calibration PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(rinknav_calibration PUBLIC rinknav_protocol rinknav_config)
+target_link_libraries(rinknav_calibration PUBLIC rinknav_protocol rinknav_config rinknav_fusion)
 
 add_executable(rinknav-calibrate calibrate/main.cpp)
 target_link_libraries(rinknav-calibrate PRIVATE rinknav_calibration nlohmann_json::nlohmann_json)

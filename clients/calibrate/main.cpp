@@ -4,6 +4,7 @@
 // or one recording with six still phases (CSV with a header, or JSON lines).
 //   rinknav-calibrate FILE... [--config CONFIG --skater ID]
 // Prints the imu_calibration object; with --config it is written into skaters[ID] there.
+#include <algorithm>
 #include <cstdio>
 #include <fstream>
 #include <optional>
@@ -38,7 +39,14 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: rinknav-calibrate FILE... [--config CONFIG --skater ID]\n");
     return 2;
   }
+  // The still detector's tuning the daemon will run with: the config's, else the defaults.
+  fusion::still_params still = fusion::params{}.still;
+  if (config_path) {
+    std::string load_error;
+    if (const auto c = config::load(*config_path, load_error)) still = c->fusion.still;
+  }
   std::vector<calibrate::still_phase> phases;
+  double rest_vibration_mps2 = 0;
   for (const auto& f : files) {
     std::ifstream in(f);
     if (!in) {
@@ -52,7 +60,23 @@ int main(int argc, char** argv) {
     if (skipped)
       std::fprintf(stderr, "rinknav-calibrate: %s: %zu lines skipped (not a complete IMU sample)\n", f.c_str(),
                    skipped);
-    for (auto& p : calibrate::still_phases(samples)) phases.push_back(p);
+    for (auto& p : calibrate::still_phases(samples)) {
+      rest_vibration_mps2 = std::max(rest_vibration_mps2, calibrate::rest_vibration_mps2(samples, p, still));
+      phases.push_back(p);
+    }
+  }
+  if (!phases.empty()) {
+    // A phone this noisy at rest has its rests at the rink unseen now and then, or always.
+    std::fprintf(stderr,
+                 "rinknav-calibrate: at rest the phone's vibration reached %.3f m/s^2; rests are declared below "
+                 "still.max_vibration_mps2 = %.3f\n",
+                 rest_vibration_mps2, still.max_vibration_mps2);
+    if (rest_vibration_mps2 > 0.75 * still.max_vibration_mps2)
+      std::fprintf(stderr,
+                   "rinknav-calibrate: warning: that is within 25 %% of the limit: its standing starts may go unseen. "
+                   "Set \"fusion\": {\"still\": {\"max_vibration_mps2\": %.2f}} in the config (1.5 times this "
+                   "phone's), if no box gliding on blades vibrates less\n",
+                   1.5 * rest_vibration_mps2);
   }
   std::string error;
   const auto found_cal = calibrate::six_position(phases, error);

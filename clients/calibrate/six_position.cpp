@@ -1,8 +1,11 @@
 #include "clients/calibrate/six_position.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 #include "protocol/imu.hpp"
+#include "server/fusion/still_detector.hpp"
 
 namespace rinknav::calibrate {
 
@@ -53,7 +56,10 @@ std::vector<still_phase> still_phases(const std::vector<reading>& s) {
     const double dur = s[j].t_s - s[i].t_s;
     if (dur >= 2.0) {
       still_phase p;
-      for (std::size_t k = i + (j - i) / 10; k <= j - (j - i) / 10; ++k) {  // the middle: no hand nearby
+      p.first = i;
+      p.middle_first = i + (j - i) / 10;
+      p.middle_last = j - (j - i) / 10;
+      for (std::size_t k = p.middle_first; k <= p.middle_last; ++k) {  // the middle: no hand nearby
         for (int a = 0; a < 3; ++a) {
           p.f_mps2[a] += s[k].f_mps2[a];
           p.w_rad_s[a] += s[k].w_rad_s[a];
@@ -70,6 +76,17 @@ std::vector<still_phase> still_phases(const std::vector<reading>& s) {
     i = j + 1;
   }
   return out;
+}
+
+double rest_vibration_mps2(const std::vector<reading>& s, const still_phase& phase, const fusion::still_params& p) {
+  fusion::still_detector still(p);
+  double highest = 0;
+  const auto vec = [](const std::array<double, 3>& v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
+  for (std::size_t k = phase.first; k <= phase.middle_last && k < s.size(); ++k) {
+    still.add(static_cast<std::int64_t>(std::llround(s[k].t_s * 1e6)), vec(s[k].f_mps2), vec(s[k].w_rad_s));
+    if (k >= phase.middle_first) highest = std::max(highest, still.vibration_mps2());
+  }
+  return highest;
 }
 
 std::optional<config::imu_calibration> six_position(const std::vector<still_phase>& phases, std::string& error) {

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "config/config.hpp"
+#include "server/fusion/params.hpp"
 
 namespace rinknav::calibrate {
 
@@ -28,11 +29,19 @@ struct still_phase {
   std::array<double, 3> f_mps2{}, w_rad_s{};  ///< means over the phase's middle
   std::size_t n = 0;
   double seconds = 0;
+  std::size_t first = 0, middle_first = 0, middle_last = 0;  ///< sample indices: its start, its middle
 };
 
 /// Runs of samples whose force and rate stay within a small band of the run's start (a phone
 /// lying on a table), at least 2 s long.
 std::vector<still_phase> still_phases(const std::vector<reading>& samples);
+
+/// The highest the daemon's still detector's vibration (the running mean of the
+/// sample-to-sample change of f) reaches over a still phase's middle, run from the phase's
+/// start: a phone whose own noise comes near `still.max_vibration_mps2` lying on a table has
+/// its rests unseen at the rink (no standing start), and the detector has no other way to tell.
+double rest_vibration_mps2(const std::vector<reading>& samples, const still_phase& phase,
+                           const fusion::still_params& p);
 
 /// The calibration from the still phases with each axis up and down (the longest of each);
 /// nullopt and `error` naming the positions not found.

@@ -32,22 +32,17 @@ fs::path temp_dir(const std::string& name) {
   fs::create_directories(d);
   return d;
 }
-}  // namespace
-
-TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro offset, written into the config",
-          "[tools]") {
-  // GIVEN a phone with known errors, recorded in SensorLog CSV lying on each of its six faces
-  // (handled in between: rotation and motion, which must not count as still)
-  const std::array<double, 3> offset{0.12, -0.20, 0.31}, scale{1.015, 0.985, 1.02}, gyro{0.004, -0.006, 0.002};
+/// A phone with the given errors in SensorLog CSV lying 5 s on each of its six faces, turned
+/// over by hand in between; its accelerometer's noise `acc_noise_mps2` a sample and axis.
+void write_six_positions(const fs::path& csv, const std::array<double, 3>& offset, const std::array<double, 3>& scale,
+                         const std::array<double, 3>& gyro, double acc_noise_mps2) {
   const double g = 9.80665;
-  const auto dir = temp_dir("rinknav-calibrate");
-  const auto csv = dir / "six-positions.csv";
   std::ofstream out(csv);
   out << "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
          "accelerometerAccelerationZ(G),gyroTimestamp_sinceReboot(s),gyroRotationX(rad/s),gyroRotationY(rad/"
          "s),gyroRotationZ(rad/s)\n";
   std::mt19937 rng(7);
-  std::normal_distribution<double> noise(0, 0.01);
+  std::normal_distribution<double> noise(0, 1);
   double t = 1000;
   for (int k = 0; k < 6; ++k) {
     std::array<double, 3> f_true{0, 0, 0};
@@ -56,15 +51,26 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
       // raw = true/scale + offset, so that (raw − offset)·scale = true
       char line[300];
       std::array<double, 3> raw{};
-      for (int a = 0; a < 3; ++a) raw[a] = f_true[a] / scale[a] + offset[a] + noise(rng);
+      for (int a = 0; a < 3; ++a) raw[a] = f_true[a] / scale[a] + offset[a] + acc_noise_mps2 * noise(rng);
       std::snprintf(line, sizeof line, "%.3f,%.6f,%.6f,%.6f,%.3f,%.6f,%.6f,%.6f\n", t, -raw[0] / g, -raw[1] / g,
-                    -raw[2] / g, t, gyro[0] + noise(rng) * 0.1, gyro[1] + noise(rng) * 0.1, gyro[2] + noise(rng) * 0.1);
+                    -raw[2] / g, t, gyro[0] + noise(rng) * 0.001, gyro[1] + noise(rng) * 0.001,
+                    gyro[2] + noise(rng) * 0.001);
       out << line;
     }
     for (int i = 0; i < 150; ++i, t += 0.01)  // turned over by hand
       out << t << "," << std::sin(i * 0.1) << ",0.3," << std::cos(i * 0.1) << "," << t << ",1.5,-0.8,0.4\n";
   }
-  out.close();
+}
+}  // namespace
+
+TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro offset, written into the config",
+          "[tools]") {
+  // GIVEN a phone with known errors, recorded in SensorLog CSV lying on each of its six faces
+  // (handled in between: rotation and motion, which must not count as still)
+  const std::array<double, 3> offset{0.12, -0.20, 0.31}, scale{1.015, 0.985, 1.02}, gyro{0.004, -0.006, 0.002};
+  const auto dir = temp_dir("rinknav-calibrate");
+  const auto csv = dir / "six-positions.csv";
+  write_six_positions(csv, offset, scale, gyro, 0.01);
   const auto cfg_path = dir / "config.json";
   std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
   std::ofstream(cfg_path) << src.rdbuf();
@@ -75,7 +81,10 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
                              o, e);
   INFO(e);
   REQUIRE(rc == 0);
-  // THEN the config holds the phone's errors, and rinknavd reads it
+  // THEN its noise at rest is reported against the still detector's limit, no warning
+  CHECK(e.find("at rest the phone's vibration reached") != std::string::npos);
+  CHECK(e.find("warning") == std::string::npos);
+  // AND the config holds the phone's errors, and rinknavd reads it
   std::string err;
   const auto cfg = rinknav::config::load(cfg_path.string(), err);
   INFO(err);
@@ -97,6 +106,42 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   short_csv.close();
   CHECK(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", (dir / "two.csv").string()}, o, e) == 1);
   CHECK(e.find("+x up") != std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST_CASE(
+    "rinknav-calibrate: a phone too noisy at rest for the still detector is warned of, against the config's tuning",
+    "[tools]") {
+  // GIVEN a phone whose accelerometer has 0.035 m/s² of noise a sample (an arena box's phone
+  // with 0.03 had its standing start seen or not by chance: its rests at 0.06–0.08 m/s²)
+  const auto dir = temp_dir("rinknav-calibrate-noisy");
+  const auto csv = dir / "six-positions.csv";
+  write_six_positions(csv, {0, 0, 0}, {1, 1, 1}, {0, 0, 0}, 0.035);
+  // WHEN calibrating with the default tuning
+  std::string o, e;
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string()}, o, e) == 0);
+  // THEN the calibration is printed, with a warning naming the setting and a value for it
+  INFO(e);
+  CHECK(o.find("imu_calibration") != std::string::npos);
+  CHECK(e.find("warning") != std::string::npos);
+  CHECK(e.find("max_vibration_mps2 = 0.080") != std::string::npos);
+  const auto at = e.find("\"max_vibration_mps2\": ");
+  REQUIRE(at != std::string::npos);
+  const double suggested = std::stod(e.substr(at + 22));
+  CHECK(suggested > 0.08);
+  CHECK(suggested < 0.2);
+  // AND against a config tuned for it (its suggestion), no warning
+  const auto cfg_path = dir / "config.json";
+  {
+    std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
+    auto cfg = nlohmann::json::parse(src);
+    cfg["fusion"] = {{"still", {{"max_vibration_mps2", suggested}}}};
+    std::ofstream(cfg_path) << cfg.dump();
+  }
+  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(),
+                       "--skater", "s2"},
+                      o, e) == 0);
+  CHECK(e.find("warning") == std::string::npos);
   fs::remove_all(dir);
 }
 

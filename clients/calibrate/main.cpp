@@ -73,9 +73,10 @@ int main(int argc, char** argv) {
                  rest_vibration_mps2, still.max_vibration_mps2);
     if (rest_vibration_mps2 > 0.75 * still.max_vibration_mps2)
       std::fprintf(stderr,
-                   "rinknav-calibrate: warning: that is within 25 %% of the limit: its standing starts may go unseen. "
-                   "Set \"fusion\": {\"still\": {\"max_vibration_mps2\": %.2f}} in the config (1.5 times this "
-                   "phone's), if no box gliding on blades vibrates less\n",
+                   "rinknav-calibrate: warning: that is within 25 %% of the limit: its standing starts may go unseen "
+                   "(on a box, whose EKF starts only from a rest, it may never start). Set \"fusion\": {\"still\": "
+                   "{\"max_vibration_mps2\": %.2f}} in the config (1.5 times this phone's), below what a box "
+                   "gliding on its blades shows\n",
                    1.5 * rest_vibration_mps2);
   }
   std::string error;

@@ -148,9 +148,9 @@ try {
   await late.close(); await solo.close();
 
   // The dot is where the server's x, y say: with the daemon paused, the page keeps its last
-  // estimates on screen, and the canvas pixel at one of the server's last positions of each
-  // skater (the rink frame mapped as README "Rink frame" and the page's fit-to-canvas scale
-  // say) has that skater's colour.
+  // estimates on screen, and the canvas pixel at the server's position for each skater's last
+  // shown estimate (the rink frame mapped as README "Rink frame" and the page's fit-to-canvas
+  // scale say) has that skater's colour.
   process.kill(daemon.pid, 'SIGSTOP');
   try {
     const lastShown = () => page.evaluate(() => state.order.map((id) => state.skaters.get(id).est.at(-1)?.t));
@@ -161,10 +161,17 @@ try {
       before = now;
       return settled;
     }, 5000);
-    await sleep(400);  // the page draws 150 ms behind its clock: let it reach the last estimate
+    // The position is the one the server sent (the probe has every estimate) for the estimate
+    // the page shows last: the page subscribes at 10 Hz, so its last can be older than the
+    // server's last 12 (120 ms) on a loaded machine, as ctest running the bridge's tests beside
+    // it once made it. The page draws 150 ms behind its clock, on its own frames: the dot is
+    // waited for, as a condition; a dot that is off stays off and fails.
     for (const id of ['s1', 's2', 's4']) {
-      const positions = await probe.evaluate((who) => window.sent.filter((m) => m.skater === who).slice(-12).map((m) => [m.x, m.y]), id);
-      const hit = await page.evaluate(({ who, positions }) => {
+      const shownT = await page.evaluate((who) => state.skaters.get(who).est.at(-1).t, id);
+      const sent = await probe.evaluate(({ who, t }) => window.sent.find((m) => m.skater === who && m.t === t), { who: id, t: shownT });
+      if (!sent) throw new Error(`the page shows an estimate of ${id} (t ${shownT}) the server did not send`);
+      const positions = [[sent.x, sent.y]];
+      const dotAt = () => page.evaluate(({ who, positions }) => {
         const canvas = document.getElementById('rink');
         const r = state.rink;  // the hello's rink
         const outer = r.inner_radius_m + 2 * r.lane_width_m + 1;
@@ -177,7 +184,7 @@ try {
         // The dot is opaque; the trail through the same points is drawn at half alpha.
         return pixels.some((px) => px[3] >= 250 && want.every((v, k) => Math.abs(px[k] - v) <= 12));
       }, { who: id, positions });
-      if (!hit) throw new Error(`no dot of ${id} at the server's last positions ${JSON.stringify(positions.slice(-3))}`);
+      await until(`a dot of ${id} at the server's position ${JSON.stringify(positions[0])} for the estimate shown`, dotAt, 5000);
     }
     // Two skaters at one spot (as at the finish loop): their names are stacked, not printed over
     // each other. Bjørn is put where Ada is (the daemon paused, nothing moves them).

@@ -64,11 +64,11 @@ std::vector<still_phase> still_phases(const std::vector<reading>& s) {
           p.f_mps2[a] += s[k].f_mps2[a];
           p.w_rad_s[a] += s[k].w_rad_s[a];
         }
-        ++p.n;
       }
+      const double n = static_cast<double>(p.n());
       for (int a = 0; a < 3; ++a) {
-        p.f_mps2[a] /= static_cast<double>(p.n);
-        p.w_rad_s[a] /= static_cast<double>(p.n);
+        p.f_mps2[a] /= n;
+        p.w_rad_s[a] /= n;
       }
       p.seconds = dur;
       out.push_back(p);
@@ -82,7 +82,7 @@ double rest_vibration_mps2(const std::vector<reading>& s, const still_phase& pha
   fusion::still_detector still(p);
   double highest = 0;
   const auto vec = [](const std::array<double, 3>& v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
-  for (std::size_t k = phase.first; k <= phase.middle_last && k < s.size(); ++k) {
+  for (std::size_t k = phase.first; k <= phase.middle_last; ++k) {
     still.add(static_cast<std::int64_t>(std::llround(s[k].t_s * 1e6)), vec(s[k].f_mps2), vec(s[k].w_rad_s));
     if (k >= phase.middle_first) highest = std::max(highest, still.vibration_mps2());
   }
@@ -116,8 +116,8 @@ std::optional<config::imu_calibration> six_position(const std::vector<still_phas
     cal.acc_scale[a] = 2 * g / (up - down);    // eq. 2.3–2.4: corrected = (raw − offset)·scale
   }
   for (const auto& p : pos) {
-    for (int a = 0; a < 3; ++a) w_sum[a] += p->w_rad_s[a] * static_cast<double>(p->n);
-    w_n += p->n;
+    for (int a = 0; a < 3; ++a) w_sum[a] += p->w_rad_s[a] * static_cast<double>(p->n());
+    w_n += p->n();
   }
   for (int a = 0; a < 3; ++a) cal.gyro_offset_rad_s[a] = w_sum[a] / static_cast<double>(w_n);  // eq. 2.7–2.8
   return cal;

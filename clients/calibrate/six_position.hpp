@@ -27,9 +27,9 @@ std::vector<reading> read_sensorlog(std::string_view text, std::size_t& skipped)
 
 struct still_phase {
   std::array<double, 3> f_mps2{}, w_rad_s{};  ///< means over the phase's middle
-  std::size_t n = 0;
   double seconds = 0;
   std::size_t first = 0, middle_first = 0, middle_last = 0;  ///< sample indices: its start, its middle
+  std::size_t n() const noexcept { return middle_last - middle_first + 1; }  ///< samples in the means
 };
 
 /// Runs of samples whose force and rate stay within a small band of the run's start (a phone

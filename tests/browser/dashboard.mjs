@@ -61,6 +61,12 @@ try {
       if (m.type === 'estimate') { window.sent.push(m); if (window.sent.length > 5000) window.sent.splice(0, 1000); }
     };
   }, `ws://127.0.0.1:${httpPort}/ws`);
+  // The estimate the page shows last for a skater, and the message the server sent for it.
+  const shownAndSent = async (who) => {
+    const shown = await page.evaluate((id) => state.skaters.get(id).est.at(-1), who);
+    const sent = await probe.evaluate(({ id, t }) => window.sent.find((m) => m.skater === id && m.t === t), { id: who, t: shown.t });
+    return { shown, sent };
+  };
 
   // Skaters named from hello, live, and the uPlot chart drawn.
   await until('the connection', async () => (await page.textContent('#conn')) === 'live', 10000);
@@ -83,9 +89,8 @@ try {
   for (const id of ['s1', 's2', 's4']) {
     let seen = null;
     await until(`${id}'s table speed to be the one the server sent`, async () => {
-      seen = await page.evaluate((who) => ({ shown: document.querySelector(`#skater-${who} .mps`).textContent,
-                                              t: state.skaters.get(who).est.at(-1).t }), id);
-      const sent = await probe.evaluate(({ who, t }) => window.sent.find((m) => m.skater === who && m.t === t), { who: id, t: seen.t });
+      const { shown, sent } = await shownAndSent(id);
+      seen = { shown: await page.textContent(`#skater-${id} .mps`), t: shown.t };
       return sent && sent.speed.toFixed(2) === seen.shown;
     }, 5000).catch((e) => { throw new Error(`${e.message}: shown ${JSON.stringify(seen)}`); });
   }
@@ -167,11 +172,10 @@ try {
     // it once made it. The page draws 150 ms behind its clock, on its own frames: the dot is
     // waited for, as a condition; a dot that is off stays off and fails.
     for (const id of ['s1', 's2', 's4']) {
-      const shownT = await page.evaluate((who) => state.skaters.get(who).est.at(-1).t, id);
-      const sent = await probe.evaluate(({ who, t }) => window.sent.find((m) => m.skater === who && m.t === t), { who: id, t: shownT });
-      if (!sent) throw new Error(`the page shows an estimate of ${id} (t ${shownT}) the server did not send`);
-      const positions = [[sent.x, sent.y]];
-      const dotAt = () => page.evaluate(({ who, positions }) => {
+      const { shown, sent } = await shownAndSent(id);
+      if (!sent) throw new Error(`the page shows an estimate of ${id} (t ${shown.t}) the server did not send`);
+      const at = [sent.x, sent.y];
+      const dotAt = () => page.evaluate(({ who, at: [x, y] }) => {
         const canvas = document.getElementById('rink');
         const r = state.rink;  // the hello's rink
         const outer = r.inner_radius_m + 2 * r.lane_width_m + 1;
@@ -179,12 +183,11 @@ try {
         const colour = state.skaters.get(who).color;
         const want = [1, 3, 5].map((k) => parseInt(colour.slice(k, k + 2), 16));
         const g = canvas.getContext('2d');
-        const pixels = positions.map(([x, y]) =>
-          [...g.getImageData(Math.round(canvas.width / 2 + x * scale), Math.round(canvas.height / 2 - y * scale), 1, 1).data]);
-        // The dot is opaque; the trail through the same points is drawn at half alpha.
-        return pixels.some((px) => px[3] >= 250 && want.every((v, k) => Math.abs(px[k] - v) <= 12));
-      }, { who: id, positions });
-      await until(`a dot of ${id} at the server's position ${JSON.stringify(positions[0])} for the estimate shown`, dotAt, 5000);
+        const px = g.getImageData(Math.round(canvas.width / 2 + x * scale), Math.round(canvas.height / 2 - y * scale), 1, 1).data;
+        // The dot is opaque; the trail through the same point is drawn at half alpha.
+        return px[3] >= 250 && want.every((v, k) => Math.abs(px[k] - v) <= 12);
+      }, { who: id, at });
+      await until(`a dot of ${id} at the server's position ${JSON.stringify(at)} for the estimate shown`, dotAt, 5000);
     }
     // Two skaters at one spot (as at the finish loop): their names are stacked, not printed over
     // each other. Bjørn is put where Ada is (the daemon paused, nothing moves them).

@@ -125,9 +125,10 @@ TEST_CASE(
   CHECK(o.find("imu_calibration") != std::string::npos);
   CHECK(e.find("warning") != std::string::npos);
   CHECK(e.find("max_vibration_mps2 = 0.080") != std::string::npos);
-  const auto at = e.find("\"max_vibration_mps2\": ");
+  const std::string key = "\"max_vibration_mps2\": ";
+  const auto at = e.find(key);
   REQUIRE(at != std::string::npos);
-  const double suggested = std::stod(e.substr(at + 22));
+  const double suggested = std::stod(e.substr(at + key.size()));
   CHECK(suggested > 0.08);
   CHECK(suggested < 0.2);
   // AND against a config tuned for it (its suggestion), no warning

@@ -77,11 +77,11 @@ class start_alignment {
   std::optional<double> push_speed_mps_;  ///< speed integrated since a standing start
   double push_distance_m_ = 0;            ///< distance integrated since a standing start
   void begin_pushes(std::int64_t t_us);
-  void give_up_start();                        ///< no standing start under way (a hole in its pushes)
-  std::optional<std::int64_t> rest_ended_us_;  ///< when the rest before this start ended
-  std::optional<std::int64_t> push_start_us_;  ///< when the second the pushes are sought in began
-  bool push_done_ = false;                     ///< its first second is over
-  Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();
+  void give_up_start();                                ///< no standing start under way (a hole in its pushes)
+  std::optional<std::int64_t> rest_ended_us_;          ///< when the rest before this start ended
+  std::optional<std::int64_t> push_start_us_;          ///< when the second the pushes are sought in began
+  bool push_done_ = false;                             ///< its first second is over
+  Eigen::Vector3d push_dv_ = Eigen::Vector3d::Zero();  ///< velocity gained since the pushes began (levelled frame)
 };
 
 }  // namespace rinknav::fusion

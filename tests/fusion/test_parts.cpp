@@ -3,6 +3,7 @@
 #include <catch2/catch.hpp>
 #include <cmath>
 #include <numbers>
+#include <optional>
 #include <random>
 #include <set>
 #include <string>
@@ -698,6 +699,34 @@ TEST_CASE("start_alignment: a hole in the samples while she pushes off gives the
   const auto kept = run(0.1);
   REQUIRE(kept.pushed());
   CHECK_THAT(*kept.push_speed_mps(), WithinAbs(7.0 - 0.2, 0.1));
+}
+
+TEST_CASE("start_alignment: pushes carried through a curve keep their speed", "[fusion][parts]") {
+  const fusion::params p;
+  // GIVEN a phone still for 1.5 s, pushed forward (device x) at 2 m/s² for 5 s to 10 m/s, then
+  // through a half turn to the left of radius 25 m at that speed (0.4 rad/s, 4 m/s² toward the
+  // centre, device y) and 2 s of straight: her first loop comes after her first curve
+  fusion::start_alignment start(p.start, p.still);
+  fusion::imu_history h(30'000'000);
+  const std::int64_t rest_end_us = rest_then_start(start, h);
+  const double rate_rad_s = 0.4, curve_s = std::numbers::pi / rate_rad_s;
+  const std::int64_t curve_from_us = rest_end_us + 5'000'000;
+  const auto curve_to_us = curve_from_us + static_cast<std::int64_t>(curve_s * 1e6);
+  std::optional<double> curve_end_speed;
+  for (std::int64_t t_us = rest_end_us; t_us <= curve_to_us + 2'000'000; t_us += 10'000) {
+    const bool pushing = t_us < curve_from_us, turning = t_us >= curve_from_us && t_us < curve_to_us;
+    const Eigen::Vector3d f = gravity_up + Eigen::Vector3d(pushing ? 2.0 : 0.0, turning ? 10.0 * rate_rad_s : 0.0, 0);
+    const auto seq = h.push(t_us, f, Eigen::Vector3d(0, 0, turning ? rate_rad_s : 0.0));
+    start.add(h.at(seq), 0.01, false, h);
+    if (!turning && !curve_end_speed && t_us >= curve_to_us) curve_end_speed = start.push_speed_mps();
+  }
+  // THEN at the curve's end she is at nearly her 10 m/s (read along a direction of travel
+  // that lags 0.7 s of the turn: 3 % short), and on the straight after it at 10 (the
+  // acceleration read along that direction lost the centripetal force times the lag: 8 m/s)
+  REQUIRE(start.pushed());
+  REQUIRE(curve_end_speed.has_value());
+  CHECK(*curve_end_speed > 9.5);
+  CHECK_THAT(*start.push_speed_mps(), WithinAbs(10.0, 0.05));
 }
 
 TEST_CASE("start_alignment: a first second pushed too little to give a direction keeps the speed it gained",

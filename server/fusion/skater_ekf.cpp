@@ -35,6 +35,7 @@ void skater_ekf::init(const start& st) {
   path_m_ = 0;
   travel_axis_dev_.setZero();
   travel_axis_windows_ = 0;
+  curve_behind_ = false;
   under_way_ = st.under_way;
   heading_deviation_rad_ = 0;
   straight_reference_.reset();
@@ -168,6 +169,7 @@ void skater_ekf::predict(std::int64_t t_us, const Eigen::Vector3d& f_mps2, const
       coast > 0 ? std::optional(turn_along_track(s_, s_ + ds_coast)) : std::nullopt;
   s_ += ds;
   path_m_ += ds / k;
+  if (seg.curve && !track_->segment_at(s_).curve) curve_behind_ = true;
   v_ = std::clamp(v_ + a_t * dt, 0.0, params_.max_speed_mps);
   l_ = std::clamp(l_ + lateral_rate * dt, params_.min_lateral_m, params_.max_lateral_m);
   q_ = (q_ * exp_quat((w_rad_s - bg_) * dt)).normalized();
@@ -392,7 +394,11 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // before a curve's end: 0.3 m/s² of it along the next straight, 20 m/s and 15 m ahead at its
   // end). Until a curve has shown it the direction of travel its tilt is that unsure, and the
   // cap would refuse the largest errors (1.2 m/s² of it on another join); the trend test stays.
-  const bool axis_known = travel_axis_known();
+  // A standing start's filter begun late in a curve (her first passing came after it) may not
+  // see enough of one for the travel: the curve behind it ends her start all the same (an
+  // arena skater's, begun with 43 m of a curve left, ran to 15-18 m/s down the next
+  // straight, its pitch unwatched; the loops were 150 m apart there).
+  const bool axis_known = travel_axis_known() || (curve_behind_ && !under_way_);
   if ((!axis_known && !under_way_) || real_trend(m) ||
       (axis_known && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
     return;

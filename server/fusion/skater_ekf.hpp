@@ -223,7 +223,8 @@ class skater_ekf {
   gate_counts gates_;
   Eigen::Vector3d travel_axis_dev_ = Eigen::Vector3d::Zero();
   int travel_axis_windows_ = 0;
-  bool under_way_ = false;  ///< started under way (start::under_way)
+  bool curve_behind_ = false;  ///< it has run out of a curve since it started
+  bool under_way_ = false;     ///< started under way (start::under_way)
   /// Heading of the direction of travel against the one the straight began with (left
   /// positive), rad: the mean over the last stroke cycle on a straight (the body's yaw sways
   /// ±3–4° every second stroke; a whole cycle's mean has none of it).

@@ -663,20 +663,24 @@ TEST_CASE("EKF: a phone that joined her under way holds the straight's pace befo
   // GIVEN filters started on a straight at 12 m/s (no curve since: the direction of travel in
   // the phone is not learned), past a loop, their attitude 1.5° off about the cross-track axis
   // (0.26 m/s² of false acceleration), 1.7° unsure of the tilt: one a phone that joined her
-  // under way, one a standing start's
-  const auto started = [&](bool under_way) {
+  // under way, one a standing start's; and a standing start's begun 15 m before the end of the
+  // curve before that straight (her first passing came late), too little of it for the travel
+  const auto started = [&](bool under_way, double s_m, double skated_s) {
     fusion::skater_ekf::start st{.sigma_s_m = 0.5, .sigma_v_mps = 0.3};
-    st.s_m = t.lap_m() / 2 + 30.0;
+    st.s_m = s_m;
     st.v_mps = 12.0;
     st.q_world_phone = Eigen::Quaterniond(Eigen::AngleAxisd(t.at(st.s_m).heading_rad, Eigen::Vector3d::UnitZ()));
     st.under_way = under_way;
     fusion::skater_ekf ekf(t);
     ekf.init(st);
-    skate(ekf, t, 1.0);
+    skate(ekf, t, skated_s);
     REQUIRE(!ekf.travel_axis_known());
     return ekf;
   };
-  fusion::skater_ekf joined = started(true), standing = started(false);
+  const double straight_m = t.lap_m() / 2 + 30.0;
+  fusion::skater_ekf joined = started(true, straight_m, 1.0), standing = started(false, straight_m, 1.0),
+                     late = started(false, t.lap_m() / 2 - 15.0, 4.75);
+  REQUIRE(std::abs(late.station_m() - joined.station_m()) < 1.0);
   const double psi = t.at(joined.station_m()).heading_rad;
   const Eigen::Vector3d left(-std::sin(psi), std::cos(psi), 0);
   const Eigen::Quaterniond truth = Eigen::Quaterniond(Eigen::AngleAxisd(1.5 * M_PI / 180, left)) * joined.attitude();
@@ -691,15 +695,20 @@ TEST_CASE("EKF: a phone that joined her under way holds the straight's pace befo
   for (int i = 0; i < 10; ++i) {
     joined.fuse_stroke_means(holding_pace(joined));
     standing.fuse_stroke_means(holding_pace(standing));
+    late.fuse_stroke_means(holding_pace(late));
   }
   // THEN the joined phone's false acceleration is mostly gone; a standing start's first
-  // straight (she accelerates there) is left to the loops
+  // straight (she accelerates there) is left to the loops; but a curve behind a standing
+  // start's filter ends her start as well as a learned travel does (an arena skater's, begun
+  // with 43 m of a curve left, ran to 15-18 m/s down the next straight, its pitch unwatched)
   CHECK(straight_along_taken(joined) == 10);
   CHECK(std::abs(holding_pace(joined).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
   CHECK(straight_along_taken(standing) == 0);
+  CHECK(straight_along_taken(late) == 10);
+  CHECK(std::abs(holding_pace(late).speed.mean_along_mps2) < 0.3 * std::abs(false_along_mps2));
   // and with its tilt that unsure, 0.8 m/s² more (beyond the cap a converged filter has for a
   // change of pace) is still taken as the tilt it can be
-  fusion::skater_ekf joined_far = started(true);
+  fusion::skater_ekf joined_far = started(true, straight_m, 1.0);
   joined_far.fuse_stroke_means(holding_pace(joined_far, -0.8));
   REQUIRE(std::abs(holding_pace(joined_far, -0.8).speed.mean_along_mps2) > 0.5);
   CHECK(straight_along_taken(joined_far) == 1);

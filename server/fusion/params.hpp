@@ -108,14 +108,26 @@ struct history_params {
 
 /// Still detection (still_detector): |f| ≈ g, hardly any rotation, and no vibration. A box
 /// gliding on the ice shows gravity and no rotation too; its blades' vibration
-/// (sample-to-sample change) tells it apart.
+/// (sample-to-sample change) tells it apart, the gyro's three times over (an arena box: 0.009
+/// rad/s at rest, 0.028 gliding), the accelerometer's 1.7 times (0.06-0.08 against 0.09-0.13
+/// m/s²). With the accelerometer's alone at 0.08 m/s² that box's rest broke on its noise every
+/// second or two and it started by chance: at 0.075 never, at 0.085 its rest ran into the push
+/// (14 m at its loops). Now any limit from 0.085 to 0.24 gives the same (its holdouts within 0.3 m).
 struct still_params {
   double max_gravity_error_mps2 = 0.5;
   double max_rate_rad_s = 0.12;
-  double max_vibration_mps2 = 0.08;
+  double max_vibration_mps2 = 0.12;         ///< the accelerometer's: a phone's own noise lies below it
+  double max_gyro_vibration_rad_s = 0.016;  ///< the gyro's, likewise
+  /// A still run ends when the force leaves the run's mean by this: a push ramps up smoothly,
+  /// without vibration (the box's: to 1.5 m/s² over 0.5 s), and |f| hardly moves with it.
+  double max_force_change_mps2 = 0.3;
   double vibration_gain = 0.05;      ///< running mean of the sample-to-sample change of f, per sample
   std::int64_t rest_us = 1'000'000;  ///< still for a second: at rest
-  std::int64_t min_samples = 10;     ///< a still fix needs this many samples in its second
+  /// A rest fix is the second ending this long before the run's end: the push began before the
+  /// force left the mean by max_force_change (taken at the end, the box's ramp start was in
+  /// it: 0.2 m/s slow at its start, −3.4 m at its first loop).
+  std::int64_t fix_lag_us = 100'000;
+  std::int64_t min_samples = 10;  ///< a still fix needs this many samples in its second
   /// A still second is a rest only if its two halves' means agree within this many standard
   /// errors of its own noise, or within the floors below (a noiseless sensor).
   double halves_sigmas = 4.0;
@@ -375,8 +387,11 @@ void visit_params(P& p, F&& f) {
   f("still", "max_gravity_error_mps2", s.max_gravity_error_mps2, 0.0, 10.0);
   f("still", "max_rate_rad_s", s.max_rate_rad_s, 0.0, 10.0);
   f("still", "max_vibration_mps2", s.max_vibration_mps2, 0.0, 10.0);
+  f("still", "max_gyro_vibration_rad_s", s.max_gyro_vibration_rad_s, 0.0, 10.0);
+  f("still", "max_force_change_mps2", s.max_force_change_mps2, 0.0, 100.0);
   f("still", "vibration_gain", s.vibration_gain, 1e-4, 1.0);
   f("still", "rest_us", s.rest_us, 100'000, 60'000'000);
+  f("still", "fix_lag_us", s.fix_lag_us, 0, 1'000'000);
   f("still", "min_samples", s.min_samples, 1, 10000);
   f("still", "halves_sigmas", s.halves_sigmas, 0.5, 100.0);
   f("still", "halves_floor_rad_s", s.halves_floor_rad_s, 0.0, 1.0);

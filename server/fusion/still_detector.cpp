@@ -7,21 +7,35 @@
 namespace rinknav::fusion {
 
 bool still_detector::add(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w) {
-  if (previous_f_) {
-    const double change = (f - *previous_f_).norm();
-    vibration_mps2_ = changes_seen_ ? vibration_mps2_ + params_.vibration_gain * (change - vibration_mps2_) : change;
+  if (previous_f_ && previous_w_) {
+    const double gain = changes_seen_ ? params_.vibration_gain : 1.0;
+    vibration_mps2_ += gain * ((f - *previous_f_).norm() - vibration_mps2_);
+    gyro_vibration_rad_s_ += gain * ((w - *previous_w_).norm() - gyro_vibration_rad_s_);
     changes_seen_ = true;
   }
   previous_f_ = f;
-  const bool still = std::abs(f.norm() - standard_gravity_mps2) < params_.max_gravity_error_mps2 &&
-                     w.norm() < params_.max_rate_rad_s && vibration_mps2_ < params_.max_vibration_mps2;
-  if (still) {
-    if (!still_since_us_) still_since_us_ = t_us;
+  previous_w_ = w;
+  if (still_now(f, w)) {
+    if (!still_since_us_) {
+      still_since_us_ = t_us;
+      run_f_sum_mps2_.setZero();
+      run_samples_ = 0;
+    }
+    run_f_sum_mps2_ += f;
+    ++run_samples_;
     return false;
   }
   const bool rest_ended = resting(t_us);
   still_since_us_.reset();
   return rest_ended;
+}
+
+bool still_detector::still_now(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const {
+  const bool quiet = std::abs(f.norm() - standard_gravity_mps2) < params_.max_gravity_error_mps2 &&
+                     w.norm() < params_.max_rate_rad_s && vibration_mps2_ < params_.max_vibration_mps2 &&
+                     gyro_vibration_rad_s_ < params_.max_gyro_vibration_rad_s;
+  if (!quiet || !still_since_us_ || run_samples_ == 0) return quiet;
+  return (f - run_f_sum_mps2_ / static_cast<double>(run_samples_)).norm() < params_.max_force_change_mps2;
 }
 
 namespace {
@@ -51,6 +65,11 @@ half_stats stats(const imu_history& h, std::uint64_t first, std::uint64_t end) {
 }  // namespace
 
 std::optional<rest_means> rest_window(const imu_history& h, std::uint64_t seq, const still_params& p) {
+  if (p.fix_lag_us > 0) {
+    const auto last = h.at_or_before(seq, h.at(seq).t_us - p.fix_lag_us);
+    if (!last) return std::nullopt;
+    seq = *last;
+  }
   const std::uint64_t first = h.window_back(seq, p.rest_us);
   const std::uint64_t end = seq + 1, n = end - first;
   if (n < 2 || static_cast<std::int64_t>(n) < p.min_samples) return std::nullopt;  // two halves at least

@@ -1,8 +1,9 @@
 #pragma once
 /// Still detection on the raw samples: |f| ≈ g, hardly any rotation, and no vibration. A box
 /// gliding on the ice shows gravity and no rotation too; its blades' vibration (the running
-/// mean of the sample-to-sample change of f) tells it apart. Sequential in sample time: a
-/// late passing does not rewind it.
+/// means of the sample-to-sample changes of f and w) tells it apart. A still run ends too when
+/// the force leaves its mean (a push). Sequential in sample time: a late passing does not
+/// rewind it.
 #include <cstdint>
 #include <optional>
 
@@ -27,20 +28,25 @@ class still_detector {
     return still_since_us_ && t_us - *still_since_us_ >= params_.rest_us;
   }
   double vibration_mps2() const noexcept { return vibration_mps2_; }
+  double gyro_vibration_rad_s() const noexcept { return gyro_vibration_rad_s_; }
 
  private:
+  bool still_now(const Eigen::Vector3d& f, const Eigen::Vector3d& w) const;
+
   still_params params_;
-  std::optional<Eigen::Vector3d> previous_f_;
+  std::optional<Eigen::Vector3d> previous_f_, previous_w_;
   bool changes_seen_ = false;
-  double vibration_mps2_ = 1.0;
-  std::optional<std::int64_t> still_since_us_;  ///< first sample of the current still run
+  double vibration_mps2_ = 1.0, gyro_vibration_rad_s_ = 1.0;
+  std::optional<std::int64_t> still_since_us_;                ///< first sample of the current still run
+  Eigen::Vector3d run_f_sum_mps2_ = Eigen::Vector3d::Zero();  ///< its force, summed
+  std::int64_t run_samples_ = 0;
 };
 
 /// The means over a still second, for a rest fix (the gyro's bias, gravity's direction).
 struct rest_means {
   Eigen::Vector3d f_mps2, w_rad_s;  ///< device frame
 };
-/// The still second up to seq, if it was a rest: at least min_samples, and its two halves'
+/// The still second ending fix_lag_us before seq, if it was a rest: at least min_samples, and its two halves'
 /// means agree per axis within halves_sigmas standard errors of the second's own noise. The
 /// detector's rate limit lets a slow motion through: on an independent arena a skater bending
 /// into her stance turned the phone at 0.01 → 0.14 rad/s over the last 0.7 s of its still run;

@@ -112,11 +112,12 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
 TEST_CASE(
     "rinknav-calibrate: a phone too noisy at rest for the still detector is warned of, against the config's tuning",
     "[tools]") {
-  // GIVEN a phone whose accelerometer has 0.035 m/s² of noise a sample (an arena box's phone
-  // with 0.03 had its standing start seen or not by chance: its rests at 0.06–0.08 m/s²)
+  // GIVEN a phone whose accelerometer has 0.05 m/s² of noise a sample (an arena box's phone
+  // with 0.03 rests at 0.06–0.08 m/s²: with the limit at 0.08 its standing start was seen or
+  // not by chance)
   const auto dir = temp_dir("rinknav-calibrate-noisy");
   const auto csv = dir / "six-positions.csv";
-  write_six_positions(csv, {0, 0, 0}, {1, 1, 1}, {0, 0, 0}, 0.035);
+  write_six_positions(csv, {0, 0, 0}, {1, 1, 1}, {0, 0, 0}, 0.05);
   // WHEN calibrating with the default tuning
   std::string o, e;
   REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string()}, o, e) == 0);
@@ -124,13 +125,13 @@ TEST_CASE(
   INFO(e);
   CHECK(o.find("imu_calibration") != std::string::npos);
   CHECK(e.find("warning") != std::string::npos);
-  CHECK(e.find("max_vibration_mps2 = 0.080") != std::string::npos);
+  CHECK(e.find("max_vibration_mps2 = 0.120") != std::string::npos);
   const std::string key = "\"max_vibration_mps2\": ";
   const auto at = e.find(key);
   REQUIRE(at != std::string::npos);
   const double suggested = std::stod(e.substr(at + key.size()));
-  CHECK(suggested > 0.08);
-  CHECK(suggested < 0.2);
+  CHECK(suggested > 0.12);
+  CHECK(suggested < 0.3);
   // AND against a config tuned for it (its suggestion), no warning
   const auto cfg_path = dir / "config.json";
   {

@@ -201,6 +201,51 @@ TEST_CASE("still_detector: a second without motion is a rest, and its end a star
   CHECK_THAT(gliding.vibration_mps2(), WithinAbs(0.2, 0.01));
 }
 
+TEST_CASE("still_detector: a box's smooth push ends its rest, and its glide on quiet blades is no rest",
+          "[fusion][parts]") {
+  const fusion::params p;
+  std::mt19937 rng(11);
+  // A box's phone: 0.03 m/s² and 0.003 rad/s of noise a sample at rest (its vibration reads
+  // 0.07 m/s², near where the limit once was), its blades' when gliding as an arena box's
+  std::normal_distribution<double> phone_f(0, 0.03), phone_w(0, 0.003), blades_f(0, 0.04), blades_w(0, 0.012);
+  const auto sample = [&](auto& nf, auto& nw) {
+    return std::pair{Eigen::Vector3d(nf(rng), nf(rng), nf(rng)), Eigen::Vector3d(nw(rng), nw(rng), nw(rng))};
+  };
+  fusion::still_detector still(p.still);
+  std::int64_t t = 0;
+  // GIVEN 2 s at rest
+  for (; t <= 2'000'000; t += 10'000) {
+    const auto [df, w] = sample(phone_f, phone_w);
+    REQUIRE_FALSE(still.add(t, gravity_up + df, w));
+  }
+  REQUIRE(still.resting(t - 10'000));
+  REQUIRE(still.vibration_mps2() > 0.05);
+  // WHEN it is pushed: the force ramps up smoothly to 1.5 m/s² over 0.5 s (|f| moves 0.11
+  // m/s², the vibration not at all)
+  const std::int64_t push_us = t;
+  std::optional<std::int64_t> rest_end_us;
+  for (; t <= push_us + 500'000 && !rest_end_us; t += 10'000) {
+    const auto [df, w] = sample(phone_f, phone_w);
+    const double ramp_mps2 = 3.0 * 1e-6 * static_cast<double>(t - push_us);
+    if (still.add(t, gravity_up + Eigen::Vector3d(ramp_mps2, 0, 0) + df, w)) rest_end_us = t;
+  }
+  // THEN the rest ends within a tenth of a second or so, when the force has left the rest's mean
+  // by 0.3 m/s²: the start is seen
+  REQUIRE(rest_end_us.has_value());
+  CHECK(*rest_end_us - push_us < 200'000);
+  // AND a box gliding on blades whose vibration (0.08 m/s²) the accelerometer's limit lets
+  // through shakes its gyro (0.027 rad/s): never still
+  fusion::still_detector gliding(p.still);
+  bool ever_still = false;
+  for (int i = 0; i < 300; ++i) {
+    const auto [df, w] = sample(blades_f, blades_w);
+    gliding.add(i * 10'000, gravity_up + df, w);
+    if (i > 30 && gliding.still()) ever_still = true;
+  }
+  CHECK(gliding.vibration_mps2() < p.still.max_vibration_mps2);
+  CHECK_FALSE(ever_still);
+}
+
 TEST_CASE("rest_window: a still second with a slow bend in it is no rest fix", "[fusion][parts]") {
   const fusion::params p;
   // GIVEN a phone at rest with a gyro bias of 0.008 rad/s about x and white noise as a phone's

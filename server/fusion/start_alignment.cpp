@@ -96,9 +96,10 @@ void start_alignment::add(imu_entry& e, double dt, bool rest_fix, const imu_hist
       // The velocity is integrated whole and its speed read along the direction of travel: that
       // direction lags 0.7 s of a turn, and the acceleration read along it lost the curve's
       // centripetal force times the lag (an arena skater's first passing came 10.6 s after
-      // his pushes, a curve between: his EKF began at 11.7 m/s, and at 8.0 when restarted 4 s
-      // later, against 12.1 read so); read along it the velocity loses 3 % in a curve and none
-      // after it. (Whole, its speed would gain the strides' sideways swing.)
+      // his pushes, a curve between: his EKF began at 11.7 m/s, and at 8.0 with that loop
+      // withheld, at the next 4 s on in a curve, against 12.1 read so); read along it the
+      // velocity loses 3 % in a curve and none after it. (Whole, its speed would gain the
+      // strides' sideways swing.)
       push_dv_ += a * dt;
       const Eigen::Vector3d fwd(std::cos(*forward_yaw_rad_), std::sin(*forward_yaw_rad_), 0);
       push_speed_mps_ = std::max(0.0, push_dv_.dot(fwd));

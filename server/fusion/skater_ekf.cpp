@@ -398,9 +398,9 @@ void skater_ekf::fuse_straight_along(const stroke_means& m) {
   // see enough of one for the travel: the curve behind it ends her start all the same (an
   // arena skater's, begun with 43 m of a curve left, ran to 15-18 m/s down the next
   // straight, its pitch unwatched; the loops were 150 m apart there).
-  const bool axis_known = travel_axis_known() || (curve_behind_ && !under_way_);
-  if ((!axis_known && !under_way_) || real_trend(m) ||
-      (axis_known && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
+  const bool start_behind = travel_axis_known() || (curve_behind_ && !under_way_);
+  if ((!start_behind && !under_way_) || real_trend(m) ||
+      (start_behind && std::abs(m.speed.mean_along_mps2) > params_.straight_along_max_mps2))
     return;
   Eigen::Matrix<double, 1, N> h = Eigen::Matrix<double, 1, N>::Zero();
   h.segment<3>(TH) = m.along_th.transpose();

@@ -7,7 +7,7 @@
 namespace rinknav::fusion {
 
 bool still_detector::add(std::int64_t t_us, const Eigen::Vector3d& f, const Eigen::Vector3d& w) {
-  if (previous_f_ && previous_w_) {
+  if (previous_f_) {  // (w's comes with it)
     const double gain = changes_seen_ ? params_.vibration_gain : 1.0;
     vibration_mps2_ += gain * ((f - *previous_f_).norm() - vibration_mps2_);
     gyro_vibration_rad_s_ += gain * ((w - *previous_w_).norm() - gyro_vibration_rad_s_);
@@ -34,7 +34,7 @@ bool still_detector::still_now(const Eigen::Vector3d& f, const Eigen::Vector3d& 
   const bool quiet = std::abs(f.norm() - standard_gravity_mps2) < params_.max_gravity_error_mps2 &&
                      w.norm() < params_.max_rate_rad_s && vibration_mps2_ < params_.max_vibration_mps2 &&
                      gyro_vibration_rad_s_ < params_.max_gyro_vibration_rad_s;
-  if (!quiet || !still_since_us_ || run_samples_ == 0) return quiet;
+  if (!quiet || !still_since_us_) return quiet;  // (a run has its first sample)
   return (f - run_f_sum_mps2_ / static_cast<double>(run_samples_)).norm() < params_.max_force_change_mps2;
 }
 

@@ -212,10 +212,12 @@ TEST_CASE("still_detector: a box's smooth push ends its rest, and its glide on q
     return std::pair{Eigen::Vector3d(nf(rng), nf(rng), nf(rng)), Eigen::Vector3d(nw(rng), nw(rng), nw(rng))};
   };
   fusion::still_detector still(p.still);
+  fusion::imu_history h(10'000'000);
   std::int64_t t = 0;
   // GIVEN 2 s at rest
   for (; t <= 2'000'000; t += 10'000) {
     const auto [df, w] = sample(phone_f, phone_w);
+    h.push(t, gravity_up + df, w);
     REQUIRE_FALSE(still.add(t, gravity_up + df, w));
   }
   REQUIRE(still.resting(t - 10'000));
@@ -227,12 +229,24 @@ TEST_CASE("still_detector: a box's smooth push ends its rest, and its glide on q
   for (; t <= push_us + 500'000 && !rest_end_us; t += 10'000) {
     const auto [df, w] = sample(phone_f, phone_w);
     const double ramp_mps2 = 3.0 * 1e-6 * static_cast<double>(t - push_us);
+    h.push(t, gravity_up + Eigen::Vector3d(ramp_mps2, 0, 0) + df, w);
     if (still.add(t, gravity_up + Eigen::Vector3d(ramp_mps2, 0, 0) + df, w)) rest_end_us = t;
   }
   // THEN the rest ends within a tenth of a second or so, when the force has left the rest's mean
   // by 0.3 m/s²: the start is seen
   REQUIRE(rest_end_us.has_value());
   CHECK(*rest_end_us - push_us < 200'000);
+  // AND the rest fix is the second before the push: its level has none of the ramp in it,
+  // where the second up to the run's end has 0.11 s of it (0.02 m/s² along, 0.1° of tilt)
+  const auto fix = fusion::rest_window(h, h.newest_seq(), p.still);
+  fusion::still_params at_end = p.still;
+  at_end.fix_lag_us = 0;
+  const auto fix_at_end = fusion::rest_window(h, h.newest_seq(), at_end);
+  REQUIRE(fix.has_value());
+  REQUIRE(fix_at_end.has_value());
+  INFO("along-track force of the fix " << fix->f_mps2.x() << ", of the second to the end " << fix_at_end->f_mps2.x());
+  CHECK(std::abs(fix->f_mps2.x()) < 0.01);
+  CHECK(fix_at_end->f_mps2.x() - fix->f_mps2.x() > 0.01);
   // AND a box gliding on blades whose vibration (0.08 m/s²) the accelerometer's limit lets
   // through shakes its gyro (0.027 rad/s): never still
   fusion::still_detector gliding(p.still);

@@ -346,9 +346,13 @@ config read_config(const json& root) {
       k.acc_offset_mps2 = cr.vec3("acc_offset_mps2", k.acc_offset_mps2);
       k.acc_scale = cr.vec3("acc_scale", k.acc_scale);
       k.gyro_offset_rad_s = cr.vec3("gyro_offset_rad_s", k.gyro_offset_rad_s);
-      for (int a = 0; a < 3; ++a)
+      k.gyro_scale = cr.vec3("gyro_scale", k.gyro_scale);
+      for (int a = 0; a < 3; ++a) {
         if (!(k.acc_scale[a] > 0.5 && k.acc_scale[a] < 1.5))
           fail(cr.path("acc_scale"), "scale must be between 0.5 and 1.5");
+        if (!(k.gyro_scale[a] > 0.5 && k.gyro_scale[a] < 1.5))
+          fail(cr.path("gyro_scale"), "scale must be between 0.5 and 1.5");
+      }
       cr.finish();
       s.calibration = k;
     }

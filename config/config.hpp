@@ -77,10 +77,13 @@ struct decoder_config {
 
 /// Per-device accelerometer/gyro correction (study eq. 2.1–2.8), written by rinknav-calibrate.
 /// Corrected = (raw − offset) · scale per axis, in the device frame after unit normalisation.
+/// The gyro's scale is not measured by the six positions (they hold still): it is 1 unless
+/// set from a known turn (a turntable, or whole turns against a table's edge).
 struct imu_calibration {
   std::array<double, 3> acc_offset_mps2{0, 0, 0};
   std::array<double, 3> acc_scale{1, 1, 1};
   std::array<double, 3> gyro_offset_rad_s{0, 0, 0};
+  std::array<double, 3> gyro_scale{1, 1, 1};
 };
 
 /// What the phone rides on. A skater leans 30° into the curves and bends 50–70° forward; a

@@ -14,6 +14,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <optional>
 #include <string>
@@ -211,8 +212,23 @@ bool write_trace(const std::string& path, const replay_capture& run) {
 int usage() {
   std::fprintf(stderr,
                "usage: rinknav-bench holdout SESSION.jsonl --config CONFIG.json [--loop NAME] [--json] [--metrics] "
-               "[--trace OUT.csv]\n");
+               "[--trace OUT.csv] [--gyro-scale F] [--acc-scale F]\n");
   return 2;
+}
+
+/// The phones' readings as if their gyros (accelerometers) read F times what they do: their
+/// calibration's scales multiplied. A recording has one phone's errors; this asks what a phone
+/// a percent off would have made of the same session.
+void scale_phones(config::config& cfg, double gyro_f, double acc_f) {
+  for (auto& sk : cfg.skaters) {
+    if (!sk.imu_device) continue;
+    auto cal = sk.calibration.value_or(config::imu_calibration{});
+    for (int a = 0; a < 3; ++a) {
+      cal.gyro_scale[a] *= gyro_f;
+      cal.acc_scale[a] *= acc_f;
+    }
+    sk.calibration = cal;
+  }
 }
 
 }  // namespace
@@ -246,6 +262,12 @@ std::vector<holdout_rmse> holdout_of_phones(const config::config& cfg,
 int holdout(int argc, char** argv) {
   std::string session, config_path, only_loop, trace_path;
   bool as_json = false, with_metrics = false;
+  double gyro_f = 1, acc_f = 1;
+  const auto factor = [&](int& i, double& f) {
+    char* end = nullptr;
+    f = std::strtod(argv[++i], &end);
+    return *end == '\0' && f >= 0.8 && f <= 1.2;  // a phone's scale is off by a few percent
+  };
   for (int i = 2; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--config" && i + 1 < argc)
@@ -254,7 +276,11 @@ int holdout(int argc, char** argv) {
       only_loop = argv[++i];
     else if (a == "--trace" && i + 1 < argc)
       trace_path = argv[++i];
-    else if (a == "--json")
+    else if (a == "--gyro-scale" && i + 1 < argc) {
+      if (!factor(i, gyro_f)) return usage();
+    } else if (a == "--acc-scale" && i + 1 < argc) {
+      if (!factor(i, acc_f)) return usage();
+    } else if (a == "--json")
       as_json = true;
     else if (a == "--metrics")
       with_metrics = true;
@@ -271,6 +297,7 @@ int holdout(int argc, char** argv) {
     std::fprintf(stderr, "rinknav-bench: %s\n", err.c_str());
     return 2;
   }
+  if (gyro_f != 1 || acc_f != 1) scale_phones(loaded->cfg, gyro_f, acc_f);
   const config::config& cfg = loaded->cfg;
   const auto& events = loaded->events;
   const std::size_t bad = loaded->bad_lines;
@@ -291,8 +318,8 @@ int holdout(int argc, char** argv) {
     return 2;
   }
 
-  nlohmann::json out = {
-      {"session", session}, {"withheld", withheld}, {"bad_lines", bad}, {"skaters", nlohmann::json::array()}};
+  nlohmann::json out = {{"session", session},   {"withheld", withheld}, {"bad_lines", bad},
+                        {"gyro_scale", gyro_f}, {"acc_scale", acc_f},   {"skaters", nlohmann::json::array()}};
   for (const auto& sk : cfg.skaters) {
     const auto& f = fused[sk.id];
     const auto& l = loops[sk.id];
@@ -345,6 +372,7 @@ int holdout(int argc, char** argv) {
   }
   std::printf("holdout of %s: loops withheld in turn:", session.c_str());
   for (const auto& w : withheld) std::printf(" %s", w.c_str());
+  if (gyro_f != 1 || acc_f != 1) std::printf(" (the phones' gyros read x%.3f, accelerometers x%.3f)", gyro_f, acc_f);
   std::printf("\n%-8s %-5s %4s %9s %8s %8s %10s %9s %9s %6s | %9s %9s %10s %9s\n", "skater", "phone", "n", "RMSE m",
               "p95 m", "time s", "loops RMSE", "loops p95", "loops t s", "ratio", "jump m", "s jump m", "not fused",
               "stopped");

@@ -46,7 +46,7 @@ int main(int argc, char** argv) {
     if (const auto c = config::load(*config_path, load_error)) still = c->fusion.still;
   }
   std::vector<calibrate::still_phase> phases;
-  double rest_vibration_mps2 = 0;
+  calibrate::rest_vibration at_rest;
   for (const auto& f : files) {
     std::ifstream in(f);
     if (!in) {
@@ -61,23 +61,30 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "rinknav-calibrate: %s: %zu lines skipped (not a complete IMU sample)\n", f.c_str(),
                    skipped);
     for (auto& p : calibrate::still_phases(samples)) {
-      rest_vibration_mps2 = std::max(rest_vibration_mps2, calibrate::rest_vibration_mps2(samples, p, still));
+      const auto v = calibrate::rest_vibration_of(samples, p, still);
+      at_rest.force_mps2 = std::max(at_rest.force_mps2, v.force_mps2);
+      at_rest.rate_rad_s = std::max(at_rest.rate_rad_s, v.rate_rad_s);
       phases.push_back(p);
     }
   }
   if (!phases.empty()) {
-    // A phone this noisy at rest has its rests at the rink unseen now and then, or always.
-    std::fprintf(stderr,
-                 "rinknav-calibrate: at rest the phone's vibration reached %.3f m/s^2; rests are declared below "
-                 "still.max_vibration_mps2 = %.3f\n",
-                 rest_vibration_mps2, still.max_vibration_mps2);
-    if (rest_vibration_mps2 > 0.75 * still.max_vibration_mps2)
+    // A phone this noisy at rest has its rests at the rink unseen now and then, or always: a
+    // rest needs both quiet (an independent arena's phones rested at 0.06-0.08 m/s² and
+    // 0.009 rad/s, its box glided at 0.028 rad/s; on a box, whose EKF starts only from a rest,
+    // it may never start).
+    const auto report = [](const char* what, double at_rest, const char* setting, double limit, const char* unit) {
       std::fprintf(stderr,
-                   "rinknav-calibrate: warning: that is within 25 %% of the limit: its standing starts may go unseen "
-                   "(on a box, whose EKF starts only from a rest, it may never start). Set \"fusion\": {\"still\": "
-                   "{\"max_vibration_mps2\": %.2f}} in the config (1.5 times this phone's), below what a box "
-                   "gliding on its blades shows\n",
-                   1.5 * rest_vibration_mps2);
+                   "rinknav-calibrate: at rest the %s reached %.4f %s; rests are declared below still.%s = %.4f\n",
+                   what, at_rest, unit, setting, limit);
+      if (at_rest > 0.75 * limit)
+        std::fprintf(stderr,
+                     "rinknav-calibrate: warning: that is within 25 %% of the limit: its standing starts may go "
+                     "unseen. Set \"fusion\": {\"still\": {\"%s\": %.4f}} in the config (1.5 times this phone's at "
+                     "rest; keep it below what the phone shows gliding on a box)\n",
+                     setting, 1.5 * at_rest);
+    };
+    report("accelerometer's vibration", at_rest.force_mps2, "max_vibration_mps2", still.max_vibration_mps2, "m/s^2");
+    report("gyro's vibration", at_rest.rate_rad_s, "max_gyro_vibration_rad_s", still.max_gyro_vibration_rad_s, "rad/s");
   }
   std::string error;
   const auto found_cal = calibrate::six_position(phases, error);

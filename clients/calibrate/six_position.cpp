@@ -78,13 +78,16 @@ std::vector<still_phase> still_phases(const std::vector<reading>& s) {
   return out;
 }
 
-double rest_vibration_mps2(const std::vector<reading>& s, const still_phase& phase, const fusion::still_params& p) {
+rest_vibration rest_vibration_of(const std::vector<reading>& s, const still_phase& phase,
+                                 const fusion::still_params& p) {
   fusion::still_detector still(p);
-  double highest = 0;
+  rest_vibration highest;
   const auto vec = [](const std::array<double, 3>& v) { return Eigen::Vector3d(v[0], v[1], v[2]); };
   for (std::size_t k = phase.first; k <= phase.middle_last; ++k) {
     still.add(static_cast<std::int64_t>(std::llround(s[k].t_s * 1e6)), vec(s[k].f_mps2), vec(s[k].w_rad_s));
-    if (k >= phase.middle_first) highest = std::max(highest, still.vibration_mps2());
+    if (k < phase.middle_first) continue;
+    highest.force_mps2 = std::max(highest.force_mps2, still.vibration_mps2());
+    highest.rate_rad_s = std::max(highest.rate_rad_s, still.gyro_vibration_rad_s());
   }
   return highest;
 }

@@ -28,7 +28,7 @@ std::vector<reading> read_sensorlog(std::string_view text, std::size_t& skipped)
 struct still_phase {
   std::array<double, 3> f_mps2{}, w_rad_s{};  ///< means over the phase's middle
   double seconds = 0;
-  std::size_t first = 0, middle_first = 0, middle_last = 0;  ///< sample indices: its start, its middle
+  std::size_t first = 0, middle_first = 0, middle_last = 0;                  ///< sample indices: its start, its middle
   std::size_t n() const noexcept { return middle_last - middle_first + 1; }  ///< samples in the means
 };
 
@@ -36,12 +36,17 @@ struct still_phase {
 /// lying on a table), at least 2 s long.
 std::vector<still_phase> still_phases(const std::vector<reading>& samples);
 
-/// The highest the daemon's still detector's vibration (the running mean of the
-/// sample-to-sample change of f) reaches over a still phase's middle, run from the phase's
-/// start: a phone whose own noise comes near `still.max_vibration_mps2` lying on a table has
-/// its rests unseen at the rink (no standing start), and the detector has no other way to tell.
-double rest_vibration_mps2(const std::vector<reading>& samples, const still_phase& phase,
-                           const fusion::still_params& p);
+/// The highest the daemon's still detector's vibrations (the running means of the
+/// sample-to-sample change of f and of w) reach over a still phase's middle, run from the
+/// phase's start: a phone whose own noise comes near `still.max_vibration_mps2` or
+/// `still.max_gyro_vibration_rad_s` lying on a table has its rests unseen at the rink (no
+/// standing start), and the detector has no other way to tell.
+struct rest_vibration {
+  double force_mps2 = 0;
+  double rate_rad_s = 0;
+};
+rest_vibration rest_vibration_of(const std::vector<reading>& samples, const still_phase& phase,
+                                 const fusion::still_params& p);
 
 /// The calibration from the still phases with each axis up and down (the longest of each);
 /// nullopt and `error` naming the positions not found.

@@ -62,7 +62,7 @@ std::optional<std::pair<Eigen::Vector3d, Eigen::Vector3d>> skater_pipeline::cali
   if (calibration_) {
     for (int i = 0; i < 3; ++i) {
       f(i) = (f(i) - calibration_->acc_offset_mps2[i]) * calibration_->acc_scale[i];
-      w(i) -= calibration_->gyro_offset_rad_s[i];
+      w(i) = (w(i) - calibration_->gyro_offset_rad_s[i]) * calibration_->gyro_scale[i];
     }
   }
   return std::pair{f, w};

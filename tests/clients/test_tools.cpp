@@ -33,9 +33,10 @@ fs::path temp_dir(const std::string& name) {
   return d;
 }
 /// A phone with the given errors in SensorLog CSV lying 5 s on each of its six faces, turned
-/// over by hand in between; its accelerometer's noise `acc_noise_mps2` a sample and axis.
+/// over by hand in between; its accelerometer's noise `acc_noise_mps2` a sample and axis, its
+/// gyro's `gyro_noise_rad_s`.
 void write_six_positions(const fs::path& csv, const std::array<double, 3>& offset, const std::array<double, 3>& scale,
-                         const std::array<double, 3>& gyro, double acc_noise_mps2) {
+                         const std::array<double, 3>& gyro, double acc_noise_mps2, double gyro_noise_rad_s = 0.001) {
   const double g = 9.80665;
   std::ofstream out(csv);
   out << "accelerometerTimestamp_sinceReboot(s),accelerometerAccelerationX(G),accelerometerAccelerationY(G),"
@@ -53,8 +54,8 @@ void write_six_positions(const fs::path& csv, const std::array<double, 3>& offse
       std::array<double, 3> raw{};
       for (int a = 0; a < 3; ++a) raw[a] = f_true[a] / scale[a] + offset[a] + acc_noise_mps2 * noise(rng);
       std::snprintf(line, sizeof line, "%.3f,%.6f,%.6f,%.6f,%.3f,%.6f,%.6f,%.6f\n", t, -raw[0] / g, -raw[1] / g,
-                    -raw[2] / g, t, gyro[0] + noise(rng) * 0.001, gyro[1] + noise(rng) * 0.001,
-                    gyro[2] + noise(rng) * 0.001);
+                    -raw[2] / g, t, gyro[0] + noise(rng) * gyro_noise_rad_s, gyro[1] + noise(rng) * gyro_noise_rad_s,
+                    gyro[2] + noise(rng) * gyro_noise_rad_s);
       out << line;
     }
     for (int i = 0; i < 150; ++i, t += 0.01)  // turned over by hand
@@ -81,8 +82,9 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
                              o, e);
   INFO(e);
   REQUIRE(rc == 0);
-  // THEN its noise at rest is reported against the still detector's limit, no warning
-  CHECK(e.find("at rest the phone's vibration reached") != std::string::npos);
+  // THEN its noise at rest is reported against the still detector's limits, no warning
+  CHECK(e.find("at rest the accelerometer's vibration reached") != std::string::npos);
+  CHECK(e.find("at rest the gyro's vibration reached") != std::string::npos);
   CHECK(e.find("warning") == std::string::npos);
   // AND the config holds the phone's errors, and rinknavd reads it
   std::string err;
@@ -109,6 +111,33 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   fs::remove_all(dir);
 }
 
+namespace {
+/// rinknav-calibrate's stderr on `csv` (the run must succeed, its calibration printed): with
+/// the default tuning, or for skater s2 of a config whose fusion.still sets `setting` to `value`.
+std::string calibrate_stderr(const fs::path& dir, const fs::path& csv, const std::string& setting = {},
+                             double value = 0) {
+  std::vector<std::string> args{std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string()};
+  if (!setting.empty()) {
+    const auto cfg_path = dir / "config.json";
+    std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
+    auto cfg = nlohmann::json::parse(src);
+    cfg["fusion"] = {{"still", {{setting, value}}}};
+    std::ofstream(cfg_path) << cfg.dump();
+    args.insert(args.end(), {"--config", cfg_path.string(), "--skater", "s2"});
+  }
+  std::string o, e;
+  REQUIRE(run_program(args, o, e) == 0);
+  if (setting.empty()) CHECK(o.find("imu_calibration") != std::string::npos);
+  return e;
+}
+/// The value rinknav-calibrate's warning suggests for `setting`, or NaN without one.
+double suggested_value(const std::string& e, const std::string& setting) {
+  const std::string key = "\"" + setting + "\": ";
+  const auto at = e.find(key);
+  return at == std::string::npos ? std::nan("") : std::stod(e.substr(at + key.size()));
+}
+}  // namespace
+
 TEST_CASE(
     "rinknav-calibrate: a phone too noisy at rest for the still detector is warned of, against the config's tuning",
     "[tools]") {
@@ -119,31 +148,40 @@ TEST_CASE(
   const auto csv = dir / "six-positions.csv";
   write_six_positions(csv, {0, 0, 0}, {1, 1, 1}, {0, 0, 0}, 0.05);
   // WHEN calibrating with the default tuning
-  std::string o, e;
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string()}, o, e) == 0);
+  const auto e = calibrate_stderr(dir, csv);
   // THEN the calibration is printed, with a warning naming the setting and a value for it
   INFO(e);
-  CHECK(o.find("imu_calibration") != std::string::npos);
   CHECK(e.find("warning") != std::string::npos);
-  CHECK(e.find("max_vibration_mps2 = 0.120") != std::string::npos);
-  const std::string key = "\"max_vibration_mps2\": ";
-  const auto at = e.find(key);
-  REQUIRE(at != std::string::npos);
-  const double suggested = std::stod(e.substr(at + key.size()));
+  CHECK(e.find("max_vibration_mps2 = 0.1200") != std::string::npos);
+  const double suggested = suggested_value(e, "max_vibration_mps2");
   CHECK(suggested > 0.12);
   CHECK(suggested < 0.3);
+  // AND only that one: its gyro is quiet
+  CHECK(std::isnan(suggested_value(e, "max_gyro_vibration_rad_s")));
   // AND against a config tuned for it (its suggestion), no warning
-  const auto cfg_path = dir / "config.json";
-  {
-    std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
-    auto cfg = nlohmann::json::parse(src);
-    cfg["fusion"] = {{"still", {{"max_vibration_mps2", suggested}}}};
-    std::ofstream(cfg_path) << cfg.dump();
-  }
-  REQUIRE(run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config", cfg_path.string(),
-                       "--skater", "s2"},
-                      o, e) == 0);
-  CHECK(e.find("warning") == std::string::npos);
+  CHECK(calibrate_stderr(dir, csv, "max_vibration_mps2", suggested).find("warning") == std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST_CASE("rinknav-calibrate: a phone whose gyro is too noisy at rest for the still detector is warned of", "[tools]") {
+  // GIVEN a phone whose gyro has 0.008 rad/s of noise a sample (an arena's phones rested at a
+  // running mean change of 0.009 rad/s, this one at 0.023: over the 0.016 limit), its
+  // accelerometer quiet
+  const auto dir = temp_dir("rinknav-calibrate-gyro-noisy");
+  const auto csv = dir / "six-positions.csv";
+  write_six_positions(csv, {0, 0, 0}, {1, 1, 1}, {0, 0, 0}, 0.01, 0.008);
+  // WHEN calibrating with the default tuning
+  const auto e = calibrate_stderr(dir, csv);
+  // THEN the calibration is printed, with a warning naming the gyro's setting and a value for it
+  INFO(e);
+  CHECK(e.find("max_gyro_vibration_rad_s = 0.0160") != std::string::npos);
+  const double suggested = suggested_value(e, "max_gyro_vibration_rad_s");
+  CHECK(suggested > 0.016);
+  CHECK(suggested < 0.04);
+  // AND only that one: its accelerometer is well under its limit
+  CHECK(std::isnan(suggested_value(e, "max_vibration_mps2")));
+  // AND against a config tuned for it, no warning
+  CHECK(calibrate_stderr(dir, csv, "max_gyro_vibration_rad_s", suggested).find("warning") == std::string::npos);
   fs::remove_all(dir);
 }
 
@@ -607,6 +645,47 @@ TEST_CASE("rinknav-bench holdout: a second arena, a phone that joins late, two s
   CHECK(lea["with_phone"]["ratio"].get<double>() < 0.5);
   // AND the time not fused counts only while her phone streams (16 s before it, 4 s after)
   CHECK(lea["not_fused_moving_s"].get<double>() < 8.0);
+}
+
+TEST_CASE(
+    "rinknav-bench holdout --gyro-scale, --acc-scale: the same session as a phone a few percent off would "
+    "have made it",
+    "[tools][holdout]") {
+  // GIVEN practice-a, replayed as recorded and as if every phone's gyro, or accelerometer,
+  // read 2 % low (the phones' calibration scales multiplied; jon has no phone)
+  const auto arena = decompressed("practice-a");
+  std::string plain_o, gyro_o, acc_o;
+  REQUIRE(holdout_run(arena, {"--json"}, plain_o) == 0);
+  REQUIRE(holdout_run(arena, {"--json", "--gyro-scale", "0.98"}, gyro_o) == 0);
+  REQUIRE(holdout_run(arena, {"--json", "--acc-scale", "0.98"}, acc_o) == 0);
+  const auto plain = nlohmann::json::parse(plain_o), gyro = nlohmann::json::parse(gyro_o),
+             acc = nlohmann::json::parse(acc_o);
+  CHECK(plain["gyro_scale"] == 1.0);
+  CHECK(gyro["gyro_scale"] == 0.98);
+  CHECK(gyro["acc_scale"] == 1.0);
+  CHECK(acc["acc_scale"] == 0.98);
+  REQUIRE(plain["skaters"].size() == 4);
+  for (std::size_t i = 0; i < 4; ++i) {
+    const auto& p = plain["skaters"][i];
+    INFO(p["skater"]);
+    REQUIRE(gyro["skaters"][i]["skater"] == p["skater"]);
+    if (!p["phone"].get<bool>()) {
+      // THEN the skater without a phone is shown as before
+      CHECK(gyro["skaters"][i]["passings"] == p["passings"]);
+      CHECK(acc["skaters"][i]["passings"] == p["passings"]);
+    } else {
+      // AND every phone's estimate is another, and each scale another again
+      CHECK(gyro["skaters"][i]["passings"] != p["passings"]);
+      CHECK(acc["skaters"][i]["passings"] != p["passings"]);
+      CHECK(acc["skaters"][i]["passings"] != gyro["skaters"][i]["passings"]);
+      // AND the loops alone are not the phone's to change
+      CHECK(gyro["skaters"][i]["loops_passings"] == p["loops_passings"]);
+    }
+  }
+  // AND a factor no phone is off by is refused, before any replay
+  std::string o;
+  CHECK(holdout_run(arena, {"--gyro-scale", "2"}, o) == 2);
+  CHECK(holdout_run(arena, {"--acc-scale", "x"}, o) == 2);
 }
 
 TEST_CASE("rinknav-bench holdout: a loop taken out of the config is a dead loop, not a skater stopping",

@@ -83,6 +83,16 @@ TEST_CASE("Config defaults and values", "[config]") {
   CHECK(mq->mqtt->host == "::1");
   CHECK(mq->mqtt->port == 1884);
   CHECK(mq->mqtt->topic == "federation/oslo");
+  // A phone's calibration: what is not given is no correction (the gyro's scale among it)
+  auto cal = base();
+  cal["skaters"][0]["imu_calibration"] = {{"acc_offset_mps2", {0.1, 0, 0}}, {"gyro_scale", {1.01, 0.99, 1.02}}};
+  auto k = config::parse(cal.dump(), err);
+  REQUIRE(k);
+  REQUIRE(k->skaters[0].calibration);
+  CHECK(k->skaters[0].calibration->acc_offset_mps2[0] == 0.1);
+  CHECK(k->skaters[0].calibration->acc_scale == std::array<double, 3>{1, 1, 1});
+  CHECK(k->skaters[0].calibration->gyro_offset_rad_s == std::array<double, 3>{0, 0, 0});
+  CHECK(k->skaters[0].calibration->gyro_scale == std::array<double, 3>{1.01, 0.99, 1.02});
 }
 
 TEST_CASE("Config errors name the JSON path and why", "[config]") {
@@ -171,6 +181,11 @@ TEST_CASE("Config errors name the JSON path and why", "[config]") {
          j["skaters"][0]["imu_calibration"] = {{"acc_scale", {1, 1, 3}}};
        },
        "config: skaters[0].imu_calibration.acc_scale: scale must be between 0.5 and 1.5"},
+      {"gyro calibration scale",
+       [](auto& j) {
+         j["skaters"][0]["imu_calibration"] = {{"gyro_scale", {1, 0.2, 1}}};
+       },
+       "config: skaters[0].imu_calibration.gyro_scale: scale must be between 0.5 and 1.5"},
       {"unknown carrier", [](auto& j) { j["skaters"][0]["carrier"] = "sled"; },
        "config: skaters[0].carrier: expected \"skater\" or \"box\" (got \"sled\")"},
       {"carrier type", [](auto& j) { j["skaters"][0]["carrier"] = 1; },

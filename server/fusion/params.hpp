@@ -68,7 +68,11 @@ struct ekf_params {
   double trend_tilt_sigmas = 5.0;
   double moving_speed_mps = 3.0;           ///< below this, no lane crossing and no travel axis
   double lane_change_min_rad = 0.02;       ///< a heading off the straight's by less is the lane held …
-  double lane_change_wander_sigmas = 2.0;  ///< … or by less than this many σ of what the yaw wandered
+  /// … or by less than this many σ of what the yaw wandered. Tested at 10 Hz down an 8 s
+  /// straight, 2σ (5 % of the windows by chance) called lane changes on a skater who keeps his
+  /// lane: an arena's was moved to the inner edge at the end of his straights, and began his
+  /// curves 0.3–0.8 m inside the lane they then settled to (their v = ω·(R+l) short by as much).
+  double lane_change_wander_sigmas = 4.0;
   double travel_axis_min_windows = 40;     ///< 4 s of curve at 10 Hz before the travel axis is known
   double travel_axis_max_windows = 100;    ///< its running mean's longest memory, in windows
   double min_lateral_m = -0.5;             ///< inner edge …

@@ -76,9 +76,10 @@ double skater_ekf::station_back(double path_m) const noexcept {
 bool skater_ekf::crossing_lanes(bool curve) const noexcept {
   // Only a heading clearly off the one the straight began with moves the skater (a lane
   // change is 4–8°). The yaw's error then drops out, but not what the yaw has wandered since
-  // (the gyro's noise and bias, as its variance grew): below twice that (and 1.1°) the lane
-  // is held. With the bias alone in it, a box's yaw wandered 1.7° over a 22 s straight and
-  // moved its lane 1 m (seed 6: 0.79 m against 0.60 m).
+  // (the gyro's noise and bias, as its variance grew): below four times that (and 1.1°) the
+  // lane is held (tested ten times a second, at twice it called lane changes that were not).
+  // With the bias alone in it, a box's yaw wandered 1.7° over a 22 s straight and moved its
+  // lane 1 m (seed 6: 0.79 m against 0.60 m).
   const double wandered_rad =
       straight_reference_ ? std::sqrt(std::max(0.0, P_(TH + 2, TH + 2) - straight_reference_->yaw_variance_rad2)) : 0.0;
   const double significant_rad =

@@ -501,9 +501,9 @@ TEST_CASE("Hub: a box that keeps its lane is not moved across by its yaw's wande
   const auto cfg = sormarka();
   const auto run = push_box(cfg, 6);
   // WHEN the lane it is shown in is compared with the truth while it moves
-  // THEN it is within 0.6 m rms (0.47 m): the lane moves only for a heading beyond twice what
-  // the yaw has wandered since the straight began (with the gyro's bias alone counted: 0.66 m,
-  // 1.0–1.3 m late in the run)
+  // THEN it is within 0.6 m rms (0.24 m; 0.47 m on 2026-12-16): the lane moves only for a
+  // heading beyond four times what the yaw has wandered since the straight began (with the
+  // gyro's bias alone counted: 0.66 m, 1.0–1.3 m late in the run)
   const fusion::track track(cfg.rink);
   const auto [lane_rms_m, n] =
       run.moving_rms([&](const auto& e, const auto& at) { return shown_lateral_m(track, e) - at.lateral_m; });

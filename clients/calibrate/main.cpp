@@ -111,7 +111,11 @@ int main(int argc, char** argv) {
   bool found = false;
   for (auto& s : cfg["skaters"])
     if (s.value("id", "") == *skater_id) {
-      s["imu_calibration"] = out;
+      // The six positions measure all but the gyro's scale: one set by hand is kept.
+      json merged = out;
+      if (const auto old = s.find("imu_calibration"); old != s.end() && old->is_object() && old->contains("gyro_scale"))
+        merged["gyro_scale"] = (*old)["gyro_scale"];
+      s["imu_calibration"] = merged;
       found = true;
     }
   if (!found) {

@@ -72,9 +72,14 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
   const auto dir = temp_dir("rinknav-calibrate");
   const auto csv = dir / "six-positions.csv";
   write_six_positions(csv, offset, scale, gyro, 0.01);
+  // (its gyro's scale set by hand before, from a known turn)
   const auto cfg_path = dir / "config.json";
-  std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
-  std::ofstream(cfg_path) << src.rdbuf();
+  {
+    std::ifstream src(std::string(RINKNAV_SOURCE_DIR) + "/config/sormarka.json");
+    auto base = nlohmann::json::parse(src);
+    base["skaters"][1]["imu_calibration"] = {{"gyro_scale", {1.01, 0.99, 1.0}}};
+    std::ofstream(cfg_path) << base.dump();
+  }
   // WHEN calibrating for skater s2
   std::string o, e;
   const int rc = run_program({std::string(RINKNAV_BIN_DIR) + "/rinknav-calibrate", csv.string(), "--config",
@@ -98,6 +103,7 @@ TEST_CASE("rinknav-calibrate: six still positions give offset, scale and gyro of
     CHECK_THAT(c.acc_scale[a], WithinAbs(scale[a], 0.001));
     CHECK_THAT(c.gyro_offset_rad_s[a], WithinAbs(gyro[a], 0.0005));
   }
+  CHECK(c.gyro_scale == std::array<double, 3>{1.01, 0.99, 1.0});  // not measured here: kept
   CHECK_FALSE(cfg->skaters[0].calibration);
   // AND a recording missing a position is refused with the position named
   std::ofstream short_csv(dir / "two.csv");
